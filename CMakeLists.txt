@@ -1,0 +1,64 @@
+cmake_minimum_required(VERSION 3.18)
+project(endocp VERSION 0.1.0 LANGUAGES C CXX)
+
+# Build type: Release unless asked otherwise. ENDOCP_SANITIZE=address|thread picks a
+# sanitizer build (address means ASan + UBSan).
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+set(ENDOCP_SANITIZE "" CACHE STRING "Sanitizer build: empty, 'address' (ASan+UBSan) or 'thread'")
+option(ENDOCP_BUILD_TESTS "Build the GoogleTest suite" ON)
+option(ENDOCP_BUILD_BENCH "Build the Google Benchmark programs" ON)
+option(ENDOCP_WERROR "Treat warnings as errors" OFF)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+
+add_compile_options(-Wall -Wextra)
+if(ENDOCP_WERROR)
+  add_compile_options(-Werror)
+endif()
+if(ENDOCP_SANITIZE STREQUAL "address")
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined)
+elseif(ENDOCP_SANITIZE STREQUAL "thread")
+  add_compile_options(-fsanitize=thread -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=thread)
+elseif(NOT ENDOCP_SANITIZE STREQUAL "")
+  message(FATAL_ERROR "ENDOCP_SANITIZE must be empty, 'address' or 'thread', got '${ENDOCP_SANITIZE}'")
+endif()
+
+# Every dependency is a Debian 12 package (scripts/install-deps.sh); nothing is downloaded.
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+find_package(TBB REQUIRED)
+find_package(fmt REQUIRED)
+find_package(CLI11 REQUIRED)
+find_package(HDF5 REQUIRED COMPONENTS C)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(IPOPT REQUIRED IMPORTED_TARGET ipopt)
+
+# Provenance: the git commit is baked into the binary and into every output file.
+execute_process(COMMAND git rev-parse --short=12 HEAD
+  WORKING_DIRECTORY ${CMAKE_SOURCE_DIR} OUTPUT_VARIABLE ENDOCP_GIT_COMMIT
+  OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
+if(NOT ENDOCP_GIT_COMMIT)
+  set(ENDOCP_GIT_COMMIT "unknown")
+endif()
+
+# Library DAG: calibration, predictors <- (nothing); solvers <- (nothing);
+# engine <- solvers, predictors, calibration; tools/tests/bench <- engine.
+add_subdirectory(calibration)
+add_subdirectory(predictors)
+add_subdirectory(solvers)
+add_subdirectory(engine)
+add_subdirectory(tools)
+
+if(ENDOCP_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()
+if(ENDOCP_BUILD_BENCH)
+  add_subdirectory(bench)
+endif()

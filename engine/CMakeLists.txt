@@ -1,0 +1,16 @@
+# engine: scenarios, the episode loop, the parallel batch runner and the HDF5 writer.
+# Links solvers, predictors and calibration; only tools, tests and bench link it.
+add_library(endocp_engine
+  episode_record.cpp
+  h5_output.cpp
+  scenario.cpp
+  episode.cpp
+  metrics.cpp
+  batch.cpp
+)
+target_include_directories(endocp_engine PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(endocp_engine
+  PUBLIC endocp_solvers endocp_predictors endocp_calibration TBB::tbb Eigen3::Eigen
+  PRIVATE hdf5::hdf5 fmt::fmt)
+target_compile_definitions(endocp_engine PRIVATE
+  ENDOCP_VERSION="${PROJECT_VERSION}" ENDOCP_GIT_COMMIT="${ENDOCP_GIT_COMMIT}")

@@ -1,0 +1,115 @@
+#include "engine/batch.h"
+
+#include <chrono>
+#include <exception>
+#include <memory>
+#include <mutex>
+#include <thread>
+#include <vector>
+
+#include <tbb/concurrent_queue.h>
+#include <tbb/enumerable_thread_specific.h>
+#include <tbb/info.h>
+#include <tbb/parallel_pipeline.h>
+#include <tbb/task_arena.h>
+
+#include "engine/h5_output.h"
+
+namespace endocp {
+
+BatchResult RunBatch(const EpisodeSettings& episode, const SolverSettings& solver,
+                     const PredictorSettings& predictor, const BatchSettings& batch,
+                     EpisodeSetWriter* writer, const ProgressCallback& progress,
+                     const std::atomic<bool>* cancel) {
+  episode.Validate();
+  if (batch.num_episodes < 1) throw std::invalid_argument("episodes must be >= 1");
+  if (batch.threads < 0) throw std::invalid_argument("threads must be >= 0");
+  const int threads = batch.threads > 0 ? batch.threads : tbb::info::default_concurrency();
+  const int live = batch.live_episodes > 0 ? batch.live_episodes : 2 * threads;
+  const int queue_cap = batch.write_queue > 0 ? batch.write_queue : 2 * threads;
+
+  // Record pool: every record is in the pipeline (< live), in the write queue (≤ queue_cap)
+  // or with the writer (≤ 1), so a free one always exists when the input stage asks.
+  std::vector<EpisodeRecord> pool(static_cast<size_t>(live + queue_cap + 1));
+  tbb::concurrent_bounded_queue<EpisodeRecord*> free_records;
+  for (EpisodeRecord& r : pool) {
+    EpisodeWorker::AllocateRecord(episode, r);
+    free_records.push(&r);
+  }
+  tbb::concurrent_bounded_queue<EpisodeRecord*> to_write;
+  to_write.set_capacity(queue_cap);
+
+  BatchResult result;
+  result.threads = threads;
+  std::atomic<bool> writer_failed{false};
+  std::exception_ptr writer_error;
+
+  // The single writer: HDF5 calls and metric accumulation happen only here, in index order.
+  std::thread writer_thread([&] {
+    for (;;) {
+      EpisodeRecord* rec = nullptr;
+      to_write.pop(rec);
+      if (rec == nullptr) break;
+      if (!writer_failed.load()) {
+        try {
+          if (writer != nullptr) writer->Append(*rec);
+          result.metrics.Add(*rec);
+          ++result.episodes_done;
+          if (progress) progress(result.episodes_done, batch.num_episodes, result.metrics);
+        } catch (...) {
+          writer_error = std::current_exception();
+          writer_failed.store(true);
+        }
+      }
+      free_records.push(rec);
+    }
+  });
+
+  const auto t0 = std::chrono::steady_clock::now();
+  std::exception_ptr pipeline_error;
+  try {
+    tbb::enumerable_thread_specific<std::unique_ptr<EpisodeWorker>> workers;
+    int64_t next = 0;
+    tbb::task_arena arena(threads);
+    arena.execute([&] {
+      tbb::parallel_pipeline(
+          static_cast<size_t>(live),
+          tbb::make_filter<void, EpisodeRecord*>(
+              tbb::filter_mode::serial_in_order,
+              [&](tbb::flow_control& fc) -> EpisodeRecord* {
+                if (next >= batch.num_episodes || writer_failed.load() ||
+                    (cancel != nullptr && cancel->load())) {
+                  fc.stop();
+                  return nullptr;
+                }
+                EpisodeRecord* rec = nullptr;
+                free_records.pop(rec);
+                rec->episode_index = next++;
+                return rec;
+              }) &
+              tbb::make_filter<EpisodeRecord*, EpisodeRecord*>(
+                  tbb::filter_mode::parallel,
+                  [&](EpisodeRecord* rec) {
+                    std::unique_ptr<EpisodeWorker>& w = workers.local();
+                    if (!w) w = std::make_unique<EpisodeWorker>(episode, solver, predictor);
+                    w->Run(rec->episode_index, *rec);
+                    return rec;
+                  }) &
+              tbb::make_filter<EpisodeRecord*, void>(
+                  tbb::filter_mode::serial_in_order,
+                  [&](EpisodeRecord* rec) { to_write.push(rec); }));
+    });
+  } catch (...) {
+    pipeline_error = std::current_exception();
+  }
+  to_write.push(nullptr);
+  writer_thread.join();
+  result.wall_time_s =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  if (pipeline_error) std::rethrow_exception(pipeline_error);
+  if (writer_error) std::rethrow_exception(writer_error);
+  result.cancelled = result.episodes_done < batch.num_episodes;
+  return result;
+}
+
+}  // namespace endocp

@@ -1,0 +1,45 @@
+// The parallel batch runner: a TBB pipeline issues episode indices in order, runs them on
+// per-thread EpisodeWorkers (work-stealing), and hands finished records, still in index
+// order, to one writer thread through a bounded queue. Memory is bounded by the record
+// pool (live tokens + queue capacity + 1 records), whatever the episode count.
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+#include <functional>
+
+#include "engine/episode.h"
+#include "engine/metrics.h"
+
+namespace endocp {
+
+class EpisodeSetWriter;
+
+struct BatchSettings {
+  int64_t num_episodes = 100;  // E
+  int threads = 0;             // worker threads; 0 = all cores
+  int live_episodes = 0;       // episodes in flight; 0 = 2 × threads
+  int write_queue = 0;         // finished records waiting for the writer; 0 = 2 × threads
+};
+
+struct BatchResult {
+  AggregateMetrics metrics;
+  int64_t episodes_done = 0;   // episodes written (fewer than E if cancelled)
+  bool cancelled = false;
+  double wall_time_s = 0.0;
+  int threads = 0;
+};
+
+// Called by the writer thread after each episode, in index order.
+using ProgressCallback = std::function<void(int64_t done, int64_t total,
+                                            const AggregateMetrics& so_far)>;
+
+// Runs E episodes. `writer` may be null (metrics only). `cancel` (may be null) stops the
+// issue of new episodes; episodes in flight finish and are written. Exceptions from
+// building workers or from the writer are rethrown here after the pipeline has stopped.
+BatchResult RunBatch(const EpisodeSettings& episode, const SolverSettings& solver,
+                     const PredictorSettings& predictor, const BatchSettings& batch,
+                     EpisodeSetWriter* writer, const ProgressCallback& progress,
+                     const std::atomic<bool>* cancel);
+
+}  // namespace endocp

@@ -1,0 +1,225 @@
+#include "engine/episode.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <stdexcept>
+#include <string>
+
+namespace endocp {
+
+static_assert(kMaxPredictionHorizon == kMaxHorizon, "predictor and MPC horizons must agree");
+static_assert(kMaxPredictedAgents >= kMaxAgents, "predictor must hold every agent");
+static_assert(kMaxObstacles >= kMaxAgents - 1, "MPC must hold every other agent");
+
+namespace {
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+
+// Distance from p to the segment [a, b].
+double SegmentDistance(const Eigen::Vector2d& p, const Eigen::Vector2d& a,
+                       const Eigen::Vector2d& b) {
+  const Eigen::Vector2d ab = b - a;
+  const double len2 = ab.squaredNorm();
+  const double s = len2 > 0 ? std::clamp((p - a).dot(ab) / len2, 0.0, 1.0) : 0.0;
+  return (p - (a + s * ab)).norm();
+}
+}  // namespace
+
+int EpisodeSettings::max_steps() const {
+  return static_cast<int>(std::floor(max_time / mpc.model.dt + 1e-9));
+}
+
+void EpisodeSettings::Validate() const {
+  scenario.Validate();
+  mpc.Validate();
+  if (!(std::isfinite(max_time) && max_time > 0 && max_steps() >= 1))
+    throw std::invalid_argument("max_time must be at least one time step");
+  if (max_steps() > 100000) throw std::invalid_argument("max_time / dt exceeds 100000 steps");
+  if (!(std::isfinite(goal_radius) && goal_radius > 0))
+    throw std::invalid_argument("goal_radius must be > 0");
+  if (!(std::isfinite(collision_distance) && collision_distance >= 0))
+    throw std::invalid_argument("collision_distance must be >= 0");
+  const size_t want = static_cast<size_t>(num_agents()) * horizon();
+  if (q.size() != want)
+    throw std::invalid_argument("q must hold N*H = " + std::to_string(want) + " radii, got " +
+                                std::to_string(q.size()));
+  for (double r : q)
+    if (!(std::isfinite(r) && r >= 0))
+      throw std::invalid_argument("every radius q must be finite and >= 0");
+}
+
+void EpisodeWorker::AllocateRecord(const EpisodeSettings& s, EpisodeRecord& record) {
+  record.Allocate(s.num_agents(), s.horizon(), s.max_steps() + 1);
+}
+
+EpisodeWorker::EpisodeWorker(const EpisodeSettings& settings, const SolverSettings& solver,
+                             const PredictorSettings& predictor)
+    : settings_(settings),
+      problem_(settings.mpc),
+      solver_(MakeSolver(solver)),
+      predictor_(MakePredictor(predictor)) {
+  settings_.Validate();
+  joint_.resize(settings_.num_agents(), 4);
+}
+
+void EpisodeWorker::Run(int64_t episode_index, EpisodeRecord& rec) {
+  const EpisodeSettings& s = settings_;
+  const int n = s.num_agents(), h = s.horizon(), max_steps = s.max_steps();
+  rec.Clear();
+  rec.episode_index = episode_index;
+
+  Rng rng(EpisodeSeed(s.seed, s.set_id, static_cast<uint64_t>(episode_index)));
+  const Scenario sc = GenerateScenario(s.scenario, rng);
+  for (int i = 0; i < n; ++i) {
+    const Eigen::Vector2d d = sc.goal.col(i) - sc.start.col(i);
+    const double heading = std::atan2(d.y(), d.x());
+    state_[i] << sc.start(0, i), sc.start(1, i), heading, 0.0;
+    goal_state_[i] << sc.goal(0, i), sc.goal(1, i), heading, 0.0;
+    rec.start[2 * i] = sc.start(0, i);
+    rec.start[2 * i + 1] = sc.start(1, i);
+    rec.goal[2 * i] = sc.goal(0, i);
+    rec.goal[2 * i + 1] = sc.goal(1, i);
+    plan_[i].valid = false;
+  }
+  predictor_->Reset(n, h);
+
+  auto store_state = [&](int t) {
+    double* row = rec.StateRow(t);
+    for (int i = 0; i < n; ++i)
+      for (int c = 0; c < 4; ++c) row[4 * i + c] = state_[i](c);
+  };
+  store_state(0);
+  rec.status = EpisodeStatus::kTimeout;
+  int t = 0;
+  while (t < max_steps) {
+    Decide(t, rec);
+    for (int i = 0; i < n; ++i) {
+      const double* u = rec.ControlRow(t) + 2 * i;
+      state_[i] = BicycleStep(s.mpc.model, state_[i], Control(u[0], u[1]));
+    }
+    ++t;
+    store_state(t);
+
+    bool finite = true;
+    for (int i = 0; i < n; ++i) finite = finite && state_[i].allFinite();
+    if (!finite) {
+      rec.status = EpisodeStatus::kNonFiniteState;
+      break;
+    }
+    bool collision = false;
+    for (int i = 0; i < n; ++i) {
+      for (int j = i + 1; j < n; ++j) {
+        const double d = (state_[i].head<2>() - state_[j].head<2>()).norm();
+        rec.min_distance = std::min(rec.min_distance, d);
+        if (d < s.collision_distance) {
+          rec.collided[i] = rec.collided[j] = 1;
+          collision = true;
+        }
+      }
+    }
+    bool all_in = true;
+    for (int i = 0; i < n; ++i) {
+      const bool in = (state_[i].head<2>() - goal_state_[i].head<2>()).norm() <= s.goal_radius;
+      if (in && !rec.reached_goal[i]) {
+        rec.reached_goal[i] = 1;
+        rec.nav_time[i] = t * s.mpc.model.dt;
+      }
+      all_in = all_in && in;
+    }
+    if (collision) {
+      rec.status = EpisodeStatus::kCollision;
+      break;
+    }
+    if (all_in) {
+      rec.status = EpisodeStatus::kAllAtGoal;
+      break;
+    }
+  }
+  // The final row has no decision.
+  rec.num_rows = t + 1;
+  std::fill_n(rec.ControlRow(t), 2 * n, kNaN);
+  std::fill_n(rec.PredictionRow(t), static_cast<size_t>(n) * h * 2, kNaN);
+  for (int i = 0; i < n; ++i) {
+    rec.solve_status[static_cast<size_t>(t) * n + i] = static_cast<int8_t>(SolveStatus::kNotSolved);
+    rec.solve_iterations[static_cast<size_t>(t) * n + i] = 0;
+    rec.slack[static_cast<size_t>(t) * n + i] = 0.0;
+  }
+  FinishMetrics(rec);
+}
+
+// Predict every agent once (shared by all planners), then solve each agent's MPC.
+void EpisodeWorker::Decide(int t, EpisodeRecord& rec) {
+  const EpisodeSettings& s = settings_;
+  const int n = s.num_agents(), h = s.horizon();
+  for (int i = 0; i < n; ++i) joint_.row(i) = state_[i].transpose();
+  predictor_->Observe(joint_);
+  double* pred_row = rec.PredictionRow(t);
+  for (int j = 0; j < n; ++j) {
+    if (!predictor_->Predict(j, prediction_[j])) {
+      // A non-finite prediction is replaced by "stays where it is".
+      for (int k = 0; k < h; ++k) prediction_[j].col(k) = state_[j].head<2>();
+    }
+    for (int k = 0; k < h; ++k) {
+      pred_row[(j * h + k) * 2] = prediction_[j](0, k);
+      pred_row[(j * h + k) * 2 + 1] = prediction_[j](1, k);
+    }
+  }
+
+  double* u_row = rec.ControlRow(t);
+  for (int i = 0; i < n; ++i) {
+    params_.x0 = state_[i];
+    params_.goal = goal_state_[i];
+    params_.num_obstacles = 0;
+    if (!s.ignore_others) {
+      for (int j = 0; j < n; ++j) {
+        if (j == i) continue;
+        const int o = params_.num_obstacles++;
+        params_.obstacle[o].leftCols(h) = prediction_[j].leftCols(h);
+        if (s.UsesCp(i)) {
+          for (int k = 0; k < h; ++k) params_.tightening[o](k) = s.q[static_cast<size_t>(j) * h + k];
+        } else {
+          params_.tightening[o].setZero();
+        }
+      }
+    }
+    MpcPlan& plan = plan_[i];
+    problem_.ShiftPlan(params_, plan);
+    fallback_ = plan;
+    const SolveInfo info = solver_->Solve(problem_, params_, plan);
+    const size_t cell = static_cast<size_t>(t) * n + i;
+    rec.solves[i] += 1;
+    rec.solve_time_s += info.solve_time_s;
+    rec.solve_iterations[cell] =
+        static_cast<int16_t>(std::min(info.iterations, static_cast<int>(INT16_MAX)));
+    SolveStatus status = info.status;
+    if (IsUsable(status) && !plan.u.col(0).allFinite()) status = SolveStatus::kNumericalFailure;
+    rec.solve_status[cell] = static_cast<int8_t>(status);
+    if (!IsUsable(status)) {
+      // Documented fallback: apply the warm start (the previous plan shifted by one step,
+      // clamped to the bounds; zero input at the first step) and keep it as the plan.
+      rec.solver_failures[i] += 1;
+      plan = fallback_;
+    }
+    rec.slack[cell] = problem_.MaxMarginShortfall(params_, plan);
+    u_row[2 * i] = plan.u(0, 0);
+    u_row[2 * i + 1] = plan.u(1, 0);
+  }
+}
+
+void EpisodeWorker::FinishMetrics(EpisodeRecord& rec) const {
+  const int n = settings_.num_agents();
+  for (int i = 0; i < n; ++i) {
+    const Eigen::Vector2d a(rec.start[2 * i], rec.start[2 * i + 1]);
+    const Eigen::Vector2d b(rec.goal[2 * i], rec.goal[2 * i + 1]);
+    double sum = 0.0;
+    for (int t = 0; t < rec.num_rows; ++t) {
+      const double* x = rec.StateRow(t) + 4 * i;
+      sum += SegmentDistance(Eigen::Vector2d(x[0], x[1]), a, b);
+    }
+    rec.deviation[i] = sum / rec.num_rows;
+  }
+  rec.success = rec.reached_goal[0] && rec.status != EpisodeStatus::kCollision &&
+                rec.status != EpisodeStatus::kNonFiniteState;
+}
+
+}  // namespace endocp

@@ -1,0 +1,67 @@
+// One closed-loop episode: N bicycle agents, each running its own MPC against the shared
+// predictions of the others, simulated until all reach their goals, two collide, or time
+// runs out. A worker owns everything an episode needs and is built once per thread.
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <vector>
+
+#include "engine/episode_record.h"
+#include "engine/scenario.h"
+#include "predictors/predictor.h"
+#include "solvers/mpc_problem.h"
+#include "solvers/mpc_solver.h"
+
+namespace endocp {
+
+struct EpisodeSettings {
+  ScenarioSettings scenario;          // starts and goals
+  MpcSettings mpc;                    // cost, bounds, horizon H, d_safe
+  double max_time = 30.0;             // episode time limit [s]
+  double goal_radius = 0.3;           // an agent is at its goal within this distance [m]
+  double collision_distance = 0.9;    // centres closer than this collide [m]
+  bool others_use_q = false;          // agents 1..N−1 plan with q (true) or with q = 0
+  bool ignore_others = false;         // no collision constraints at all (ISCP iteration 0)
+  std::vector<double> q;              // (N, H) radius q_{j,k} per predicted agent j [m]
+  uint64_t seed = 1;                  // run seed
+  uint64_t set_id = 0;                // episode-set id (part of every episode's seed)
+
+  int num_agents() const { return scenario.num_agents; }
+  int horizon() const { return mpc.horizon; }
+  int max_steps() const;              // ⌊max_time / Δ⌋ decisions per episode
+  // Whether agent i tightens its constraints with q.
+  bool UsesCp(int i) const { return i == 0 || others_use_q; }
+  void Validate() const;              // throws std::invalid_argument
+};
+
+class EpisodeWorker {
+ public:
+  EpisodeWorker(const EpisodeSettings& settings, const SolverSettings& solver,
+                const PredictorSettings& predictor);
+  // Runs episode `episode_index` into `record` (allocated for this settings' N, H and
+  // max_steps + 1 rows). Never throws for numerical reasons: failures become statuses.
+  void Run(int64_t episode_index, EpisodeRecord& record);
+
+  // Allocates a record able to hold any episode of these settings.
+  static void AllocateRecord(const EpisodeSettings& settings, EpisodeRecord& record);
+
+ private:
+  void Decide(int t, EpisodeRecord& rec);
+  void FinishMetrics(EpisodeRecord& rec) const;
+
+  const EpisodeSettings& settings_;
+  MpcProblem problem_;
+  std::unique_ptr<MpcSolver> solver_;
+  std::unique_ptr<TrajectoryPredictor> predictor_;
+
+  State state_[kMaxAgents];
+  State goal_state_[kMaxAgents];
+  MpcPlan plan_[kMaxAgents];
+  MpcPlan fallback_;                       // copy of the warm start, applied on failure
+  MpcParameters params_;
+  PredictedTrack prediction_[kMaxAgents];  // shared Ŷ of agent j at this step
+  JointState joint_;
+};
+
+}  // namespace endocp

@@ -1,0 +1,111 @@
+// HDF5 output: one file, one group per episode set, columnar chunked datasets written
+// by a single writer in episode-index order. Layout: docs/file_format.md.
+//
+// Crash safety: everything is written to "<out>.tmp-<pid>" beside the final path; Commit()
+// flushes, fsyncs and renames it into place. A destroyed, uncommitted output removes its
+// temporary file, so a failed run never leaves a truncated file at the final path.
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "engine/episode_record.h"
+
+namespace endocp {
+
+struct H5Settings {
+  int chunk_rows = 1024;   // rows per chunk of the per-step datasets
+  int deflate_level = 4;   // gzip level 0..9 (0 = no compression); shuffle is always on
+};
+
+// Root attributes (strings unless noted).
+struct RunProvenance {
+  std::string version;           // endocp version
+  std::string git_commit;        // source commit the binary was built from
+  std::string config_text;       // effective configuration (TOML), thread count excluded
+  std::string library_versions;  // "tbb=…, eigen=…, ipopt=…, hdf5=…, fmt=…"
+  uint64_t seed = 0;             // run seed (uint64 attribute)
+};
+
+// Per-set static description, written as datasets/attributes of the set's group.
+struct EpisodeSetInfo {
+  int num_agents = 0;                 // N
+  int horizon = 0;                    // H
+  double dt = 0.1;                    // Δ [s]
+  std::vector<double> q;              // (N, H): radius per predicted agent and step [m]
+  std::vector<int8_t> uses_cp;        // (N): agent i plans with q (1) or with q = 0 (0)
+  std::string description;            // free text attribute
+};
+
+class EpisodeSetWriter {
+ public:
+  virtual ~EpisodeSetWriter() = default;
+  // Appends one episode; episodes must arrive with episode_index 0, 1, 2, … in order.
+  // Throws std::runtime_error (naming the dataset) if HDF5 fails.
+  virtual void Append(const EpisodeRecord& record) = 0;
+  // Writes the closing datasets (episode_offset is kept current on every Append).
+  virtual void Finish() = 0;
+  virtual int64_t num_episodes() const = 0;
+};
+
+class H5Output {
+ public:
+  // Creates the temporary file next to final_path. Throws std::runtime_error with the
+  // path and reason if the directory is missing or not writable.
+  static std::unique_ptr<H5Output> Create(const std::string& final_path,
+                                          const H5Settings& settings);
+  virtual ~H5Output() = default;
+  virtual void WriteProvenance(const RunProvenance& provenance) = 0;
+  // group "/" writes the set at the file root (as `simulate` does).
+  virtual std::unique_ptr<EpisodeSetWriter> BeginSet(const std::string& group,
+                                                     const EpisodeSetInfo& info) = 0;
+  // Closes, fsyncs and atomically renames to the final path.
+  virtual void Commit() = 0;
+  virtual const std::string& temp_path() const = 0;
+};
+
+// Version of the HDF5 library linked in, e.g. "1.10.8".
+std::string Hdf5Version();
+
+// The file layout version written as the `format_version` attribute of the root and of
+// every set group. Readers accept files up to this version.
+inline constexpr int kH5FormatVersion = 1;
+
+// Reads the root attributes written by H5Output::WriteProvenance. Throws
+// std::runtime_error naming the file and attribute if one is missing or mistyped.
+RunProvenance ReadRunProvenance(const std::string& path);
+
+struct EpisodeSetSummary {
+  int num_agents = 0;           // N
+  int horizon = 0;              // H
+  int64_t num_episodes = 0;     // E
+  int64_t num_rows = 0;         // S, rows over all episodes
+  int max_episode_rows = 0;     // longest episode, to size an EpisodeRecord once
+  int format_version = 0;
+};
+
+// Reads one episode set back, one episode at a time (a hyperslab per dataset), so memory
+// does not grow with E. Open validates every dataset's presence, dtype and shape and the
+// episode offsets; a bad file gives std::runtime_error
+// "<file>: dataset '<name>': expected …, found …". Like the writer, an instance must be
+// used by one thread at a time.
+class EpisodeSetReader {
+ public:
+  static std::unique_ptr<EpisodeSetReader> Open(const std::string& path,
+                                                const std::string& group = "/");
+  virtual ~EpisodeSetReader() = default;
+  virtual const EpisodeSetSummary& summary() const = 0;
+  // The set description (q, uses_cp, dt, description attribute).
+  virtual const EpisodeSetInfo& info() const = 0;
+  // Rows of episode e (its steps + 1).
+  virtual int EpisodeRows(int64_t e) = 0;
+  // Fills `out` with episode e. If `out` has another shape or too few rows it is
+  // re-allocated to (N, H, max_episode_rows), so reusing one record allocates once.
+  // solve_time_s is not stored in files (it is wall time) and reads back as NaN.
+  // Throws std::out_of_range for e outside [0, E).
+  virtual void ReadEpisode(int64_t e, EpisodeRecord& out) = 0;
+};
+
+}  // namespace endocp

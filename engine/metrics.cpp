@@ -1,0 +1,43 @@
+#include "engine/metrics.h"
+
+#include <limits>
+
+namespace endocp {
+
+void AggregateMetrics::Add(const EpisodeRecord& rec) {
+  const int n = rec.num_agents;
+  ++episodes;
+  collisions += rec.status == EpisodeStatus::kCollision;
+  for (int i = 0; i < n; ++i) agent_collisions += rec.collided[i] != 0;
+  agent_episodes += n;
+  if (rec.success) {
+    ++successes;
+    ego_nav_time_sum += rec.nav_time[0];
+  }
+  ego_deviation_sum += rec.deviation[0];
+  for (int i = 1; i < n; ++i) other_deviation_sum += rec.deviation[i];
+  other_count += n - 1;
+  rows += rec.num_rows;
+  for (int i = 0; i < n; ++i) {
+    solves += rec.solves[i];
+    solver_failures += rec.solver_failures[i];
+  }
+  solve_time_s += rec.solve_time_s;
+  status_count[static_cast<int>(rec.status)] += 1;
+  for (int t = 0; t < rec.num_rows; ++t)
+    for (int i = 0; i < n; ++i)
+      solve_status_count[rec.solve_status[static_cast<size_t>(t) * n + i]] += 1;
+}
+
+double AggregateMetrics::MeanEgoNavTime() const {
+  return successes > 0 ? ego_nav_time_sum / successes
+                       : std::numeric_limits<double>::quiet_NaN();
+}
+double AggregateMetrics::MeanEgoDeviation() const {
+  return episodes > 0 ? ego_deviation_sum / episodes : 0.0;
+}
+double AggregateMetrics::MeanOtherDeviation() const {
+  return other_count > 0 ? other_deviation_sum / other_count : 0.0;
+}
+
+}  // namespace endocp

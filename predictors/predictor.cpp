@@ -1,0 +1,59 @@
+#include "predictors/predictor.h"
+
+#include <stdexcept>
+
+namespace endocp {
+
+void ConstantVelocityPredictor::Reset(int num_agents, int horizon) {
+  if (num_agents < 1 || num_agents > kMaxPredictedAgents)
+    throw std::invalid_argument("ConstantVelocityPredictor: num_agents out of range");
+  if (horizon < 1 || horizon > kMaxPredictionHorizon)
+    throw std::invalid_argument("ConstantVelocityPredictor: horizon out of range");
+  num_agents_ = num_agents;
+  horizon_ = horizon;
+  observed_ = 0;
+  last_.setZero();
+  previous_.setZero();
+}
+
+void ConstantVelocityPredictor::Observe(const JointState& joint) {
+  previous_ = last_;
+  for (int j = 0; j < num_agents_; ++j) {
+    last_(0, j) = joint(j, 0);
+    last_(1, j) = joint(j, 1);
+  }
+  if (observed_ == 0) previous_ = last_;
+  ++observed_;
+}
+
+bool ConstantVelocityPredictor::Predict(int agent, PredictedTrack& out) {
+  const Eigen::Vector2d p = last_.col(agent);
+  const Eigen::Vector2d step = p - previous_.col(agent);
+  Eigen::Vector2d y = p;
+  for (int k = 0; k < horizon_; ++k) {
+    y += step;  // recursive roll-out: Ŷ_{t+k+1} = Ŷ_{t+k} + (p_t − p_{t−1})
+    out.col(k) = y;
+  }
+  return out.leftCols(horizon_).allFinite();
+}
+
+const char* ToString(PredictorKind k) {
+  switch (k) {
+    case PredictorKind::kConstantVelocity: return "cv";
+  }
+  return "unknown";
+}
+
+PredictorKind ParsePredictorKind(const std::string& name) {
+  if (name == "cv") return PredictorKind::kConstantVelocity;
+  throw std::invalid_argument("unknown predictor '" + name + "' (available: cv)");
+}
+
+std::unique_ptr<TrajectoryPredictor> MakePredictor(const PredictorSettings& settings) {
+  switch (settings.kind) {
+    case PredictorKind::kConstantVelocity: return std::make_unique<ConstantVelocityPredictor>();
+  }
+  throw std::invalid_argument("MakePredictor: unknown predictor kind");
+}
+
+}  // namespace endocp

@@ -1,0 +1,38 @@
+#include "solvers/mpc_solver.h"
+
+#include <stdexcept>
+
+namespace endocp {
+
+const char* ToString(SolveStatus s) {
+  switch (s) {
+    case SolveStatus::kConverged: return "converged";
+    case SolveStatus::kAcceptable: return "acceptable";
+    case SolveStatus::kMaxIterations: return "max_iterations";
+    case SolveStatus::kNumericalFailure: return "numerical_failure";
+    case SolveStatus::kInvalidInput: return "invalid_input";
+    case SolveStatus::kNotSolved: return "not_solved";
+  }
+  return "unknown";
+}
+
+const char* ToString(SolverKind k) {
+  switch (k) {
+    case SolverKind::kIpopt: return "ipopt";
+  }
+  return "unknown";
+}
+
+SolverKind ParseSolverKind(const std::string& name) {
+  if (name == "ipopt") return SolverKind::kIpopt;
+  throw std::invalid_argument("unknown solver '" + name + "' (available: ipopt)");
+}
+
+std::unique_ptr<MpcSolver> MakeSolver(const SolverSettings& settings) {
+  switch (settings.kind) {
+    case SolverKind::kIpopt: return MakeIpoptSolver(settings.ipopt);
+  }
+  throw std::invalid_argument("MakeSolver: unknown solver kind");
+}
+
+}  // namespace endocp

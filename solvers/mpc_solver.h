@@ -1,0 +1,75 @@
+// Backend interface for the MPC problem. A backend instance belongs to one thread (one
+// worker); it is built once and reused for every solve.
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <string>
+
+#include "solvers/mpc_problem.h"
+
+namespace endocp {
+
+enum class SolveStatus : int8_t {
+  kConverged = 0,         // KKT tolerance met
+  kAcceptable = 1,        // met the backend's looser "acceptable" tolerance
+  kMaxIterations = 2,     // iteration cap hit; the plan holds the last iterate
+  kNumericalFailure = 3,  // the backend failed; the plan may be unusable
+  kInvalidInput = 4,      // non-finite parameters; nothing was solved
+  kNotSolved = 5,         // no solve at this step (e.g. fallback or terminal row)
+};
+inline constexpr int kNumSolveStatus = 6;
+const char* ToString(SolveStatus s);
+// True when the plan may be applied as the solver's answer.
+inline bool IsUsable(SolveStatus s) {
+  return s == SolveStatus::kConverged || s == SolveStatus::kAcceptable ||
+         s == SolveStatus::kMaxIterations;
+}
+
+struct SolveInfo {
+  SolveStatus status = SolveStatus::kNotSolved;
+  int iterations = 0;             // backend iterations
+  double solve_time_s = 0.0;      // wall time of the solve [s]
+  double objective = 0.0;         // J at the returned plan
+  double constraint_violation = 0.0;  // see MpcProblem::ConstraintViolation
+};
+
+class MpcSolver {
+ public:
+  virtual ~MpcSolver() = default;
+  // Solves starting from `plan` (the warm start; InitialGuess/ShiftPlan fill it) and
+  // overwrites it with the solution, or with the backend's last iterate on failure.
+  // Never throws for numerical reasons; the outcome is in the returned status.
+  virtual SolveInfo Solve(const MpcProblem& problem, const MpcParameters& params,
+                          MpcPlan& plan) = 0;
+  virtual std::string Name() const = 0;
+};
+
+enum class SolverKind { kIpopt };
+const char* ToString(SolverKind k);
+SolverKind ParseSolverKind(const std::string& name);  // throws std::invalid_argument
+
+struct IpoptSettings {
+  int max_iterations = 100;      // Ipopt max_iter
+  double tolerance = 1e-8;       // Ipopt tol (scaled NLP error)
+  double acceptable_tolerance = 1e-6;  // Ipopt acceptable_tol
+  double max_cpu_time = 10.0;    // Ipopt max_cpu_time per solve [s]
+  int print_level = 0;           // Ipopt print_level (0 = silent)
+  std::string derivative_test;   // "", "first-order" or "second-order" (tests only)
+  std::string output_file;       // Ipopt output_file; empty for none (tests only)
+};
+
+struct SolverSettings {
+  SolverKind kind = SolverKind::kIpopt;
+  IpoptSettings ipopt;
+};
+
+// Builds a backend. Ipopt 3.11.9 + MUMPS is not thread-safe: its backend serialises
+// every solve behind one process-wide lock (see docs/solvers.md).
+std::unique_ptr<MpcSolver> MakeSolver(const SolverSettings& settings);
+std::unique_ptr<MpcSolver> MakeIpoptSolver(const IpoptSettings& settings);
+
+// Versions for provenance.
+std::string IpoptVersion();
+
+}  // namespace endocp

@@ -1,0 +1,25 @@
+# One GoogleTest executable per file. A test under tests/<lib>/ links only endocp_<lib>,
+# so each library is tested without the layers above it; tests/cli/ drives the endocp
+# executable as a user would.
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+function(endocp_add_tests folder library)
+  file(GLOB sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${folder}/test_*.cpp)
+  foreach(src ${sources})
+    get_filename_component(name ${src} NAME_WE)
+    add_executable(${name} ${src})
+    target_link_libraries(${name} PRIVATE ${library} GTest::gtest GTest::gtest_main GTest::gmock)
+    target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR})
+    target_compile_definitions(${name} PRIVATE
+      ENDOCP_BINARY="$<TARGET_FILE:endocp>"
+      ENDOCP_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+    gtest_discover_tests(${name} DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 600)
+  endforeach()
+endfunction()
+
+endocp_add_tests(calibration endocp_calibration)
+endocp_add_tests(predictors endocp_predictors)
+endocp_add_tests(solvers endocp_solvers)
+endocp_add_tests(engine endocp_engine)
+endocp_add_tests(cli endocp_engine)

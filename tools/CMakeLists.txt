@@ -1,0 +1,11 @@
+# tools: the endocp command-line program, the only code that parses a command line.
+add_executable(endocp
+  endocp/main.cpp
+  endocp/simulate.cpp
+  endocp/config_registry.cpp
+  endocp/progress.cpp
+)
+target_include_directories(endocp PRIVATE ${PROJECT_SOURCE_DIR})
+target_link_libraries(endocp PRIVATE endocp_engine CLI11::CLI11 fmt::fmt TBB::tbb)
+target_compile_definitions(endocp PRIVATE
+  ENDOCP_VERSION="${PROJECT_VERSION}" ENDOCP_GIT_COMMIT="${ENDOCP_GIT_COMMIT}")

@@ -1,0 +1,91 @@
+// endocp: parallel batch simulation of interactive multi-agent MPC with conformal
+// prediction. This file only dispatches subcommands and maps errors to exit codes.
+#include <csignal>
+#include <cstring>
+#include <unistd.h>
+
+#include <string>
+#include <vector>
+
+#include <fmt/format.h>
+
+#include "tools/endocp/commands.h"
+
+namespace endocp::cli {
+std::atomic<bool> g_cancel{false};
+}  // namespace endocp::cli
+
+namespace {
+
+void OnSignal(int) {
+  // First signal: ask for a clean stop. Second: leave at once.
+  if (endocp::cli::g_cancel.exchange(true)) _exit(130);
+  const char msg[] = "\nendocp: stopping after the episodes in flight (signal again to abort)\n";
+  ssize_t ignored = write(STDERR_FILENO, msg, sizeof(msg) - 1);
+  (void)ignored;
+}
+
+// CLI11 reads --config only before the subcommand; accept it anywhere by moving it first.
+std::vector<std::string> HoistConfig(int argc, char** argv) {
+  std::vector<std::string> front, rest;
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a == "--config" && i + 1 < argc) {
+      front.push_back(a);
+      front.push_back(argv[++i]);
+    } else if (a.rfind("--config=", 0) == 0) {
+      front.push_back(a);
+    } else {
+      rest.push_back(a);
+    }
+  }
+  front.insert(front.end(), rest.begin(), rest.end());
+  return front;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{
+      "endocp: safe multi-agent planning under endogenous distribution shift.\n"
+      "Runs batches of interactive bicycle-agent episodes (each agent an MPC that keeps clear\n"
+      "of the others' predicted positions, tightened by conformal radii q) in parallel, and\n"
+      "streams every trajectory and prediction into one HDF5 file.",
+      "endocp"};
+  app.set_version_flag("--version", std::string(ENDOCP_VERSION) + " (" ENDOCP_GIT_COMMIT ")");
+  app.set_config("--config", "", "Read options from a TOML file; keys go in a section named "
+                 "after the subcommand, e.g. [simulate] (see configs/)", false);
+  app.allow_config_extras(false);
+  app.require_subcommand(1);
+  app.footer("Run 'endocp <command> --help' for the options of a command.");
+
+  const auto simulate = endocp::cli::RegisterSimulate(app);
+
+  struct sigaction sa {};
+  sa.sa_handler = OnSignal;
+  sigemptyset(&sa.sa_mask);
+  sigaction(SIGINT, &sa, nullptr);
+  sigaction(SIGTERM, &sa, nullptr);
+
+  std::vector<std::string> args = HoistConfig(argc, argv);
+  std::vector<const char*> cargs{argv[0]};
+  for (const std::string& a : args) cargs.push_back(a.c_str());
+  std::string command = "endocp";
+  try {
+    app.parse(static_cast<int>(cargs.size()), const_cast<char**>(cargs.data()));
+    for (const CLI::App* sub : app.get_subcommands()) command += " " + sub->get_name();
+    if (app.got_subcommand("simulate")) return simulate();
+    return 2;
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e);
+  } catch (const endocp::cli::UsageError& e) {
+    fmt::print(stderr, "{}: error: {}\n", command, e.what());
+    return 2;
+  } catch (const std::invalid_argument& e) {
+    fmt::print(stderr, "{}: error: {}\n", command, e.what());
+    return 2;
+  } catch (const std::exception& e) {
+    fmt::print(stderr, "{}: failed: {}\n", command, e.what());
+    return 1;
+  }
+}

@@ -1,0 +1,285 @@
+// endocp simulate: run E episodes of N interacting agents and stream them to HDF5.
+#include <cmath>
+#include <cstdlib>
+#include <memory>
+#include <sstream>
+
+#include <Eigen/Core>
+#include <fmt/format.h>
+#include <oneapi/tbb/version.h>
+
+#include "engine/batch.h"
+#include "engine/h5_output.h"
+#include "tools/endocp/commands.h"
+#include "tools/endocp/config_registry.h"
+#include "tools/endocp/progress.h"
+
+namespace endocp::cli {
+namespace {
+
+struct SimulateOptions {
+  int agents = 2;
+  int64_t episodes = 100;
+  int threads = 0;
+  uint64_t seed = 1;
+  uint64_t set_id = 0;
+  std::string solver = "ipopt";
+  std::string predictor = "cv";
+  std::vector<double> q{0.0};
+  std::vector<std::string> q_agent;
+  bool others_use_q = false;
+  bool ignore_others = false;
+  std::string out = "simulate.h5";
+  // World.
+  double diameter = 0.0;  // 0 = 10 m for 2 agents, 15 m otherwise
+  double min_separation = 2.0;
+  double start_jitter = 0.35;
+  double goal_jitter = 0.35;
+  double max_time = 30.0;
+  double goal_radius = 0.3;
+  double collision_distance = 0.9;
+  // MPC.
+  int horizon = 10;
+  double safe_distance = 1.0;
+  double slack_penalty = 1000.0;
+  double speed_max = 2.5;
+  double steer_max = 0.6;
+  double accel_min = -3.0;
+  double accel_max = 2.0;
+  int ipopt_max_iter = 100;
+  double ipopt_tol = 1e-8;
+  // Output and display.
+  int chunk_rows = 1024;
+  int deflate = 4;
+  bool no_progress = false;
+  bool print_config = false;
+};
+
+// Expands --q (1 or H values) and --q-agent "J=R[,R...]" into q (N, H).
+std::vector<double> BuildRadii(const SimulateOptions& o) {
+  const int n = o.agents, h = o.horizon;
+  auto expand = [&](const std::vector<double>& v, const std::string& what) {
+    if (v.size() != 1 && v.size() != static_cast<size_t>(h))
+      throw UsageError(fmt::format("{} takes 1 or H = {} radii, got {}", what, h, v.size()));
+    std::vector<double> row(h);
+    for (int k = 0; k < h; ++k) {
+      row[k] = v.size() == 1 ? v[0] : v[k];
+      if (!(std::isfinite(row[k]) && row[k] >= 0))
+        throw UsageError(fmt::format("{}: radius {} must be finite and >= 0", what, row[k]));
+    }
+    return row;
+  };
+  const std::vector<double> base = expand(o.q, "--q");
+  std::vector<double> q(static_cast<size_t>(n) * h);
+  for (int j = 0; j < n; ++j) std::copy(base.begin(), base.end(), q.begin() + j * h);
+  for (const std::string& spec : o.q_agent) {
+    const size_t eq = spec.find('=');
+    if (eq == std::string::npos || eq == 0)
+      throw UsageError("--q-agent expects J=R or J=R1,...,RH, got '" + spec + "'");
+    char* end = nullptr;
+    const long j = std::strtol(spec.c_str(), &end, 10);
+    if (end != spec.c_str() + eq || j < 0 || j >= n)
+      throw UsageError(fmt::format("--q-agent '{}': agent index must be in [0, {}]", spec, n - 1));
+    std::vector<double> vals;
+    std::stringstream ss(spec.substr(eq + 1));
+    std::string item;
+    while (std::getline(ss, item, ',')) {
+      char* e2 = nullptr;
+      const double r = std::strtod(item.c_str(), &e2);
+      if (item.empty() || *e2 != '\0')
+        throw UsageError("--q-agent '" + spec + "': '" + item + "' is not a number");
+      vals.push_back(r);
+    }
+    const std::vector<double> row = expand(vals, "--q-agent " + std::to_string(j));
+    std::copy(row.begin(), row.end(), q.begin() + j * h);
+  }
+  return q;
+}
+
+void PrintSummary(const SimulateOptions& o, const BatchResult& r, const std::string& out) {
+  const AggregateMetrics& m = r.metrics;
+  const double eps = r.wall_time_s > 0 ? r.episodes_done / r.wall_time_s : 0.0;
+  const double sps = r.wall_time_s > 0 ? m.solves / r.wall_time_s : 0.0;
+  fmt::print("\nendocp simulate: {} episodes, {} agents, solver {}, predictor {}, {} threads\n",
+             r.episodes_done, o.agents, o.solver, o.predictor, r.threads);
+  fmt::print("  {:<28}{:>10.2f} %   ({} of {} episodes)\n", "collision", 100 * m.CollisionRate(),
+             m.collisions, m.episodes);
+  fmt::print("  {:<28}{:>10.2f} %   ({} of {} agent-episodes)\n", "collision (per agent)",
+             100 * m.AgentCollisionRate(), m.agent_collisions, m.agent_episodes);
+  fmt::print("  {:<28}{:>10.2f} %   (ego at goal, no collision)\n", "success",
+             100 * m.SuccessRate());
+  fmt::print("  {:<28}{:>10.2f} s   (ego, successful episodes)\n", "avg navigation time",
+             m.MeanEgoNavTime());
+  fmt::print("  {:<28}{:>10.3f} m\n", "deviation, ego", m.MeanEgoDeviation());
+  fmt::print("  {:<28}{:>10.3f} m\n", "deviation, other agents", m.MeanOtherDeviation());
+  fmt::print("  {:<28}{:>10} of {} solves ({:.3f} %)\n", "solver failures", m.solver_failures,
+             m.solves, m.solves ? 100.0 * m.solver_failures / m.solves : 0.0);
+  std::string st;
+  for (int s = 0; s < kNumEpisodeStatus; ++s)
+    st += fmt::format("{}{} {}", s ? ", " : "", ToString(static_cast<EpisodeStatus>(s)),
+                      m.status_count[s]);
+  fmt::print("  {:<28}{}\n", "episode end", st);
+  fmt::print("  {:<28}{:.2f} episodes/s, {:.0f} solves/s, mean solve {:.2f} ms, wall {:.1f} s\n",
+             "throughput", eps, sps, m.solves ? 1e3 * m.solve_time_s / m.solves : 0.0,
+             r.wall_time_s);
+  fmt::print("  {:<28}{}\n", "output", out);
+}
+
+}  // namespace
+
+std::string LibraryVersions() {
+  return fmt::format("tbb={}, eigen={}.{}.{}, ipopt={}, hdf5={}, fmt={}.{}.{}",
+                     TBB_runtime_version(), EIGEN_WORLD_VERSION, EIGEN_MAJOR_VERSION,
+                     EIGEN_MINOR_VERSION, IpoptVersion(), Hdf5Version(), FMT_VERSION / 10000,
+                     FMT_VERSION / 100 % 100, FMT_VERSION % 100);
+}
+
+std::function<int()> RegisterSimulate(CLI::App& app) {
+  auto opts = std::make_shared<SimulateOptions>();
+  SimulateOptions& o = *opts;
+  CLI::App* sub = app.add_subcommand(
+      "simulate",
+      "Run E independent episodes of N interacting agents in parallel and write every\n"
+      "trajectory, prediction and per-episode metric to one HDF5 file (docs/file_format.md).\n"
+      "Agent 0 is the ego agent. Each agent runs an MPC (horizon H) that keeps its distance to\n"
+      "every other agent's predicted position >= d_safe + q[j,k]; the ego always uses the\n"
+      "radii q, the others use q only with --others-use-q (the paper's 3-agent setup).\n"
+      "Example: endocp simulate --agents 2 --episodes 1000 --q 0.4 --out run.h5");
+  auto reg = std::make_shared<ConfigRegistry>(sub);
+
+  reg->Add("agents", o.agents, "Number of agents N (2..8); agent 0 is the ego")
+      ->check(CLI::Range(2, kMaxAgents));
+  reg->Add("episodes", o.episodes, "Number of episodes E to simulate")
+      ->check(CLI::PositiveNumber);
+  reg->Add("threads", o.threads, "Worker threads; 0 = all cores (results do not depend on it)",
+           false)->check(CLI::NonNegativeNumber);
+  reg->Add("seed", o.seed, "Run seed; episode e is seeded from (seed, set-id, e)");
+  reg->Add("set-id", o.set_id, "Episode-set id, part of every episode's seed");
+  reg->Add("solver", o.solver, "MPC backend: ipopt (serialised across threads, see README)")
+      ->check(CLI::IsMember({"ipopt"}));
+  reg->Add("predictor", o.predictor, "Trajectory predictor: cv (constant velocity)")
+      ->check(CLI::IsMember({"cv"}));
+  reg->Add("q", o.q, "Conformal radii [m]: one value, or H values (step 1..H), used for every "
+           "predicted agent");
+  reg->Add("q-agent", o.q_agent, "Per-agent radii 'J=R' or 'J=R1,...,RH' overriding --q for "
+           "predicted agent J; repeatable");
+  reg->AddFlag("others-use-q", o.others_use_q,
+               "Agents 1..N-1 also tighten with q (default: they plan with q = 0)");
+  reg->AddFlag("ignore-others", o.ignore_others,
+               "Agents plan without collision constraints (ISCP iteration 0)");
+  reg->Add("out", o.out, "Output HDF5 file; written to a temporary name, renamed when complete");
+  reg->Add("diameter", o.diameter, "Start/goal circle diameter [m]; 0 = 10 for 2 agents, 15 "
+           "for more")->check(CLI::NonNegativeNumber);
+  reg->Add("min-separation", o.min_separation, "Minimum distance between starts and between "
+           "goals [m]")->check(CLI::NonNegativeNumber);
+  reg->Add("start-jitter", o.start_jitter, "Max angular displacement of a start [rad]")
+      ->check(CLI::Range(0.0, M_PI));
+  reg->Add("goal-jitter", o.goal_jitter, "Max angular displacement of a goal from the "
+           "opposite point [rad]")->check(CLI::Range(0.0, M_PI));
+  reg->Add("max-time", o.max_time, "Episode time limit [s]")->check(CLI::PositiveNumber);
+  reg->Add("goal-radius", o.goal_radius, "Goal region radius [m]")->check(CLI::PositiveNumber);
+  reg->Add("collision-distance", o.collision_distance,
+           "Centre distance below which two agents collide [m]")->check(CLI::NonNegativeNumber);
+  reg->Add("horizon", o.horizon, "MPC and prediction horizon H [steps]")
+      ->check(CLI::Range(1, kMaxHorizon));
+  reg->Add("safe-distance", o.safe_distance, "d_safe in the collision constraint [m]")
+      ->check(CLI::NonNegativeNumber);
+  reg->Add("slack-penalty", o.slack_penalty, "L1 penalty rho on collision slacks [cost/m^2]")
+      ->check(CLI::PositiveNumber);
+  reg->Add("speed-max", o.speed_max, "Speed bound v_max [m/s]")->check(CLI::PositiveNumber);
+  reg->Add("steer-max", o.steer_max, "Steering bound |phi| [rad]")->check(CLI::Range(0.01, 1.4));
+  reg->Add("accel-min", o.accel_min, "Acceleration lower bound [m/s^2] (< 0)");
+  reg->Add("accel-max", o.accel_max, "Acceleration upper bound [m/s^2] (> 0)")
+      ->check(CLI::PositiveNumber);
+  reg->Add("ipopt-max-iter", o.ipopt_max_iter, "Ipopt iteration cap per solve")
+      ->check(CLI::PositiveNumber);
+  reg->Add("ipopt-tol", o.ipopt_tol, "Ipopt convergence tolerance")->check(CLI::PositiveNumber);
+  reg->Add("chunk-rows", o.chunk_rows, "HDF5 chunk length of per-step datasets [rows]")
+      ->check(CLI::Range(1, 1 << 20));
+  reg->Add("deflate", o.deflate, "HDF5 gzip level 0..9", true)->check(CLI::Range(0, 9));
+  reg->AddFlag("no-progress", o.no_progress, "Do not print progress", false);
+  sub->add_flag("--print-config", o.print_config,
+                "Print the effective configuration as TOML (readable by --config) and exit");
+
+  return [opts, reg]() -> int {
+    SimulateOptions& o = *opts;
+    if (o.print_config) {
+      fmt::print("{}", reg->ToToml("simulate", false));
+      return 0;
+    }
+    EpisodeSettings es;
+    es.scenario.num_agents = o.agents;
+    es.scenario.circle_diameter = o.diameter > 0 ? o.diameter : (o.agents == 2 ? 10.0 : 15.0);
+    es.scenario.min_separation = o.min_separation;
+    es.scenario.start_jitter = o.start_jitter;
+    es.scenario.goal_jitter = o.goal_jitter;
+    es.mpc.horizon = o.horizon;
+    es.mpc.safe_distance = o.safe_distance;
+    es.mpc.slack_penalty = o.slack_penalty;
+    es.mpc.speed_max = o.speed_max;
+    es.mpc.steer_max = o.steer_max;
+    es.mpc.accel_min = o.accel_min;
+    es.mpc.accel_max = o.accel_max;
+    es.max_time = o.max_time;
+    es.goal_radius = o.goal_radius;
+    es.collision_distance = o.collision_distance;
+    es.others_use_q = o.others_use_q;
+    es.ignore_others = o.ignore_others;
+    es.q = BuildRadii(o);
+    es.seed = o.seed;
+    es.set_id = o.set_id;
+    es.Validate();  // std::invalid_argument → exit 2 with the message
+
+    SolverSettings solver;
+    solver.kind = ParseSolverKind(o.solver);
+    solver.ipopt.max_iterations = o.ipopt_max_iter;
+    solver.ipopt.tolerance = o.ipopt_tol;
+    PredictorSettings predictor;
+    predictor.kind = ParsePredictorKind(o.predictor);
+    BatchSettings batch;
+    batch.num_episodes = o.episodes;
+    batch.threads = o.threads;
+
+    H5Settings h5;
+    h5.chunk_rows = o.chunk_rows;
+    h5.deflate_level = o.deflate;
+    std::unique_ptr<H5Output> output = H5Output::Create(o.out, h5);
+    RunProvenance prov;
+    prov.version = ENDOCP_VERSION;
+    prov.git_commit = ENDOCP_GIT_COMMIT;
+    prov.config_text = reg->ToToml("simulate", true);
+    prov.library_versions = LibraryVersions();
+    prov.seed = o.seed;
+    output->WriteProvenance(prov);
+    EpisodeSetInfo info;
+    info.num_agents = o.agents;
+    info.horizon = o.horizon;
+    info.dt = es.mpc.model.dt;
+    info.q = es.q;
+    for (int i = 0; i < o.agents; ++i) info.uses_cp.push_back(es.UsesCp(i) ? 1 : 0);
+    info.description = "endocp simulate";
+    std::unique_ptr<EpisodeSetWriter> writer = output->BeginSet("/", info);
+
+    Progress progress("episodes", o.episodes, !o.no_progress);
+    const BatchResult result = RunBatch(
+        es, solver, predictor, batch, writer.get(),
+        [&](int64_t done, int64_t, const AggregateMetrics& m) {
+          progress.Update(done, fmt::format("collision {:.1f}%  success {:.1f}%",
+                                            100 * m.CollisionRate(), 100 * m.SuccessRate()));
+        },
+        &g_cancel);
+    progress.Finish();
+    if (result.cancelled) {
+      fmt::print(stderr,
+                 "endocp simulate: interrupted after {} of {} episodes; no output written to {}\n",
+                 result.episodes_done, o.episodes, o.out);
+      return 130;  // `output` is destroyed uncommitted: its temporary file is removed
+    }
+    writer->Finish();
+    output->Commit();
+    PrintSummary(o, result, o.out);
+    return 0;
+  };
+}
+
+}  // namespace endocp::cli

@@ -20,7 +20,7 @@ struct EpisodeSettings {
   MpcSettings mpc;                    // cost, bounds, horizon H, d_safe
   double max_time = 30.0;             // episode time limit [s]
   double goal_radius = 0.3;           // an agent is at its goal within this distance [m]
-  double collision_distance = 0.9;    // centres closer than this collide [m]
+  double collision_distance = 1.0;    // centres closer than this collide [m] (= d_safe)
   bool others_use_q = false;          // agents 1..N−1 plan with q (true) or with q = 0
   bool ignore_others = false;         // no collision constraints at all (ISCP iteration 0)
   std::vector<double> q;              // (N, H) radius q_{j,k} per predicted agent j [m]

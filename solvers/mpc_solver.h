@@ -29,7 +29,8 @@ inline bool IsUsable(SolveStatus s) {
 struct SolveInfo {
   SolveStatus status = SolveStatus::kNotSolved;
   int iterations = 0;             // backend iterations
-  double solve_time_s = 0.0;      // wall time of the solve [s]
+  double solve_time_s = 0.0;      // wall time of the solve [s], lock waits excluded
+  double lock_wait_s = 0.0;       // wall time spent waiting for a shared lock [s]
   double objective = 0.0;         // J at the returned plan
   double constraint_violation = 0.0;  // see MpcProblem::ConstraintViolation
 };

@@ -37,7 +37,7 @@ struct SimulateOptions {
   double goal_jitter = 0.35;
   double max_time = 30.0;
   double goal_radius = 0.3;
-  double collision_distance = 0.9;
+  double collision_distance = 1.0;
   // MPC.
   int horizon = 10;
   double safe_distance = 1.0;
@@ -167,7 +167,8 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
                "Agents 1..N-1 also tighten with q (default: they plan with q = 0)");
   reg->AddFlag("ignore-others", o.ignore_others,
                "Agents plan without collision constraints (ISCP iteration 0)");
-  reg->Add("out", o.out, "Output HDF5 file; written to a temporary name, renamed when complete");
+  reg->Add("out", o.out, "Output HDF5 file; written to a temporary name, renamed when complete",
+           false);
   reg->Add("diameter", o.diameter, "Start/goal circle diameter [m]; 0 = 10 for 2 agents, 15 "
            "for more")->check(CLI::NonNegativeNumber);
   reg->Add("min-separation", o.min_separation, "Minimum distance between starts and between "

@@ -1,0 +1,174 @@
+// The endocp program as a user runs it: exit codes, messages, files left behind.
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <csignal>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <thread>
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+namespace {
+
+namespace fs = std::filesystem;
+using ::testing::HasSubstr;
+
+struct CommandResult {
+  int code = -1;
+  std::string output;  // stdout and stderr
+};
+
+CommandResult Endocp(const std::string& args) {
+  const std::string cmd = std::string(ENDOCP_BINARY) + " " + args + " 2>&1";
+  CommandResult r;
+  FILE* p = popen(cmd.c_str(), "r");
+  char buf[4096];
+  size_t got;
+  while ((got = fread(buf, 1, sizeof buf, p)) > 0) r.output.append(buf, got);
+  const int status = pclose(p);
+  r.code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+  return r;
+}
+
+class Cli : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::temp_directory_path() /
+           ("endocp_cli_" + std::to_string(getpid()) + "_" +
+            ::testing::UnitTest::GetInstance()->current_test_info()->name());
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+  std::string Path(const std::string& name) const { return (dir_ / name).string(); }
+  std::string Write(const std::string& name, const std::string& text) const {
+    std::ofstream(Path(name)) << text;
+    return Path(name);
+  }
+  bool DirHasOnly(const std::vector<std::string>& names) const {
+    size_t count = 0;
+    for (const auto& e : fs::directory_iterator(dir_)) {
+      ++count;
+      if (std::find(names.begin(), names.end(), e.path().filename().string()) == names.end())
+        return false;
+    }
+    return count == names.size();
+  }
+  fs::path dir_;
+};
+
+std::string ReadAll(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+TEST_F(Cli, BadInputGetsOneClearMessageAndNonZeroExit) {
+  const std::string out = " --out " + Path("x.h5");
+  struct Case {
+    std::string args, message;
+  } cases[] = {
+      {"simulate --agents 1" + out, "--agents"},
+      {"simulate --agents 9" + out, "--agents"},
+      {"simulate --episodes 0" + out, "--episodes"},
+      {"simulate --episodes -4" + out, "--episodes"},
+      {"simulate --bogus 3" + out, "--bogus"},
+      {"simulate --solver cplex" + out, "--solver"},
+      {"simulate --q 0.1 0.2" + out, "1 or H = 10"},
+      {"simulate --q -0.5" + out, ">= 0"},
+      {"simulate --q-agent 7=0.2" + out, "agent index"},
+      {"simulate --q-agent 1=abc" + out, "not a number"},
+      {"simulate --config " + Path("missing.toml") + out, "missing.toml"},
+      {"simulate --out " + Path("no_such_dir/x.h5"), "no_such_dir"},
+      {"", "subcommand"},
+  };
+  for (const Case& c : cases) {
+    const CommandResult r = Endocp(c.args);
+    EXPECT_NE(r.code, 0) << c.args;
+    EXPECT_THAT(r.output, HasSubstr(c.message)) << c.args;
+  }
+  EXPECT_TRUE(DirHasOnly({})) << "a failed run must leave no file behind";
+}
+
+TEST_F(Cli, ConfigFileUnknownKeysAreErrorsAndValuesApply) {
+  const std::string bad = Write("bad.toml", "[simulate]\nagents = 3\nepisodez = 4\n");
+  CommandResult r = Endocp("simulate --config " + bad + " --print-config");
+  EXPECT_NE(r.code, 0);
+  EXPECT_THAT(r.output, HasSubstr("episodez"));
+
+  const std::string good = Write("good.toml", "[simulate]\nagents = 3\nq = [0.25]\n"
+                                               "q-agent = [\"1=0.5\"]\nothers-use-q = true\n");
+  r = Endocp("--config " + good + " simulate --print-config");
+  ASSERT_EQ(r.code, 0) << r.output;
+  EXPECT_THAT(r.output, HasSubstr("agents = 3\n"));
+  EXPECT_THAT(r.output, HasSubstr("q = [0.25]\n"));
+  EXPECT_THAT(r.output, HasSubstr("others-use-q = true\n"));
+  // The command line overrides the file, and --config also works after the subcommand.
+  r = Endocp("simulate --config " + good + " --agents 4 --print-config");
+  ASSERT_EQ(r.code, 0) << r.output;
+  EXPECT_THAT(r.output, HasSubstr("agents = 4\n"));
+}
+
+TEST_F(Cli, PrintedConfigReadsBackToTheSameConfig) {
+  const CommandResult first = Endocp("simulate --agents 3 --episodes 7 --q 0.1 --q-agent 2=0.3 "
+                           "--seed 99 --max-time 12.5 --print-config");
+  ASSERT_EQ(first.code, 0) << first.output;
+  const std::string file = Write("effective.toml", first.output);
+  const CommandResult second = Endocp("simulate --config " + file + " --print-config");
+  ASSERT_EQ(second.code, 0) << second.output;
+  EXPECT_EQ(first.output, second.output);
+}
+
+TEST_F(Cli, HelpTeaches) {
+  const CommandResult r = Endocp("simulate --help");
+  EXPECT_EQ(r.code, 0);
+  for (const char* s : {"--agents", "--episodes", "--threads", "--q ", "--q-agent", "--config",
+                        "--print-config", "Example"})
+    EXPECT_THAT(r.output, HasSubstr(s));
+}
+
+TEST_F(Cli, ThreadCountDoesNotChangeTheOutputFile) {
+  const std::string common = "simulate --episodes 3 --seed 5 --max-time 8 --no-progress --out ";
+  const CommandResult one = Endocp(common + Path("t1.h5") + " --threads 1");
+  ASSERT_EQ(one.code, 0) << one.output;
+  const CommandResult two = Endocp(common + Path("t2.h5") + " --threads 2");
+  ASSERT_EQ(two.code, 0) << two.output;
+  EXPECT_THAT(one.output, HasSubstr("collision"));
+  EXPECT_THAT(one.output, HasSubstr("episodes/s"));
+  const std::string a = ReadAll(Path("t1.h5")), b = ReadAll(Path("t2.h5"));
+  ASSERT_GT(a.size(), 1000u);
+  EXPECT_TRUE(a == b) << "HDF5 files differ between --threads 1 and --threads 2";
+  EXPECT_TRUE(DirHasOnly({"t1.h5", "t2.h5"}));
+}
+
+TEST_F(Cli, InterruptLeavesNoOutputFile) {
+  const std::string cmd = std::string(ENDOCP_BINARY) + " simulate --episodes 100000 --no-progress --out " +
+                          Path("int.h5");
+  const pid_t pid = fork();
+  ASSERT_GE(pid, 0);
+  if (pid == 0) {
+    const int devnull = ::open("/dev/null", O_WRONLY);
+    dup2(devnull, 1);
+    dup2(devnull, 2);
+    execl("/bin/sh", "sh", "-c", ("exec " + cmd).c_str(), static_cast<char*>(nullptr));
+    _exit(127);
+  }
+  std::this_thread::sleep_for(std::chrono::milliseconds(1500));
+  kill(pid, SIGINT);
+  int status = 0;
+  waitpid(pid, &status, 0);
+  ASSERT_TRUE(WIFEXITED(status));
+  EXPECT_EQ(WEXITSTATUS(status), 130);
+  EXPECT_TRUE(DirHasOnly({})) << "neither the output nor its temporary file may remain";
+}
+
+}  // namespace

@@ -1,0 +1,129 @@
+// The parallel runner: schedule-independent results, in-order delivery, cancellation.
+#include <atomic>
+#include <cstring>
+#include <vector>
+
+#include <gtest/gtest.h>
+
+#include "engine/batch.h"
+#include "engine/h5_output.h"
+
+namespace endocp {
+namespace {
+
+// Keeps a copy of every record it is given, and checks the order.
+class CollectingWriter : public EpisodeSetWriter {
+ public:
+  void Append(const EpisodeRecord& r) override {
+    EXPECT_EQ(r.episode_index, static_cast<int64_t>(records.size()));
+    records.push_back(r);
+  }
+  void Finish() override {}
+  int64_t num_episodes() const override { return static_cast<int64_t>(records.size()); }
+  std::vector<EpisodeRecord> records;
+};
+
+EpisodeSettings Settings(int n) {
+  EpisodeSettings s;
+  s.scenario.num_agents = n;
+  s.scenario.circle_diameter = n == 2 ? 10.0 : 15.0;
+  s.q.assign(n * s.mpc.horizon, 0.2);
+  s.others_use_q = n > 2;
+  s.seed = 17;
+  s.max_time = 12.0;  // keeps the test short; timeouts are a legitimate outcome
+  return s;
+}
+
+void ExpectSameRecords(const EpisodeRecord& a, const EpisodeRecord& b) {
+  ASSERT_EQ(a.num_rows, b.num_rows);
+  const size_t n = a.num_agents, rows = a.num_rows, h = a.horizon;
+  // Bitwise comparison, NaN included.
+  EXPECT_EQ(0, std::memcmp(a.state.data(), b.state.data(), rows * n * 4 * sizeof(double)));
+  EXPECT_EQ(0, std::memcmp(a.control.data(), b.control.data(), rows * n * 2 * sizeof(double)));
+  EXPECT_EQ(0, std::memcmp(a.prediction.data(), b.prediction.data(),
+                           rows * n * h * 2 * sizeof(double)));
+  EXPECT_EQ(a.status, b.status);
+  EXPECT_EQ(a.collided, b.collided);
+  EXPECT_EQ(0, std::memcmp(a.deviation.data(), b.deviation.data(), n * sizeof(double)));
+}
+
+TEST(Batch, OneAndTwoThreadsGiveIdenticalRecordsInIndexOrder) {
+  for (int n : {2, 3}) {
+    const EpisodeSettings s = Settings(n);
+    BatchSettings b;
+    b.num_episodes = n == 2 ? 6 : 3;
+    CollectingWriter w1, w2;
+    b.threads = 1;
+    const BatchResult r1 = RunBatch(s, SolverSettings{}, PredictorSettings{}, b, &w1, {}, nullptr);
+    b.threads = 2;
+    b.live_episodes = 3;
+    b.write_queue = 1;
+    const BatchResult r2 = RunBatch(s, SolverSettings{}, PredictorSettings{}, b, &w2, {}, nullptr);
+    ASSERT_EQ(w1.records.size(), static_cast<size_t>(b.num_episodes));
+    ASSERT_EQ(w2.records.size(), w1.records.size());
+    for (size_t e = 0; e < w1.records.size(); ++e) ExpectSameRecords(w1.records[e], w2.records[e]);
+    EXPECT_EQ(r1.metrics.collisions, r2.metrics.collisions);
+    EXPECT_EQ(r1.metrics.ego_deviation_sum, r2.metrics.ego_deviation_sum);
+    EXPECT_EQ(r2.threads, 2);
+  }
+}
+
+TEST(Batch, MetricsAggregateTheRecords) {
+  const EpisodeSettings s = Settings(2);
+  BatchSettings b;
+  b.num_episodes = 4;
+  b.threads = 2;
+  CollectingWriter w;
+  const BatchResult r = RunBatch(s, SolverSettings{}, PredictorSettings{}, b, &w, {}, nullptr);
+  int64_t collisions = 0, successes = 0, solves = 0;
+  double dev = 0;
+  for (const EpisodeRecord& rec : w.records) {
+    collisions += rec.status == EpisodeStatus::kCollision;
+    successes += rec.success;
+    solves += rec.solves[0] + rec.solves[1];
+    dev += rec.deviation[0];
+    EXPECT_EQ(rec.solves[0], rec.num_rows - 1);  // one solve per decision
+  }
+  EXPECT_EQ(r.metrics.episodes, 4);
+  EXPECT_EQ(r.metrics.collisions, collisions);
+  EXPECT_EQ(r.metrics.successes, successes);
+  EXPECT_EQ(r.metrics.solves, solves);
+  EXPECT_DOUBLE_EQ(r.metrics.MeanEgoDeviation(), dev / 4);
+}
+
+TEST(Batch, CancelStopsIssuingEpisodes) {
+  const EpisodeSettings s = Settings(2);
+  BatchSettings b;
+  b.num_episodes = 1000;
+  b.threads = 2;
+  std::atomic<bool> cancel{false};
+  CollectingWriter w;
+  const BatchResult r = RunBatch(
+      s, SolverSettings{}, PredictorSettings{}, b, &w,
+      [&](int64_t done, int64_t, const AggregateMetrics&) {
+        if (done >= 2) cancel = true;
+      },
+      &cancel);
+  EXPECT_TRUE(r.cancelled);
+  EXPECT_GE(r.episodes_done, 2);
+  EXPECT_LT(r.episodes_done, 20);
+  EXPECT_EQ(static_cast<int64_t>(w.records.size()), r.episodes_done);
+}
+
+TEST(Batch, WriterErrorsSurfaceAfterTheRunStops) {
+  class FailingWriter : public CollectingWriter {
+    void Append(const EpisodeRecord& r) override {
+      if (r.episode_index == 1) throw std::runtime_error("disk full");
+      CollectingWriter::Append(r);
+    }
+  } w;
+  BatchSettings b;
+  b.num_episodes = 50;
+  b.threads = 2;
+  EXPECT_THROW(RunBatch(Settings(2), SolverSettings{}, PredictorSettings{}, b, &w, {}, nullptr),
+               std::runtime_error);
+  EXPECT_EQ(w.records.size(), 1u);
+}
+
+}  // namespace
+}  // namespace endocp

@@ -1,0 +1,144 @@
+// Closed-loop episodes against physical facts and exact references.
+#include <cmath>
+
+#include <gtest/gtest.h>
+
+#include "engine/episode.h"
+
+namespace endocp {
+namespace {
+
+EpisodeSettings TwoAgents() {
+  EpisodeSettings s;
+  s.scenario.num_agents = 2;
+  s.q.assign(2 * s.mpc.horizon, 0.0);
+  s.seed = 3;
+  return s;
+}
+
+TEST(Episode, LoneAgentsReachTheirGoalsAlongTheStraightLine) {
+  EpisodeSettings s = TwoAgents();
+  s.ignore_others = true;       // each agent plans as if alone
+  s.collision_distance = 0.0;   // and passing through each other is not a collision
+  EpisodeWorker w(s, SolverSettings{}, PredictorSettings{});
+  EpisodeRecord rec;
+  EpisodeWorker::AllocateRecord(s, rec);
+  for (int64_t e = 0; e < 2; ++e) {
+    w.Run(e, rec);
+    EXPECT_EQ(rec.status, EpisodeStatus::kAllAtGoal);
+    EXPECT_TRUE(rec.success);
+    for (int i = 0; i < 2; ++i) {
+      const double dist = std::hypot(rec.goal[2 * i] - rec.start[2 * i],
+                                     rec.goal[2 * i + 1] - rec.start[2 * i + 1]);
+      // Physically impossible to be faster than covering the distance at v_max.
+      EXPECT_GE(rec.nav_time[i], (dist - s.goal_radius) / s.mpc.speed_max);
+      EXPECT_LT(rec.nav_time[i], 2.0 * dist / s.mpc.speed_max + 3.0);
+      EXPECT_LT(rec.deviation[i], 0.02) << "a lone agent heading at its goal drives straight";
+      EXPECT_EQ(rec.solver_failures[i], 0);
+    }
+  }
+}
+
+TEST(Episode, RecordIsConsistentWithThePlantAndThePredictor) {
+  EpisodeSettings s = TwoAgents();
+  EpisodeWorker w(s, SolverSettings{}, PredictorSettings{});
+  EpisodeRecord rec;
+  EpisodeWorker::AllocateRecord(s, rec);
+  w.Run(1, rec);
+  const int n = 2, h = s.horizon();
+  ASSERT_GE(rec.num_rows, 2);
+  for (int i = 0; i < n; ++i) {
+    // Row 0 is the start at rest, heading at the goal.
+    const double* x0 = rec.StateRow(0) + 4 * i;
+    EXPECT_EQ(x0[0], rec.start[2 * i]);
+    EXPECT_EQ(x0[3], 0.0);
+    EXPECT_NEAR(x0[2], std::atan2(rec.goal[2 * i + 1] - x0[1], rec.goal[2 * i] - x0[0]), 1e-12);
+  }
+  for (int t = 0; t + 1 < rec.num_rows; ++t) {
+    for (int i = 0; i < n; ++i) {
+      const double* x = rec.StateRow(t) + 4 * i;
+      const double* u = rec.ControlRow(t) + 2 * i;
+      const State next = BicycleStep(s.mpc.model, State(x[0], x[1], x[2], x[3]), Control(u[0], u[1]));
+      const double* y = rec.StateRow(t + 1) + 4 * i;
+      for (int c = 0; c < 4; ++c) EXPECT_EQ(y[c], next(c)) << "t=" << t;
+      EXPECT_LE(std::abs(u[0]), s.mpc.steer_max + 1e-9);
+      EXPECT_GE(u[1], s.mpc.accel_min - 1e-9);
+      EXPECT_LE(u[1], s.mpc.accel_max + 1e-9);
+      // CV prediction made at t: p_t + k (p_t − p_{t−1}).
+      const double* prev = rec.StateRow(t > 0 ? t - 1 : 0) + 4 * i;
+      const double* pred = rec.PredictionRow(t) + i * h * 2;
+      for (int k = 1; k <= h; ++k) {
+        EXPECT_NEAR(pred[(k - 1) * 2], x[0] + k * (x[0] - prev[0]), 1e-9);
+        EXPECT_NEAR(pred[(k - 1) * 2 + 1], x[1] + k * (x[1] - prev[1]), 1e-9);
+      }
+    }
+  }
+  const int last = rec.num_rows - 1;
+  for (int i = 0; i < n; ++i) {
+    EXPECT_TRUE(std::isnan(rec.ControlRow(last)[2 * i]));
+    EXPECT_TRUE(std::isnan(rec.PredictionRow(last)[i * h * 2]));
+    EXPECT_EQ(rec.solve_status[last * n + i], static_cast<int8_t>(SolveStatus::kNotSolved));
+  }
+  const bool collided = rec.min_distance < s.collision_distance;
+  EXPECT_EQ(rec.status == EpisodeStatus::kCollision, collided);
+  EXPECT_EQ(rec.collided[0] != 0, collided);
+}
+
+// An ego MPC whose predictions of a non-reactive agent are exact never comes closer than
+// d_safe at any step (its constraints are feasible, so the L1 penalty leaves zero slack).
+TEST(Episode, PerfectPredictionOfANonReactiveAgentNeverCollides) {
+  MpcSettings ms;
+  const MpcProblem problem(ms);
+  auto solver = MakeSolver(SolverSettings{});
+  const int h = ms.horizon;
+  // Exactly head-on (offset 0) is a symmetric saddle no local solver leaves; real scenarios
+  // always carry some asymmetry.
+  for (double offset : {0.1, 0.3, -0.6}) {
+    State ego(-5.0, 0.0, 0.0, 0.0);
+    const State goal(5.0, 0.0, 0.0, 0.0);
+    // The other agent drives head-on at 1 m/s along y = offset and never reacts.
+    auto other_at = [&](int t) { return Eigen::Vector2d(5.0 - 0.1 * t, offset); };
+    MpcParameters p;
+    p.goal = goal;
+    p.num_obstacles = 1;
+    p.tightening[0].setZero();
+    MpcPlan plan;
+    double min_d = 1e9;
+    bool reached = false;
+    for (int t = 0; t < 300 && !reached; ++t) {
+      p.x0 = ego;
+      for (int k = 1; k <= h; ++k) p.obstacle[0].col(k - 1) = other_at(t + k);
+      problem.ShiftPlan(p, plan);
+      const SolveInfo info = solver->Solve(problem, p, plan);
+      ASSERT_TRUE(IsUsable(info.status)) << "t=" << t;
+      ego = BicycleStep(ms.model, ego, plan.u.col(0));
+      min_d = std::min(min_d, (ego.head<2>() - other_at(t + 1)).norm());
+      reached = (ego.head<2>() - goal.head<2>()).norm() < 0.3;
+    }
+    EXPECT_GE(min_d, ms.safe_distance - 1e-4) << "offset " << offset;
+    EXPECT_TRUE(reached) << "offset " << offset;
+  }
+}
+
+TEST(Episode, BadSettingsAreRejectedWithTheirName) {
+  EpisodeSettings s = TwoAgents();
+  s.q.pop_back();
+  EXPECT_THROW(s.Validate(), std::invalid_argument);
+  s = TwoAgents();
+  s.q[3] = -1;
+  EXPECT_THROW(s.Validate(), std::invalid_argument);
+  s = TwoAgents();
+  s.goal_radius = 0;
+  EXPECT_THROW(s.Validate(), std::invalid_argument);
+  s = TwoAgents();
+  s.mpc.horizon = kMaxHorizon + 1;
+  try {
+    s.Validate();
+    FAIL();
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("horizon"), std::string::npos);
+  }
+}
+
+}  // namespace
+}  // namespace endocp

@@ -14,6 +14,7 @@
 #include <tbb/task_arena.h>
 
 #include "engine/h5_output.h"
+#include "engine/tsan_annotations.h"
 
 namespace endocp {
 
@@ -50,6 +51,7 @@ BatchResult RunBatch(const EpisodeSettings& episode, const SolverSettings& solve
       EpisodeRecord* rec = nullptr;
       to_write.pop(rec);
       if (rec == nullptr) break;
+      ENDOCP_RECEIVE(rec);
       if (!writer_failed.load()) {
         try {
           if (writer != nullptr) writer->Append(*rec);
@@ -61,6 +63,7 @@ BatchResult RunBatch(const EpisodeSettings& episode, const SolverSettings& solve
           writer_failed.store(true);
         }
       }
+      ENDOCP_HAND_OFF(rec);
       free_records.push(rec);
     }
   });
@@ -71,34 +74,56 @@ BatchResult RunBatch(const EpisodeSettings& episode, const SolverSettings& solve
     tbb::enumerable_thread_specific<std::unique_ptr<EpisodeWorker>> workers;
     int64_t next = 0;
     tbb::task_arena arena(threads);
+    // Annotation addresses: state built before the pipeline starts, and everything the
+    // stages did before parallel_pipeline returns (workers are destroyed on this thread).
+    [[maybe_unused]] int pipeline_setup = 0, pipeline_done = 0;
+    ENDOCP_HAND_OFF(&pipeline_setup);
     arena.execute([&] {
       tbb::parallel_pipeline(
           static_cast<size_t>(live),
           tbb::make_filter<void, EpisodeRecord*>(
               tbb::filter_mode::serial_in_order,
               [&](tbb::flow_control& fc) -> EpisodeRecord* {
+                ENDOCP_RECEIVE(&pipeline_setup);
+                ENDOCP_RECEIVE(&next);  // serial stage: the previous run may be elsewhere
                 if (next >= batch.num_episodes || writer_failed.load() ||
                     (cancel != nullptr && cancel->load())) {
                   fc.stop();
+                  ENDOCP_HAND_OFF(&next);
+                  ENDOCP_HAND_OFF(&pipeline_done);
                   return nullptr;
                 }
                 EpisodeRecord* rec = nullptr;
                 free_records.pop(rec);
+                ENDOCP_RECEIVE(rec);
                 rec->episode_index = next++;
+                ENDOCP_HAND_OFF(&next);
+                ENDOCP_HAND_OFF(rec);
+                ENDOCP_HAND_OFF(&pipeline_done);
                 return rec;
               }) &
               tbb::make_filter<EpisodeRecord*, EpisodeRecord*>(
                   tbb::filter_mode::parallel,
                   [&](EpisodeRecord* rec) {
+                    ENDOCP_RECEIVE(&pipeline_setup);
+                    ENDOCP_RECEIVE(rec);
                     std::unique_ptr<EpisodeWorker>& w = workers.local();
                     if (!w) w = std::make_unique<EpisodeWorker>(episode, solver, predictor);
                     w->Run(rec->episode_index, *rec);
+                    ENDOCP_HAND_OFF(rec);
+                    ENDOCP_HAND_OFF(&pipeline_done);
                     return rec;
                   }) &
               tbb::make_filter<EpisodeRecord*, void>(
                   tbb::filter_mode::serial_in_order,
-                  [&](EpisodeRecord* rec) { to_write.push(rec); }));
+                  [&](EpisodeRecord* rec) {
+                    ENDOCP_RECEIVE(rec);
+                    ENDOCP_HAND_OFF(rec);
+                    to_write.push(rec);
+                    ENDOCP_HAND_OFF(&pipeline_done);
+                  }));
     });
+    ENDOCP_RECEIVE(&pipeline_done);
   } catch (...) {
     pipeline_error = std::current_exception();
   }

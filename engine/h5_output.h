@@ -43,9 +43,12 @@ class EpisodeSetWriter {
  public:
   virtual ~EpisodeSetWriter() = default;
   // Appends one episode; episodes must arrive with episode_index 0, 1, 2, … in order.
-  // Throws std::runtime_error (naming the dataset) if HDF5 fails.
+  // Throws std::runtime_error (naming the dataset) if HDF5 fails, after which the set
+  // refuses further use; std::invalid_argument if the record's index or shape is wrong
+  // (nothing is written then).
   virtual void Append(const EpisodeRecord& record) = 0;
   // Writes the closing datasets (episode_offset is kept current on every Append).
+  // H5Output::Commit finishes sets that were not finished; a second Finish does nothing.
   virtual void Finish() = 0;
   virtual int64_t num_episodes() const = 0;
 };

@@ -119,6 +119,19 @@ TEST_F(Cli, ConfigFileUnknownKeysAreErrorsAndValuesApply) {
 }
 
 TEST_F(Cli, PrintedConfigReadsBackToTheSameConfig) {
+  for (const char* args : {"simulate --print-config", "simulate --agents 3 --print-config"}) {
+    const CommandResult a = Endocp(args);
+    ASSERT_EQ(a.code, 0) << a.output;
+    const CommandResult b = Endocp("simulate --config " + Write("defaults.toml", a.output) +
+                                   " --print-config");
+    ASSERT_EQ(b.code, 0) << b.output;
+    EXPECT_EQ(a.output, b.output);
+  }
+  for (const char* name : {"simulate-2agent.toml", "simulate-3agent.toml"}) {
+    const CommandResult r = Endocp(std::string("simulate --config ") + ENDOCP_SOURCE_DIR +
+                                   "/configs/" + name + " --print-config");
+    EXPECT_EQ(r.code, 0) << name << ": " << r.output;
+  }
   const CommandResult first = Endocp("simulate --agents 3 --episodes 7 --q 0.1 --q-agent 2=0.3 "
                            "--seed 99 --max-time 12.5 --print-config");
   ASSERT_EQ(first.code, 0) << first.output;

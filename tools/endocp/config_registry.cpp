@@ -69,7 +69,9 @@ std::string ConfigRegistry::ToToml(const std::string& section, bool provenance_o
   std::string out = "[" + section + "]\n";
   for (const Entry& e : entries_) {
     if (provenance_only && !e.provenance) continue;
-    out += e.name + " = " + e.value() + "\n";
+    const std::string value = e.value();
+    // CLI11 cannot read an empty list back, so an unset list is shown as a comment.
+    out += (value == "[]" ? "# " : "") + e.name + " = " + value + "\n";
   }
   return out;
 }

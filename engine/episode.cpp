@@ -54,11 +54,16 @@ void EpisodeWorker::AllocateRecord(const EpisodeSettings& s, EpisodeRecord& reco
 
 EpisodeWorker::EpisodeWorker(const EpisodeSettings& settings, const SolverSettings& solver,
                              const PredictorSettings& predictor)
+    : EpisodeWorker(settings, MakeSolver(solver), MakePredictor(predictor)) {}
+
+EpisodeWorker::EpisodeWorker(const EpisodeSettings& settings, std::unique_ptr<MpcSolver> solver,
+                             std::unique_ptr<TrajectoryPredictor> predictor)
     : settings_(settings),
       problem_(settings.mpc),
-      solver_(MakeSolver(solver)),
-      predictor_(MakePredictor(predictor)) {
+      solver_(std::move(solver)),
+      predictor_(std::move(predictor)) {
   settings_.Validate();
+  if (!solver_ || !predictor_) throw std::invalid_argument("EpisodeWorker: null component");
   joint_.resize(settings_.num_agents(), 4);
 }
 

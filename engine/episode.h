@@ -39,6 +39,9 @@ class EpisodeWorker {
  public:
   EpisodeWorker(const EpisodeSettings& settings, const SolverSettings& solver,
                 const PredictorSettings& predictor);
+  // Takes ready-made components (tests inject fakes through this).
+  EpisodeWorker(const EpisodeSettings& settings, std::unique_ptr<MpcSolver> solver,
+                std::unique_ptr<TrajectoryPredictor> predictor);
   // Runs episode `episode_index` into `record` (allocated for this settings' N, H and
   // max_steps + 1 rows). Never throws for numerical reasons: failures become statuses.
   void Run(int64_t episode_index, EpisodeRecord& record);

@@ -1,0 +1,74 @@
+// An episode in steady state allocates nothing: every buffer is sized when the worker and
+// the record are built. Counted with a replaced global operator new, so it covers all
+// allocations (std containers, Eigen, ours), not only Eigen's.
+#include <atomic>
+#include <cstdlib>
+#include <new>
+#include <vector>
+
+#include <gtest/gtest.h>
+
+#include "engine/episode.h"
+
+namespace {
+std::atomic<bool> g_counting{false};
+std::atomic<long> g_allocations{0};
+}  // namespace
+
+void* operator new(std::size_t n) {
+  if (g_counting.load(std::memory_order_relaxed)) g_allocations.fetch_add(1);
+  if (void* p = std::malloc(n == 0 ? 1 : n)) return p;
+  throw std::bad_alloc();
+}
+void operator delete(void* p) noexcept { std::free(p); }
+void operator delete(void* p, std::size_t) noexcept { std::free(p); }
+
+namespace endocp {
+namespace {
+
+// A backend that accepts the warm start as its answer: deterministic and allocation-free,
+// so the test measures the engine's own loop, not Ipopt's internals.
+class WarmStartSolver : public MpcSolver {
+ public:
+  SolveInfo Solve(const MpcProblem& problem, const MpcParameters& params, MpcPlan& plan) override {
+    SolveInfo info;
+    info.status = SolveStatus::kConverged;
+    info.objective = problem.Objective(params, plan);
+    return info;
+  }
+  std::string Name() const override { return "warm-start"; }
+};
+
+TEST(EpisodeAllocation, CounterSeesAllocations) {
+  g_allocations = 0;
+  g_counting = true;
+  auto* v = new std::vector<double>(100);
+  g_counting = false;
+  delete v;
+  EXPECT_EQ(g_allocations.load(), 2);  // the vector object and its buffer
+}
+
+TEST(EpisodeAllocation, SteadyStateEpisodeAllocatesNothing) {
+  for (int n : {2, 3}) {
+    EpisodeSettings s;
+    s.scenario.num_agents = n;
+    s.scenario.circle_diameter = 15;
+    s.q.assign(n * s.mpc.horizon, 0.1);
+    s.others_use_q = true;
+    EpisodeWorker w(s, std::make_unique<WarmStartSolver>(),
+                    std::make_unique<ConstantVelocityPredictor>());
+    EpisodeRecord rec;
+    EpisodeWorker::AllocateRecord(s, rec);
+    w.Run(0, rec);  // warm-up
+    g_allocations = 0;
+    g_counting = true;
+    w.Run(1, rec);
+    w.Run(2, rec);
+    g_counting = false;
+    EXPECT_EQ(g_allocations.load(), 0) << n << " agents";
+    EXPECT_GT(rec.num_rows, 10);  // the episodes really ran
+  }
+}
+
+}  // namespace
+}  // namespace endocp

@@ -1,4 +1,13 @@
-# predictors: trajectory predictors (TrajPred). Depends on no other endocp target.
-add_library(endocp_predictors predictor.cpp)
+# predictors: trajectory predictors (TrajPred): constant velocity and the LSTM (inference,
+# HDF5 model files, training). Depends on no other endocp target.
+add_library(endocp_predictors
+  predictor.cpp
+  lstm_model.cpp
+  lstm_predictor.cpp
+  lstm_trainer.cpp
+)
 target_include_directories(endocp_predictors PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(endocp_predictors PUBLIC Eigen3::Eigen)
+# HDF5 is public so tests can build malformed model files with the raw C API.
+target_link_libraries(endocp_predictors
+  PUBLIC Eigen3::Eigen hdf5::hdf5
+  PRIVATE TBB::tbb fmt::fmt)

@@ -2,6 +2,9 @@
 
 #include <stdexcept>
 
+#include "predictors/lstm_model.h"
+#include "predictors/lstm_predictor.h"
+
 namespace endocp {
 
 void ConstantVelocityPredictor::Reset(int num_agents, int horizon) {
@@ -40,18 +43,32 @@ bool ConstantVelocityPredictor::Predict(int agent, PredictedTrack& out) {
 const char* ToString(PredictorKind k) {
   switch (k) {
     case PredictorKind::kConstantVelocity: return "cv";
+    case PredictorKind::kLstm: return "lstm";
   }
   return "unknown";
 }
 
 PredictorKind ParsePredictorKind(const std::string& name) {
   if (name == "cv") return PredictorKind::kConstantVelocity;
-  throw std::invalid_argument("unknown predictor '" + name + "' (available: cv)");
+  if (name == "lstm") return PredictorKind::kLstm;
+  throw std::invalid_argument("unknown predictor '" + name + "' (available: cv, lstm)");
+}
+
+void LoadPredictorModel(PredictorSettings& settings) {
+  if (settings.kind != PredictorKind::kLstm || settings.lstm_model) return;
+  if (settings.model_path.empty())
+    throw std::invalid_argument("predictor 'lstm' needs a model file (model_path, --model)");
+  settings.lstm_model = LoadLstmModel(settings.model_path);
 }
 
 std::unique_ptr<TrajectoryPredictor> MakePredictor(const PredictorSettings& settings) {
   switch (settings.kind) {
     case PredictorKind::kConstantVelocity: return std::make_unique<ConstantVelocityPredictor>();
+    case PredictorKind::kLstm: {
+      PredictorSettings s = settings;
+      LoadPredictorModel(s);
+      return std::make_unique<LstmPredictor>(s.lstm_model);
+    }
   }
   throw std::invalid_argument("MakePredictor: unknown predictor kind");
 }

@@ -50,15 +50,26 @@ class ConstantVelocityPredictor final : public TrajectoryPredictor {
   Eigen::Matrix<double, 2, kMaxPredictedAgents> previous_;  // (2, N) p_{t−1}
 };
 
-enum class PredictorKind { kConstantVelocity };
+enum class PredictorKind { kConstantVelocity, kLstm };
 const char* ToString(PredictorKind k);
 PredictorKind ParsePredictorKind(const std::string& name);  // throws std::invalid_argument
 
+class LstmModel;
+
 struct PredictorSettings {
   PredictorKind kind = PredictorKind::kConstantVelocity;
+  std::string model_path;  // HDF5 model file for lstm (docs/predictor.md)
+  // Immutable lstm weights shared by every per-thread instance; LoadPredictorModel fills
+  // it once from model_path. If null, each MakePredictor call loads model_path itself.
+  std::shared_ptr<const LstmModel> lstm_model;
 };
 
-// Builds one per-thread instance.
+// For kind lstm without a loaded model: loads model_path into lstm_model, so the workers
+// share one copy. Throws std::invalid_argument if model_path is empty, std::runtime_error
+// naming the file and dataset if the file is bad. Does nothing for other kinds.
+void LoadPredictorModel(PredictorSettings& settings);
+
+// Builds one per-thread instance (throws as LoadPredictorModel).
 std::unique_ptr<TrajectoryPredictor> MakePredictor(const PredictorSettings& settings);
 
 }  // namespace endocp

@@ -4,6 +4,7 @@ add_library(endocp_solvers
   mpc_problem.cpp
   mpc_solver.cpp
   ipopt_solver.cpp
+  native_solver.cpp
 )
 target_include_directories(endocp_solvers PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(endocp_solvers PUBLIC Eigen3::Eigen PRIVATE PkgConfig::IPOPT)

@@ -1,5 +1,7 @@
 #include "solvers/mpc_solver.h"
 
+#include "solvers/native_solver.h"
+
 #include <stdexcept>
 
 namespace endocp {
@@ -18,18 +20,21 @@ const char* ToString(SolveStatus s) {
 
 const char* ToString(SolverKind k) {
   switch (k) {
+    case SolverKind::kNative: return "native";
     case SolverKind::kIpopt: return "ipopt";
   }
   return "unknown";
 }
 
 SolverKind ParseSolverKind(const std::string& name) {
+  if (name == "native") return SolverKind::kNative;
   if (name == "ipopt") return SolverKind::kIpopt;
-  throw std::invalid_argument("unknown solver '" + name + "' (available: ipopt)");
+  throw std::invalid_argument("unknown solver '" + name + "' (available: native, ipopt)");
 }
 
 std::unique_ptr<MpcSolver> MakeSolver(const SolverSettings& settings) {
   switch (settings.kind) {
+    case SolverKind::kNative: return MakeNativeSolver(settings.native);
     case SolverKind::kIpopt: return MakeIpoptSolver(settings.ipopt);
   }
   throw std::invalid_argument("MakeSolver: unknown solver kind");

@@ -7,6 +7,7 @@
 #include <string>
 
 #include "solvers/mpc_problem.h"
+#include "solvers/native_settings.h"
 
 namespace endocp {
 
@@ -46,7 +47,10 @@ class MpcSolver {
   virtual std::string Name() const = 0;
 };
 
-enum class SolverKind { kIpopt };
+enum class SolverKind {
+  kNative,  // structured interior point with Riccati recursion (docs/native_solver.md)
+  kIpopt,   // Ipopt 3.11 + MUMPS, the reference; serialised across threads
+};
 const char* ToString(SolverKind k);
 SolverKind ParseSolverKind(const std::string& name);  // throws std::invalid_argument
 
@@ -61,14 +65,16 @@ struct IpoptSettings {
 };
 
 struct SolverSettings {
-  SolverKind kind = SolverKind::kIpopt;
-  IpoptSettings ipopt;
+  SolverKind kind = SolverKind::kNative;  // which backend MakeSolver builds
+  IpoptSettings ipopt;                    // used when kind == kIpopt
+  NativeSettings native;                  // used when kind == kNative
 };
 
 // Builds a backend. Ipopt 3.11.9 + MUMPS is not thread-safe: its backend serialises
 // every solve behind one process-wide lock (see docs/solvers.md).
 std::unique_ptr<MpcSolver> MakeSolver(const SolverSettings& settings);
 std::unique_ptr<MpcSolver> MakeIpoptSolver(const IpoptSettings& settings);
+std::unique_ptr<MpcSolver> MakeNativeSolver(const NativeSettings& settings);
 
 // Versions for provenance.
 std::string IpoptVersion();

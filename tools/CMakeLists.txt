@@ -2,6 +2,8 @@
 add_executable(endocp
   endocp/main.cpp
   endocp/simulate.cpp
+  endocp/train.cpp
+  endocp/bench.cpp
   endocp/config_registry.cpp
   endocp/progress.cpp
 )

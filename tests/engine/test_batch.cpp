@@ -51,7 +51,7 @@ TEST(Batch, OneAndTwoThreadsGiveIdenticalRecordsInIndexOrder) {
   for (int n : {2, 3}) {
     const EpisodeSettings s = Settings(n);
     BatchSettings b;
-    b.num_episodes = n == 2 ? 6 : 3;
+    b.num_episodes = n == 2 ? 40 : 20;
     CollectingWriter w1, w2;
     b.threads = 1;
     const BatchResult r1 = RunBatch(s, SolverSettings{}, PredictorSettings{}, b, &w1, {}, nullptr);
@@ -66,6 +66,24 @@ TEST(Batch, OneAndTwoThreadsGiveIdenticalRecordsInIndexOrder) {
     EXPECT_EQ(r1.metrics.ego_deviation_sum, r2.metrics.ego_deviation_sum);
     EXPECT_EQ(r2.threads, 2);
   }
+}
+
+TEST(Batch, IpoptBackendIsDeterministicAcrossThreadsToo) {
+  // Ipopt is serialised behind a lock; the engine must still neither crash nor depend on
+  // the schedule with it.
+  const EpisodeSettings s = Settings(2);
+  SolverSettings ipopt;
+  ipopt.kind = SolverKind::kIpopt;
+  BatchSettings b;
+  b.num_episodes = 3;
+  CollectingWriter w1, w2;
+  b.threads = 1;
+  RunBatch(s, ipopt, PredictorSettings{}, b, &w1, {}, nullptr);
+  b.threads = 2;
+  RunBatch(s, ipopt, PredictorSettings{}, b, &w2, {}, nullptr);
+  ASSERT_EQ(w1.records.size(), 3u);
+  ASSERT_EQ(w2.records.size(), 3u);
+  for (size_t e = 0; e < 3; ++e) ExpectSameRecords(w1.records[e], w2.records[e]);
 }
 
 TEST(Batch, MetricsAggregateTheRecords) {

@@ -89,7 +89,10 @@ TEST(Episode, RecordIsConsistentWithThePlantAndThePredictor) {
 TEST(Episode, PerfectPredictionOfANonReactiveAgentNeverCollides) {
   MpcSettings ms;
   const MpcProblem problem(ms);
-  auto solver = MakeSolver(SolverSettings{});
+  for (SolverKind kind : {SolverKind::kNative, SolverKind::kIpopt}) {
+  SolverSettings solver_settings;
+  solver_settings.kind = kind;
+  auto solver = MakeSolver(solver_settings);
   const int h = ms.horizon;
   // Exactly head-on (offset 0) is a symmetric saddle no local solver leaves; real scenarios
   // always carry some asymmetry.
@@ -115,8 +118,9 @@ TEST(Episode, PerfectPredictionOfANonReactiveAgentNeverCollides) {
       min_d = std::min(min_d, (ego.head<2>() - other_at(t + 1)).norm());
       reached = (ego.head<2>() - goal.head<2>()).norm() < 0.3;
     }
-    EXPECT_GE(min_d, ms.safe_distance - 1e-4) << "offset " << offset;
-    EXPECT_TRUE(reached) << "offset " << offset;
+    EXPECT_GE(min_d, ms.safe_distance - 1e-4) << ToString(kind) << " offset " << offset;
+    EXPECT_TRUE(reached) << ToString(kind) << " offset " << offset;
+  }
   }
 }
 

@@ -95,7 +95,10 @@ TEST(IpoptSolver, VersionAndName) {
       << IpoptVersion();
   EXPECT_EQ(MakeIpoptSolver(Quiet())->Name(), "ipopt");
   SolverSettings settings;
+  EXPECT_EQ(MakeSolver(settings)->Name(), "native");  // the default backend
+  settings.kind = ParseSolverKind("ipopt");
   EXPECT_EQ(MakeSolver(settings)->Name(), "ipopt");
+  EXPECT_THROW(ParseSolverKind("cplex"), std::invalid_argument);
 }
 
 TEST(IpoptSolver, InvalidOptionThrowsAtConstruction) {

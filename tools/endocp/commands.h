@@ -19,6 +19,8 @@ struct UsageError : std::runtime_error {
 };
 
 std::function<int()> RegisterSimulate(CLI::App& app);
+std::function<int()> RegisterTrain(CLI::App& app);
+std::function<int()> RegisterBench(CLI::App& app);
 
 std::string LibraryVersions();
 

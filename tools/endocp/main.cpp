@@ -60,6 +60,8 @@ int main(int argc, char** argv) {
   app.footer("Run 'endocp <command> --help' for the options of a command.");
 
   const auto simulate = endocp::cli::RegisterSimulate(app);
+  const auto train = endocp::cli::RegisterTrain(app);
+  const auto bench = endocp::cli::RegisterBench(app);
 
   struct sigaction sa {};
   sa.sa_handler = OnSignal;
@@ -75,6 +77,8 @@ int main(int argc, char** argv) {
     app.parse(static_cast<int>(cargs.size()), const_cast<char**>(cargs.data()));
     for (const CLI::App* sub : app.get_subcommands()) command += " " + sub->get_name();
     if (app.got_subcommand("simulate")) return simulate();
+    if (app.got_subcommand("train")) return train();
+    if (app.got_subcommand("bench")) return bench();
     return 2;
   } catch (const CLI::ParseError& e) {
     return app.exit(e);

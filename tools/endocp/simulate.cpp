@@ -19,12 +19,13 @@ namespace {
 
 struct SimulateOptions {
   int agents = 2;
-  int64_t episodes = 100;
+  int64_t episodes = 1000;
   int threads = 0;
   uint64_t seed = 1;
   uint64_t set_id = 0;
-  std::string solver = "ipopt";
+  std::string solver = "native";
   std::string predictor = "cv";
+  std::string model;  // LSTM model file (--predictor lstm)
   std::vector<double> q{0.0};
   std::vector<std::string> q_agent;
   bool others_use_q = false;
@@ -155,10 +156,12 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
            false)->check(CLI::NonNegativeNumber);
   reg->Add("seed", o.seed, "Run seed; episode e is seeded from (seed, set-id, e)");
   reg->Add("set-id", o.set_id, "Episode-set id, part of every episode's seed");
-  reg->Add("solver", o.solver, "MPC backend: ipopt (serialised across threads, see README)")
-      ->check(CLI::IsMember({"ipopt"}));
-  reg->Add("predictor", o.predictor, "Trajectory predictor: cv (constant velocity)")
-      ->check(CLI::IsMember({"cv"}));
+  reg->Add("solver", o.solver, "MPC backend: native (structured interior point, thread-safe) or "
+           "ipopt (the reference; serialised across threads, see README)")
+      ->check(CLI::IsMember({"native", "ipopt"}));
+  reg->Add("predictor", o.predictor, "Trajectory predictor: cv (constant velocity) or lstm "
+           "(needs --model)")->check(CLI::IsMember({"cv", "lstm"}));
+  reg->Add("model", o.model, "LSTM model file from 'endocp train' (with --predictor lstm)");
   reg->Add("q", o.q, "Conformal radii [m]: one value, or H values (step 1..H), used for every "
            "predicted agent");
   reg->Add("q-agent", o.q_agent, "Per-agent radii 'J=R' or 'J=R1,...,RH' overriding --q for "
@@ -237,6 +240,8 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
     solver.ipopt.tolerance = o.ipopt_tol;
     PredictorSettings predictor;
     predictor.kind = ParsePredictorKind(o.predictor);
+    predictor.model_path = o.model;
+    LoadPredictorModel(predictor);  // once; every worker shares the weights
     BatchSettings batch;
     batch.num_episodes = o.episodes;
     batch.threads = o.threads;

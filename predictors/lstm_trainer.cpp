@@ -1,0 +1,827 @@
+#include "predictors/lstm_trainer.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <stdexcept>
+#include <utility>
+
+#include <fmt/format.h>
+#include <oneapi/tbb/blocked_range.h>
+#include <oneapi/tbb/enumerable_thread_specific.h>
+#include <oneapi/tbb/parallel_for.h>
+#include <oneapi/tbb/partitioner.h>
+#include <oneapi/tbb/task_arena.h>
+
+namespace endocp {
+
+namespace {
+
+// Windows of one sequence are rolled out this many at a time (bounds the workspace).
+constexpr int kWindowBlock = 64;
+// Episodes loaded per parallel evaluation block.
+constexpr int kEvalBlock = 64;
+
+// SplitMix64: a small, fully specified generator, so weights and splits do not depend on
+// the standard library's distributions.
+class SplitMix64 {
+ public:
+  explicit SplitMix64(uint64_t seed) : s_(seed) {}
+  uint64_t Next() {
+    uint64_t z = (s_ += 0x9E3779B97F4A7C15ULL);
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ULL;
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EBULL;
+    return z ^ (z >> 31);
+  }
+  double Uniform() { return static_cast<double>(Next() >> 11) * 0x1.0p-53; }  // [0, 1)
+  uint64_t Below(uint64_t n) { return Next() % n; }  // bias < 2^-40 for the sizes here
+
+ private:
+  uint64_t s_;
+};
+
+template <class T>
+void Shuffle(std::vector<T>& v, SplitMix64& rng) {
+  for (size_t i = v.size(); i > 1; --i) std::swap(v[i - 1], v[rng.Below(i)]);
+}
+
+// σ of the i, f, o rows and tanh (as 2σ(2z) − 1) of the g rows, in place; the same
+// arithmetic as LstmCellStep.
+template <class Derived>
+void ActivateGates(Eigen::MatrixBase<Derived>& z, int n) {
+  z.middleRows(2 * n, n) *= 2.0;
+  z.array() = (1.0 + (-z.array()).exp()).inverse();
+  z.middleRows(2 * n, n).array() = 2.0 * z.middleRows(2 * n, n).array() - 1.0;
+}
+
+template <class In, class Out>
+void TanhOf(const Eigen::MatrixBase<In>& c, Eigen::MatrixBase<Out>& out) {
+  out.array() = 2.0 / (1.0 + (-2.0 * c.array()).exp()) - 1.0;
+}
+
+struct GradViews {
+  GradViews(const LstmModel& m, double* g) : model(m), base(g) {}
+  Eigen::Map<Eigen::MatrixXd> W(int l) const {
+    return {base + model.w_offset(l), 4 * model.hidden(), model.layer_input(l)};
+  }
+  Eigen::Map<Eigen::MatrixXd> U(int l) const {
+    return {base + model.u_offset(l), 4 * model.hidden(), model.hidden()};
+  }
+  Eigen::Map<Eigen::VectorXd> B(int l) const { return {base + model.b_offset(l), 4 * model.hidden()}; }
+  Eigen::Map<Eigen::MatrixXd> Wout() const { return {base + model.out_w_offset(), kLstmOutputs, model.hidden()}; }
+  Eigen::Map<Eigen::VectorXd> Bout() const { return {base + model.out_b_offset(), kLstmOutputs}; }
+  const LstmModel& model;
+  double* base;
+};
+
+// dz (4H, cols) of one cell given dh, dc (total, including carries) and the step's
+// activations: ∂/∂z of i, f, g, o.
+template <class G, class DC, class DH, class CP, class TC, class DZ>
+void GateGradient(const Eigen::MatrixBase<G>& gates, const Eigen::MatrixBase<DC>& dc,
+                  const Eigen::MatrixBase<DH>& dh, const Eigen::MatrixBase<CP>& c_prev,
+                  const Eigen::MatrixBase<TC>& tc, int n, Eigen::MatrixBase<DZ>& dz) {
+  const auto i = gates.middleRows(0, n).array();
+  const auto f = gates.middleRows(n, n).array();
+  const auto g = gates.middleRows(2 * n, n).array();
+  const auto o = gates.middleRows(3 * n, n).array();
+  dz.middleRows(0, n).array() = dc.array() * g * i * (1.0 - i);
+  dz.middleRows(n, n).array() = dc.array() * c_prev.array() * f * (1.0 - f);
+  dz.middleRows(2 * n, n).array() = dc.array() * i * (1.0 - g.square());
+  dz.middleRows(3 * n, n).array() = dh.array() * tc.array() * o * (1.0 - o);
+}
+
+}  // namespace
+
+// ---------------------------------------------------------------------------------------
+// Data
+
+InMemoryTrajectorySource::InMemoryTrajectorySource(std::vector<Trajectory> episodes, double dt)
+    : episodes_(std::move(episodes)), dt_(dt) {
+  for (const Trajectory& t : episodes_) {
+    if (t.num_agents < 1 || t.num_agents > kMaxPredictedAgents || t.num_rows < 1 ||
+        t.state.size() != static_cast<size_t>(t.num_rows) * t.num_agents * 4)
+      throw std::invalid_argument("InMemoryTrajectorySource: trajectory with inconsistent shape");
+  }
+}
+
+void MakeAgentSequence(const Trajectory& tr, int agent, double dt, AgentSequence& out) {
+  const int n = tr.num_agents, rows = tr.num_rows;
+  const double* s0 = tr.state.data() + 4 * agent;
+  const double c0 = std::cos(s0[2]), sn0 = std::sin(s0[2]);
+  out.rows = rows;
+  out.num_others = n - 1;
+  out.self.resize(rows);
+  out.others.resize(static_cast<size_t>(rows) * (n - 1));
+  for (int r = 0; r < rows; ++r) {
+    const double* row = tr.state.data() + static_cast<size_t>(r) * n * 4;
+    out.self[r] = ToAgentFrame(c0, sn0, row + 4 * agent, dt);
+    int m = 0;
+    for (int j = 0; j < n; ++j) {
+      if (j == agent) continue;
+      out.others[static_cast<size_t>(r) * (n - 1) + m++] = ToAgentFrame(c0, sn0, row + 4 * j, dt);
+    }
+  }
+}
+
+int NumWindows(int rows, int horizon, int stride) {
+  const int last = rows - 1 - horizon;  // largest t with t + H ≤ rows − 1
+  return last < 0 ? 0 : last / stride + 1;
+}
+
+// ---------------------------------------------------------------------------------------
+// Forward / backward of one agent-episode
+
+void LstmSequenceGraph::ForwardPrefix(const LstmModel& m, const AgentSequence& s, int steps) {
+  const int f = m.num_features(), n = m.hidden(), layers = m.num_layers();
+  const int k_nb = m.config().neighbours, no = s.num_others;
+  const LstmNormalization& nz = m.normalization;
+  prefix_x_.resize(f, steps);
+  int slots[kLstmMaxNeighbours];
+  for (int t = 0; t < steps; ++t) {
+    const FramePoint& p = s.self[t];
+    double* x = prefix_x_.col(t).data();
+    BuildLstmFeatures(p.px, p.py, p.dx, p.dy, s.others.data() + static_cast<size_t>(t) * no, no,
+                      k_nb, x, slots);
+    for (int i = 0; i < f; ++i) x[i] = (x[i] - nz.input_mean[i]) / nz.input_std[i];
+  }
+  prefix_.resize(layers);
+  for (int l = 0; l < layers; ++l) {
+    Layer& ly = prefix_[l];
+    const Eigen::MatrixXd& in = l == 0 ? prefix_x_ : prefix_[l - 1].h;
+    ly.gates.resize(4 * n, steps);
+    ly.c.resize(n, steps);
+    ly.tc.resize(n, steps);
+    ly.h.resize(n, steps);
+    ly.gates.noalias() = m.W(l) * in;
+    ly.gates.colwise() += m.B(l);
+    const auto U = m.U(l);
+    for (int t = 0; t < steps; ++t) {
+      auto z = ly.gates.col(t);
+      if (t > 0) z.noalias() += U * ly.h.col(t - 1);
+      ActivateGates(z, n);
+      if (t > 0) {
+        ly.c.col(t).array() = z.segment(n, n).array() * ly.c.col(t - 1).array() +
+                              z.segment(0, n).array() * z.segment(2 * n, n).array();
+      } else {
+        ly.c.col(t).array() = z.segment(0, n).array() * z.segment(2 * n, n).array();
+      }
+      auto tc = ly.tc.col(t);
+      TanhOf(ly.c.col(t), tc);
+      ly.h.col(t).array() = z.segment(3 * n, n).array() * tc.array();
+    }
+  }
+}
+
+double LstmSequenceGraph::Block(const LstmModel& m, const AgentSequence& s, const int* times,
+                                int count, int horizon, double scale, double* grad) {
+  const int f = m.num_features(), n = m.hidden(), layers = m.num_layers(), top = layers - 1;
+  const int k_nb = m.config().neighbours, no = s.num_others, H = horizon;
+  const int R = H - 2;  // roll-out cell steps k = 1..H−2
+  const LstmNormalization& nz = m.normalization;
+  const Eigen::Vector2d mu_y = nz.output_mean, sd_y = nz.output_std;
+  const int M = count;
+
+  y_.resize(H + 1);
+  d_.resize(std::max(H, 1));
+  for (auto& v : y_) v.resize(2, M);
+  for (auto& v : d_) v.resize(2, M);
+  for (int w = 0; w < M; ++w) {
+    const FramePoint& p = s.self[times[w]];
+    d_[0].col(w) << p.dx, p.dy;
+    y_[1].col(w) << p.px + p.dx, p.py + p.dy;  // kinematic first step
+  }
+  Eigen::Matrix2Xd out0;
+  if (H >= 2) {
+    Eigen::MatrixXd htop(n, M);
+    for (int w = 0; w < M; ++w) htop.col(w) = prefix_[top].h.col(times[w]);
+    out0.noalias() = m.Wout() * htop;
+    out0.colwise() += m.Bout();
+    d_[1] = d_[0] + ((sd_y.asDiagonal() * out0).colwise() + mu_y);
+  }
+  if (R >= 1) {
+    branch_.resize(static_cast<size_t>(R + 1) * layers);
+    branch_x_.resize(R + 1);
+    present_.resize(R + 1);
+    for (int l = 0; l < layers; ++l) {
+      Layer& b0 = branch_[l];
+      b0.h.resize(n, M);
+      b0.c.resize(n, M);
+      for (int w = 0; w < M; ++w) {
+        b0.h.col(w) = prefix_[l].h.col(times[w]);
+        b0.c.col(w) = prefix_[l].c.col(times[w]);
+      }
+    }
+  }
+  FramePoint shifted[kMaxPredictedAgents];
+  int slots[kLstmMaxNeighbours];
+  for (int k = 1; k <= H - 1; ++k) {
+    y_[k + 1] = y_[k] + d_[k];  // Ŷ_{k+1} = Ŷ_k + d̂_k
+    if (k > R) continue;
+    Eigen::MatrixXd& X = branch_x_[k];
+    X.resize(f, M);
+    present_[k].assign(static_cast<size_t>(k_nb) * M, 0);
+    for (int w = 0; w < M; ++w) {
+      const FramePoint* o = s.others.data() + static_cast<size_t>(times[w]) * no;
+      for (int j = 0; j < no; ++j) shifted[j] = ExtrapolateConstantVelocity(o[j], k);
+      double* x = X.col(w).data();
+      BuildLstmFeatures(y_[k](0, w), y_[k](1, w), d_[k](0, w), d_[k](1, w), shifted, no, k_nb, x,
+                        slots);
+      for (int i = 0; i < f; ++i) x[i] = (x[i] - nz.input_mean[i]) / nz.input_std[i];
+      for (int q = 0; q < k_nb; ++q) present_[k][static_cast<size_t>(q) * M + w] = slots[q] >= 0;
+    }
+    for (int l = 0; l < layers; ++l) {
+      Layer& ly = branch_[static_cast<size_t>(k) * layers + l];
+      const Layer& prev = branch_[static_cast<size_t>(k - 1) * layers + l];
+      const Eigen::MatrixXd& in = l == 0 ? X : branch_[static_cast<size_t>(k) * layers + l - 1].h;
+      ly.gates.resize(4 * n, M);
+      ly.gates.noalias() = m.W(l) * in;
+      ly.gates.colwise() += m.B(l);
+      ly.gates.noalias() += m.U(l) * prev.h;
+      ActivateGates(ly.gates, n);
+      ly.c.resize(n, M);
+      ly.c.array() = ly.gates.middleRows(n, n).array() * prev.c.array() +
+                     ly.gates.middleRows(0, n).array() * ly.gates.middleRows(2 * n, n).array();
+      ly.tc.resize(n, M);
+      TanhOf(ly.c, ly.tc);
+      ly.h.resize(n, M);
+      ly.h.array() = ly.gates.middleRows(3 * n, n).array() * ly.tc.array();
+    }
+    Eigen::Matrix2Xd out = m.Wout() * branch_[static_cast<size_t>(k) * layers + top].h;
+    out.colwise() += m.Bout();
+    d_[k + 1] = d_[k] + ((sd_y.asDiagonal() * out).colwise() + mu_y);
+  }
+
+  // Loss Σ_w (1/H) Σ_k ‖Ŷ_k − P_{t+k}‖² and its gradient on Ŷ_k.
+  auto target = [&](int k, int w) {
+    const FramePoint& p = s.self[times[w] + k];
+    return Eigen::Vector2d(p.px, p.py);
+  };
+  double loss = 0.0;
+  for (int k = 1; k <= H; ++k)
+    for (int w = 0; w < M; ++w) loss += (y_[k].col(w) - target(k, w)).squaredNorm();
+  loss /= H;
+  if (grad == nullptr) return loss;
+
+  GradViews g(m, grad);
+  const double c_loss = scale * 2.0 / H;
+  auto loss_grad = [&](int k, Eigen::Matrix2Xd& out) {
+    out.resize(2, M);
+    for (int w = 0; w < M; ++w) out.col(w) = c_loss * (y_[k].col(w) - target(k, w));
+  };
+  Eigen::Matrix2Xd gY, gYk, gD, gD_next = Eigen::Matrix2Xd::Zero(2, M), gout;
+  loss_grad(H, gY);  // ∂/∂Ŷ_H
+  std::vector<Eigen::MatrixXd> carry_h(layers), carry_c(layers);
+  for (int l = 0; l < layers; ++l) {
+    carry_h[l].setZero(n, M);
+    carry_c[l].setZero(n, M);
+  }
+  Eigen::MatrixXd dh, dc, din;
+  const Eigen::VectorXd inv_sd_x = nz.input_std.cwiseInverse();
+  for (int k = H - 1; k >= 1; --k) {
+    gD = gY + gD_next;  // d̂_k feeds Ŷ_{k+1} and d̂_{k+1}
+    loss_grad(k, gYk);
+    gYk += gY;          // Ŷ_k feeds Ŷ_{k+1}
+    if (k <= R) {
+      gout = sd_y.asDiagonal() * gD_next;  // ỹ_k feeds d̂_{k+1}
+      const Layer& ltop = branch_[static_cast<size_t>(k) * layers + top];
+      g.Wout().noalias() += gout * ltop.h.transpose();
+      g.Bout() += gout.rowwise().sum();
+      dh.noalias() = m.Wout().transpose() * gout;
+      for (int l = top; l >= 0; --l) {
+        const Layer& ly = branch_[static_cast<size_t>(k) * layers + l];
+        const Layer& prev = branch_[static_cast<size_t>(k - 1) * layers + l];
+        if (l < top) dh = din;
+        dh += carry_h[l];
+        dc = (dh.array() * ly.gates.middleRows(3 * n, n).array() * (1.0 - ly.tc.array().square()))
+                 .matrix() +
+             carry_c[l];
+        dz_.resize(4 * n, M);
+        GateGradient(ly.gates, dc, dh, prev.c, ly.tc, n, dz_);
+        const Eigen::MatrixXd& in = l == 0 ? branch_x_[k] : branch_[static_cast<size_t>(k) * layers + l - 1].h;
+        g.W(l).noalias() += dz_ * in.transpose();
+        g.U(l).noalias() += dz_ * prev.h.transpose();
+        g.B(l) += dz_.rowwise().sum();
+        carry_h[l].noalias() = m.U(l).transpose() * dz_;
+        carry_c[l].array() = dc.array() * ly.gates.middleRows(n, n).array();
+        din.noalias() = m.W(l).transpose() * dz_;
+      }
+      // din = ∂/∂x̃_k; back through the normalisation and the features.
+      din = inv_sd_x.asDiagonal() * din;
+      gD += din.topRows(2);
+      gYk += din.middleRows(2, 2);
+      for (int q = 0; q < k_nb; ++q) {
+        for (int w = 0; w < M; ++w) {
+          if (present_[k][static_cast<size_t>(q) * M + w])
+            gYk.col(w) -= din.block(kLstmOwnFeatures + kLstmNeighbourFeatures * q, w, 2, 1);
+        }
+      }
+    }
+    gY = gYk;
+    gD_next = gD;
+  }
+  // gD_next = ∂/∂d̂_1: into the prefix output at t; the carries into the prefix state at t.
+  if (H >= 2) {
+    gout = sd_y.asDiagonal() * gD_next;
+    for (int w = 0; w < M; ++w) root_dy_.col(times[w]) += gout.col(w);
+  }
+  if (R >= 1) {
+    for (int l = 0; l < layers; ++l) {
+      for (int w = 0; w < M; ++w) {
+        root_dh_[l].col(times[w]) += carry_h[l].col(w);
+        root_dc_[l].col(times[w]) += carry_c[l].col(w);
+      }
+    }
+  }
+  return loss;
+}
+
+void LstmSequenceGraph::BackwardPrefix(const LstmModel& m, int steps, int history, double* grad) {
+  const int n = m.hidden(), layers = m.num_layers(), top = layers - 1;
+  GradViews g(m, grad);
+  g.Wout().noalias() += root_dy_ * prefix_[top].h.transpose();
+  g.Bout() += root_dy_.rowwise().sum();
+  dh_ext_.noalias() = m.Wout().transpose() * root_dy_;
+  dh_ext_ += root_dh_[top];
+  Eigen::VectorXd carry_h(n), carry_c(n), dh(n), dc(n), zero = Eigen::VectorXd::Zero(n);
+  for (int l = top; l >= 0; --l) {
+    const Layer& ly = prefix_[l];
+    const auto U = m.U(l);
+    dz_.resize(4 * n, steps);
+    carry_h.setZero();
+    carry_c.setZero();
+    for (int t = steps - 1; t >= 0; --t) {
+      dh = dh_ext_.col(t) + carry_h;
+      dc = (dh.array() * ly.gates.col(t).segment(3 * n, n).array() *
+            (1.0 - ly.tc.col(t).array().square()))
+               .matrix() +
+           carry_c + root_dc_[l].col(t);
+      auto dz = dz_.col(t);
+      if (t > 0) {
+        GateGradient(ly.gates.col(t), dc, dh, ly.c.col(t - 1), ly.tc.col(t), n, dz);
+      } else {
+        GateGradient(ly.gates.col(t), dc, dh, zero, ly.tc.col(t), n, dz);
+      }
+      if (t == 0 || (history > 0 && t % history == 0)) {
+        carry_h.setZero();  // TBPTT: the state entering a segment is treated as a constant
+        carry_c.setZero();
+      } else {
+        carry_h.noalias() = U.transpose() * dz;
+        carry_c.array() = dc.array() * ly.gates.col(t).segment(n, n).array();
+      }
+    }
+    const Eigen::MatrixXd& in = l == 0 ? prefix_x_ : prefix_[l - 1].h;
+    g.W(l).noalias() += dz_ * in.transpose();
+    if (steps > 1) g.U(l).noalias() += dz_.rightCols(steps - 1) * ly.h.leftCols(steps - 1).transpose();
+    g.B(l) += dz_.rowwise().sum();
+    if (l > 0) {
+      tmp_.noalias() = m.W(l).transpose() * dz_;
+      dh_ext_ = tmp_ + root_dh_[l - 1];
+    }
+  }
+}
+
+double LstmSequenceGraph::Run(const LstmModel& m, const AgentSequence& s, int horizon,
+                              int history, int stride, double scale, double* grad) {
+  const int windows = NumWindows(s.rows, horizon, stride);
+  if (windows == 0) return 0.0;
+  const int steps = (windows - 1) * stride + 1;  // prefix t = 0 … t_last
+  ForwardPrefix(m, s, steps);
+  if (grad != nullptr) {
+    const int n = m.hidden(), layers = m.num_layers();
+    root_dh_.resize(layers);
+    root_dc_.resize(layers);
+    for (int l = 0; l < layers; ++l) {
+      root_dh_[l].setZero(n, steps);
+      root_dc_[l].setZero(n, steps);
+    }
+    root_dy_.setZero(kLstmOutputs, steps);
+  }
+  double loss = 0.0;
+  int times[kWindowBlock];
+  for (int w0 = 0; w0 < windows; w0 += kWindowBlock) {
+    const int count = std::min(kWindowBlock, windows - w0);
+    for (int w = 0; w < count; ++w) times[w] = (w0 + w) * stride;
+    loss += Block(m, s, times, count, horizon, scale, grad);
+  }
+  if (grad != nullptr) BackwardPrefix(m, steps, history, grad);
+  return loss;
+}
+
+// ---------------------------------------------------------------------------------------
+// Trainer
+
+void LstmTrainSettings::Validate() const {
+  LstmConfig c = model;
+  c.dt = 0.1;  // replaced by the data's Δ
+  c.Validate();
+  auto require = [](bool ok, const std::string& msg) {
+    if (!ok) throw std::invalid_argument(msg);
+  };
+  require(horizon >= 1 && horizon <= kMaxPredictionHorizon,
+          fmt::format("horizon must be in [1, {}], got {}", kMaxPredictionHorizon, horizon));
+  require(history >= 0, "history must be >= 0 (0 = whole episode)");
+  require(window_stride >= 1, "window stride must be >= 1");
+  require(epochs >= 0, "epochs must be >= 0");
+  require(batch_size >= 1, "batch size must be >= 1");
+  require(std::isfinite(learning_rate) && learning_rate > 0, "learning rate must be > 0");
+  require(learning_rate_decay > 0 && learning_rate_decay <= 1,
+          "learning rate decay must be in (0, 1]");
+  require(beta1 >= 0 && beta1 < 1 && beta2 >= 0 && beta2 < 1, "Adam betas must be in [0, 1)");
+  require(std::isfinite(adam_epsilon) && adam_epsilon > 0, "Adam epsilon must be > 0");
+  require(std::isfinite(clip_norm) && clip_norm >= 0, "clip norm must be >= 0");
+  require(validation_fraction >= 0 && validation_fraction < 1,
+          "validation fraction must be in [0, 1)");
+  require(patience >= 1, "patience must be >= 1");
+  require(threads >= 0, "threads must be >= 0");
+  require(gradient_chunks >= 1, "gradient chunks must be >= 1");
+}
+
+struct LstmTrainer::Impl {
+  struct Item {
+    int64_t episode;
+    int agent;
+    int windows;
+  };
+
+  Impl(TrajectorySource& src, const LstmTrainSettings& st)
+      : source(src),
+        s(st),
+        arena(st.threads > 0 ? st.threads : tbb::task_arena::automatic) {}
+
+  // Loads episode e into `trajectory` unless it is already there.
+  const Trajectory& Episode(int64_t e) {
+    if (loaded != e) {
+      source.Load(e, trajectory);
+      loaded = e;
+    }
+    return trajectory;
+  }
+
+  TrajectorySource& source;
+  LstmTrainSettings s;
+  tbb::task_arena arena;
+  tbb::enumerable_thread_specific<LstmSequenceGraph> graphs;
+  std::vector<Item> train_items, validation_items;
+  std::vector<AgentSequence> sequences;      // one mini-batch
+  std::vector<Eigen::VectorXd> chunk_grad;  // [chunk] (num_params)
+  std::vector<double> chunk_loss;
+  std::vector<double> item_loss;
+  Eigen::VectorXd grad, adam_m, adam_v;
+  int64_t adam_step = 0;
+  Trajectory trajectory;
+  int64_t loaded = -1;
+};
+
+LstmTrainer::LstmTrainer(TrajectorySource& source, const LstmTrainSettings& settings)
+    : impl_((settings.Validate(), std::make_unique<Impl>(source, settings))) {
+  Impl& im = *impl_;
+  const int64_t episodes = source.size();
+  if (episodes < 1) throw std::invalid_argument("LSTM training: no episodes");
+
+  // Split by episode, so the two agents of one episode never sit on both sides.
+  std::vector<int64_t> order(episodes);
+  for (int64_t e = 0; e < episodes; ++e) order[e] = e;
+  SplitMix64 split_rng(settings.seed ^ 0x5EED5EED5EED5EEDULL);
+  Shuffle(order, split_rng);
+  int64_t n_val = static_cast<int64_t>(std::llround(settings.validation_fraction * episodes));
+  if (settings.validation_fraction > 0 && episodes >= 2) n_val = std::clamp<int64_t>(n_val, 1, episodes - 1);
+  if (episodes < 2) n_val = 0;
+  validation_.assign(order.begin(), order.begin() + n_val);
+  train_.assign(order.begin() + n_val, order.end());
+  std::sort(validation_.begin(), validation_.end());
+  std::sort(train_.begin(), train_.end());
+
+  LstmConfig config = settings.model;
+  config.dt = source.dt();
+  model_ = std::make_shared<LstmModel>(config);
+  const int f = config.num_features(), H = settings.horizon;
+
+  // Normalisation from the training split (Welford, in episode order) and the items.
+  Eigen::VectorXd mean_x = Eigen::VectorXd::Zero(f), m2_x = Eigen::VectorXd::Zero(f);
+  Eigen::Vector2d mean_y = Eigen::Vector2d::Zero(), m2_y = Eigen::Vector2d::Zero();
+  int64_t count_x = 0, count_y = 0;
+  std::vector<double> x(f);
+  int slots[kLstmMaxNeighbours];
+  AgentSequence seq;
+  for (int64_t e : train_) {
+    const Trajectory& tr = im.Episode(e);
+    for (int a = 0; a < tr.num_agents; ++a) {
+      MakeAgentSequence(tr, a, config.dt, seq);
+      for (int t = 0; t < seq.rows; ++t) {
+        const FramePoint& p = seq.self[t];
+        BuildLstmFeatures(p.px, p.py, p.dx, p.dy, seq.others.data() + static_cast<size_t>(t) * seq.num_others,
+                          seq.num_others, config.neighbours, x.data(), slots);
+        ++count_x;
+        for (int i = 0; i < f; ++i) {
+          const double delta = x[i] - mean_x[i];
+          mean_x[i] += delta / count_x;
+          m2_x[i] += delta * (x[i] - mean_x[i]);
+        }
+        if (t + 1 < seq.rows) {
+          const Eigen::Vector2d y(seq.self[t + 1].dx - p.dx, seq.self[t + 1].dy - p.dy);
+          ++count_y;
+          const Eigen::Vector2d delta = y - mean_y;
+          mean_y += delta / static_cast<double>(count_y);
+          m2_y += (delta.array() * (y - mean_y).array()).matrix();
+        }
+      }
+      const int w = NumWindows(seq.rows, H, settings.window_stride);
+      if (w > 0) {
+        im.train_items.push_back({e, a, w});
+        train_windows_ += w;
+      }
+    }
+  }
+  for (int64_t e : validation_) {
+    for (int a = 0; a < source.num_agents(e); ++a) {
+      const int w = NumWindows(source.num_rows(e), H, 1);
+      if (w > 0) im.validation_items.push_back({e, a, w});
+    }
+  }
+  if (im.train_items.empty())
+    throw std::invalid_argument(fmt::format(
+        "LSTM training: no training window (every episode is shorter than H + 1 = {} rows)", H + 1));
+  // A feature that never varies (e.g. the neighbour flag with two agents) keeps std 1.
+  LstmNormalization& nz = model_->normalization;
+  for (int i = 0; i < f; ++i) {
+    const double sd = count_x > 1 ? std::sqrt(m2_x[i] / (count_x - 1)) : 0.0;
+    nz.input_mean[i] = mean_x[i];
+    nz.input_std[i] = sd > 1e-9 ? sd : 1.0;
+  }
+  for (int i = 0; i < kLstmOutputs; ++i) {
+    const double sd = count_y > 1 ? std::sqrt(m2_y[i] / (count_y - 1)) : 0.0;
+    nz.output_mean[i] = mean_y[i];
+    nz.output_std[i] = sd > 1e-12 ? sd : 1.0;
+  }
+
+  // Initialisation: U(−1/√H, 1/√H) for the LSTM weights, forget-gate bias 1, a small
+  // output layer so the untrained model starts near "increment + mean change".
+  SplitMix64 init_rng(settings.seed);
+  LstmModel& m = *model_;
+  const int n = config.hidden;
+  const double a = 1.0 / std::sqrt(static_cast<double>(n));
+  double* p = m.params().data();
+  for (int l = 0; l < m.num_layers(); ++l) {
+    for (int64_t i = m.w_offset(l); i < m.b_offset(l); ++i) p[i] = a * (2.0 * init_rng.Uniform() - 1.0);
+    for (int i = 0; i < 4 * n; ++i) p[m.b_offset(l) + i] = (i >= n && i < 2 * n) ? 1.0 : 0.0;
+  }
+  for (int64_t i = m.out_w_offset(); i < m.out_b_offset(); ++i)
+    p[i] = 0.1 * a * (2.0 * init_rng.Uniform() - 1.0);
+  p[m.out_b_offset()] = p[m.out_b_offset() + 1] = 0.0;
+
+  const int64_t np = m.num_params();
+  im.grad = Eigen::VectorXd::Zero(np);
+  im.adam_m = Eigen::VectorXd::Zero(np);
+  im.adam_v = Eigen::VectorXd::Zero(np);
+  const int chunks = std::min(settings.gradient_chunks, settings.batch_size);
+  im.chunk_grad.assign(chunks, Eigen::VectorXd::Zero(np));
+  im.chunk_loss.assign(chunks, 0.0);
+  im.sequences.resize(settings.batch_size);
+}
+
+LstmTrainer::~LstmTrainer() = default;
+
+double LstmTrainer::TrainEpoch(const std::function<void(int64_t, int64_t)>& progress,
+                               const std::atomic<bool>* cancel) {
+  Impl& im = *impl_;
+  const LstmTrainSettings& s = im.s;
+  LstmModel& m = *model_;
+  ++epoch_;
+  std::vector<Impl::Item> items = im.train_items;
+  SplitMix64 rng(s.seed + 0x9E3779B97F4A7C15ULL * static_cast<uint64_t>(epoch_));
+  Shuffle(items, rng);
+
+  const int64_t total = static_cast<int64_t>(items.size());
+  const double lr = s.learning_rate * std::pow(s.learning_rate_decay, epoch_ - 1);
+  double loss_sum = 0.0;
+  int64_t windows_sum = 0;
+  for (int64_t b0 = 0; b0 < total; b0 += s.batch_size) {
+    if (cancel != nullptr && cancel->load()) break;
+    const int count = static_cast<int>(std::min<int64_t>(s.batch_size, total - b0));
+    int64_t windows = 0;
+    for (int i = 0; i < count; ++i) {
+      const Impl::Item& it = items[b0 + i];
+      MakeAgentSequence(im.Episode(it.episode), it.agent, m.config().dt, im.sequences[i]);
+      windows += it.windows;
+    }
+    // Fixed partition of the batch by position: chunk c holds items [c·count/C, (c+1)·count/C).
+    const int chunks = std::min<int>(static_cast<int>(im.chunk_grad.size()), count);
+    const double scale = 1.0 / static_cast<double>(windows);
+    im.arena.execute([&] {
+      tbb::parallel_for(
+          tbb::blocked_range<int>(0, chunks, 1),
+          [&](const tbb::blocked_range<int>& r) {
+            LstmSequenceGraph& graph = im.graphs.local();
+            for (int c = r.begin(); c < r.end(); ++c) {
+              im.chunk_grad[c].setZero();
+              double l = 0.0;
+              const int begin = c * count / chunks, end = (c + 1) * count / chunks;
+              for (int i = begin; i < end; ++i)
+                l += graph.Run(m, im.sequences[i], s.horizon, s.history, s.window_stride, scale,
+                               im.chunk_grad[c].data());
+              im.chunk_loss[c] = l;
+            }
+          },
+          tbb::simple_partitioner());
+    });
+    im.grad.setZero();
+    double batch_loss = 0.0;
+    for (int c = 0; c < chunks; ++c) {
+      im.grad += im.chunk_grad[c];
+      batch_loss += im.chunk_loss[c];
+    }
+    loss_sum += batch_loss;
+    windows_sum += windows;
+
+    // Global-norm clipping, then Adam. A non-finite batch gradient is skipped, never applied.
+    const double norm = im.grad.norm();
+    if (std::isfinite(norm)) {
+      if (s.clip_norm > 0 && norm > s.clip_norm) im.grad *= s.clip_norm / norm;
+      ++im.adam_step;
+      im.adam_m = s.beta1 * im.adam_m + (1.0 - s.beta1) * im.grad;
+      im.adam_v = s.beta2 * im.adam_v + (1.0 - s.beta2) * im.grad.cwiseAbs2();
+      const double c1 = 1.0 - std::pow(s.beta1, static_cast<double>(im.adam_step));
+      const double c2 = 1.0 - std::pow(s.beta2, static_cast<double>(im.adam_step));
+      m.params().array() -= lr * (im.adam_m.array() / c1) /
+                            ((im.adam_v.array() / c2).sqrt() + s.adam_epsilon);
+    }
+    if (progress) progress(b0 + count, total);
+  }
+  return windows_sum > 0 ? loss_sum / windows_sum : 0.0;
+}
+
+double LstmTrainer::ValidationLoss() {
+  Impl& im = *impl_;
+  const LstmModel& m = *model_;
+  const int64_t total = static_cast<int64_t>(im.validation_items.size());
+  if (total == 0) return std::numeric_limits<double>::quiet_NaN();
+  double loss = 0.0;
+  int64_t windows = 0;
+  const int block = static_cast<int>(im.sequences.size());
+  im.item_loss.resize(block);
+  for (int64_t b0 = 0; b0 < total; b0 += block) {
+    const int count = static_cast<int>(std::min<int64_t>(block, total - b0));
+    for (int i = 0; i < count; ++i) {
+      const Impl::Item& it = im.validation_items[b0 + i];
+      MakeAgentSequence(im.Episode(it.episode), it.agent, m.config().dt, im.sequences[i]);
+      windows += it.windows;
+    }
+    im.arena.execute([&] {
+      tbb::parallel_for(
+          tbb::blocked_range<int>(0, count, 1),
+          [&](const tbb::blocked_range<int>& r) {
+            LstmSequenceGraph& graph = im.graphs.local();
+            for (int i = r.begin(); i < r.end(); ++i)
+              im.item_loss[i] = graph.Run(m, im.sequences[i], im.s.horizon, 0, 1, 1.0, nullptr);
+          },
+          tbb::simple_partitioner());
+    });
+    for (int i = 0; i < count; ++i) loss += im.item_loss[i];
+  }
+  return windows > 0 ? loss / windows : std::numeric_limits<double>::quiet_NaN();
+}
+
+LstmTrainResult TrainLstm(TrajectorySource& source, const LstmTrainSettings& settings,
+                          const std::function<void(const LstmEpochReport&)>& on_epoch,
+                          const std::function<void(int64_t, int64_t)>& on_batch,
+                          const std::atomic<bool>* cancel) {
+  using Clock = std::chrono::steady_clock;
+  const auto start = Clock::now();
+  LstmTrainer trainer(source, settings);
+  LstmTrainResult result;
+  result.validation_episodes = trainer.validation_episodes();
+  Eigen::VectorXd best = trainer.model().params();
+  double best_loss = std::numeric_limits<double>::infinity();
+  int since_best = 0;
+  for (int epoch = 1; epoch <= settings.epochs; ++epoch) {
+    const auto t0 = Clock::now();
+    LstmEpochReport r;
+    r.epoch = epoch;
+    r.train_loss = trainer.TrainEpoch(on_batch, cancel);
+    if (cancel != nullptr && cancel->load()) {
+      result.cancelled = true;
+      break;
+    }
+    r.validation_loss = trainer.ValidationLoss();
+    // Without a validation split, early stopping watches the training loss.
+    const double watched = std::isnan(r.validation_loss) ? r.train_loss : r.validation_loss;
+    r.seconds = std::chrono::duration<double>(Clock::now() - t0).count();
+    r.windows_per_second = r.seconds > 0 ? trainer.train_windows() / r.seconds : 0.0;
+    r.improved = watched < best_loss;
+    if (r.improved) {
+      best_loss = watched;
+      best = trainer.model().params();
+      result.best_epoch = epoch;
+      since_best = 0;
+    } else {
+      ++since_best;
+    }
+    result.epochs.push_back(r);
+    if (on_epoch) on_epoch(r);
+    if (since_best >= settings.patience) {
+      result.stopped_early = true;
+      break;
+    }
+  }
+  result.model = std::make_shared<LstmModel>(trainer.model());
+  result.model->params() = best;
+  result.best_validation_loss = best_loss;
+  result.seconds = std::chrono::duration<double>(Clock::now() - start).count();
+  return result;
+}
+
+// ---------------------------------------------------------------------------------------
+// Evaluation
+
+void KinematicVelocityPredictor::Reset(int num_agents, int horizon) {
+  if (num_agents < 1 || num_agents > kMaxPredictedAgents || horizon < 1 ||
+      horizon > kMaxPredictionHorizon)
+    throw std::invalid_argument("KinematicVelocityPredictor: num_agents or horizon out of range");
+  num_agents_ = num_agents;
+  horizon_ = horizon;
+  last_.setZero(num_agents, 4);
+}
+
+void KinematicVelocityPredictor::Observe(const JointState& joint) { last_ = joint; }
+
+bool KinematicVelocityPredictor::Predict(int agent, PredictedTrack& out) {
+  const double vx = dt_ * last_(agent, 3) * std::cos(last_(agent, 2));
+  const double vy = dt_ * last_(agent, 3) * std::sin(last_(agent, 2));
+  for (int k = 0; k < horizon_; ++k) {
+    out(0, k) = last_(agent, 0) + (k + 1) * vx;
+    out(1, k) = last_(agent, 1) + (k + 1) * vy;
+  }
+  return out.leftCols(horizon_).allFinite();
+}
+
+DisplacementErrors EvaluatePredictor(
+    const std::function<std::unique_ptr<TrajectoryPredictor>()>& make, TrajectorySource& source,
+    const std::vector<int64_t>& episodes, int horizon, int threads) {
+  struct Sums {
+    double ade = 0, fde = 0;
+    int64_t windows = 0, failed = 0;
+  };
+  tbb::task_arena arena(threads > 0 ? threads : tbb::task_arena::automatic);
+  tbb::enumerable_thread_specific<std::unique_ptr<TrajectoryPredictor>> predictors(
+      [&] { return make(); });
+  std::vector<Trajectory> block(kEvalBlock);
+  std::vector<Sums> sums(kEvalBlock);
+  Sums total;
+  const int64_t n = static_cast<int64_t>(episodes.size());
+  for (int64_t b0 = 0; b0 < n; b0 += kEvalBlock) {
+    const int count = static_cast<int>(std::min<int64_t>(kEvalBlock, n - b0));
+    for (int i = 0; i < count; ++i) source.Load(episodes[b0 + i], block[i]);
+    arena.execute([&] {
+      tbb::parallel_for(tbb::blocked_range<int>(0, count, 1), [&](const tbb::blocked_range<int>& r) {
+        TrajectoryPredictor& p = *predictors.local();
+        PredictedTrack track;
+        for (int i = r.begin(); i < r.end(); ++i) {
+          const Trajectory& tr = block[i];
+          Sums s;
+          const int na = tr.num_agents;
+          JointState joint(na, 4);
+          p.Reset(na, horizon);
+          for (int t = 0; t + horizon <= tr.num_rows - 1; ++t) {
+            for (int a = 0; a < na; ++a)
+              for (int c = 0; c < 4; ++c)
+                joint(a, c) = tr.state[(static_cast<size_t>(t) * na + a) * 4 + c];
+            p.Observe(joint);
+            for (int a = 0; a < na; ++a) {
+              if (!p.Predict(a, track)) {
+                ++s.failed;
+                continue;
+              }
+              double sum = 0.0, last = 0.0;
+              for (int k = 1; k <= horizon; ++k) {
+                const double* q = tr.state.data() + (static_cast<size_t>(t + k) * na + a) * 4;
+                last = std::hypot(track(0, k - 1) - q[0], track(1, k - 1) - q[1]);
+                sum += last;
+              }
+              s.ade += sum / horizon;
+              s.fde += last;
+              ++s.windows;
+            }
+          }
+          sums[i] = s;
+        }
+      });
+    });
+    for (int i = 0; i < count; ++i) {
+      total.ade += sums[i].ade;
+      total.fde += sums[i].fde;
+      total.windows += sums[i].windows;
+      total.failed += sums[i].failed;
+    }
+  }
+  DisplacementErrors out;
+  out.windows = total.windows;
+  out.failed = total.failed;
+  if (total.windows > 0) {
+    out.ade = total.ade / total.windows;
+    out.fde = total.fde / total.windows;
+  }
+  return out;
+}
+
+}  // namespace endocp

@@ -1,0 +1,214 @@
+// Training of the LSTM predictor: BPTT through the recursive roll-out, Adam, mini-batches,
+// gradient-norm clipping, a seeded train/validation split and early stopping. The batch
+// gradient is computed data-parallel with TBB over a fixed partition of the batch, and the
+// partial gradients are summed in partition order, so a seed gives bit-identical weights
+// whatever the thread count. Algorithm and determinism scheme: docs/predictor.md.
+//
+// The data come through TrajectorySource, one episode at a time, so memory is bounded by
+// one mini-batch; engine/training_data.h reads them from `endocp simulate` files.
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "predictors/lstm_features.h"
+#include "predictors/lstm_model.h"
+#include "predictors/predictor.h"
+
+namespace endocp {
+
+// One episode: every agent's state per row.
+struct Trajectory {
+  int num_agents = 0;         // N
+  int num_rows = 0;           // rows (steps + 1)
+  std::vector<double> state;  // (rows, N, 4): x, y, θ, v
+};
+
+class TrajectorySource {
+ public:
+  virtual ~TrajectorySource() = default;
+  virtual int64_t size() const = 0;  // episodes
+  virtual double dt() const = 0;     // Δ [s], the same for every episode
+  virtual int num_agents(int64_t i) const = 0;
+  virtual int num_rows(int64_t i) const = 0;
+  // Fills `out` with episode i (reusing its capacity). Called by one thread at a time.
+  virtual void Load(int64_t i, Trajectory& out) = 0;
+};
+
+// Episodes held in memory (tests, benchmarks, small sets).
+class InMemoryTrajectorySource final : public TrajectorySource {
+ public:
+  InMemoryTrajectorySource(std::vector<Trajectory> episodes, double dt);
+  int64_t size() const override { return static_cast<int64_t>(episodes_.size()); }
+  double dt() const override { return dt_; }
+  int num_agents(int64_t i) const override { return episodes_.at(i).num_agents; }
+  int num_rows(int64_t i) const override { return episodes_.at(i).num_rows; }
+  void Load(int64_t i, Trajectory& out) override { out = episodes_.at(i); }
+
+ private:
+  std::vector<Trajectory> episodes_;
+  double dt_;
+};
+
+// One agent of one episode in that agent's frame (lstm_features.h).
+struct AgentSequence {
+  int rows = 0;
+  int num_others = 0;
+  std::vector<FramePoint> self;    // (rows)
+  std::vector<FramePoint> others;  // (rows, num_others), the other agents in index order
+};
+void MakeAgentSequence(const Trajectory& trajectory, int agent, double dt, AgentSequence& out);
+
+// Prediction times of a sequence: t = 0, s, 2s, … with t + H ≤ rows − 1.
+int NumWindows(int rows, int horizon, int stride);
+
+// Forward (and optionally backward) pass over every window of one agent-episode: the
+// teacher-forced prefix t = 0 … t_last (the state the hot loop carries), then from each
+// window's t the roll-out of lstm_predictor.h. Per-thread workspace, reused across calls.
+class LstmSequenceGraph {
+ public:
+  // Returns Σ_windows (1/H) Σ_{k=1..H} ‖Ŷ_{t+k|t} − p_{t+k}‖² [m²]. If `grad` is not null,
+  // adds scale · ∂(that sum)/∂θ into it (num_params values). history > 0 truncates BPTT:
+  // no gradient flows from a step t with t % history == 0 into t − 1.
+  double Run(const LstmModel& model, const AgentSequence& sequence, int horizon, int history,
+             int stride, double scale, double* grad);
+
+ private:
+  struct Layer {
+    Eigen::MatrixXd gates;  // (4H, cols) activated i, f, g, o
+    Eigen::MatrixXd c;      // (H, cols)
+    Eigen::MatrixXd tc;     // (H, cols) tanh c
+    Eigen::MatrixXd h;      // (H, cols)
+  };
+  void ForwardPrefix(const LstmModel& m, const AgentSequence& s, int steps);
+  double Block(const LstmModel& m, const AgentSequence& s, const int* times, int count,
+               int horizon, double scale, double* grad);
+  void BackwardPrefix(const LstmModel& m, int steps, int history, double* grad);
+
+  Eigen::MatrixXd prefix_x_;           // (F, Tp) normalised inputs
+  std::vector<Layer> prefix_;          // [layer]
+  std::vector<Eigen::MatrixXd> root_dh_, root_dc_;  // [layer] (H, Tp) from the roll-outs
+  Eigen::MatrixXd root_dy_;            // (2, Tp) gradient on the prefix output ỹ_t
+  std::vector<Eigen::MatrixXd> branch_x_;  // [k] (F, M)
+  std::vector<Layer> branch_;          // [k · layers + l], k = 0 (prefix state) … H − 2
+  std::vector<std::vector<int8_t>> present_;  // [k] (K, M) neighbour slot in use
+  std::vector<Eigen::Matrix2Xd> y_, d_;  // [k] (2, M): Ŷ_k (k = 1..H), d̂_k (k = 0..H−1)
+  Eigen::MatrixXd dz_, dh_ext_, tmp_;
+};
+
+struct LstmTrainSettings {
+  LstmConfig model;                  // architecture; dt is replaced by the data's Δ
+  int horizon = 10;                  // H in the roll-out loss and the evaluation [steps]
+  int history = 0;                   // TBPTT segment length [steps]; 0 = whole episode
+  int window_stride = 1;             // training prediction times every s steps [steps]
+  int epochs = 40;                   // maximum passes over the training split
+  int batch_size = 16;               // agent-episodes per mini-batch
+  double learning_rate = 3e-3;       // Adam step size α in the first epoch
+  double learning_rate_decay = 0.93; // α is multiplied by this after every epoch
+  double beta1 = 0.9;                // Adam first-moment decay β₁
+  double beta2 = 0.999;              // Adam second-moment decay β₂
+  double adam_epsilon = 1e-8;        // Adam denominator guard ε
+  double clip_norm = 1.0;            // max global L2 norm of a batch gradient; 0 = off
+  double validation_fraction = 0.1;  // share of episodes held out for early stopping
+  int patience = 6;                  // epochs without validation improvement before stopping
+  uint64_t seed = 1;                 // initialisation, split and shuffling
+  int threads = 0;                   // TBB threads; 0 = all cores (results do not depend on it)
+  int gradient_chunks = 8;           // fixed partition of each batch (the determinism unit)
+
+  void Validate() const;  // throws std::invalid_argument
+};
+
+// Training state: split, normalisation, model, Adam moments.
+class LstmTrainer {
+ public:
+  // Splits the episodes (seeded), fits the normalisation on the training split and
+  // initialises the weights. Throws std::invalid_argument for bad settings or no data.
+  LstmTrainer(TrajectorySource& source, const LstmTrainSettings& settings);
+  ~LstmTrainer();
+
+  // One pass over the training split in a seeded order; returns the mean window loss
+  // [m²]. `progress(done, total)` counts agent-episodes; stops early if *cancel.
+  double TrainEpoch(const std::function<void(int64_t, int64_t)>& progress = {},
+                    const std::atomic<bool>* cancel = nullptr);
+  double ValidationLoss();  // mean window loss on the validation split [m²] (stride 1)
+
+  const LstmModel& model() const { return *model_; }
+  LstmModel& mutable_model() { return *model_; }
+  const std::vector<int64_t>& train_episodes() const { return train_; }
+  const std::vector<int64_t>& validation_episodes() const { return validation_; }
+  int64_t train_windows() const { return train_windows_; }  // per epoch
+  int epochs_done() const { return epoch_; }
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+  std::shared_ptr<LstmModel> model_;
+  std::vector<int64_t> train_, validation_;
+  int64_t train_windows_ = 0;
+  int epoch_ = 0;
+};
+
+struct LstmEpochReport {
+  int epoch = 0;              // 1-based
+  double train_loss = 0.0;    // mean window loss [m²]
+  double validation_loss = 0.0;
+  bool improved = false;      // new best validation loss (its weights are kept)
+  double seconds = 0.0;       // wall time of the epoch
+  double windows_per_second = 0.0;
+};
+
+struct LstmTrainResult {
+  std::shared_ptr<LstmModel> model;  // weights of the best validation epoch
+  std::vector<LstmEpochReport> epochs;
+  int best_epoch = 0;
+  double best_validation_loss = 0.0;
+  bool cancelled = false;
+  bool stopped_early = false;
+  double seconds = 0.0;
+  std::vector<int64_t> validation_episodes;
+};
+
+// The loop: epochs with early stopping on the validation loss (patience), keeping the
+// best weights. `on_epoch` runs after each epoch, `on_batch` as in TrainEpoch.
+LstmTrainResult TrainLstm(TrajectorySource& source, const LstmTrainSettings& settings,
+                          const std::function<void(const LstmEpochReport&)>& on_epoch = {},
+                          const std::function<void(int64_t, int64_t)>& on_batch = {},
+                          const std::atomic<bool>* cancel = nullptr);
+
+// Constant velocity from the state's speed and heading, Ŷ_{t+k} = p_t + k Δ v_t (cos θ_t,
+// sin θ_t): the kinematic first step of the LSTM, without anything learned. A baseline.
+class KinematicVelocityPredictor final : public TrajectoryPredictor {
+ public:
+  explicit KinematicVelocityPredictor(double dt) : dt_(dt) {}
+  void Reset(int num_agents, int horizon) override;
+  void Observe(const JointState& joint) override;
+  bool Predict(int agent, PredictedTrack& out) override;
+  std::string Name() const override { return "cv-kinematic"; }
+
+ private:
+  double dt_;
+  int num_agents_ = 0, horizon_ = 0;
+  JointState last_;
+};
+
+struct DisplacementErrors {
+  double ade = 0.0;     // mean over windows and agents of (1/H) Σ_k ‖Ŷ_{t+k|t} − p_{t+k}‖ [m]
+  double fde = 0.0;     // mean of ‖Ŷ_{t+H|t} − p_{t+H}‖ [m]
+  int64_t windows = 0;  // (episode, agent, t) with t + H ≤ last row
+  int64_t failed = 0;   // Predict returned false (excluded)
+};
+
+// Drives predictors exactly as the engine does (Reset, Observe per row, Predict every
+// agent) over the episodes and averages the displacement errors. `make` builds one
+// predictor per thread; the result does not depend on the thread count.
+DisplacementErrors EvaluatePredictor(
+    const std::function<std::unique_ptr<TrajectoryPredictor>()>& make, TrajectorySource& source,
+    const std::vector<int64_t>& episodes, int horizon, int threads);
+
+}  // namespace endocp

@@ -1,0 +1,606 @@
+// LSTM predictor: backprop against finite differences, training against the inference
+// path, analytic roll-outs, overfitting, thread-count determinism, model files.
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <cstdint>
+#include <cstring>
+#include <fstream>
+#include <string>
+#include <vector>
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+#include <hdf5.h>
+
+#include "predictors/lstm_model.h"
+#include "predictors/lstm_predictor.h"
+#include "predictors/lstm_trainer.h"
+#include "predictors/predictor.h"
+
+namespace endocp {
+namespace {
+
+using ::testing::HasSubstr;
+
+constexpr double kDt = 0.1;
+
+// Deterministic toy generator: agents start on a circle, head for the opposite side with
+// a speed profile and steer away from each other — smooth, interactive, bicycle kinematics.
+Trajectory MakeEpisode(int agents, int rows, uint64_t seed) {
+  uint64_t s = seed * 0x9E3779B97F4A7C15ULL + 1;
+  auto uniform = [&] {
+    s = s * 6364136223846793005ULL + 1442695040888963407ULL;
+    return static_cast<double>(s >> 11) * 0x1.0p-53;
+  };
+  Trajectory tr;
+  tr.num_agents = agents;
+  tr.num_rows = rows;
+  tr.state.resize(static_cast<size_t>(rows) * agents * 4);
+  std::vector<double> x(agents), y(agents), th(agents), v(agents), gx(agents), gy(agents);
+  const double a0 = 2 * M_PI * uniform();
+  for (int i = 0; i < agents; ++i) {
+    const double a = a0 + 2 * M_PI * i / agents + 0.3 * (uniform() - 0.5);
+    x[i] = 5 * std::cos(a);
+    y[i] = 5 * std::sin(a);
+    const double b = a + M_PI + 0.4 * (uniform() - 0.5);
+    gx[i] = 5 * std::cos(b);
+    gy[i] = 5 * std::sin(b);
+    th[i] = std::atan2(gy[i] - y[i], gx[i] - x[i]);
+    v[i] = 0.0;
+  }
+  const double gain = 1.0 + uniform();
+  for (int r = 0; r < rows; ++r) {
+    for (int i = 0; i < agents; ++i) {
+      double* q = tr.state.data() + (static_cast<size_t>(r) * agents + i) * 4;
+      q[0] = x[i];
+      q[1] = y[i];
+      q[2] = th[i];
+      q[3] = v[i];
+    }
+    for (int i = 0; i < agents; ++i) {
+      double want = std::atan2(gy[i] - y[i], gx[i] - x[i]);
+      for (int j = 0; j < agents; ++j) {
+        if (j == i) continue;
+        const double dx = x[j] - x[i], dy = y[j] - y[i], d = std::hypot(dx, dy);
+        const double side = std::cos(th[i]) * dy - std::sin(th[i]) * dx;
+        if (d < 4.0) want -= 0.5 * (4.0 - d) / 4.0 * (side >= 0 ? 1 : -1);
+      }
+      const double err = std::remainder(want - th[i], 2 * M_PI);
+      const double steer = std::clamp(gain * err, -0.6, 0.6);
+      const double dist = std::hypot(gx[i] - x[i], gy[i] - y[i]);
+      const double accel = std::clamp(2.0 * (std::min(2.0, 0.8 * dist) - v[i]), -3.0, 2.0);
+      const double nx = x[i] + kDt * v[i] * std::cos(th[i]);
+      const double ny = y[i] + kDt * v[i] * std::sin(th[i]);
+      th[i] += kDt * v[i] * std::tan(steer);
+      v[i] += kDt * accel;
+      x[i] = nx;
+      y[i] = ny;
+    }
+  }
+  return tr;
+}
+
+// A model with random weights and non-trivial normalisation.
+std::shared_ptr<LstmModel> RandomModel(int layers, int hidden, int neighbours, uint64_t seed,
+                                       double scale = 0.5) {
+  LstmConfig c;
+  c.num_layers = layers;
+  c.hidden = hidden;
+  c.neighbours = neighbours;
+  c.dt = kDt;
+  auto m = std::make_shared<LstmModel>(c);
+  uint64_t s = seed;
+  auto uniform = [&] {
+    s = s * 6364136223846793005ULL + 1442695040888963407ULL;
+    return static_cast<double>(s >> 11) * 0x1.0p-53 * 2 - 1;
+  };
+  for (Eigen::Index i = 0; i < m->params().size(); ++i) m->params()[i] = scale * uniform();
+  for (int i = 0; i < c.num_features(); ++i) {
+    m->normalization.input_mean[i] = 0.2 * uniform();
+    m->normalization.input_std[i] = 1.0 + 0.5 * uniform();
+  }
+  m->normalization.output_mean << 0.01, -0.005;
+  m->normalization.output_std << 0.03, 0.02;
+  return m;
+}
+
+// ---------------------------------------------------------------------------------------
+// Backprop vs central differences
+
+void GradientCheck(int agents, int layers, int hidden, int neighbours, int horizon, int stride) {
+  auto model = RandomModel(layers, hidden, neighbours, 7 + agents + layers);
+  const Trajectory tr = MakeEpisode(agents, 24, 3);
+  AgentSequence seq;
+  MakeAgentSequence(tr, 0, kDt, seq);
+  LstmSequenceGraph graph;
+  const int64_t np = model->num_params();
+  Eigen::VectorXd grad = Eigen::VectorXd::Zero(np);
+  const double scale = 0.7;
+  graph.Run(*model, seq, horizon, 0, stride, scale, grad.data());
+
+  Eigen::VectorXd fd(np);
+  // Central differences: truncation O(h²) against rounding O(ε L / h); the smallest
+  // blocks (|g| ~ 1e-5 next to a loss ~ 1) need h near 5e-5 to stay well under 1e-6.
+  const double h = 5e-5;
+  for (int64_t i = 0; i < np; ++i) {
+    const double keep = model->params()[i];
+    model->params()[i] = keep + h;
+    const double lp = graph.Run(*model, seq, horizon, 0, stride, 1.0, nullptr);
+    model->params()[i] = keep - h;
+    const double lm = graph.Run(*model, seq, horizon, 0, stride, 1.0, nullptr);
+    model->params()[i] = keep;
+    fd[i] = scale * (lp - lm) / (2 * h);
+  }
+  struct BlockRange {
+    std::string name;
+    int64_t begin, end;
+  };
+  std::vector<BlockRange> blocks;
+  for (int l = 0; l < layers; ++l) {
+    blocks.push_back({"W" + std::to_string(l), model->w_offset(l), model->u_offset(l)});
+    blocks.push_back({"U" + std::to_string(l), model->u_offset(l), model->b_offset(l)});
+    blocks.push_back({"b" + std::to_string(l), model->b_offset(l), model->b_offset(l) + 4 * hidden});
+  }
+  blocks.push_back({"W_out", model->out_w_offset(), model->out_b_offset()});
+  blocks.push_back({"b_out", model->out_b_offset(), np});
+  for (const BlockRange& b : blocks) {
+    const Eigen::VectorXd g = grad.segment(b.begin, b.end - b.begin);
+    const Eigen::VectorXd f = fd.segment(b.begin, b.end - b.begin);
+    ASSERT_GT(f.norm(), 1e-8) << b.name << ": the check needs a non-zero gradient";
+    const double rel = (g - f).norm() / std::max(g.norm(), f.norm());
+    EXPECT_LT(rel, 1e-6) << b.name << ": |g| = " << g.norm() << ", |fd| = " << f.norm();
+  }
+}
+
+TEST(LstmGradient, MatchesFiniteDifferencesTwoLayersOneNeighbour) { GradientCheck(2, 2, 5, 1, 6, 1); }
+
+TEST(LstmGradient, MatchesFiniteDifferencesThreeLayersSortedNeighbours) {
+  GradientCheck(3, 3, 3, 2, 5, 2);
+}
+
+TEST(LstmGradient, MatchesFiniteDifferencesShortHorizons) {
+  GradientCheck(2, 1, 4, 1, 2, 1);  // H = 2: only the prefix output is learned
+  GradientCheck(2, 1, 4, 1, 3, 3);  // H = 3: one roll-out step
+}
+
+TEST(LstmGradient, TruncationLongerThanTheEpisodeIsFullBptt) {
+  auto model = RandomModel(2, 4, 1, 11);
+  const Trajectory tr = MakeEpisode(2, 30, 5);
+  AgentSequence seq;
+  MakeAgentSequence(tr, 1, kDt, seq);
+  LstmSequenceGraph graph;
+  Eigen::VectorXd full = Eigen::VectorXd::Zero(model->num_params()), trunc = full, short_t = full;
+  graph.Run(*model, seq, 5, 0, 1, 1.0, full.data());
+  graph.Run(*model, seq, 5, 1000, 1, 1.0, trunc.data());
+  graph.Run(*model, seq, 5, 4, 1, 1.0, short_t.data());
+  EXPECT_EQ(full, trunc);
+  EXPECT_GT((full - short_t).norm(), 1e-9 * full.norm());  // truncation does cut something
+}
+
+// ---------------------------------------------------------------------------------------
+// Training graph vs the inference path, and analytic roll-outs
+
+// Σ over windows of (1/H) Σ_k ‖Ŷ − p‖², computed by driving a predictor like the engine.
+double PredictorLoss(TrajectoryPredictor& p, const Trajectory& tr, int agent, int horizon) {
+  const int n = tr.num_agents;
+  JointState joint(n, 4);
+  PredictedTrack out;
+  p.Reset(n, horizon);
+  double loss = 0.0;
+  for (int t = 0; t + horizon <= tr.num_rows - 1; ++t) {
+    for (int a = 0; a < n; ++a)
+      for (int c = 0; c < 4; ++c) joint(a, c) = tr.state[(static_cast<size_t>(t) * n + a) * 4 + c];
+    p.Observe(joint);
+    EXPECT_TRUE(p.Predict(agent, out));
+    double w = 0.0;
+    for (int k = 1; k <= horizon; ++k) {
+      const double* q = tr.state.data() + (static_cast<size_t>(t + k) * n + agent) * 4;
+      w += std::pow(out(0, k - 1) - q[0], 2) + std::pow(out(1, k - 1) - q[1], 2);
+    }
+    loss += w / horizon;
+  }
+  return loss;
+}
+
+TEST(LstmInference, AgreesWithTheTrainingGraphOnEveryWindow) {
+  for (int agents : {2, 3}) {
+    auto model = RandomModel(2, 6, agents - 1, 21 + agents, 0.4);
+    const Trajectory tr = MakeEpisode(agents, 40, 9);
+    LstmPredictor predictor(model);
+    LstmSequenceGraph graph;
+    AgentSequence seq;
+    for (int a = 0; a < agents; ++a) {
+      MakeAgentSequence(tr, a, kDt, seq);
+      const double train = graph.Run(*model, seq, 10, 0, 1, 1.0, nullptr);
+      const double infer = PredictorLoss(predictor, tr, a, 10);
+      EXPECT_NEAR(train, infer, 1e-10 * infer) << "agents " << agents << " agent " << a;
+    }
+  }
+}
+
+TEST(LstmInference, ZeroNetworkIsKinematicConstantVelocity) {
+  LstmConfig c;
+  c.hidden = 8;
+  auto model = std::make_shared<const LstmModel>(c);  // all weights 0, output mean 0
+  const Trajectory tr = MakeEpisode(2, 30, 4);
+  LstmPredictor lstm(model);
+  KinematicVelocityPredictor cv(kDt);
+  lstm.Reset(2, 10);
+  cv.Reset(2, 10);
+  JointState joint(2, 4);
+  PredictedTrack a, b;
+  for (int t = 0; t < 20; ++t) {
+    for (int i = 0; i < 2; ++i)
+      for (int k = 0; k < 4; ++k) joint(i, k) = tr.state[(t * 2 + i) * 4 + k];
+    lstm.Observe(joint);
+    cv.Observe(joint);
+    for (int i = 0; i < 2; ++i) {
+      ASSERT_TRUE(lstm.Predict(i, a));
+      ASSERT_TRUE(cv.Predict(i, b));
+      EXPECT_LT((a.leftCols(10) - b.leftCols(10)).cwiseAbs().maxCoeff(), 1e-12);
+    }
+  }
+}
+
+TEST(LstmInference, ConstantOutputIsConstantAccelerationInTheAgentFrame) {
+  // W_out = 0, b_out = 0, output mean (α, β): d̂_{k+1} = d̂_k + (α, β) in the frame of the
+  // initial heading θ0, so Ŷ_k = p + k d + (k − 1) k / 2 · R(θ0)(α, β).
+  LstmConfig c;
+  c.hidden = 4;
+  auto model = std::make_shared<LstmModel>(c);
+  const double alpha = 0.02, beta = -0.01;
+  model->normalization.output_mean << alpha, beta;
+  LstmPredictor p(model);
+  p.Reset(2, 8);
+  JointState joint(2, 4);
+  const double th0 = 0.7;
+  joint << 1.0, 2.0, th0, 0.0, -3.0, 1.0, -2.0, 1.0;
+  p.Observe(joint);
+  joint << 1.5, 2.2, 0.9, 1.5, -3.1, 0.9, -2.0, 1.0;  // moved, turned, faster
+  p.Observe(joint);
+  PredictedTrack out;
+  ASSERT_TRUE(p.Predict(0, out));
+  const double dx = kDt * 1.5 * std::cos(0.9), dy = kDt * 1.5 * std::sin(0.9);
+  const double ax = std::cos(th0) * alpha - std::sin(th0) * beta;
+  const double ay = std::sin(th0) * alpha + std::cos(th0) * beta;
+  for (int k = 1; k <= 8; ++k) {
+    const double tri = 0.5 * (k - 1) * k;
+    EXPECT_NEAR(out(0, k - 1), 1.5 + k * dx + tri * ax, 1e-12) << k;
+    EXPECT_NEAR(out(1, k - 1), 2.2 + k * dy + tri * ay, 1e-12) << k;
+  }
+}
+
+TEST(LstmInference, ResetForgetsAndNonFiniteInputIsReported) {
+  auto model = RandomModel(1, 4, 1, 3, 0.3);
+  LstmPredictor p(model);
+  const Trajectory tr = MakeEpisode(2, 20, 8);
+  JointState joint(2, 4);
+  auto observe = [&](int t) {
+    for (int i = 0; i < 2; ++i)
+      for (int k = 0; k < 4; ++k) joint(i, k) = tr.state[(t * 2 + i) * 4 + k];
+    p.Observe(joint);
+  };
+  PredictedTrack first, again;
+  p.Reset(2, 10);
+  observe(0);
+  ASSERT_TRUE(p.Predict(1, first));
+  for (int t = 1; t < 10; ++t) observe(t);
+  p.Reset(2, 10);
+  observe(0);
+  ASSERT_TRUE(p.Predict(1, again));
+  EXPECT_EQ(first.leftCols(10), again.leftCols(10));
+  joint(0, 0) = std::nan("");
+  p.Observe(joint);
+  EXPECT_FALSE(p.Predict(0, first));
+  EXPECT_THROW(p.Reset(0, 10), std::invalid_argument);
+  EXPECT_THROW(p.Reset(2, kMaxPredictionHorizon + 1), std::invalid_argument);
+}
+
+// ---------------------------------------------------------------------------------------
+// Training
+
+TEST(LstmTraining, OverfitsATinyDataset) {
+  std::vector<Trajectory> eps{MakeEpisode(2, 36, 1)};
+  InMemoryTrajectorySource source(eps, kDt);
+  LstmTrainSettings s;
+  s.model.num_layers = 1;
+  s.model.hidden = 16;
+  s.horizon = 8;
+  s.batch_size = 2;
+  s.learning_rate = 1e-2;
+  s.learning_rate_decay = 1.0;  // constant step for the long overfitting run
+  s.validation_fraction = 0.0;
+  s.threads = 1;
+  LstmTrainer trainer(source, s);
+  // Reference: the untrained loss and kinematic constant velocity on the same windows.
+  const double first = trainer.TrainEpoch();
+  double loss = first;
+  for (int e = 0; e < 400; ++e) loss = trainer.TrainEpoch();
+  KinematicVelocityPredictor cv(kDt);
+  const double cv_loss = (PredictorLoss(cv, eps[0], 0, 8) + PredictorLoss(cv, eps[0], 1, 8)) /
+                         (2.0 * NumWindows(36, 8, 1));
+  EXPECT_LT(loss, 1e-3 * first) << "first " << first << " last " << loss;
+  EXPECT_LT(loss, 1e-3 * cv_loss) << "cv " << cv_loss << " last " << loss;
+  EXPECT_LT(loss, 1e-5);  // [m²]: a few mm over the horizon
+}
+
+LstmTrainSettings SmallSettings(int threads) {
+  LstmTrainSettings s;
+  s.model.num_layers = 2;
+  s.model.hidden = 8;
+  s.horizon = 6;
+  s.epochs = 2;
+  s.batch_size = 5;
+  s.gradient_chunks = 3;
+  s.validation_fraction = 0.25;
+  s.seed = 42;
+  s.threads = threads;
+  return s;
+}
+
+TEST(LstmTraining, SameSeedGivesBitIdenticalWeightsAtOneAndTwoThreads) {
+  std::vector<Trajectory> eps;
+  for (int e = 0; e < 8; ++e) eps.push_back(MakeEpisode(2, 25 + 3 * e, 100 + e));
+  InMemoryTrajectorySource source(eps, kDt);
+  const LstmTrainResult one = TrainLstm(source, SmallSettings(1));
+  const LstmTrainResult two = TrainLstm(source, SmallSettings(2));
+  const LstmTrainResult two_again = TrainLstm(source, SmallSettings(2));
+  ASSERT_EQ(one.model->num_params(), two.model->num_params());
+  EXPECT_EQ(0, std::memcmp(one.model->params().data(), two.model->params().data(),
+                           sizeof(double) * one.model->num_params()));
+  EXPECT_EQ(0, std::memcmp(two.model->params().data(), two_again.model->params().data(),
+                           sizeof(double) * two.model->num_params()));
+  ASSERT_EQ(one.epochs.size(), two.epochs.size());
+  for (size_t i = 0; i < one.epochs.size(); ++i) {
+    EXPECT_EQ(one.epochs[i].train_loss, two.epochs[i].train_loss);
+    EXPECT_EQ(one.epochs[i].validation_loss, two.epochs[i].validation_loss);
+  }
+  // Another seed is another model (the seed is really used).
+  LstmTrainSettings other = SmallSettings(2);
+  other.seed = 43;
+  EXPECT_NE(TrainLstm(source, other).model->params(), one.model->params());
+  EXPECT_EQ(one.validation_episodes, two.validation_episodes);
+  EXPECT_EQ(one.validation_episodes.size(), 2u);
+}
+
+TEST(LstmTraining, LearnsToBeatConstantVelocityOnHeldOutEpisodes) {
+  std::vector<Trajectory> train, test;
+  for (int e = 0; e < 24; ++e) train.push_back(MakeEpisode(2, 50, 1000 + e));
+  for (int e = 0; e < 6; ++e) test.push_back(MakeEpisode(2, 50, 5000 + e));
+  InMemoryTrajectorySource train_src(train, kDt), test_src(test, kDt);
+  LstmTrainSettings s;
+  s.model.num_layers = 1;
+  s.model.hidden = 16;
+  s.horizon = 10;
+  s.epochs = 25;
+  s.batch_size = 8;
+  s.learning_rate = 5e-3;
+  s.threads = 2;
+  const LstmTrainResult r = TrainLstm(train_src, s);
+  std::vector<int64_t> all{0, 1, 2, 3, 4, 5};
+  PredictorSettings lstm;
+  lstm.kind = PredictorKind::kLstm;
+  lstm.lstm_model = r.model;
+  const DisplacementErrors e_lstm =
+      EvaluatePredictor([&] { return MakePredictor(lstm); }, test_src, all, 10, 2);
+  const DisplacementErrors e_cv =
+      EvaluatePredictor([] { return MakePredictor(PredictorSettings{}); }, test_src, all, 10, 2);
+  EXPECT_EQ(e_lstm.windows, 6 * 2 * (50 - 10));
+  EXPECT_LT(e_lstm.ade, 0.7 * e_cv.ade) << "cv " << e_cv.ade << " lstm " << e_lstm.ade;
+  EXPECT_LT(e_lstm.fde, 0.7 * e_cv.fde) << "cv " << e_cv.fde << " lstm " << e_lstm.fde;
+}
+
+TEST(LstmTraining, RejectsBadSettingsAndEmptyData) {
+  std::vector<Trajectory> eps{MakeEpisode(2, 8, 1)};
+  InMemoryTrajectorySource source(eps, kDt);
+  LstmTrainSettings s;
+  s.horizon = 10;  // longer than the episode: no window
+  EXPECT_THROW(LstmTrainer(source, s), std::invalid_argument);
+  s.horizon = 3;
+  s.model.hidden = kLstmMaxHidden + 1;
+  EXPECT_THROW(LstmTrainer(source, s), std::invalid_argument);
+  s.model.hidden = 8;
+  s.batch_size = 0;
+  EXPECT_THROW(LstmTrainer(source, s), std::invalid_argument);
+}
+
+// ---------------------------------------------------------------------------------------
+// Model files
+
+std::string TempPath(const std::string& name) {
+  return ::testing::TempDir() + "endocp_lstm_" + std::to_string(getpid()) + "_" + name;
+}
+
+TEST(LstmModelFile, RoundTripGivesIdenticalPredictions) {
+  auto model = RandomModel(3, 7, 2, 5, 0.4);
+  model->training_info = "[train]\nseed = 5\n";
+  const std::string path = TempPath("roundtrip.h5");
+  SaveLstmModel(*model, path);
+  const auto loaded = LoadLstmModel(path);
+  EXPECT_EQ(loaded->params(), model->params());
+  EXPECT_EQ(loaded->normalization.input_mean, model->normalization.input_mean);
+  EXPECT_EQ(loaded->normalization.input_std, model->normalization.input_std);
+  EXPECT_EQ(loaded->normalization.output_mean, model->normalization.output_mean);
+  EXPECT_EQ(loaded->normalization.output_std, model->normalization.output_std);
+  EXPECT_EQ(loaded->config().dt, kDt);
+  EXPECT_EQ(loaded->training_info, model->training_info);
+  LstmPredictor a(model), b(loaded);
+  const Trajectory tr = MakeEpisode(3, 25, 2);
+  JointState joint(3, 4);
+  a.Reset(3, 12);
+  b.Reset(3, 12);
+  PredictedTrack pa, pb;
+  for (int t = 0; t < 25; ++t) {
+    for (int i = 0; i < 3; ++i)
+      for (int k = 0; k < 4; ++k) joint(i, k) = tr.state[(t * 3 + i) * 4 + k];
+    a.Observe(joint);
+    b.Observe(joint);
+    for (int i = 0; i < 3; ++i) {
+      ASSERT_TRUE(a.Predict(i, pa));
+      ASSERT_TRUE(b.Predict(i, pb));
+      EXPECT_EQ(pa.leftCols(12), pb.leftCols(12));
+    }
+  }
+  // No temporary file is left beside the model.
+  const std::string temp = path + ".tmp-" + std::to_string(getpid());
+  struct stat st {};
+  EXPECT_NE(stat(temp.c_str(), &st), 0);
+  std::remove(path.c_str());
+}
+
+// Opens a saved model read-write for the corruption tests.
+class ModelFileEditor {
+ public:
+  explicit ModelFileEditor(const std::string& path) {
+    H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
+    file_ = H5Fopen(path.c_str(), H5F_ACC_RDWR, H5P_DEFAULT);
+    EXPECT_GE(file_, 0);
+  }
+  ~ModelFileEditor() { H5Fclose(file_); }
+  void SetIntAttribute(const char* name, int value) {
+    const hid_t a = H5Aopen(file_, name, H5P_DEFAULT);
+    ASSERT_GE(a, 0);
+    ASSERT_GE(H5Awrite(a, H5T_NATIVE_INT, &value), 0);
+    H5Aclose(a);
+  }
+  void Delete(const char* name) { ASSERT_GE(H5Ldelete(file_, name, H5P_DEFAULT), 0); }
+  void Replace(const char* name, std::vector<hsize_t> dims) {
+    Delete(name);
+    const hid_t space = H5Screate_simple(static_cast<int>(dims.size()), dims.data(), nullptr);
+    hsize_t n = 1;
+    for (hsize_t d : dims) n *= d;
+    std::vector<double> zeros(n, 0.5);
+    const hid_t ds = H5Dcreate2(file_, name, H5T_IEEE_F64LE, space, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+    ASSERT_GE(ds, 0);
+    H5Dwrite(ds, H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT, zeros.data());
+    H5Dclose(ds);
+    H5Sclose(space);
+  }
+  void PoisonFirst(const char* name) {
+    const hid_t ds = H5Dopen2(file_, name, H5P_DEFAULT);
+    ASSERT_GE(ds, 0);
+    const hid_t space = H5Dget_space(ds);
+    const hssize_t n = H5Sget_simple_extent_npoints(space);
+    std::vector<double> v(n);
+    H5Dread(ds, H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT, v.data());
+    v[n / 2] = std::nan("");
+    H5Dwrite(ds, H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT, v.data());
+    H5Sclose(space);
+    H5Dclose(ds);
+  }
+
+ private:
+  hid_t file_ = -1;
+};
+
+class LstmBadModelFile : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    path_ = TempPath(std::string(::testing::UnitTest::GetInstance()->current_test_info()->name()) + ".h5");
+    SaveLstmModel(*RandomModel(2, 6, 1, 17, 0.3), path_);
+  }
+  void TearDown() override { std::remove(path_.c_str()); }
+  // Loading must fail with std::runtime_error naming the file and `object`.
+  void ExpectLoadError(const std::string& object, const std::string& reason) {
+    try {
+      LoadLstmModel(path_);
+      ADD_FAILURE() << "loading succeeded";
+    } catch (const std::runtime_error& e) {
+      EXPECT_THAT(e.what(), HasSubstr(path_));
+      EXPECT_THAT(e.what(), HasSubstr(object));
+      EXPECT_THAT(e.what(), HasSubstr(reason));
+    }
+    // The predictor factory passes the same error on.
+    PredictorSettings s;
+    s.kind = PredictorKind::kLstm;
+    s.model_path = path_;
+    EXPECT_THROW(MakePredictor(s), std::runtime_error);
+  }
+  std::string path_;
+};
+
+TEST_F(LstmBadModelFile, Truncated) {
+  struct stat st {};
+  ASSERT_EQ(stat(path_.c_str(), &st), 0);
+  ASSERT_EQ(truncate(path_.c_str(), st.st_size / 2), 0);
+  ExpectLoadError("file", "truncated");
+}
+
+TEST_F(LstmBadModelFile, NotHdf5) {
+  std::ofstream(path_, std::ios::trunc) << "not a model\n";
+  ExpectLoadError("file", "not an HDF5 file");
+}
+
+TEST_F(LstmBadModelFile, WrongVersion) {
+  ModelFileEditor(path_).SetIntAttribute("format_version", kLstmModelFormatVersion + 1);
+  ExpectLoadError("attribute 'format_version'", "found 2");
+}
+
+TEST_F(LstmBadModelFile, WrongFeatureCount) {
+  ModelFileEditor(path_).SetIntAttribute("num_features", 13);
+  ExpectLoadError("attribute 'num_features'", "expected 9");
+}
+
+TEST_F(LstmBadModelFile, NeighboursDisagreeWithTheWeights) {
+  // Claims 2 neighbours (F = 14, and a matching layout string is absent).
+  ModelFileEditor(path_).SetIntAttribute("neighbours", 2);
+  ExpectLoadError("attribute 'num_features'", "expected 14");
+}
+
+TEST_F(LstmBadModelFile, MissingDataset) {
+  ModelFileEditor(path_).Delete("/lstm/layer_1/w_recurrent");
+  ExpectLoadError("dataset '/lstm/layer_1/w_recurrent'", "missing");
+}
+
+TEST_F(LstmBadModelFile, WrongShape) {
+  ModelFileEditor(path_).Replace("/lstm/layer_0/w_input", {24, 10});
+  ExpectLoadError("dataset '/lstm/layer_0/w_input'", "expected shape (24, 9), found (24, 10)");
+}
+
+TEST_F(LstmBadModelFile, NanWeight) {
+  ModelFileEditor(path_).PoisonFirst("/output/weight");
+  ExpectLoadError("dataset '/output/weight'", "non-finite");
+}
+
+TEST_F(LstmBadModelFile, NonPositiveStd) {
+  {
+    const hid_t f = H5Fopen(path_.c_str(), H5F_ACC_RDWR, H5P_DEFAULT);
+    const hid_t ds = H5Dopen2(f, "/normalization/output_std", H5P_DEFAULT);
+    const double v[2] = {0.0, 1.0};
+    ASSERT_GE(H5Dwrite(ds, H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT, v), 0);
+    H5Dclose(ds);
+    H5Fclose(f);
+  }
+  ExpectLoadError("dataset '/normalization/output_std'", "not > 0");
+}
+
+TEST(LstmModelFile, MissingFileAndMissingPathAreClear) {
+  EXPECT_THROW(LoadLstmModel(TempPath("does_not_exist.h5")), std::runtime_error);
+  PredictorSettings s;
+  s.kind = PredictorKind::kLstm;
+  EXPECT_THROW(MakePredictor(s), std::invalid_argument);  // no model_path
+  EXPECT_THROW(SaveLstmModel(*RandomModel(1, 2, 1, 1), "/nonexistent-dir/x.h5"), std::runtime_error);
+  auto bad = RandomModel(1, 2, 1, 1);
+  bad->params()[3] = std::nan("");
+  EXPECT_THROW(SaveLstmModel(*bad, TempPath("nan.h5")), std::invalid_argument);
+}
+
+TEST(PredictorFactory, LstmSharesOneLoadedModel) {
+  const std::string path = TempPath("shared.h5");
+  SaveLstmModel(*RandomModel(1, 4, 1, 2), path);
+  PredictorSettings s;
+  s.kind = ParsePredictorKind("lstm");
+  EXPECT_STREQ(ToString(s.kind), "lstm");
+  s.model_path = path;
+  LoadPredictorModel(s);
+  ASSERT_TRUE(s.lstm_model);
+  auto a = MakePredictor(s), b = MakePredictor(s);
+  EXPECT_EQ(a->Name(), "lstm");
+  EXPECT_EQ(&static_cast<LstmPredictor&>(*a).model(), &static_cast<LstmPredictor&>(*b).model());
+  std::remove(path.c_str());
+}
+
+}  // namespace
+}  // namespace endocp

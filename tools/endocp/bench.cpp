@@ -1,0 +1,123 @@
+// endocp bench: end-to-end throughput of the batch engine for each solver and thread
+// count, on the same seeded episodes, in one run (so ratios are comparable on a noisy
+// shared machine).
+#include <map>
+#include <memory>
+#include <sstream>
+
+#include <fmt/format.h>
+
+#include "engine/batch.h"
+#include "engine/h5_output.h"
+#include "tools/endocp/commands.h"
+#include "tools/endocp/config_registry.h"
+
+namespace endocp::cli {
+namespace {
+
+struct BenchOptions {
+  int agents = 2;
+  int64_t episodes = 100;
+  int64_t ipopt_episodes = 4;
+  std::vector<std::string> solvers{"native", "ipopt"};
+  std::vector<double> threads{1, 2};
+  uint64_t seed = 1;
+  bool write = false;
+  std::string scratch = "/tmp";
+};
+
+struct Row {
+  std::string solver;
+  int threads = 0;
+  BatchResult result;
+};
+
+}  // namespace
+
+std::function<int()> RegisterBench(CLI::App& app) {
+  auto opts = std::make_shared<BenchOptions>();
+  BenchOptions& o = *opts;
+  CLI::App* sub = app.add_subcommand(
+      "bench",
+      "Measure end-to-end engine throughput (episodes/s, solves/s) for each solver at each\n"
+      "thread count, on the same seeded episodes, and print the speed-ups and the solver\n"
+      "throughput ratio. Example: endocp bench --solvers native ipopt --threads 1 2");
+  auto reg = std::make_shared<ConfigRegistry>(sub);
+  reg->Add("agents", o.agents, "Agents per episode")->check(CLI::Range(2, kMaxAgents));
+  reg->Add("episodes", o.episodes, "Episodes per measurement (solvers other than ipopt)")
+      ->check(CLI::PositiveNumber);
+  reg->Add("ipopt-episodes", o.ipopt_episodes, "Episodes per measurement with ipopt (slow)")
+      ->check(CLI::PositiveNumber);
+  reg->Add("solvers", o.solvers, "Solvers to measure, in order");
+  reg->Add("threads", o.threads, "Thread counts to measure")->check(CLI::Range(1, 256));
+  reg->Add("seed", o.seed, "Run seed (every measurement runs the same episodes)");
+  reg->AddFlag("write", o.write, "Also stream every episode to an HDF5 file in --scratch");
+  reg->Add("scratch", o.scratch, "Directory for --write output (deleted afterwards)");
+
+  return [opts]() -> int {
+    BenchOptions& o = *opts;
+    EpisodeSettings es;
+    es.scenario.num_agents = o.agents;
+    es.scenario.circle_diameter = o.agents == 2 ? 10.0 : 15.0;
+    es.q.assign(static_cast<size_t>(o.agents) * es.mpc.horizon, 0.0);
+    es.others_use_q = o.agents > 2;
+    es.seed = o.seed;
+    es.Validate();
+    PredictorSettings predictor;
+
+    std::vector<Row> rows;
+    for (const std::string& name : o.solvers) {
+      SolverSettings solver;
+      solver.kind = ParseSolverKind(name);
+      for (double t : o.threads) {
+        BatchSettings b;
+        b.threads = static_cast<int>(t);
+        b.num_episodes = name == "ipopt" ? o.ipopt_episodes : o.episodes;
+        std::unique_ptr<H5Output> out;
+        std::unique_ptr<EpisodeSetWriter> writer;
+        if (o.write) {
+          out = H5Output::Create(o.scratch + "/endocp-bench.h5", H5Settings{});
+          EpisodeSetInfo info;
+          info.num_agents = o.agents;
+          info.horizon = es.horizon();
+          info.q = es.q;
+          info.uses_cp.assign(o.agents, 1);
+          writer = out->BeginSet("/", info);
+        }
+        fmt::print(stderr, "bench: {} at {} thread(s), {} episodes ...\n", name, b.threads,
+                   b.num_episodes);
+        Row row{name, b.threads, RunBatch(es, solver, predictor, b, writer.get(), {}, &g_cancel)};
+        if (row.result.cancelled) return 130;
+        rows.push_back(std::move(row));
+        // `out` is destroyed uncommitted: the scratch file is removed.
+      }
+    }
+
+    fmt::print("\n{:<8} {:>7} {:>9} {:>9} {:>12} {:>11} {:>13} {:>15}\n", "solver", "threads",
+               "episodes", "wall [s]", "episodes/s", "solves/s", "mean solve", "speed-up vs 1");
+    std::map<std::string, double> one_thread_rate;
+    std::map<int, std::map<std::string, double>> rate_by_threads;
+    for (const Row& r : rows) {
+      const double eps = r.result.episodes_done / r.result.wall_time_s;
+      const double sps = r.result.metrics.solves / r.result.wall_time_s;
+      if (r.threads == 1) one_thread_rate[r.solver] = eps;
+      rate_by_threads[r.threads][r.solver] = eps;
+      const auto it = one_thread_rate.find(r.solver);
+      const std::string speedup =
+          it != one_thread_rate.end() ? fmt::format("{:.2f}", eps / it->second) : "-";
+      fmt::print("{:<8} {:>7} {:>9} {:>9.2f} {:>12.2f} {:>11.0f} {:>10.1f} us {:>15}\n", r.solver,
+                 r.threads, r.result.episodes_done, r.result.wall_time_s, eps, sps,
+                 1e6 * r.result.metrics.solve_time_s / std::max<int64_t>(r.result.metrics.solves, 1),
+                 speedup);
+    }
+    for (const auto& [threads, by_solver] : rate_by_threads) {
+      for (const auto& [a, ra] : by_solver)
+        for (const auto& [b, rb] : by_solver)
+          if (a != b && a != "ipopt" && b == "ipopt")
+            fmt::print("{}/{} throughput ratio at {} thread(s): {:.1f}\n", a, b, threads, ra / rb);
+    }
+    return 0;
+  };
+}
+
+}  // namespace endocp::cli

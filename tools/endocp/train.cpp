@@ -1,0 +1,254 @@
+// endocp train: fit the LSTM trajectory predictor to episodes written by `endocp simulate`
+// and report its ADE/FDE against constant velocity (docs/predictor.md).
+#include <cmath>
+#include <cstdlib>
+#include <memory>
+
+#include <fmt/format.h>
+
+#include "engine/training_data.h"
+#include "predictors/lstm_model.h"
+#include "predictors/lstm_trainer.h"
+#include "predictors/predictor.h"
+#include "tools/endocp/commands.h"
+#include "tools/endocp/config_registry.h"
+#include "tools/endocp/progress.h"
+
+namespace endocp::cli {
+namespace {
+
+struct TrainOptions {
+  std::string data;
+  std::vector<std::string> groups{"/"};
+  std::string episodes;       // "A:B", empty = all
+  std::string test_episodes;  // "A:B", empty = none
+  std::string out = "lstm_model.h5";
+  int layers = 2;
+  int hidden = 64;
+  int neighbours = -1;  // -1 = N − 1 of the data
+  int history = 0;
+  int horizon = 10;
+  int stride = 1;
+  int epochs = 40;
+  int batch = 16;
+  double lr = 3e-3;
+  double lr_decay = 0.93;
+  double clip = 1.0;
+  double val_fraction = 0.1;
+  int patience = 6;
+  uint64_t seed = 1;
+  int threads = 0;
+  int chunks = 8;
+  int64_t cache_mb = 512;
+  bool no_progress = false;
+  bool print_config = false;
+};
+
+// "A:B", "A:" (to the end) or "" (everything) → [begin, end), end = −1 for "to the end".
+void ParseRange(const std::string& text, const char* option, int64_t& begin, int64_t& end) {
+  begin = 0;
+  end = -1;
+  if (text.empty()) return;
+  const size_t colon = text.find(':');
+  auto number = [&](const std::string& s) {
+    char* stop = nullptr;
+    const long long v = std::strtoll(s.c_str(), &stop, 10);
+    if (s.empty() || *stop != '\0' || v < 0)
+      throw UsageError(fmt::format("{} '{}': expected A:B with episode numbers >= 0", option, text));
+    return static_cast<int64_t>(v);
+  };
+  if (colon == std::string::npos)
+    throw UsageError(fmt::format("{} '{}': expected A:B (or A: for 'to the end')", option, text));
+  begin = number(text.substr(0, colon));
+  if (colon + 1 < text.size()) end = number(text.substr(colon + 1));
+  if (end >= 0 && end <= begin)
+    throw UsageError(fmt::format("{} '{}': the range is empty", option, text));
+}
+
+struct Row {
+  std::string name;
+  DisplacementErrors e;
+};
+
+void PrintTable(const std::string& title, const std::vector<Row>& rows, int horizon) {
+  fmt::print("\n{} (H = {}, {} windows = episode x agent x t)\n", title, horizon,
+             rows.empty() ? 0 : rows[0].e.windows);
+  fmt::print("  {:<14}{:>10}{:>10}{:>14}{:>14}\n", "predictor", "ADE [m]", "FDE [m]",
+             "ADE vs cv", "FDE vs cv");
+  const DisplacementErrors& cv = rows[0].e;
+  for (const Row& r : rows) {
+    const double da = cv.ade > 0 ? 100.0 * (r.e.ade - cv.ade) / cv.ade : 0.0;
+    const double df = cv.fde > 0 ? 100.0 * (r.e.fde - cv.fde) / cv.fde : 0.0;
+    fmt::print("  {:<14}{:>10.4f}{:>10.4f}{:>13.1f}%{:>13.1f}%{}\n", r.name, r.e.ade, r.e.fde, da,
+               df, r.e.failed ? fmt::format("  ({} failed predictions)", r.e.failed) : "");
+  }
+}
+
+std::vector<Row> Compare(const std::shared_ptr<const LstmModel>& model, TrajectorySource& source,
+                         const std::vector<int64_t>& episodes, int horizon, int threads) {
+  PredictorSettings cv;
+  PredictorSettings lstm;
+  lstm.kind = PredictorKind::kLstm;
+  lstm.lstm_model = model;
+  const double dt = source.dt();
+  std::vector<Row> rows;
+  rows.push_back({"cv", EvaluatePredictor([&] { return MakePredictor(cv); }, source, episodes,
+                                          horizon, threads)});
+  rows.push_back({"cv-kinematic",
+                  EvaluatePredictor([&] { return std::make_unique<KinematicVelocityPredictor>(dt); },
+                                    source, episodes, horizon, threads)});
+  rows.push_back({"lstm", EvaluatePredictor([&] { return MakePredictor(lstm); }, source, episodes,
+                                            horizon, threads)});
+  return rows;
+}
+
+}  // namespace
+
+std::function<int()> RegisterTrain(CLI::App& app) {
+  auto opts = std::make_shared<TrainOptions>();
+  TrainOptions& o = *opts;
+  CLI::App* sub = app.add_subcommand(
+      "train",
+      "Train the LSTM trajectory predictor on episodes written by 'endocp simulate' (BPTT\n"
+      "through the recursive H-step roll-out, Adam, early stopping on a seeded validation\n"
+      "split) and write the model to an HDF5 file for 'endocp simulate --predictor lstm'.\n"
+      "Ends with an ADE/FDE table against constant velocity (docs/predictor.md).\n"
+      "Example: endocp train --data run.h5 --episodes 0:1000 --test-episodes 1000: --out lstm.h5");
+  auto reg = std::make_shared<ConfigRegistry>(sub);
+  reg->Add("data", o.data, "HDF5 file written by endocp simulate")->required();
+  reg->Add("group", o.groups, "Episode sets (groups) in --data to train on; repeatable");
+  reg->Add("episodes", o.episodes, "Episode range A:B of every group for training and validation "
+           "(empty = all)");
+  reg->Add("test-episodes", o.test_episodes, "Held-out range A:B (or A:) of every group, only "
+           "for the final ADE/FDE table; must not overlap --episodes");
+  reg->Add("out", o.out, "Output model file (HDF5, written atomically)", false);
+  reg->Add("layers", o.layers, "Stacked LSTM layers")->check(CLI::Range(1, kLstmMaxLayers));
+  reg->Add("hidden", o.hidden, "Hidden units per layer")->check(CLI::Range(1, kLstmMaxHidden));
+  reg->Add("neighbours", o.neighbours, "Nearest other agents in the features; -1 = N-1 of the "
+           "data")->check(CLI::Range(-1, kLstmMaxNeighbours));
+  reg->Add("history", o.history, "TBPTT segment length [steps]; 0 = back to the episode start")
+      ->check(CLI::NonNegativeNumber);
+  reg->Add("horizon", o.horizon, "Prediction horizon H of the roll-out loss and the table [steps]")
+      ->check(CLI::Range(1, kMaxPredictionHorizon));
+  reg->Add("stride", o.stride, "Train on prediction times every S steps")->check(CLI::PositiveNumber);
+  reg->Add("epochs", o.epochs, "Maximum epochs")->check(CLI::NonNegativeNumber);
+  reg->Add("batch", o.batch, "Mini-batch size [agent-episodes]")->check(CLI::PositiveNumber);
+  reg->Add("lr", o.lr, "Adam learning rate of the first epoch")->check(CLI::PositiveNumber);
+  reg->Add("lr-decay", o.lr_decay, "Learning-rate multiplier applied after every epoch")
+      ->check(CLI::Range(1e-6, 1.0));
+  reg->Add("clip", o.clip, "Gradient-norm clipping threshold; 0 = off")
+      ->check(CLI::NonNegativeNumber);
+  reg->Add("val-fraction", o.val_fraction, "Share of episodes held out for early stopping")
+      ->check(CLI::Range(0.0, 0.95));
+  reg->Add("patience", o.patience, "Stop after this many epochs without validation improvement")
+      ->check(CLI::PositiveNumber);
+  reg->Add("seed", o.seed, "Seed of the initialisation, the split and the shuffling");
+  reg->Add("threads", o.threads, "Threads; 0 = all cores (the weights do not depend on it)", false)
+      ->check(CLI::NonNegativeNumber);
+  reg->Add("gradient-chunks", o.chunks, "Fixed partition of each batch for the parallel "
+           "gradient (changing it changes the rounding)")->check(CLI::Range(1, 1024));
+  reg->Add("cache-mb", o.cache_mb, "Memory for episodes kept after their first read [MiB]", false)
+      ->check(CLI::NonNegativeNumber);
+  reg->AddFlag("no-progress", o.no_progress, "Do not print the progress line", false);
+  sub->add_flag("--print-config", o.print_config,
+                "Print the effective configuration as TOML (readable by --config) and exit");
+
+  return [opts, reg]() -> int {
+    TrainOptions& o = *opts;
+    if (o.print_config) {
+      fmt::print("{}", reg->ToToml("train", false));
+      return 0;
+    }
+    TrainingDataSettings data;
+    data.path = o.data;
+    data.groups = o.groups;
+    data.cache_bytes = o.cache_mb << 20;
+    ParseRange(o.episodes, "--episodes", data.episode_begin, data.episode_end);
+    TrainingDataSettings test = data;
+    const bool has_test = !o.test_episodes.empty();
+    if (has_test) {
+      ParseRange(o.test_episodes, "--test-episodes", test.episode_begin, test.episode_end);
+      const bool disjoint = (data.episode_end >= 0 && test.episode_begin >= data.episode_end) ||
+                            (test.episode_end >= 0 && data.episode_begin >= test.episode_end);
+      if (!disjoint)
+        throw UsageError(fmt::format("--test-episodes '{}' overlaps --episodes '{}'",
+                                     o.test_episodes, o.episodes.empty() ? "(all)" : o.episodes));
+    }
+    H5TrajectorySource source(data);
+
+    LstmTrainSettings s;
+    int max_others = 0;
+    for (int64_t i = 0; i < source.size(); ++i) max_others = std::max(max_others, source.num_agents(i) - 1);
+    s.model.num_layers = o.layers;
+    s.model.hidden = o.hidden;
+    s.model.neighbours = o.neighbours >= 0 ? o.neighbours : std::min(max_others, kLstmMaxNeighbours);
+    s.horizon = o.horizon;
+    s.history = o.history;
+    s.window_stride = o.stride;
+    s.epochs = o.epochs;
+    s.batch_size = o.batch;
+    s.learning_rate = o.lr;
+    s.learning_rate_decay = o.lr_decay;
+    s.clip_norm = o.clip;
+    s.validation_fraction = o.val_fraction;
+    s.patience = o.patience;
+    s.seed = o.seed;
+    s.threads = o.threads;
+    s.gradient_chunks = o.chunks;
+    s.Validate();
+
+    fmt::print("endocp train: {} episodes from {} ({} group{}), dt {} s, {} layer(s) x {} hidden, "
+               "{} neighbour(s), H = {}\n",
+               source.size(), o.data, o.groups.size(), o.groups.size() == 1 ? "" : "s",
+               source.dt(), o.layers, o.hidden, s.model.neighbours, o.horizon);
+    std::unique_ptr<Progress> progress;
+    int epoch_now = 1;
+    auto on_batch = [&](int64_t done, int64_t total) {
+      if (!progress)
+        progress = std::make_unique<Progress>(fmt::format("epoch {}", epoch_now), total, !o.no_progress);
+      progress->Update(done, "agent-episodes");
+    };
+    auto on_epoch = [&](const LstmEpochReport& r) {
+      if (progress) progress->Finish();
+      progress.reset();
+      epoch_now = r.epoch + 1;
+      fmt::print("epoch {:>3}/{}  train {:.6f} m^2  val {:.6f} m^2  {:>6.1f} s  {:>8.0f} windows/s{}\n",
+                 r.epoch, o.epochs, r.train_loss, r.validation_loss, r.seconds,
+                 r.windows_per_second, r.improved ? "  *best" : "");
+      std::fflush(stdout);
+    };
+    LstmTrainResult result = TrainLstm(source, s, on_epoch, on_batch, &g_cancel);
+    if (progress) progress->Finish();
+    if (result.cancelled) {
+      fmt::print(stderr, "endocp train: interrupted after {} epochs; no model written to {}\n",
+                 result.epochs.size(), o.out);
+      return 130;
+    }
+    fmt::print("{} after {} epochs in {:.1f} s; best epoch {} (val {:.6f} m^2)\n",
+               result.stopped_early ? "stopped early" : "finished", result.epochs.size(),
+               result.seconds, result.best_epoch, result.best_validation_loss);
+
+    result.model->training_info =
+        reg->ToToml("train", true) +
+        fmt::format("# result: best_epoch = {}, best_validation_loss = {}, epochs = {}\n",
+                    result.best_epoch, result.best_validation_loss, result.epochs.size());
+    SaveLstmModel(*result.model, o.out);
+    fmt::print("model written to {}\n", o.out);
+
+    const std::shared_ptr<const LstmModel> model = result.model;
+    if (!result.validation_episodes.empty()) {
+      PrintTable(fmt::format("Validation split: {} episodes", result.validation_episodes.size()),
+                 Compare(model, source, result.validation_episodes, o.horizon, o.threads), o.horizon);
+    }
+    if (has_test) {
+      H5TrajectorySource held_out(test);
+      std::vector<int64_t> all(held_out.size());
+      for (int64_t i = 0; i < held_out.size(); ++i) all[i] = i;
+      PrintTable(fmt::format("Held-out episodes {}: {} episodes", o.test_episodes, all.size()),
+                 Compare(model, held_out, all, o.horizon, o.threads), o.horizon);
+    }
+    return 0;
+  };
+}
+
+}  // namespace endocp::cli

@@ -37,25 +37,6 @@ std::mutex& IpoptMutex() {
   return mutex;
 }
 
-// True when every number the problem reads from `p` is finite: x0, the goal, and the
-// first H columns of the tracks and tightenings of the active obstacles.
-bool ParametersValid(const MpcProblem& problem, const MpcParameters& p) {
-  if (p.num_obstacles < 0 || p.num_obstacles > kMaxObstacles) return false;
-  if (!p.x0.allFinite() || !p.goal.allFinite()) return false;
-  const int h = problem.horizon();
-  for (int j = 0; j < p.num_obstacles; ++j) {
-    if (!p.obstacle[j].leftCols(h).allFinite()) return false;
-    if (!p.tightening[j].leftCols(h).allFinite()) return false;
-  }
-  return true;
-}
-
-// True when the part of `plan` used by an H-step, M-obstacle problem is finite.
-bool PlanFinite(const MpcPlan& plan, int h, int m) {
-  return plan.u.leftCols(h).allFinite() && plan.x.leftCols(h).allFinite() &&
-         plan.slack.topLeftCorner(m, h).allFinite();
-}
-
 // Maps Ipopt's vectors onto the MpcProblem flat view for one solve at a time. Bind()
 // points it at the data of the next solve; nothing here owns problem data.
 class MpcTnlp : public Ipopt::TNLP {
@@ -234,18 +215,18 @@ class IpoptSolver : public MpcSolver {
     // lock_wait_s), so it measures Ipopt itself whatever the thread count.
     auto start_time = std::chrono::steady_clock::now();
     SolveInfo info;
-    if (!ParametersValid(problem, params)) {
+    if (!problem.ParametersFinite(params)) {
       info.status = SolveStatus::kInvalidInput;
       info.solve_time_s = SecondsSince(start_time);
       return info;
     }
-    const int h = problem.horizon(), m = params.num_obstacles;
+    const int m = params.num_obstacles;
 
     // Ipopt reads the start while it writes the result into `plan`, so it starts from a
     // copy. A missing or non-finite warm start falls back to the cold-start guess
     // rather than feeding NaN to Ipopt.
     MpcPlan start;
-    if (plan.valid && PlanFinite(plan, h, m)) {
+    if (plan.valid && problem.PlanFinite(plan, m)) {
       start = plan;
     } else {
       problem.InitialGuess(params, start);
@@ -276,7 +257,7 @@ class IpoptSolver : public MpcSolver {
     if (!finalized) {
       // No final point came back: there is nothing trustworthy to apply.
       if (IsUsable(info.status)) info.status = SolveStatus::kNumericalFailure;
-    } else if (!PlanFinite(plan, h, m)) {
+    } else if (!problem.PlanFinite(plan, m)) {
       info.status = SolveStatus::kNumericalFailure;
     }
     if (plan.valid) {

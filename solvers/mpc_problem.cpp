@@ -101,6 +101,23 @@ double MpcProblem::MaxMarginShortfall(const MpcParameters& p, const MpcPlan& pla
   return worst;
 }
 
+bool MpcProblem::ParametersFinite(const MpcParameters& p) const {
+  if (p.num_obstacles < 0 || p.num_obstacles > kMaxObstacles) return false;
+  if (!p.x0.allFinite() || !p.goal.allFinite()) return false;
+  const int h = horizon();
+  for (int j = 0; j < p.num_obstacles; ++j) {
+    if (!p.obstacle[j].leftCols(h).allFinite()) return false;
+    if (!p.tightening[j].leftCols(h).allFinite()) return false;
+  }
+  return true;
+}
+
+bool MpcProblem::PlanFinite(const MpcPlan& plan, int m) const {
+  const int h = horizon();
+  return plan.u.leftCols(h).allFinite() && plan.x.leftCols(h).allFinite() &&
+         plan.slack.topLeftCorner(m, h).allFinite();
+}
+
 void MpcProblem::FeasibleSlacks(const MpcParameters& p, MpcPlan& plan) const {
   for (int k = 0; k < horizon(); ++k) {
     for (int o = 0; o < kMaxObstacles; ++o) {

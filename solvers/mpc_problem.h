@@ -88,6 +88,12 @@ class MpcProblem {
   // Largest distance shortfall max(0, r − ‖p_k − Ŷ_{j,k}‖) of the plan [m].
   double MaxMarginShortfall(const MpcParameters& p, const MpcPlan& plan) const;
 
+  // True when every number a solve reads from `p` is finite and M is in range: x0, the
+  // goal, and the first H columns of the tracks and tightenings of active obstacles.
+  bool ParametersFinite(const MpcParameters& p) const;
+  // True when the part of `plan` an H-step, M-obstacle solve uses is finite.
+  bool PlanFinite(const MpcPlan& plan, int m) const;
+
   // Cold start: zero controls, states rolled out from x0, slacks made feasible.
   void InitialGuess(const MpcParameters& p, MpcPlan& plan) const;
   // Warm start for the next step: drop u_0, repeat the last control, re-roll the states

@@ -290,20 +290,8 @@ class NativeCore {
 
 // ------------------------------------------------------------------ implementation
 
-inline bool ParametersFinite(const MpcProblem& problem, const MpcParameters& p) {
-  if (p.num_obstacles < 0 || p.num_obstacles > kMaxObstacles) return false;
-  if (!p.x0.allFinite() || !p.goal.allFinite()) return false;
-  const int h = problem.horizon();
-  for (int j = 0; j < p.num_obstacles; ++j) {
-    if (!p.obstacle[j].leftCols(h).allFinite()) return false;
-    if (!p.tightening[j].leftCols(h).allFinite()) return false;
-  }
-  return true;
-}
-
-inline bool PlanUsable(const MpcPlan& plan, int h, int m) {
-  return plan.valid && plan.u.leftCols(h).allFinite() && plan.x.leftCols(h).allFinite() &&
-         plan.slack.topLeftCorner(m, h).allFinite();
+inline bool PlanUsable(const MpcProblem& problem, const MpcPlan& plan, int m) {
+  return plan.valid && problem.PlanFinite(plan, m);
 }
 
 inline void NativeCore::Setup(const MpcProblem& problem, const MpcParameters& params) {
@@ -997,7 +985,7 @@ inline SolveInfo NativeCore::Solve(const MpcProblem& problem, const MpcParameter
   const NativeSettings& s = settings_;
   SolveInfo info;
   report_ = NativeReport{};
-  if (!ParametersFinite(problem, params)) {
+  if (!problem.ParametersFinite(params)) {
     info.status = SolveStatus::kInvalidInput;
     info.solve_time_s =
         std::chrono::duration<double>(std::chrono::steady_clock::now() - start_time).count();
@@ -1007,7 +995,7 @@ inline SolveInfo NativeCore::Solve(const MpcProblem& problem, const MpcParameter
   delta_last_ = 0.0;  // nothing carries over between solves except the keyed duals
   const Context& c = ctx_;
   Workspace& w = *ws_;
-  if (!PlanUsable(plan, c.h, c.m)) problem.InitialGuess(params, plan);
+  if (!PlanUsable(problem, plan, c.m)) problem.InitialGuess(params, plan);
   ScaleObjective(plan);
 
   // ---- Starting point

@@ -241,7 +241,11 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
     PredictorSettings predictor;
     predictor.kind = ParsePredictorKind(o.predictor);
     predictor.model_path = o.model;
-    LoadPredictorModel(predictor);  // once; every worker shares the weights
+    try {
+      LoadPredictorModel(predictor);  // once; every worker shares the weights
+    } catch (const std::exception& e) {
+      throw UsageError(std::string("--model: ") + e.what());  // a bad input file, exit 2
+    }
     BatchSettings batch;
     batch.num_episodes = o.episodes;
     batch.threads = o.threads;

@@ -1,0 +1,135 @@
+// Dataset-conditional ranks against an independent binomial computation, coverage
+// statistics on exchangeable scores, and the smoothing filter on a known contraction.
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <random>
+#include <vector>
+
+#include <gtest/gtest.h>
+
+#include "calibration/conformal.h"
+#include "calibration/scores.h"
+
+namespace endocp {
+namespace {
+
+// P[Binomial(n, x) ≥ a] by direct summation in log space: independent of Boost. The
+// identity P[Beta(a, n+1−a) ≤ x] = P[Binomial(n, x) ≥ a] makes it the Beta CDF.
+double BinomialUpperTail(int64_t n, double x, int64_t a) {
+  double total = 0;
+  for (int64_t i = a; i <= n; ++i) {
+    const double log_term = std::lgamma(n + 1.0) - std::lgamma(i + 1.0) -
+                            std::lgamma(n - i + 1.0) + i * std::log(x) + (n - i) * std::log1p(-x);
+    total += std::exp(log_term);
+  }
+  return total;
+}
+
+// Beta⁻¹_{K+1−v, v}(δ) ≥ 1 − ε  ⟺  P[Beta ≤ 1 − ε] ≤ δ.
+bool MeetsGuarantee(int64_t k, int64_t v, double eps, double delta) {
+  return BinomialUpperTail(k, 1.0 - eps, k + 1 - v) <= delta * (1 + 1e-9);
+}
+
+TEST(DatasetConditionalRank, IsTheLargestValidVByBruteForce) {
+  for (int64_t k : {5, 10, 30, 100, 250, 1000}) {
+    for (double eps : {0.10, 0.15, 0.3}) {
+      for (double delta : {0.01, 0.1, 0.5}) {
+        const ConformalRankChoice c = DatasetConditionalRank(k, {eps, delta});
+        int64_t want = 0;
+        const int64_t v_max = static_cast<int64_t>(std::floor((k + 1) * eps + 1e-12));
+        for (int64_t v = 1; v <= std::min(v_max, k); ++v)
+          if (MeetsGuarantee(k, v, eps, delta)) want = v;
+        EXPECT_EQ(c.v, want) << "K=" << k << " eps=" << eps << " delta=" << delta;
+        EXPECT_EQ(c.p, k + 1 - c.v);
+        EXPECT_DOUBLE_EQ(c.epsilon_effective, static_cast<double>(c.v) / (k + 1));
+        EXPECT_LE(c.epsilon_effective, eps);
+      }
+    }
+  }
+}
+
+TEST(DatasetConditionalRank, MonotoneInDeltaAndK) {
+  for (double eps : {0.1, 0.15}) {
+    double prev = -1;
+    for (double delta : {0.001, 0.01, 0.05, 0.1, 0.3, 0.6}) {
+      const double e = DatasetConditionalRank(250, {eps, delta}).epsilon_effective;
+      EXPECT_GE(e, prev) << "a looser delta never makes the radius more conservative";
+      prev = e;
+    }
+    // Larger calibration sets approach the marginal ε from below.
+    double small = DatasetConditionalRank(100, {eps, 0.01}).epsilon_effective;
+    double large = DatasetConditionalRank(10000, {eps, 0.01}).epsilon_effective;
+    EXPECT_LT(small, large);
+    EXPECT_GT(large, eps - 0.02);
+  }
+  // Too few scores: no order statistic can give the guarantee.
+  const ConformalRankChoice tiny = DatasetConditionalRank(10, {0.05, 0.01});
+  EXPECT_TRUE(tiny.too_small());
+  std::vector<double> s(10, 1.0);
+  EXPECT_TRUE(std::isinf(DatasetConditionalQuantile(s, {0.05, 0.01})));
+}
+
+TEST(DatasetConditionalQuantile, CoverageHoldsWithProbabilityOneMinusDelta) {
+  // Uniform scores: the conditional coverage of a threshold q is exactly q.
+  const int64_t k = 250;
+  const ConformalSettings cs{0.15, 0.1};
+  const int trials = 4000;
+  std::mt19937_64 gen(42);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  int good = 0;
+  std::vector<double> scores(k);
+  for (int t = 0; t < trials; ++t) {
+    for (double& x : scores) x = u(gen);
+    good += DatasetConditionalQuantile(scores, cs) >= 1.0 - cs.epsilon;
+  }
+  const double rate = static_cast<double>(good) / trials;
+  const double sigma = std::sqrt(cs.delta * (1 - cs.delta) / trials);
+  EXPECT_GE(rate, 1.0 - cs.delta - 3 * sigma) << "coverage frequency " << rate;
+  // The marginal rank of eq. (CP_threshold) alone is not conditionally valid this often.
+  int marginal_good = 0;
+  for (int t = 0; t < trials; ++t) {
+    for (double& x : scores) x = u(gen);
+    marginal_good += ConformalQuantile(scores, cs.epsilon) >= 1.0 - cs.epsilon;
+  }
+  EXPECT_LT(static_cast<double>(marginal_good) / trials, 1.0 - cs.delta);
+}
+
+TEST(SmoothRadii, ConvergesToTheFixedPointOfAContraction) {
+  // q̂ = T(q) = 0.5 q + 1 elementwise has the fixed point q* = 2; with smoothing γ the
+  // iteration is q ← (1 − γ/2) q + γ, so the error shrinks by (1 − γ/2) per step.
+  const int n = 2, h = 3;
+  const double gamma = 0.8, phi = 1e-6;
+  std::vector<double> q(n * h, 0.0);
+  double previous_dq = 1e9;
+  int iterations = 0;
+  for (; iterations < 200; ++iterations) {
+    std::vector<double> q_hat(q.size());
+    for (size_t i = 0; i < q.size(); ++i) q_hat[i] = 0.5 * q[i] + 1.0;
+    const SmoothingStep step = SmoothRadii(q, q_hat, n, h, gamma);
+    EXPECT_LT(step.delta_q, previous_dq);
+    previous_dq = step.delta_q;
+    q = step.q;
+    if (step.delta_q <= phi) break;
+  }
+  for (double x : q) EXPECT_NEAR(x, 2.0, 1e-5);
+  // Δq_r = ‖q̂ − q‖ = 0.5·|q_r − 2|·√H, with |q_r − 2| = 2 (1 − γ/2)^r.
+  const double want = std::ceil(std::log(phi / (std::sqrt(h) * 1.0)) / std::log(1 - gamma / 2));
+  EXPECT_NEAR(iterations, want, 1.0);
+}
+
+TEST(SmoothRadii, MaxOverAgentsAndInfiniteRadii) {
+  const std::vector<double> prev{0, 0, 1, 1};
+  const std::vector<double> hat{3, 4, 1, 1};
+  const SmoothingStep s = SmoothRadii(prev, hat, 2, 2, 0.5);
+  EXPECT_DOUBLE_EQ(s.delta_q, 5.0);  // agent 0: ‖(3, 4)‖; agent 1: 0
+  EXPECT_DOUBLE_EQ(s.q[0], 1.5);
+  const double inf = std::numeric_limits<double>::infinity();
+  const SmoothingStep t = SmoothRadii({1.0, inf}, {inf, 2.0}, 1, 2, 1.0);
+  EXPECT_TRUE(std::isinf(t.q[0]));
+  EXPECT_EQ(t.q[1], 2.0);  // γ = 1 takes the estimate, no 0·∞
+  EXPECT_THROW(SmoothRadii(prev, hat, 2, 2, 1.5), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace endocp

@@ -7,6 +7,7 @@ add_library(endocp_engine
   episode.cpp
   metrics.cpp
   batch.cpp
+  calibration_reduce.cpp
   training_data.cpp
 )
 target_include_directories(endocp_engine PUBLIC ${PROJECT_SOURCE_DIR})

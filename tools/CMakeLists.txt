@@ -4,6 +4,7 @@ add_executable(endocp
   endocp/simulate.cpp
   endocp/train.cpp
   endocp/bench.cpp
+  endocp/calibrate.cpp
   endocp/config_registry.cpp
   endocp/progress.cpp
 )

@@ -163,6 +163,22 @@ TEST_F(Cli, ThreadCountDoesNotChangeTheOutputFile) {
   EXPECT_TRUE(DirHasOnly({"t1.h5", "t2.h5"}));
 }
 
+TEST_F(Cli, CalibratePrintsRadiiAsJson) {
+  const CommandResult sim = Endocp("simulate --episodes 40 --seed 3 --no-progress --out " +
+                                   Path("cal.h5"));
+  ASSERT_EQ(sim.code, 0) << sim.output;
+  const CommandResult r = Endocp("calibrate --in " + Path("cal.h5") + " --eps 0.2 --delta 0.1 --json");
+  ASSERT_EQ(r.code, 0) << r.output;
+  for (const char* key : {"\"K\": 40", "\"v\": ", "\"p\": ", "\"eps_effective\": ", "\"q\": [["})
+    EXPECT_THAT(r.output, HasSubstr(key));
+  const CommandResult tiny = Endocp("calibrate --in " + Path("cal.h5") + " --eps 0.01 --json");
+  ASSERT_EQ(tiny.code, 0) << tiny.output;
+  EXPECT_THAT(tiny.output, HasSubstr("\"too_small\": true"));
+  EXPECT_THAT(tiny.output, HasSubstr("null"));
+  EXPECT_NE(Endocp("calibrate --in " + Path("nothing.h5")).code, 0);
+  EXPECT_NE(Endocp("calibrate --in " + Path("cal.h5") + " --score mean").code, 0);
+}
+
 TEST_F(Cli, InterruptLeavesNoOutputFile) {
   const std::string cmd = std::string(ENDOCP_BINARY) + " simulate --episodes 100000 --no-progress --out " +
                           Path("int.h5");

@@ -21,6 +21,7 @@ struct UsageError : std::runtime_error {
 std::function<int()> RegisterSimulate(CLI::App& app);
 std::function<int()> RegisterTrain(CLI::App& app);
 std::function<int()> RegisterBench(CLI::App& app);
+std::function<int()> RegisterCalibrate(CLI::App& app);
 
 std::string LibraryVersions();
 

@@ -62,6 +62,7 @@ int main(int argc, char** argv) {
   const auto simulate = endocp::cli::RegisterSimulate(app);
   const auto train = endocp::cli::RegisterTrain(app);
   const auto bench = endocp::cli::RegisterBench(app);
+  const auto calibrate = endocp::cli::RegisterCalibrate(app);
 
   struct sigaction sa {};
   sa.sa_handler = OnSignal;
@@ -79,6 +80,7 @@ int main(int argc, char** argv) {
     if (app.got_subcommand("simulate")) return simulate();
     if (app.got_subcommand("train")) return train();
     if (app.got_subcommand("bench")) return bench();
+    if (app.got_subcommand("calibrate")) return calibrate();
     return 2;
   } catch (const CLI::ParseError& e) {
     return app.exit(e);

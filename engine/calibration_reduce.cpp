@@ -1,0 +1,81 @@
+#include "engine/calibration_reduce.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <stdexcept>
+
+#include "calibration/scores.h"
+#include "engine/h5_output.h"
+
+namespace endocp {
+
+ScoreMode ParseScoreMode(const std::string& name) {
+  if (name == "per-agent") return ScoreMode::kPerAgent;
+  if (name == "joint") return ScoreMode::kJoint;
+  throw std::invalid_argument("unknown score mode '" + name + "' (per-agent, joint)");
+}
+
+CalibrationResult CalibrateScores(std::vector<double> scores, int n, int h,
+                                  const ConformalSettings& settings, ScoreMode mode) {
+  settings.Validate();
+  const size_t cell = static_cast<size_t>(n) * h;
+  if (n < 1 || h < 1 || scores.size() % cell != 0)
+    throw std::invalid_argument("scores must be (K, N, H)");
+  const int64_t k = static_cast<int64_t>(scores.size() / cell);
+  CalibrationResult r;
+  r.num_agents = n;
+  r.horizon = h;
+  r.rank = DatasetConditionalRank(k, settings);
+  r.q.assign(cell, std::numeric_limits<double>::infinity());
+  std::vector<double> column(static_cast<size_t>(k));
+  for (int j = 0; j < (mode == ScoreMode::kJoint ? 1 : n); ++j) {
+    for (int step = 0; step < h; ++step) {
+      for (int64_t i = 0; i < k; ++i) {
+        const double* u = scores.data() + static_cast<size_t>(i) * cell;
+        if (mode == ScoreMode::kJoint) {
+          double m = 0;
+          for (int a = 0; a < n; ++a) m = std::max(m, u[a * h + step]);
+          column[i] = m;
+        } else {
+          column[i] = u[j * h + step];
+        }
+      }
+      double q = std::numeric_limits<double>::infinity();
+      if (!r.rank.too_small()) {
+        auto nth = column.begin() + (r.rank.p - 1);
+        std::nth_element(column.begin(), nth, column.end());
+        q = *nth;
+      }
+      if (mode == ScoreMode::kJoint) {
+        for (int a = 0; a < n; ++a) r.q[a * h + step] = q;
+      } else {
+        r.q[j * h + step] = q;
+      }
+    }
+  }
+  r.scores = std::move(scores);
+  return r;
+}
+
+CalibrationResult CalibrateFromFile(const std::string& path, const std::string& group,
+                                    const ConformalSettings& settings, ScoreMode mode) {
+  settings.Validate();
+  std::unique_ptr<EpisodeSetReader> reader = EpisodeSetReader::Open(path, group);
+  const EpisodeSetSummary& s = reader->summary();
+  const int n = s.num_agents, h = s.horizon;
+  const size_t cell = static_cast<size_t>(n) * h;
+  std::vector<double> scores(static_cast<size_t>(s.num_episodes) * cell);
+  EpisodeRecord rec;
+  for (int64_t e = 0; e < s.num_episodes; ++e) {
+    reader->ReadEpisode(e, rec);
+    EpisodeMaxScores(rec.num_rows, n, h, rec.state.data(), rec.prediction.data(),
+                     scores.data() + static_cast<size_t>(e) * cell);
+  }
+  for (double u : scores)
+    if (!std::isfinite(u))
+      throw std::runtime_error(path + ": dataset 'state'/'prediction': non-finite score");
+  return CalibrateScores(std::move(scores), n, h, settings, mode);
+}
+
+}  // namespace endocp

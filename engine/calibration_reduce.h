@@ -1,0 +1,38 @@
+// The reduction stage: per-episode max-over-time nonconformity scores read from an HDF5
+// episode set one episode at a time (bounded memory: one record plus the K·N·H scores),
+// and the conformal radii computed from them.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "calibration/conformal.h"
+
+namespace endocp {
+
+enum class ScoreMode {
+  kPerAgent,  // q_{j,k} from the scores of predicted agent j (the paper's 3-agent figures)
+  kJoint,     // one q_k from max_j U_{j,k}, repeated for every agent ("across all N agents")
+};
+ScoreMode ParseScoreMode(const std::string& name);  // "per-agent" | "joint"
+
+struct CalibrationResult {
+  int num_agents = 0;              // N
+  int horizon = 0;                 // H
+  ConformalRankChoice rank;        // K, v, p, ε′
+  std::vector<double> q;           // (N, H) radii; +∞ when the set is too small
+  std::vector<double> scores;      // (K, N, H) U^i_{j,k}, in episode order
+};
+
+// Reads every episode of `group` in `path`, scores it and calibrates with `settings`.
+// Throws std::runtime_error naming the file and dataset on unreadable or inconsistent
+// input, std::invalid_argument for bad settings.
+CalibrationResult CalibrateFromFile(const std::string& path, const std::string& group,
+                                    const ConformalSettings& settings, ScoreMode mode);
+
+// The same from scores already in memory ((K, N, H) row-major).
+CalibrationResult CalibrateScores(std::vector<double> scores, int num_agents, int horizon,
+                                  const ConformalSettings& settings, ScoreMode mode);
+
+}  // namespace endocp

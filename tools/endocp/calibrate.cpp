@@ -1,0 +1,81 @@
+// endocp calibrate: conformal radii q (N, H) from an HDF5 episode set.
+#include <cmath>
+#include <memory>
+
+#include <fmt/format.h>
+
+#include "engine/calibration_reduce.h"
+#include "tools/endocp/commands.h"
+#include "tools/endocp/config_registry.h"
+
+namespace endocp::cli {
+namespace {
+
+struct CalibrateOptions {
+  std::string in;
+  std::string group = "/";
+  double eps = 0.15;
+  double delta = 0.01;
+  std::string score = "per-agent";
+  bool json = false;
+};
+
+std::string Number(double x) { return std::isfinite(x) ? fmt::format("{}", x) : "null"; }
+
+}  // namespace
+
+std::function<int()> RegisterCalibrate(CLI::App& app) {
+  auto opts = std::make_shared<CalibrateOptions>();
+  CalibrateOptions& o = *opts;
+  CLI::App* sub = app.add_subcommand(
+      "calibrate",
+      "Compute conformal radii q[j,k] from an episode set: for every episode, predicted agent\n"
+      "j and step k the score U = max_t |Y_{t+k,j} - Yhat_{t+k|t,j}|, then the order statistic\n"
+      "p = K + 1 - v with v the largest integer such that Beta^-1_{K+1-v,v}(delta) >= 1 - eps\n"
+      "(the dataset-conditional guarantee). q is infinite when K is too small for (eps, delta).\n"
+      "Example: endocp calibrate --in run.h5 --eps 0.15 --delta 0.01 --json");
+  auto reg = std::make_shared<ConfigRegistry>(sub);
+  reg->Add("in", o.in, "HDF5 file written by endocp simulate")->required()->check(CLI::ExistingFile);
+  reg->Add("group", o.group, "Episode-set group in the file ('/' for simulate output)");
+  reg->Add("eps", o.eps, "Target misdetection probability epsilon")->check(CLI::Range(1e-9, 1 - 1e-9));
+  reg->Add("delta", o.delta, "Probability delta that the calibration set is unlucky")
+      ->check(CLI::Range(1e-9, 1 - 1e-9));
+  reg->Add("score", o.score, "per-agent (q per predicted agent) or joint (max over agents)")
+      ->check(CLI::IsMember({"per-agent", "joint"}));
+  reg->AddFlag("json", o.json, "Print {K, v, p, eps_effective, q} as JSON (infinite q as null)");
+
+  return [opts]() -> int {
+    CalibrateOptions& o = *opts;
+    const CalibrationResult r =
+        CalibrateFromFile(o.in, o.group, {o.eps, o.delta}, ParseScoreMode(o.score));
+    const int n = r.num_agents, h = r.horizon;
+    if (o.json) {
+      std::string q = "[";
+      for (int j = 0; j < n; ++j) {
+        q += j ? ", [" : "[";
+        for (int k = 0; k < h; ++k) q += (k ? ", " : "") + Number(r.q[j * h + k]);
+        q += "]";
+      }
+      q += "]";
+      fmt::print("{{\"K\": {}, \"v\": {}, \"p\": {}, \"eps_effective\": {}, \"too_small\": {}, "
+                 "\"q\": {}}}\n",
+                 r.rank.k, r.rank.v, r.rank.p, r.rank.epsilon_effective,
+                 r.rank.too_small() ? "true" : "false", q);
+      return 0;
+    }
+    fmt::print("endocp calibrate: {} ({} episodes, {} agents, H = {}), eps = {}, delta = {}, {}\n",
+               o.in, r.rank.k, n, h, o.eps, o.delta, o.score);
+    fmt::print("  K = {}, v = {}, p = {}, effective eps' = {:.4f}\n", r.rank.k, r.rank.v,
+               r.rank.p, r.rank.epsilon_effective);
+    if (r.rank.too_small())
+      fmt::print("  the calibration set is too small for (eps, delta): every q is infinite\n");
+    for (int j = 0; j < n; ++j) {
+      std::string row;
+      for (int k = 0; k < h; ++k) row += fmt::format(" {:7.4f}", r.q[j * h + k]);
+      fmt::print("  q[agent {}] ={}\n", j, row);
+    }
+    return 0;
+  };
+}
+
+}  // namespace endocp::cli

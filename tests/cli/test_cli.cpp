@@ -93,7 +93,7 @@ TEST_F(Cli, BadInputGetsOneClearMessageAndNonZeroExit) {
   };
   for (const Case& c : cases) {
     const CommandResult r = Endocp(c.args);
-    EXPECT_NE(r.code, 0) << c.args;
+    EXPECT_EQ(r.code, 2) << c.args;
     EXPECT_THAT(r.output, HasSubstr(c.message)) << c.args;
   }
   EXPECT_TRUE(DirHasOnly({})) << "a failed run must leave no file behind";

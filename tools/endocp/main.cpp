@@ -83,7 +83,8 @@ int main(int argc, char** argv) {
     if (app.got_subcommand("calibrate")) return calibrate();
     return 2;
   } catch (const CLI::ParseError& e) {
-    return app.exit(e);
+    // --help/--version exit 0; every usage error exits 2, like the checks below.
+    return app.exit(e) == 0 ? 0 : 2;
   } catch (const endocp::cli::UsageError& e) {
     fmt::print(stderr, "{}: error: {}\n", command, e.what());
     return 2;

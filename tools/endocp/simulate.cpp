@@ -253,7 +253,12 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
     H5Settings h5;
     h5.chunk_rows = o.chunk_rows;
     h5.deflate_level = o.deflate;
-    std::unique_ptr<H5Output> output = H5Output::Create(o.out, h5);
+    std::unique_ptr<H5Output> output;
+    try {
+      output = H5Output::Create(o.out, h5);
+    } catch (const std::runtime_error& e) {
+      throw UsageError(std::string("--out: ") + e.what());  // an unwritable path, exit 2
+    }
     RunProvenance prov;
     prov.version = ENDOCP_VERSION;
     prov.git_commit = ENDOCP_GIT_COMMIT;

@@ -22,6 +22,7 @@
 
 #include <fmt/format.h>
 
+#include "predictors/hdf5_handle.h"
 #include "solvers/mpc_solver.h"
 
 namespace endocp {
@@ -39,58 +40,9 @@ constexpr size_t kDefaultChunkCacheBytes = size_t{1} << 20;
 // ---------------------------------------------------------------------------------------
 // Handles and errors
 
-using Closer = herr_t (*)(hid_t);
-
-// Owns one HDF5 identifier. Close() reports the close result; the destructor cannot.
-class Handle {
- public:
-  Handle() = default;
-  Handle(hid_t id, Closer closer) : id_(id), closer_(closer) {}
-  Handle(Handle&& other) noexcept
-      : id_(std::exchange(other.id_, H5I_INVALID_HID)), closer_(other.closer_) {}
-  Handle& operator=(Handle&& other) noexcept {
-    if (this != &other) {
-      Close();
-      id_ = std::exchange(other.id_, H5I_INVALID_HID);
-      closer_ = other.closer_;
-    }
-    return *this;
-  }
-  Handle(const Handle&) = delete;
-  Handle& operator=(const Handle&) = delete;
-  ~Handle() { Close(); }
-
-  hid_t get() const { return id_; }
-  bool valid() const { return id_ >= 0; }
-  herr_t Close() {
-    herr_t rc = 0;
-    if (id_ >= 0 && closer_ != nullptr) rc = closer_(id_);
-    id_ = H5I_INVALID_HID;
-    return rc;
-  }
-
- private:
-  hid_t id_ = H5I_INVALID_HID;
-  Closer closer_ = nullptr;
-};
-
-// The automatic stack printing is per thread in a thread-safe HDF5 build, and the writer
-// runs on a thread of its own, so every entry point silences it for its calling thread.
-void QuietHdf5() { H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr); }
-
-herr_t KeepInnermostError(unsigned n, const H5E_error2_t* err, void* data) {
-  // Walking upward, entry 0 is where the library detected the problem (e.g. errno text),
-  // which says more than the API-level "can't write data".
-  if (n == 0 && err->desc != nullptr) *static_cast<std::string*>(data) = err->desc;
-  return 0;
-}
-
-std::string TakeHdf5Error() {
-  std::string message;
-  H5Ewalk2(H5E_DEFAULT, H5E_WALK_UPWARD, KeepInnermostError, &message);
-  H5Eclear2(H5E_DEFAULT);
-  return message.empty() ? std::string("unknown HDF5 error") : message;
-}
+using h5::Handle;
+using h5::QuietHdf5;
+using h5::TakeHdf5Error;
 
 // `what` names the object, e.g. "dataset '/state'".
 [[noreturn]] void ThrowHdf5(const std::string& file, const std::string& what, const char* op) {

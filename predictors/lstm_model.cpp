@@ -15,6 +15,8 @@
 #include <fmt/format.h>
 #include <hdf5.h>
 
+#include "predictors/hdf5_handle.h"
+
 namespace endocp {
 
 // ---------------------------------------------------------------------------------------
@@ -74,52 +76,9 @@ void LstmModel::Validate(const std::string& what) const {
 
 namespace {
 
-using Closer = herr_t (*)(hid_t);
-
-class Handle {
- public:
-  Handle() = default;
-  Handle(hid_t id, Closer closer) : id_(id), closer_(closer) {}
-  Handle(Handle&& o) noexcept : id_(std::exchange(o.id_, H5I_INVALID_HID)), closer_(o.closer_) {}
-  Handle& operator=(Handle&& o) noexcept {
-    if (this != &o) {
-      Close();
-      id_ = std::exchange(o.id_, H5I_INVALID_HID);
-      closer_ = o.closer_;
-    }
-    return *this;
-  }
-  Handle(const Handle&) = delete;
-  Handle& operator=(const Handle&) = delete;
-  ~Handle() { Close(); }
-  hid_t get() const { return id_; }
-  herr_t Close() {
-    herr_t rc = 0;
-    if (id_ >= 0 && closer_ != nullptr) rc = closer_(id_);
-    id_ = H5I_INVALID_HID;
-    return rc;
-  }
-
- private:
-  hid_t id_ = H5I_INVALID_HID;
-  Closer closer_ = nullptr;
-};
-
-// Automatic error printing is per thread in a thread-safe HDF5; every entry point
-// silences it and reports errors through exceptions instead.
-void QuietHdf5() { H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr); }
-
-herr_t KeepInnermost(unsigned n, const H5E_error2_t* err, void* data) {
-  if (n == 0 && err->desc != nullptr) *static_cast<std::string*>(data) = err->desc;
-  return 0;
-}
-
-std::string TakeHdf5Error() {
-  std::string message;
-  H5Ewalk2(H5E_DEFAULT, H5E_WALK_UPWARD, KeepInnermost, &message);
-  H5Eclear2(H5E_DEFAULT);
-  return message.empty() ? std::string("unknown HDF5 error") : message;
-}
+using h5::Handle;
+using h5::QuietHdf5;
+using h5::TakeHdf5Error;
 
 [[noreturn]] void Fail(const std::string& file, const std::string& what, const std::string& why) {
   throw std::runtime_error(fmt::format("{}: {}: {}", file, what, why));

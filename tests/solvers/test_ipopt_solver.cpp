@@ -21,19 +21,12 @@
 
 #include "solvers/mpc_problem.h"
 #include "solvers/mpc_solver.h"
+#include "tests/solvers/instances.h"
 
 namespace endocp {
 namespace {
 
 IpoptSettings Quiet() { return IpoptSettings{}; }
-
-// A static obstacle: the same predicted position at every step.
-void SetStaticObstacle(MpcParameters& p, int j, double x, double y, double tightening = 0.0) {
-  for (int k = 0; k < kMaxHorizon; ++k) {
-    p.obstacle[j].col(k) << x, y;
-    p.tightening[j](k) = tightening;
-  }
-}
 
 // An obstacle moving at constant velocity from (x, y) at step 1.
 void SetMovingObstacle(MpcParameters& p, int j, double x, double y, double vx, double vy,
@@ -42,27 +35,6 @@ void SetMovingObstacle(MpcParameters& p, int j, double x, double y, double vx, d
     p.obstacle[j].col(k) << x + k * dt * vx, y + k * dt * vy;
     p.tightening[j](k) = 0.02 * k;
   }
-}
-
-double MinDistance(const MpcProblem& problem, const MpcParameters& p, const MpcPlan& plan,
-                   int j) {
-  double d = std::numeric_limits<double>::infinity();
-  for (int k = 0; k < problem.horizon(); ++k) {
-    d = std::min(d, std::hypot(plan.x(0, k) - p.obstacle[j](0, k),
-                               plan.x(1, k) - p.obstacle[j](1, k)));
-  }
-  return d;
-}
-
-double MaxSlack(const MpcProblem& problem, const MpcParameters& p, const MpcPlan& plan) {
-  if (p.num_obstacles == 0) return 0.0;
-  return plan.slack.topLeftCorner(p.num_obstacles, problem.horizon()).maxCoeff();
-}
-
-bool PlanFinite(const MpcProblem& problem, const MpcPlan& plan) {
-  const int h = problem.horizon();
-  return plan.u.leftCols(h).allFinite() && plan.x.leftCols(h).allFinite() &&
-         plan.slack.leftCols(h).allFinite();
 }
 
 // Random but well-posed instances: the agent moves, the goal is a few metres away and

@@ -41,6 +41,7 @@ void EigenAssertFailed(const char* what);
 #include "solvers/mpc_solver.h"
 #include "solvers/native_core.h"
 #include "solvers/native_solver.h"
+#include "tests/solvers/instances.h"
 
 // ---------------------------------------------------------------- allocation counters
 
@@ -104,34 +105,6 @@ namespace {
 constexpr double kInfBound = 1e19;  // |bound| beyond this is "no bound" (flat view uses 2e19)
 
 double RelDiff(double a, double ref) { return (a - ref) / std::max(1.0, std::abs(ref)); }
-
-void SetStaticObstacle(MpcParameters& p, int j, double x, double y, double tightening = 0.0) {
-  for (int k = 0; k < kMaxHorizon; ++k) {
-    p.obstacle[j].col(k) << x, y;
-    p.tightening[j](k) = tightening;
-  }
-}
-
-bool PlanFinite(const MpcProblem& problem, const MpcPlan& plan) {
-  const int h = problem.horizon();
-  return plan.u.leftCols(h).allFinite() && plan.x.leftCols(h).allFinite() &&
-         plan.slack.leftCols(h).allFinite();
-}
-
-double MaxSlack(const MpcProblem& problem, const MpcParameters& p, const MpcPlan& plan) {
-  if (p.num_obstacles == 0) return 0.0;
-  return plan.slack.topLeftCorner(p.num_obstacles, problem.horizon()).maxCoeff();
-}
-
-double MinDistance(const MpcProblem& problem, const MpcParameters& p, const MpcPlan& plan,
-                   int j) {
-  double d = std::numeric_limits<double>::infinity();
-  for (int k = 0; k < problem.horizon(); ++k) {
-    d = std::min(d, std::hypot(plan.x(0, k) - p.obstacle[j](0, k),
-                               plan.x(1, k) - p.obstacle[j](1, k)));
-  }
-  return d;
-}
 
 // Random instances of the brief: any heading, speed in [0, 2.5], goal 1–10 m away, 0–3
 // obstacles starting within 3 m of the agent's straight path and moving at up to

@@ -2,6 +2,6 @@
 # adjustment, and the smoothing filter. Pure arrays; depends on no other endocp target.
 # Boost.Math (header-only, libboost-math-dev) provides the Beta quantile.
 find_package(Boost 1.74 REQUIRED)
-add_library(endocp_calibration scores.cpp conformal.cpp)
+add_library(endocp_calibration scores.cpp conformal.cpp wasserstein.cpp)
 target_include_directories(endocp_calibration PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(endocp_calibration PRIVATE Boost::headers)

@@ -9,6 +9,7 @@ add_library(endocp_engine
   batch.cpp
   calibration_reduce.cpp
   training_data.cpp
+  protocol.cpp
 )
 target_include_directories(endocp_engine PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(endocp_engine

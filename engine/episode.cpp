@@ -1,5 +1,7 @@
 #include "engine/episode.h"
 
+#include "calibration/scores.h"
+
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -225,6 +227,8 @@ void EpisodeWorker::FinishMetrics(EpisodeRecord& rec) const {
   }
   rec.success = rec.reached_goal[0] && rec.status != EpisodeStatus::kCollision &&
                 rec.status != EpisodeStatus::kNonFiniteState;
+  EpisodeMaxScores(rec.num_rows, n, settings_.horizon(), rec.state.data(), rec.prediction.data(),
+                   rec.scores.data());
 }
 
 }  // namespace endocp

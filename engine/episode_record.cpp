@@ -34,6 +34,7 @@ void EpisodeRecord::Allocate(int n_agents, int h, int rows) {
   deviation.assign(n, 0.0);
   solver_failures.assign(n, 0);
   solves.assign(n, 0);
+  scores.assign(n * static_cast<size_t>(h), 0.0);
   Clear();
 }
 
@@ -48,6 +49,7 @@ void EpisodeRecord::Clear() {
   std::fill(deviation.begin(), deviation.end(), 0.0);
   std::fill(solver_failures.begin(), solver_failures.end(), 0);
   std::fill(solves.begin(), solves.end(), 0);
+  std::fill(scores.begin(), scores.end(), 0.0);
   min_distance = std::numeric_limits<double>::infinity();
   solve_time_s = 0.0;
 }

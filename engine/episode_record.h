@@ -50,6 +50,7 @@ struct EpisodeRecord {
   std::vector<double> deviation;        // (N): mean distance to start→goal segment [m]
   std::vector<int32_t> solver_failures; // (N): solves whose status was not usable
   std::vector<int32_t> solves;          // (N): MPC solves attempted
+  std::vector<double> scores;           // (N, H): U_{j,k} = max_t ‖Y_{t+k,j} − Ŷ_{t+k|t,j}‖ [m]
   double min_distance = 0.0;            // smallest centre distance between any two agents [m]
   double solve_time_s = 0.0;            // total MPC solve wall time in the episode [s]
 

@@ -296,7 +296,7 @@ constexpr DatasetSpec kStepSpecs[] = {
 static_assert(std::size(kStepSpecs) == kNumStepColumns, "one spec per step column");
 
 enum EpisodeColumn { kCollided, kReachedGoal, kSuccess, kNavTime, kDeviation, kSolverFailures,
-                     kSolves, kMinDistance, kStatus, kEpisodeIndex, kStart, kGoal,
+                     kSolves, kMinDistance, kStatus, kEpisodeIndex, kStart, kGoal, kScores,
                      kNumEpisodeColumns };
 constexpr DatasetSpec kEpisodeSpecs[] = {
     {"collided", Kind::kInt8, 1, {kDimN}},
@@ -311,6 +311,7 @@ constexpr DatasetSpec kEpisodeSpecs[] = {
     {"episode_index", Kind::kInt64, 0, {}},
     {"start", Kind::kFloat64, 2, {kDimN, 2}},
     {"goal", Kind::kFloat64, 2, {kDimN, 2}},
+    {"scores", Kind::kFloat64, 2, {kDimN, kDimH}},
 };
 static_assert(std::size(kEpisodeSpecs) == kNumEpisodeColumns, "one spec per episode column");
 
@@ -560,6 +561,31 @@ void WriteFixedDataset(hid_t group, const std::string& file, const std::string& 
   CheckOk(dset.Close(), file, what, "H5Dclose");
 }
 
+// Opens group `group_name` ("/" or "/a/b"), creating missing levels. Each level is created
+// here rather than through H5Pset_create_intermediate_group, so that every group gets this
+// gcpl (no timestamps).
+Handle OpenOrCreateGroup(hid_t file_id, const std::string& file, const std::string& group_name,
+                         const std::string& what) {
+  Handle current(CheckId(H5Gopen2(file_id, "/", H5P_DEFAULT), file, what, "H5Gopen2"), H5Gclose);
+  if (group_name == "/") return current;
+  Handle gcpl(CheckId(H5Pcreate(H5P_GROUP_CREATE), file, what, "H5Pcreate"), H5Pclose);
+  CheckOk(H5Pset_obj_track_times(gcpl.get(), 0), file, what, "H5Pset_obj_track_times");
+  size_t pos = 1;
+  while (pos < group_name.size()) {
+    const size_t slash = std::min(group_name.find('/', pos), group_name.size());
+    const std::string part = group_name.substr(pos, slash - pos);
+    const htri_t exists = H5Lexists(current.get(), part.c_str(), H5P_DEFAULT);
+    CheckOk(exists < 0 ? -1 : 0, file, what, "H5Lexists");
+    hid_t next = exists > 0 ? H5Gopen2(current.get(), part.c_str(), H5P_DEFAULT)
+                            : H5Gcreate2(current.get(), part.c_str(), H5P_DEFAULT, gcpl.get(),
+                                         H5P_DEFAULT);
+    current = Handle(CheckId(next, file, what, exists > 0 ? "H5Gopen2" : "H5Gcreate2"),
+                     H5Gclose);
+    pos = slash + 1;
+  }
+  return current;
+}
+
 // The state of one episode set. Owned jointly by the output (which must finish it at
 // Commit) and by the writer handed to the caller (which may be destroyed first).
 class SetCore {
@@ -568,7 +594,7 @@ class SetCore {
           const EpisodeSetInfo& info, const H5Settings& settings)
       : file_(file), group_name_(group), n_(info.num_agents), h_(info.horizon) {
     const std::string gwhat = fmt::format("group '{}'", group_name_);
-    group_ = OpenOrCreateGroup(file_id, gwhat);
+    group_ = OpenOrCreateGroup(file_id, file_, group_name_, gwhat);
     const hid_t g = group_.get();
     const std::string offsets_name = JoinPath(group_name_, kOffsetSpec.name);
     const htri_t taken = H5Lexists(g, kOffsetSpec.name, H5P_DEFAULT);
@@ -633,6 +659,7 @@ class SetCore {
       episodes_[kEpisodeIndex].Append(&index, 1);
       episodes_[kStart].Append(r.start.data(), 1);
       episodes_[kGoal].Append(r.goal.data(), 1);
+      episodes_[kScores].Append(r.scores.data(), 1);
 
       // The offsets are written on every Append (not buffered) so that episode_offset
       // always describes exactly the episodes appended so far.
@@ -679,33 +706,6 @@ class SetCore {
  private:
   enum class State { kOpen, kFinished, kFailed, kClosed };
 
-  Handle OpenOrCreateGroup(hid_t file_id, const std::string& what) {
-    if (group_name_ == "/") {
-      return Handle(CheckId(H5Gopen2(file_id, "/", H5P_DEFAULT), file_, what, "H5Gopen2"),
-                    H5Gclose);
-    }
-    // Each level is created here rather than through H5Pset_create_intermediate_group,
-    // so that every group gets this gcpl (no timestamps).
-    Handle gcpl(CheckId(H5Pcreate(H5P_GROUP_CREATE), file_, what, "H5Pcreate"), H5Pclose);
-    CheckOk(H5Pset_obj_track_times(gcpl.get(), 0), file_, what, "H5Pset_obj_track_times");
-    Handle current(CheckId(H5Gopen2(file_id, "/", H5P_DEFAULT), file_, what, "H5Gopen2"),
-                   H5Gclose);
-    size_t pos = 1;
-    while (pos < group_name_.size()) {
-      const size_t slash = std::min(group_name_.find('/', pos), group_name_.size());
-      const std::string part = group_name_.substr(pos, slash - pos);
-      const htri_t exists = H5Lexists(current.get(), part.c_str(), H5P_DEFAULT);
-      CheckOk(exists < 0 ? -1 : 0, file_, what, "H5Lexists");
-      hid_t next = exists > 0 ? H5Gopen2(current.get(), part.c_str(), H5P_DEFAULT)
-                              : H5Gcreate2(current.get(), part.c_str(), H5P_DEFAULT,
-                                           gcpl.get(), H5P_DEFAULT);
-      current = Handle(CheckId(next, file_, what, exists > 0 ? "H5Gopen2" : "H5Gcreate2"),
-                       H5Gclose);
-      pos = slash + 1;
-    }
-    return current;
-  }
-
   [[noreturn]] void ThrowNotOpen(const char* op) const {
     const char* why = state_ == State::kFinished ? "the set is already finished"
                       : state_ == State::kFailed ? "an earlier write to the set failed"
@@ -737,7 +737,8 @@ class SetCore {
         r.solve_status.size() >= rows * n && r.solve_iterations.size() >= rows * n &&
         r.slack.size() >= rows * n && r.start.size() >= n * 2 && r.goal.size() >= n * 2 &&
         r.collided.size() >= n && r.reached_goal.size() >= n && r.nav_time.size() >= n &&
-        r.deviation.size() >= n && r.solver_failures.size() >= n && r.solves.size() >= n;
+        r.deviation.size() >= n && r.solver_failures.size() >= n && r.solves.size() >= n &&
+        r.scores.size() >= n * static_cast<size_t>(h_);
     if (!sizes_ok) fail("record buffers are smaller than num_rows needs (call Allocate)");
   }
 
@@ -846,6 +847,66 @@ class H5OutputImpl : public H5Output {
     return std::make_unique<H5SetWriter>(std::move(core));
   }
 
+  void WriteDoubles(const std::string& path, const std::vector<int64_t>& dims,
+                    const std::vector<double>& values) override {
+    WriteArray(path, dims, values.size(), H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, values.data());
+  }
+  void WriteInts(const std::string& path, const std::vector<int64_t>& dims,
+                 const std::vector<int64_t>& values) override {
+    WriteArray(path, dims, values.size(), H5T_STD_I64LE, H5T_NATIVE_INT64, values.data());
+  }
+  void WriteStrings(const std::string& path, const std::vector<std::string>& values) override {
+    size_t width = 1;  // HDF5 rejects size 0
+    for (const std::string& v : values) width = std::max(width, v.size());
+    std::string packed(values.size() * width, '\0');
+    for (size_t i = 0; i < values.size(); ++i) packed.replace(i * width, values[i].size(), values[i]);
+    const std::string what = DatasetWhat(path);
+    Handle type(CheckId(H5Tcopy(H5T_C_S1), final_path_, what, "H5Tcopy"), H5Tclose);
+    CheckOk(H5Tset_size(type.get(), width), final_path_, what, "H5Tset_size");
+    CheckOk(H5Tset_strpad(type.get(), H5T_STR_NULLPAD), final_path_, what, "H5Tset_strpad");
+    CheckOk(H5Tset_cset(type.get(), H5T_CSET_UTF8), final_path_, what, "H5Tset_cset");
+    WriteArray(path, {static_cast<int64_t>(values.size())}, values.size(), type.get(), type.get(),
+               packed.data());
+  }
+  void SetStringAttr(const std::string& group, const std::string& name,
+                     const std::string& value) override {
+    Handle g = Group(group);
+    WriteStringAttribute(g.get(), final_path_, group, name.c_str(), value);
+  }
+  void SetDoubleAttr(const std::string& group, const std::string& name, double value) override {
+    Handle g = Group(group);
+    WriteAttribute(g.get(), final_path_, group, name.c_str(), H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE,
+                   &value);
+  }
+  void SetIntAttr(const std::string& group, const std::string& name, int64_t value) override {
+    Handle g = Group(group);
+    WriteAttribute(g.get(), final_path_, group, name.c_str(), H5T_STD_I64LE, H5T_NATIVE_INT64,
+                   &value);
+  }
+  void SetIntArrayAttr(const std::string& group, const std::string& name,
+                       const std::vector<int64_t>& values) override {
+    Handle g = Group(group);
+    const std::string what = fmt::format("attribute '{}' of '{}'", name, group);
+    const htri_t exists = H5Aexists(g.get(), name.c_str());
+    CheckOk(exists < 0 ? -1 : 0, final_path_, what, "H5Aexists");
+    if (exists > 0) CheckOk(H5Adelete(g.get(), name.c_str()), final_path_, what, "H5Adelete");
+    const hsize_t n = values.size();
+    Handle space(CheckId(n > 0 ? H5Screate_simple(1, &n, nullptr) : H5Screate(H5S_NULL),
+                         final_path_, what, "H5Screate"),
+                 H5Sclose);
+    Handle attr(CheckId(H5Acreate2(g.get(), name.c_str(), H5T_STD_I64LE, space.get(),
+                                   H5P_DEFAULT, H5P_DEFAULT),
+                        final_path_, what, "H5Acreate2"),
+                H5Aclose);
+    if (n > 0)
+      CheckOk(H5Awrite(attr.get(), H5T_NATIVE_INT64, values.data()), final_path_, what, "H5Awrite");
+    CheckOk(attr.Close(), final_path_, what, "H5Aclose");
+  }
+  void WithGroup(const std::string& path, const std::function<void(int64_t)>& write) override {
+    Handle g = Group(path);
+    write(static_cast<int64_t>(g.get()));
+  }
+
   void Commit() override {
     QuietHdf5();
     RequireOpen("Commit");
@@ -869,6 +930,34 @@ class H5OutputImpl : public H5Output {
   const std::string& temp_path() const override { return temp_path_; }
 
  private:
+  Handle Group(const std::string& path) {
+    QuietHdf5();
+    RequireOpen("writing run content");
+    const std::string name = NormalizeGroup(path);
+    return OpenOrCreateGroup(file_.get(), final_path_, name, fmt::format("group '{}'", name));
+  }
+
+  void WriteArray(const std::string& path, const std::vector<int64_t>& dims, size_t count,
+                  hid_t file_type, hid_t mem_type, const void* data) {
+    const std::string full = NormalizeGroup(path);
+    const size_t slash = full.rfind('/');
+    const std::string parent = slash == 0 ? "/" : full.substr(0, slash);
+    const std::string leaf = full.substr(slash + 1);
+    std::vector<hsize_t> hdims;
+    size_t expected = 1;
+    for (int64_t d : dims) {
+      if (d < 0) throw std::invalid_argument(fmt::format("{}: {}: negative dimension", final_path_, full));
+      hdims.push_back(static_cast<hsize_t>(d));
+      expected *= static_cast<size_t>(d);
+    }
+    if (leaf.empty() || expected != count) {
+      throw std::invalid_argument(fmt::format("{}: dataset '{}': {} values do not fill {}",
+                                              final_path_, full, count, DescribeShape(hdims)));
+    }
+    Handle g = Group(parent);
+    WriteFixedDataset(g.get(), final_path_, full, leaf.c_str(), file_type, mem_type, hdims, data);
+  }
+
   void RequireOpen(const char* op) const {
     if (committed_ || !file_.valid()) {
       throw std::logic_error(
@@ -983,6 +1072,7 @@ class H5EpisodeSetReader : public EpisodeSetReader {
     ReadBlock(episodes_[kEpisodeIndex], ep, 1, &out.episode_index);
     ReadBlock(episodes_[kStart], ep, 1, out.start.data());
     ReadBlock(episodes_[kGoal], ep, 1, out.goal.data());
+    ReadBlock(episodes_[kScores], ep, 1, out.scores.data());
     if (status < 0 || status >= kNumEpisodeStatus) {
       throw std::runtime_error(
           fmt::format("{}: dataset '{}': episode {} holds {}, which is not a status label",

@@ -7,6 +7,7 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <string>
 #include <vector>
@@ -64,6 +65,26 @@ class H5Output {
   // group "/" writes the set at the file root (as `simulate` does).
   virtual std::unique_ptr<EpisodeSetWriter> BeginSet(const std::string& group,
                                                      const EpisodeSetInfo& info) = 0;
+  // Run-level content beside the episode sets (the `endocp reproduce` run file). Paths are
+  // absolute ("/methods/icp/q"); missing parent groups are created. Arrays are small and
+  // written once, contiguous, row-major with the given dims. Strings are fixed-length UTF-8,
+  // NUL-padded (so files stay byte-reproducible).
+  virtual void WriteDoubles(const std::string& path, const std::vector<int64_t>& dims,
+                            const std::vector<double>& values) = 0;
+  virtual void WriteInts(const std::string& path, const std::vector<int64_t>& dims,
+                         const std::vector<int64_t>& values) = 0;
+  virtual void WriteStrings(const std::string& path, const std::vector<std::string>& values) = 0;
+  // Attributes of group `group` (created if missing); an existing attribute is replaced.
+  virtual void SetStringAttr(const std::string& group, const std::string& name,
+                             const std::string& value) = 0;
+  virtual void SetDoubleAttr(const std::string& group, const std::string& name, double value) = 0;
+  virtual void SetIntAttr(const std::string& group, const std::string& name, int64_t value) = 0;
+  virtual void SetIntArrayAttr(const std::string& group, const std::string& name,
+                               const std::vector<int64_t>& values) = 0;
+  // Calls `write` with the HDF5 id (an hid_t) of group `path`, created if missing, for
+  // content that another library writes (LSTM models). The id is valid only during the call.
+  virtual void WithGroup(const std::string& path, const std::function<void(int64_t)>& write) = 0;
+
   // Closes, fsyncs and atomically renames to the final path.
   virtual void Commit() = 0;
   virtual const std::string& temp_path() const = 0;

@@ -1,5 +1,6 @@
 // The LSTM trajectory predictor's immutable model: configuration, normalisation and one
-// flat parameter vector with typed views, plus the HDF5 model file (docs/predictor.md).
+// flat parameter vector with typed views, plus its HDF5 form: a model file or a group of a
+// larger file (docs/predictor.md).
 // A loaded model is shared read-only (std::shared_ptr<const LstmModel>) by every
 // per-thread LstmPredictor.
 #pragma once
@@ -93,14 +94,36 @@ class LstmModel {
   Eigen::VectorXd params_;
 };
 
-// Writes the model to `path` atomically (a temporary file beside it, fsync, rename).
-// Throws std::invalid_argument for an invalid model, std::runtime_error naming the file
-// for an I/O failure.
+// A model is a set of attributes and datasets (docs/predictor.md) at an HDF5 location: the
+// root of a model file, or a group of a larger file (e.g. /predictors/bcp of a run file).
+// Locations are hid_t values, passed as int64_t so this header does not include hdf5.h.
+
+// Writes the model's attributes and datasets into the existing, empty HDF5 group or file
+// `location`; `label` names the place in error messages, e.g. "run.h5:/predictors/bcp".
+// Every object it creates has no timestamps; for byte-reproducible output the caller must
+// create the file with H5Pset_obj_track_times(fcpl, 0) (and any groups it creates, such as
+// `location` itself, with a gcpl doing the same). Throws std::invalid_argument for an
+// invalid model, std::runtime_error "<label>: <object>: <what failed>" on HDF5 failure.
+void WriteLstmModel(const LstmModel& model, int64_t location, const std::string& label);
+
+// Reads and validates a model from a group or file written by WriteLstmModel or
+// SaveLstmModel, with the same checks and messages as LoadLstmModel (`label` in place of
+// the file name; object names are relative to `location`, e.g. '/lstm/layer_0/w_input').
+std::shared_ptr<const LstmModel> ReadLstmModel(int64_t location, const std::string& label);
+
+// Writes the model to `path` atomically (a temporary file beside it, fsync, rename) with
+// WriteLstmModel at the file root. Throws std::invalid_argument for an invalid model,
+// std::runtime_error naming the file for an I/O failure.
 void SaveLstmModel(const LstmModel& model, const std::string& path);
 
 // Reads and validates a model file. Any problem (not HDF5, truncated, other format or
 // version, missing dataset, wrong shape or feature count, non-finite value) throws
 // std::runtime_error "<path>: <object>: <what is wrong>".
 std::shared_ptr<const LstmModel> LoadLstmModel(const std::string& path);
+
+// Opens `path` read-only and reads the model in group `group` ("/" = the file root, i.e. a
+// model file, exactly LoadLstmModel(path)). Errors are labelled "<path>:<group>"; a missing
+// group throws std::runtime_error, an empty `group` std::invalid_argument.
+std::shared_ptr<const LstmModel> LoadLstmModel(const std::string& path, const std::string& group);
 
 }  // namespace endocp

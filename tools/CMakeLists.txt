@@ -7,8 +7,12 @@ add_executable(endocp
   endocp/calibrate.cpp
   endocp/config_registry.cpp
   endocp/progress.cpp
+  endocp/shared_options.cpp
+  endocp/paper_tables.cpp
+  endocp/reproduce.cpp
 )
 target_include_directories(endocp PRIVATE ${PROJECT_SOURCE_DIR})
 target_link_libraries(endocp PRIVATE endocp_engine CLI11::CLI11 fmt::fmt TBB::tbb)
 target_compile_definitions(endocp PRIVATE
-  ENDOCP_VERSION="${PROJECT_VERSION}" ENDOCP_GIT_COMMIT="${ENDOCP_GIT_COMMIT}")
+  ENDOCP_VERSION="${PROJECT_VERSION}" ENDOCP_GIT_COMMIT="${ENDOCP_GIT_COMMIT}"
+  ENDOCP_REPORT_SCRIPT="${PROJECT_SOURCE_DIR}/tools/report/endocp_report.py")

@@ -7,6 +7,7 @@
 #include <chrono>
 #include <csignal>
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -201,3 +202,102 @@ TEST_F(Cli, InterruptLeavesNoOutputFile) {
 }
 
 }  // namespace
+
+// ------------------------------------------------------------------ reproduce
+
+// Tiny budgets: every method, two iterations each, a few seconds.
+const char kTinyProtocol[] =
+    "reproduce --tune-episodes 16 --cal-episodes 20 --iteration-cal 16 --iteration-tune 8 "
+    "--test-episodes 8 --train-epochs 1 --train-hidden 6 --train-layers 1 --eps 0.3 "
+    "--delta 0.2 --max-iterations 2 --no-progress";
+
+bool PythonHasReportModules() {
+  return std::system("/usr/bin/python3 -c 'import h5py, matplotlib, numpy' >/dev/null 2>&1") == 0;
+}
+
+TEST_F(Cli, ReproducePrintsThePapersTablesAndWritesTheRunFileAndFigures) {
+  const std::string out = Path("run.h5");
+  const CommandResult r =
+      Endocp(std::string(kTinyProtocol) + " --out " + out + " --report-dir " + Path("fig"));
+  ASSERT_EQ(r.code, 0) << r.output;
+  for (const char* s :
+       {"Performance metrics comparison for 2 agents", "ours | paper",
+        "Performance metrics over iterations of the ICP framework",
+        "Performance metrics over iterations of the ISCP framework",
+        "Misdetection rate (%) of ICP", "Misdetection rate (%) of ISCP", "Convergence",
+        "predictor bcp", "predictor iscp_2", "run file"}) {
+    EXPECT_THAT(r.output, HasSubstr(s));
+  }
+  // The paper's published values stand beside ours: NCP collision 43.00, ISCP success 97.00.
+  EXPECT_THAT(r.output, HasSubstr("| 43.00"));
+  EXPECT_THAT(r.output, HasSubstr("| 97.00"));
+  EXPECT_TRUE(fs::exists(out));
+  if (PythonHasReportModules()) {
+    for (const char* png : {"q_icp.png", "q_iscp.png", "convergence.png", "metrics_icp.png",
+                            "misdetection_steps_iscp.png", "trajectories_ep0.png"}) {
+      EXPECT_TRUE(fs::exists(Path("fig") + "/" + png)) << png << "\n" << r.output;
+    }
+  } else {
+    EXPECT_THAT(r.output, HasSubstr("figures: skipped"));
+  }
+}
+
+TEST_F(Cli, ReproduceBadInputExitsTwoAndLeavesNothing) {
+  for (const std::string args : {"--eps 1.5", "--methods ncp foo", "--gamma-icp 0",
+                                 "--test-episodes 0", "--train-hidden 0"}) {
+    const CommandResult r = Endocp("reproduce " + args + " --out " + Path("x.h5"));
+    EXPECT_EQ(r.code, 2) << args << ": " << r.output;
+  }
+  const std::string bad = Write("bad.toml", "[reproduce]\nagents = 3\ngama-icp = 0.5\n");
+  const CommandResult r = Endocp("reproduce --config " + bad + " --out " + Path("x.h5"));
+  EXPECT_EQ(r.code, 2);
+  EXPECT_THAT(r.output, HasSubstr("gama-icp"));
+  EXPECT_TRUE(DirHasOnly({"bad.toml"}));
+}
+
+TEST_F(Cli, ReproduceConfigsAreTheDefaultsAndReadBack) {
+  const CommandResult defaults = Endocp("reproduce --print-config");
+  ASSERT_EQ(defaults.code, 0) << defaults.output;
+  const CommandResult two = Endocp(std::string("reproduce --config ") + ENDOCP_SOURCE_DIR +
+                                   "/configs/paper-2agent.toml --print-config");
+  ASSERT_EQ(two.code, 0) << two.output;
+  // The shipped 2-agent config changes nothing but the output name and spells out the
+  // diameter (the default 0 means 10 m for two agents).
+  auto without = [](std::string s) {
+    for (const char* key : {"\nout = ", "\ndiameter = "}) {
+      const size_t a = s.find(key);
+      if (a != std::string::npos) s.erase(a, s.find('\n', a + 1) - a);
+    }
+    return s;
+  };
+  EXPECT_THAT(two.output, HasSubstr("\ndiameter = 10.0\n"));
+  EXPECT_EQ(without(defaults.output), without(two.output));
+  const CommandResult three = Endocp(std::string("reproduce --config ") + ENDOCP_SOURCE_DIR +
+                                     "/configs/paper-3agent.toml --print-config");
+  ASSERT_EQ(three.code, 0) << three.output;
+  for (const char* s : {"agents = 3\n", "others-use-q = true\n", "eps = 0.1\n", "phi = 0.2\n",
+                        "gamma-icp = 0.9\n", "diameter = 15.0\n"}) {
+    EXPECT_THAT(three.output, HasSubstr(s));
+  }
+  const CommandResult back =
+      Endocp("reproduce --config " + Write("three.toml", three.output) + " --print-config");
+  EXPECT_EQ(back.output, three.output);
+}
+
+TEST_F(Cli, ReportToolDrawsASyntheticRunAndRejectsOtherFiles) {
+  if (!PythonHasReportModules()) GTEST_SKIP() << "/usr/bin/python3 lacks h5py or matplotlib";
+  const std::string tools = std::string(ENDOCP_SOURCE_DIR) + "/tools/report/";
+  auto run = [](const std::string& cmd) {
+    const int status = std::system((cmd + " >/dev/null 2>&1").c_str());
+    return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  };
+  ASSERT_EQ(run("/usr/bin/python3 " + tools + "make_synthetic_run.py " + Path("syn.h5")), 0);
+  ASSERT_EQ(run("/usr/bin/python3 " + tools + "endocp_report.py " + Path("syn.h5") + " --out " +
+                Path("syn") + " --quiet"),
+            0);
+  EXPECT_TRUE(fs::exists(Path("syn") + "/convergence.png"));
+  // A simulate file is not a run file; a missing file neither.
+  ASSERT_EQ(Endocp("simulate --episodes 2 --max-time 3 --no-progress --out " + Path("sim.h5")).code, 0);
+  EXPECT_EQ(run("/usr/bin/python3 " + tools + "endocp_report.py " + Path("sim.h5")), 2);
+  EXPECT_EQ(run("/usr/bin/python3 " + tools + "endocp_report.py " + Path("none.h5")), 2);
+}

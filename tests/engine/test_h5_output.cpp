@@ -124,6 +124,7 @@ EpisodeRecord MakeRecord(int64_t index, int rows, int n = kN, int h = kH) {
   }
   for (auto& x : r.start) x = v.Real(-5, 5);
   for (auto& x : r.goal) x = v.Real(-5, 5);
+  for (auto& x : r.scores) x = v.Real(0, 3);
   r.status = static_cast<EpisodeStatus>(index % kNumEpisodeStatus);
   r.success = static_cast<int8_t>(index % 2);
   for (int i = 0; i < n; ++i) {
@@ -214,6 +215,7 @@ void ExpectSameRecord(const EpisodeRecord& want, const EpisodeRecord& got) {
   ExpectSameBits(want.slack, got.slack, rn, "slack", e);
   ExpectSameBits(want.start, got.start, n * 2, "start", e);
   ExpectSameBits(want.goal, got.goal, n * 2, "goal", e);
+  ExpectSameBits(want.scores, got.scores, n * want.horizon, "scores", e);
   ExpectSameBits(want.collided, got.collided, n, "collided", e);
   ExpectSameBits(want.reached_goal, got.reached_goal, n, "reached_goal", e);
   ExpectSameBits(want.nav_time, got.nav_time, n, "nav_time", e);
@@ -466,6 +468,7 @@ TEST(H5Output, LayoutMatchesTheSpecification) {
       {"episode_index", "i8", {e}, {c}},
       {"start", "f8", {e, n, 2}, {c, n, 2}},
       {"goal", "f8", {e, n, 2}, {c, n, 2}},
+      {"scores", "f8", {e, n, h}, {c, n, h}},
   };
   for (const Expect& x : expected) {
     SCOPED_TRACE(x.name);

@@ -413,19 +413,9 @@ std::string TempPath(const std::string& name) {
   return ::testing::TempDir() + "endocp_lstm_" + std::to_string(getpid()) + "_" + name;
 }
 
-TEST(LstmModelFile, RoundTripGivesIdenticalPredictions) {
-  auto model = RandomModel(3, 7, 2, 5, 0.4);
-  model->training_info = "[train]\nseed = 5\n";
-  const std::string path = TempPath("roundtrip.h5");
-  SaveLstmModel(*model, path);
-  const auto loaded = LoadLstmModel(path);
-  EXPECT_EQ(loaded->params(), model->params());
-  EXPECT_EQ(loaded->normalization.input_mean, model->normalization.input_mean);
-  EXPECT_EQ(loaded->normalization.input_std, model->normalization.input_std);
-  EXPECT_EQ(loaded->normalization.output_mean, model->normalization.output_mean);
-  EXPECT_EQ(loaded->normalization.output_std, model->normalization.output_std);
-  EXPECT_EQ(loaded->config().dt, kDt);
-  EXPECT_EQ(loaded->training_info, model->training_info);
+// Drives both models like the engine over one episode; every prediction must be equal.
+void ExpectSamePredictions(const std::shared_ptr<const LstmModel>& model,
+                           const std::shared_ptr<const LstmModel>& loaded) {
   LstmPredictor a(model), b(loaded);
   const Trajectory tr = MakeEpisode(3, 25, 2);
   JointState joint(3, 4);
@@ -443,11 +433,249 @@ TEST(LstmModelFile, RoundTripGivesIdenticalPredictions) {
       EXPECT_EQ(pa.leftCols(12), pb.leftCols(12));
     }
   }
+}
+
+void ExpectBitIdentical(const Eigen::VectorXd& a, const Eigen::VectorXd& b, const char* what) {
+  ASSERT_EQ(a.size(), b.size()) << what;
+  EXPECT_EQ(0, std::memcmp(a.data(), b.data(), sizeof(double) * a.size())) << what;
+}
+
+// Parameters, normalisation, configuration and training text are bit for bit the same.
+void ExpectSameModel(const LstmModel& a, const LstmModel& b) {
+  ExpectBitIdentical(a.params(), b.params(), "params");
+  ExpectBitIdentical(a.normalization.input_mean, b.normalization.input_mean, "input_mean");
+  ExpectBitIdentical(a.normalization.input_std, b.normalization.input_std, "input_std");
+  ExpectBitIdentical(a.normalization.output_mean, b.normalization.output_mean, "output_mean");
+  ExpectBitIdentical(a.normalization.output_std, b.normalization.output_std, "output_std");
+  EXPECT_EQ(a.config().num_layers, b.config().num_layers);
+  EXPECT_EQ(a.config().hidden, b.config().hidden);
+  EXPECT_EQ(a.config().neighbours, b.config().neighbours);
+  EXPECT_EQ(0, std::memcmp(&a.config().dt, &b.config().dt, sizeof(double)));
+  EXPECT_EQ(a.training_info, b.training_info);
+}
+
+TEST(LstmModelFile, RoundTripGivesIdenticalPredictions) {
+  auto model = RandomModel(3, 7, 2, 5, 0.4);
+  model->training_info = "[train]\nseed = 5\n";
+  const std::string path = TempPath("roundtrip.h5");
+  SaveLstmModel(*model, path);
+  const auto loaded = LoadLstmModel(path);
+  EXPECT_EQ(loaded->params(), model->params());
+  EXPECT_EQ(loaded->normalization.input_mean, model->normalization.input_mean);
+  EXPECT_EQ(loaded->normalization.input_std, model->normalization.input_std);
+  EXPECT_EQ(loaded->normalization.output_mean, model->normalization.output_mean);
+  EXPECT_EQ(loaded->normalization.output_std, model->normalization.output_std);
+  EXPECT_EQ(loaded->config().dt, kDt);
+  EXPECT_EQ(loaded->training_info, model->training_info);
+  ExpectSamePredictions(model, loaded);
+  // Group "/" is the model file itself.
+  ExpectSameModel(*model, *LoadLstmModel(path, "/"));
   // No temporary file is left beside the model.
   const std::string temp = path + ".tmp-" + std::to_string(getpid());
   struct stat st {};
   EXPECT_NE(stat(temp.c_str(), &st), 0);
   std::remove(path.c_str());
+}
+
+// ---------------------------------------------------------------------------------------
+// Models as groups of a larger file (as the run file of `endocp reproduce` holds them)
+
+// Creates `path` with /predictors/a and /predictors/b and no timestamps anywhere, as
+// lstm_model.h asks of a caller that wants reproducible bytes.
+hid_t CreateRunFile(const std::string& path) {
+  H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
+  const hid_t fcpl = H5Pcreate(H5P_FILE_CREATE);
+  H5Pset_obj_track_times(fcpl, 0);
+  const hid_t fapl = H5Pcreate(H5P_FILE_ACCESS);
+  H5Pset_libver_bounds(fapl, H5F_LIBVER_V18, H5F_LIBVER_LATEST);
+  const hid_t file = H5Fcreate(path.c_str(), H5F_ACC_TRUNC, fcpl, fapl);
+  H5Pclose(fapl);
+  H5Pclose(fcpl);
+  EXPECT_GE(file, 0);
+  const hid_t gcpl = H5Pcreate(H5P_GROUP_CREATE);
+  H5Pset_obj_track_times(gcpl, 0);
+  for (const char* g : {"/predictors", "/predictors/a", "/predictors/b"}) {
+    const hid_t id = H5Gcreate2(file, g, H5P_DEFAULT, gcpl, H5P_DEFAULT);
+    EXPECT_GE(id, 0) << g;
+    H5Gclose(id);
+  }
+  H5Pclose(gcpl);
+  return file;
+}
+
+void WriteToGroup(const LstmModel& model, hid_t file, const char* group, const std::string& label) {
+  const hid_t g = H5Gopen2(file, group, H5P_DEFAULT);
+  ASSERT_GE(g, 0) << group;
+  WriteLstmModel(model, g, label);
+  H5Gclose(g);
+}
+
+// Counts the objects below `location` that carry a timestamp.
+int TimestampedObjects(hid_t location) {
+  int count = 0;
+  H5Ovisit2(
+      location, H5_INDEX_NAME, H5_ITER_NATIVE,
+      [](hid_t, const char*, const H5O_info_t* info, void* data) -> herr_t {
+        if (info->ctime != 0 || info->mtime != 0 || info->atime != 0 || info->btime != 0)
+          ++*static_cast<int*>(data);
+        return 0;
+      },
+      &count, H5O_INFO_TIME);
+  return count;
+}
+
+TEST(LstmModelGroup, TwoGroupsOfOneFileReadBackIdentically) {
+  auto model = RandomModel(3, 7, 2, 5, 0.4);
+  model->training_info = "[train]\nseed = 5\n";
+  const std::string path = TempPath("two_groups.h5");
+  {
+    const hid_t file = CreateRunFile(path);
+    WriteToGroup(*model, file, "/predictors/a", path + ":/predictors/a");
+    WriteToGroup(*model, file, "/predictors/b", path + ":/predictors/b");
+    // The file root holds no model and nothing the writer added has a timestamp.
+    EXPECT_LE(H5Aexists(file, "format"), 0);
+    EXPECT_EQ(TimestampedObjects(file), 0);
+    ASSERT_GE(H5Fclose(file), 0);
+  }
+  for (const char* group : {"/predictors/a", "/predictors/b"}) {
+    SCOPED_TRACE(group);
+    const auto loaded = LoadLstmModel(path, group);
+    ExpectSameModel(*model, *loaded);
+    ExpectSamePredictions(model, loaded);
+  }
+  // ReadLstmModel on a group the caller opened, and a relative group name.
+  {
+    const hid_t file = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+    ASSERT_GE(file, 0);
+    const hid_t g = H5Gopen2(file, "/predictors/b", H5P_DEFAULT);
+    ASSERT_GE(g, 0);
+    ExpectSameModel(*model, *ReadLstmModel(g, "run.h5:/predictors/b"));
+    H5Gclose(g);
+    H5Fclose(file);
+  }
+  ExpectSameModel(*model, *LoadLstmModel(path, "predictors/a"));
+  // The group and the model file hold the same model, and a second run file is byte-identical.
+  const std::string model_path = TempPath("two_groups_model.h5");
+  SaveLstmModel(*model, model_path);
+  ExpectSameModel(*LoadLstmModel(model_path), *LoadLstmModel(path, "/predictors/a"));
+  const std::string again = TempPath("two_groups_again.h5");
+  {
+    const hid_t file = CreateRunFile(again);
+    WriteToGroup(*model, file, "/predictors/a", again + ":/predictors/a");
+    WriteToGroup(*model, file, "/predictors/b", again + ":/predictors/b");
+    ASSERT_GE(H5Fclose(file), 0);
+  }
+  std::ifstream fa(path, std::ios::binary), fb(again, std::ios::binary);
+  const std::string bytes_a((std::istreambuf_iterator<char>(fa)), std::istreambuf_iterator<char>());
+  const std::string bytes_b((std::istreambuf_iterator<char>(fb)), std::istreambuf_iterator<char>());
+  EXPECT_FALSE(bytes_a.empty());
+  EXPECT_TRUE(bytes_a == bytes_b);
+  std::remove(path.c_str());
+  std::remove(model_path.c_str());
+  std::remove(again.c_str());
+}
+
+class LstmBadModelGroup : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    path_ = TempPath(std::string(::testing::UnitTest::GetInstance()->current_test_info()->name()) + ".h5");
+    file_ = CreateRunFile(path_);
+    WriteToGroup(*RandomModel(2, 6, 1, 17, 0.3), file_, "/predictors/a", path_ + ":/predictors/a");
+    WriteToGroup(*RandomModel(2, 6, 1, 17, 0.3), file_, "/predictors/b", path_ + ":/predictors/b");
+  }
+  void TearDown() override {
+    if (file_ >= 0) H5Fclose(file_);
+    std::remove(path_.c_str());
+  }
+  // Closes the file after the test's edits; the untouched group /predictors/a still loads.
+  void Commit() {
+    ASSERT_GE(H5Fclose(file_), 0);
+    file_ = -1;
+    EXPECT_NO_THROW(LoadLstmModel(path_, "/predictors/a"));
+  }
+  // Loading `group` must fail with std::runtime_error naming the label and `object`.
+  void ExpectLoadError(const std::string& group, const std::string& object, const std::string& reason) {
+    const std::string label = path_ + ":" + group;
+    try {
+      LoadLstmModel(path_, group);
+      ADD_FAILURE() << "loading " << group << " succeeded";
+    } catch (const std::runtime_error& e) {
+      EXPECT_THAT(e.what(), HasSubstr(label + ": "));
+      EXPECT_THAT(e.what(), HasSubstr(object));
+      EXPECT_THAT(e.what(), HasSubstr(reason));
+    }
+  }
+  std::string path_;
+  hid_t file_ = -1;
+};
+
+TEST_F(LstmBadModelGroup, MissingGroup) {
+  Commit();
+  ExpectLoadError("/predictors/nope", "group '/predictors/nope'", "missing");
+  ExpectLoadError("/elsewhere/a", "group '/elsewhere/a'", "missing");
+  EXPECT_THROW(LoadLstmModel(path_, ""), std::invalid_argument);
+}
+
+TEST_F(LstmBadModelGroup, GroupWithoutAModel) {
+  Commit();
+  ExpectLoadError("/predictors", "attribute 'format'", "not an endocp LSTM model");
+  // The file root of a run file is not a model file either.
+  try {
+    LoadLstmModel(path_, "/");
+    ADD_FAILURE() << "loading / succeeded";
+  } catch (const std::runtime_error& e) {
+    EXPECT_THAT(e.what(), HasSubstr(path_ + ": attribute 'format'"));
+  }
+}
+
+TEST_F(LstmBadModelGroup, MissingDataset) {
+  ASSERT_GE(H5Ldelete(file_, "/predictors/b/lstm/layer_1/w_recurrent", H5P_DEFAULT), 0);
+  Commit();
+  ExpectLoadError("/predictors/b", "dataset '/lstm/layer_1/w_recurrent'", "missing");
+}
+
+TEST_F(LstmBadModelGroup, MissingDatasetGroup) {
+  ASSERT_GE(H5Ldelete(file_, "/predictors/b/normalization", H5P_DEFAULT), 0);
+  Commit();
+  ExpectLoadError("/predictors/b", "dataset '/normalization/input_mean'", "missing");
+}
+
+TEST_F(LstmBadModelGroup, MissingAttribute) {
+  ASSERT_GE(H5Adelete_by_name(file_, "/predictors/b", "hidden_size", H5P_DEFAULT), 0);
+  Commit();
+  ExpectLoadError("/predictors/b", "attribute 'hidden_size'", "missing");
+}
+
+TEST_F(LstmBadModelGroup, ReadWithACallerLabel) {
+  ASSERT_GE(H5Ldelete(file_, "/predictors/b/output/bias", H5P_DEFAULT), 0);
+  const hid_t g = H5Gopen2(file_, "/predictors/b", H5P_DEFAULT);
+  ASSERT_GE(g, 0);
+  try {
+    ReadLstmModel(g, "run.h5:/predictors/b");
+    ADD_FAILURE() << "reading succeeded";
+  } catch (const std::runtime_error& e) {
+    EXPECT_THAT(e.what(), HasSubstr("run.h5:/predictors/b: dataset '/output/bias': missing"));
+  }
+  H5Gclose(g);
+  // Not a file or group.
+  EXPECT_THROW(ReadLstmModel(-1, "run.h5:nothing"), std::runtime_error);
+  Commit();
+}
+
+TEST_F(LstmBadModelGroup, WritingTwiceIntoOneGroupFails) {
+  const hid_t g = H5Gopen2(file_, "/predictors/a", H5P_DEFAULT);
+  ASSERT_GE(g, 0);
+  try {
+    WriteLstmModel(*RandomModel(1, 2, 1, 1), g, "run.h5:/predictors/a");
+    ADD_FAILURE() << "writing over a model succeeded";
+  } catch (const std::runtime_error& e) {
+    EXPECT_THAT(e.what(), HasSubstr("run.h5:/predictors/a: attribute 'format'"));
+  }
+  auto bad = RandomModel(1, 2, 1, 1);
+  bad->params()[3] = std::nan("");
+  EXPECT_THROW(WriteLstmModel(*bad, g, "run.h5:/predictors/a"), std::invalid_argument);
+  H5Gclose(g);
+  Commit();
 }
 
 // Opens a saved model read-write for the corruption tests.

@@ -4,9 +4,12 @@
 
 #include <atomic>
 #include <functional>
+#include <memory>
 #include <string>
 
 #include <CLI/CLI.hpp>
+
+#include "engine/h5_output.h"
 
 namespace endocp::cli {
 
@@ -22,7 +25,13 @@ std::function<int()> RegisterSimulate(CLI::App& app);
 std::function<int()> RegisterTrain(CLI::App& app);
 std::function<int()> RegisterBench(CLI::App& app);
 std::function<int()> RegisterCalibrate(CLI::App& app);
+std::function<int()> RegisterReproduce(CLI::App& app);
 
 std::string LibraryVersions();
+
+// Creates the output file (an unwritable path is a UsageError: exit 2) and writes the run
+// provenance: version, commit, the effective configuration, library versions and seed.
+std::unique_ptr<H5Output> CreateOutput(const std::string& path, const H5Settings& settings,
+                                       const std::string& config_toml, uint64_t seed);
 
 }  // namespace endocp::cli

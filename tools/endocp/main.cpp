@@ -63,6 +63,7 @@ int main(int argc, char** argv) {
   const auto train = endocp::cli::RegisterTrain(app);
   const auto bench = endocp::cli::RegisterBench(app);
   const auto calibrate = endocp::cli::RegisterCalibrate(app);
+  const auto reproduce = endocp::cli::RegisterReproduce(app);
 
   struct sigaction sa {};
   sa.sa_handler = OnSignal;
@@ -81,6 +82,7 @@ int main(int argc, char** argv) {
     if (app.got_subcommand("train")) return train();
     if (app.got_subcommand("bench")) return bench();
     if (app.got_subcommand("calibrate")) return calibrate();
+    if (app.got_subcommand("reproduce")) return reproduce();
     return 2;
   } catch (const CLI::ParseError& e) {
     // --help/--version exit 0; every usage error exits 2, like the checks below.

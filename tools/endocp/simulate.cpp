@@ -13,17 +13,16 @@
 #include "tools/endocp/commands.h"
 #include "tools/endocp/config_registry.h"
 #include "tools/endocp/progress.h"
+#include "tools/endocp/shared_options.h"
 
 namespace endocp::cli {
 namespace {
 
 struct SimulateOptions {
-  int agents = 2;
+  WorldOptions world;
   int64_t episodes = 1000;
   int threads = 0;
-  uint64_t seed = 1;
   uint64_t set_id = 0;
-  std::string solver = "native";
   std::string predictor = "cv";
   std::string model;  // LSTM model file (--predictor lstm)
   std::vector<double> q{0.0};
@@ -31,24 +30,6 @@ struct SimulateOptions {
   bool others_use_q = false;
   bool ignore_others = false;
   std::string out = "simulate.h5";
-  // World.
-  double diameter = 0.0;  // 0 = 10 m for 2 agents, 15 m otherwise
-  double min_separation = 2.0;
-  double start_jitter = 0.35;
-  double goal_jitter = 0.35;
-  double max_time = 30.0;
-  double goal_radius = 0.3;
-  double collision_distance = 1.0;
-  // MPC.
-  int horizon = 10;
-  double safe_distance = 1.0;
-  double slack_penalty = 1000.0;
-  double speed_max = 2.5;
-  double steer_max = 0.6;
-  double accel_min = -3.0;
-  double accel_max = 2.0;
-  int ipopt_max_iter = 100;
-  double ipopt_tol = 1e-8;
   // Output and display.
   int chunk_rows = 1024;
   int deflate = 4;
@@ -58,7 +39,7 @@ struct SimulateOptions {
 
 // Expands --q (1 or H values) and --q-agent "J=R[,R...]" into q (N, H).
 std::vector<double> BuildRadii(const SimulateOptions& o) {
-  const int n = o.agents, h = o.horizon;
+  const int n = o.world.agents, h = o.world.horizon;
   auto expand = [&](const std::vector<double>& v, const std::string& what) {
     if (v.size() != 1 && v.size() != static_cast<size_t>(h))
       throw UsageError(fmt::format("{} takes 1 or H = {} radii, got {}", what, h, v.size()));
@@ -102,7 +83,7 @@ void PrintSummary(const SimulateOptions& o, const BatchResult& r, const std::str
   const double eps = r.wall_time_s > 0 ? r.episodes_done / r.wall_time_s : 0.0;
   const double sps = r.wall_time_s > 0 ? m.solves / r.wall_time_s : 0.0;
   fmt::print("\nendocp simulate: {} episodes, {} agents, solver {}, predictor {}, {} threads\n",
-             r.episodes_done, o.agents, o.solver, o.predictor, r.threads);
+             r.episodes_done, o.world.agents, o.world.solver, o.predictor, r.threads);
   fmt::print("  {:<28}{:>10.2f} %   ({} of {} episodes)\n", "collision", 100 * m.CollisionRate(),
              m.collisions, m.episodes);
   fmt::print("  {:<28}{:>10.2f} %   ({} of {} agent-episodes)\n", "collision (per agent)",
@@ -135,6 +116,24 @@ std::string LibraryVersions() {
                      FMT_VERSION / 100 % 100, FMT_VERSION % 100);
 }
 
+std::unique_ptr<H5Output> CreateOutput(const std::string& path, const H5Settings& settings,
+                                       const std::string& config_toml, uint64_t seed) {
+  std::unique_ptr<H5Output> output;
+  try {
+    output = H5Output::Create(path, settings);
+  } catch (const std::runtime_error& e) {
+    throw UsageError(std::string("--out: ") + e.what());  // an unwritable path, exit 2
+  }
+  RunProvenance prov;
+  prov.version = ENDOCP_VERSION;
+  prov.git_commit = ENDOCP_GIT_COMMIT;
+  prov.config_text = config_toml;
+  prov.library_versions = LibraryVersions();
+  prov.seed = seed;
+  output->WriteProvenance(prov);
+  return output;
+}
+
 std::function<int()> RegisterSimulate(CLI::App& app) {
   auto opts = std::make_shared<SimulateOptions>();
   SimulateOptions& o = *opts;
@@ -148,17 +147,12 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
       "Example: endocp simulate --agents 2 --episodes 1000 --q 0.4 --out run.h5");
   auto reg = std::make_shared<ConfigRegistry>(sub);
 
-  reg->Add("agents", o.agents, "Number of agents N (2..8); agent 0 is the ego")
-      ->check(CLI::Range(2, kMaxAgents));
+  RegisterWorldOptions(*reg, o.world);
   reg->Add("episodes", o.episodes, "Number of episodes E to simulate")
       ->check(CLI::PositiveNumber);
   reg->Add("threads", o.threads, "Worker threads; 0 = all cores (results do not depend on it)",
            false)->check(CLI::NonNegativeNumber);
-  reg->Add("seed", o.seed, "Run seed; episode e is seeded from (seed, set-id, e)");
   reg->Add("set-id", o.set_id, "Episode-set id, part of every episode's seed");
-  reg->Add("solver", o.solver, "MPC backend: native (structured interior point, thread-safe) or "
-           "ipopt (the reference; serialised across threads, see README)")
-      ->check(CLI::IsMember({"native", "ipopt"}));
   reg->Add("predictor", o.predictor, "Trajectory predictor: cv (constant velocity) or lstm "
            "(needs --model)")->check(CLI::IsMember({"cv", "lstm"}));
   reg->Add("model", o.model, "LSTM model file from 'endocp train' (with --predictor lstm)");
@@ -172,32 +166,6 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
                "Agents plan without collision constraints (ISCP iteration 0)");
   reg->Add("out", o.out, "Output HDF5 file; written to a temporary name, renamed when complete",
            false);
-  reg->Add("diameter", o.diameter, "Start/goal circle diameter [m]; 0 = 10 for 2 agents, 15 "
-           "for more")->check(CLI::NonNegativeNumber);
-  reg->Add("min-separation", o.min_separation, "Minimum distance between starts and between "
-           "goals [m]")->check(CLI::NonNegativeNumber);
-  reg->Add("start-jitter", o.start_jitter, "Max angular displacement of a start [rad]")
-      ->check(CLI::Range(0.0, M_PI));
-  reg->Add("goal-jitter", o.goal_jitter, "Max angular displacement of a goal from the "
-           "opposite point [rad]")->check(CLI::Range(0.0, M_PI));
-  reg->Add("max-time", o.max_time, "Episode time limit [s]")->check(CLI::PositiveNumber);
-  reg->Add("goal-radius", o.goal_radius, "Goal region radius [m]")->check(CLI::PositiveNumber);
-  reg->Add("collision-distance", o.collision_distance,
-           "Centre distance below which two agents collide [m]")->check(CLI::NonNegativeNumber);
-  reg->Add("horizon", o.horizon, "MPC and prediction horizon H [steps]")
-      ->check(CLI::Range(1, kMaxHorizon));
-  reg->Add("safe-distance", o.safe_distance, "d_safe in the collision constraint [m]")
-      ->check(CLI::NonNegativeNumber);
-  reg->Add("slack-penalty", o.slack_penalty, "L1 penalty rho on collision slacks [cost/m^2]")
-      ->check(CLI::PositiveNumber);
-  reg->Add("speed-max", o.speed_max, "Speed bound v_max [m/s]")->check(CLI::PositiveNumber);
-  reg->Add("steer-max", o.steer_max, "Steering bound |phi| [rad]")->check(CLI::Range(0.01, 1.4));
-  reg->Add("accel-min", o.accel_min, "Acceleration lower bound [m/s^2] (< 0)");
-  reg->Add("accel-max", o.accel_max, "Acceleration upper bound [m/s^2] (> 0)")
-      ->check(CLI::PositiveNumber);
-  reg->Add("ipopt-max-iter", o.ipopt_max_iter, "Ipopt iteration cap per solve")
-      ->check(CLI::PositiveNumber);
-  reg->Add("ipopt-tol", o.ipopt_tol, "Ipopt convergence tolerance")->check(CLI::PositiveNumber);
   reg->Add("chunk-rows", o.chunk_rows, "HDF5 chunk length of per-step datasets [rows]")
       ->check(CLI::Range(1, 1 << 20));
   reg->Add("deflate", o.deflate, "HDF5 gzip level 0..9", true)->check(CLI::Range(0, 9));
@@ -211,33 +179,14 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
       fmt::print("{}", reg->ToToml("simulate", false));
       return 0;
     }
-    EpisodeSettings es;
-    es.scenario.num_agents = o.agents;
-    es.scenario.circle_diameter = o.diameter > 0 ? o.diameter : (o.agents == 2 ? 10.0 : 15.0);
-    es.scenario.min_separation = o.min_separation;
-    es.scenario.start_jitter = o.start_jitter;
-    es.scenario.goal_jitter = o.goal_jitter;
-    es.mpc.horizon = o.horizon;
-    es.mpc.safe_distance = o.safe_distance;
-    es.mpc.slack_penalty = o.slack_penalty;
-    es.mpc.speed_max = o.speed_max;
-    es.mpc.steer_max = o.steer_max;
-    es.mpc.accel_min = o.accel_min;
-    es.mpc.accel_max = o.accel_max;
-    es.max_time = o.max_time;
-    es.goal_radius = o.goal_radius;
-    es.collision_distance = o.collision_distance;
+    EpisodeSettings es = MakeEpisodeSettings(o.world);
     es.others_use_q = o.others_use_q;
     es.ignore_others = o.ignore_others;
     es.q = BuildRadii(o);
-    es.seed = o.seed;
     es.set_id = o.set_id;
     es.Validate();  // std::invalid_argument → exit 2 with the message
 
-    SolverSettings solver;
-    solver.kind = ParseSolverKind(o.solver);
-    solver.ipopt.max_iterations = o.ipopt_max_iter;
-    solver.ipopt.tolerance = o.ipopt_tol;
+    const SolverSettings solver = MakeSolverSettings(o.world);
     PredictorSettings predictor;
     predictor.kind = ParsePredictorKind(o.predictor);
     predictor.model_path = o.model;
@@ -253,25 +202,14 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
     H5Settings h5;
     h5.chunk_rows = o.chunk_rows;
     h5.deflate_level = o.deflate;
-    std::unique_ptr<H5Output> output;
-    try {
-      output = H5Output::Create(o.out, h5);
-    } catch (const std::runtime_error& e) {
-      throw UsageError(std::string("--out: ") + e.what());  // an unwritable path, exit 2
-    }
-    RunProvenance prov;
-    prov.version = ENDOCP_VERSION;
-    prov.git_commit = ENDOCP_GIT_COMMIT;
-    prov.config_text = reg->ToToml("simulate", true);
-    prov.library_versions = LibraryVersions();
-    prov.seed = o.seed;
-    output->WriteProvenance(prov);
+    std::unique_ptr<H5Output> output =
+        CreateOutput(o.out, h5, reg->ToToml("simulate", true), o.world.seed);
     EpisodeSetInfo info;
-    info.num_agents = o.agents;
-    info.horizon = o.horizon;
+    info.num_agents = o.world.agents;
+    info.horizon = o.world.horizon;
     info.dt = es.mpc.model.dt;
     info.q = es.q;
-    for (int i = 0; i < o.agents; ++i) info.uses_cp.push_back(es.UsesCp(i) ? 1 : 0);
+    for (int i = 0; i < o.world.agents; ++i) info.uses_cp.push_back(es.UsesCp(i) ? 1 : 0);
     info.description = "endocp simulate";
     std::unique_ptr<EpisodeSetWriter> writer = output->BeginSet("/", info);
 

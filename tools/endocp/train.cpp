@@ -13,6 +13,7 @@
 #include "tools/endocp/commands.h"
 #include "tools/endocp/config_registry.h"
 #include "tools/endocp/progress.h"
+#include "tools/endocp/shared_options.h"
 
 namespace endocp::cli {
 namespace {
@@ -23,22 +24,10 @@ struct TrainOptions {
   std::string episodes;       // "A:B", empty = all
   std::string test_episodes;  // "A:B", empty = none
   std::string out = "lstm_model.h5";
-  int layers = 2;
-  int hidden = 64;
+  LstmOptions lstm;
   int neighbours = -1;  // -1 = N − 1 of the data
-  int history = 0;
   int horizon = 10;
-  int stride = 1;
-  int epochs = 40;
-  int batch = 16;
-  double lr = 3e-3;
-  double lr_decay = 0.93;
-  double clip = 1.0;
-  double val_fraction = 0.1;
-  int patience = 6;
-  uint64_t seed = 1;
   int threads = 0;
-  int chunks = 8;
   int64_t cache_mb = 512;
   bool no_progress = false;
   bool print_config = false;
@@ -122,31 +111,13 @@ std::function<int()> RegisterTrain(CLI::App& app) {
   reg->Add("test-episodes", o.test_episodes, "Held-out range A:B (or A:) of every group, only "
            "for the final ADE/FDE table; must not overlap --episodes");
   reg->Add("out", o.out, "Output model file (HDF5, written atomically)", false);
-  reg->Add("layers", o.layers, "Stacked LSTM layers")->check(CLI::Range(1, kLstmMaxLayers));
-  reg->Add("hidden", o.hidden, "Hidden units per layer")->check(CLI::Range(1, kLstmMaxHidden));
+  RegisterLstmOptions(*reg, o.lstm, "");
   reg->Add("neighbours", o.neighbours, "Nearest other agents in the features; -1 = N-1 of the "
            "data")->check(CLI::Range(-1, kLstmMaxNeighbours));
-  reg->Add("history", o.history, "TBPTT segment length [steps]; 0 = back to the episode start")
-      ->check(CLI::NonNegativeNumber);
   reg->Add("horizon", o.horizon, "Prediction horizon H of the roll-out loss and the table [steps]")
       ->check(CLI::Range(1, kMaxPredictionHorizon));
-  reg->Add("stride", o.stride, "Train on prediction times every S steps")->check(CLI::PositiveNumber);
-  reg->Add("epochs", o.epochs, "Maximum epochs")->check(CLI::NonNegativeNumber);
-  reg->Add("batch", o.batch, "Mini-batch size [agent-episodes]")->check(CLI::PositiveNumber);
-  reg->Add("lr", o.lr, "Adam learning rate of the first epoch")->check(CLI::PositiveNumber);
-  reg->Add("lr-decay", o.lr_decay, "Learning-rate multiplier applied after every epoch")
-      ->check(CLI::Range(1e-6, 1.0));
-  reg->Add("clip", o.clip, "Gradient-norm clipping threshold; 0 = off")
-      ->check(CLI::NonNegativeNumber);
-  reg->Add("val-fraction", o.val_fraction, "Share of episodes held out for early stopping")
-      ->check(CLI::Range(0.0, 0.95));
-  reg->Add("patience", o.patience, "Stop after this many epochs without validation improvement")
-      ->check(CLI::PositiveNumber);
-  reg->Add("seed", o.seed, "Seed of the initialisation, the split and the shuffling");
   reg->Add("threads", o.threads, "Threads; 0 = all cores (the weights do not depend on it)", false)
       ->check(CLI::NonNegativeNumber);
-  reg->Add("gradient-chunks", o.chunks, "Fixed partition of each batch for the parallel "
-           "gradient (changing it changes the rounding)")->check(CLI::Range(1, 1024));
   reg->Add("cache-mb", o.cache_mb, "Memory for episodes kept after their first read [MiB]", false)
       ->check(CLI::NonNegativeNumber);
   reg->AddFlag("no-progress", o.no_progress, "Do not print the progress line", false);
@@ -176,31 +147,18 @@ std::function<int()> RegisterTrain(CLI::App& app) {
     }
     H5TrajectorySource source(data);
 
-    LstmTrainSettings s;
+    LstmTrainSettings s = MakeLstmTrainSettings(o.lstm);
     int max_others = 0;
     for (int64_t i = 0; i < source.size(); ++i) max_others = std::max(max_others, source.num_agents(i) - 1);
-    s.model.num_layers = o.layers;
-    s.model.hidden = o.hidden;
     s.model.neighbours = o.neighbours >= 0 ? o.neighbours : std::min(max_others, kLstmMaxNeighbours);
     s.horizon = o.horizon;
-    s.history = o.history;
-    s.window_stride = o.stride;
-    s.epochs = o.epochs;
-    s.batch_size = o.batch;
-    s.learning_rate = o.lr;
-    s.learning_rate_decay = o.lr_decay;
-    s.clip_norm = o.clip;
-    s.validation_fraction = o.val_fraction;
-    s.patience = o.patience;
-    s.seed = o.seed;
     s.threads = o.threads;
-    s.gradient_chunks = o.chunks;
     s.Validate();
 
     fmt::print("endocp train: {} episodes from {} ({} group{}), dt {} s, {} layer(s) x {} hidden, "
                "{} neighbour(s), H = {}\n",
                source.size(), o.data, o.groups.size(), o.groups.size() == 1 ? "" : "s",
-               source.dt(), o.layers, o.hidden, s.model.neighbours, o.horizon);
+               source.dt(), o.lstm.layers, o.lstm.hidden, s.model.neighbours, o.horizon);
     std::unique_ptr<Progress> progress;
     int epoch_now = 1;
     auto on_batch = [&](int64_t done, int64_t total) {
@@ -213,7 +171,7 @@ std::function<int()> RegisterTrain(CLI::App& app) {
       progress.reset();
       epoch_now = r.epoch + 1;
       fmt::print("epoch {:>3}/{}  train {:.6f} m^2  val {:.6f} m^2  {:>6.1f} s  {:>8.0f} windows/s{}\n",
-                 r.epoch, o.epochs, r.train_loss, r.validation_loss, r.seconds,
+                 r.epoch, o.lstm.epochs, r.train_loss, r.validation_loss, r.seconds,
                  r.windows_per_second, r.improved ? "  *best" : "");
       std::fflush(stdout);
     };

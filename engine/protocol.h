@@ -1,0 +1,122 @@
+// The paper's experimental protocol end to end (Results section): data collection,
+// predictor training, conformal calibration and the four methods NCP, BCP, ICP and ISCP,
+// each evaluated on the same fresh test scenarios, everything written to one run file.
+// Every choice the paper leaves open is listed in docs/protocol.md.
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "calibration/conformal.h"
+#include "engine/calibration_reduce.h"
+#include "engine/episode.h"
+#include "predictors/lstm_trainer.h"
+
+namespace endocp {
+
+class H5Output;
+
+struct ProtocolSettings {
+  EpisodeSettings episode;      // world, MPC, seed, others_use_q; q and ignore_others are per set
+  SolverSettings solver;
+  LstmTrainSettings train;      // every predictor training (BCP and each ISCP iteration)
+  ConformalSettings conformal;  // ε, δ
+  ScoreMode score_mode = ScoreMode::kPerAgent;
+  int64_t tune_episodes = 1000;   // |D_tune^BCP|
+  int64_t cal_episodes = 1000;    // |D_cal^BCP|
+  int64_t iteration_cal = 250;    // K, calibration episodes per ICP/ISCP iteration
+  int64_t iteration_tune = 250;   // K_tune, training episodes added per ISCP iteration
+  int64_t test_episodes = 200;    // test episodes per evaluation
+  double gamma_icp = 0.8;         // smoothing γ of ICP
+  double gamma_iscp = 0.9;        // smoothing γ of ISCP
+  double phi = 0.1;               // stopping threshold φ on Δq
+  int max_iterations = 8;         // iteration cap per iterative method (rows 1..cap)
+  int extra_iterations = 0;       // iterations run past the stop (the paper's γ study)
+  double radius_cap = 10.0;       // deployed radii are clipped here when q̂ = ∞ (set too small) [m]
+  bool run_ncp = true, run_bcp = true, run_icp = true, run_iscp = true;
+  int threads = 0;                // 0 = all cores; results do not depend on it
+  void Validate() const;          // throws std::invalid_argument
+};
+
+// Metrics of one test set (docs/protocol.md, "Metrics"). Percentages are in %.
+struct EvaluationMetrics {
+  int64_t episodes = 0;
+  double collision = 0;          // in the paper's unit: episodes (N = 2) or (episode, agent) pairs
+  double collision_episode = 0;  // episodes with a collision
+  double success = 0;            // ego at goal without collision
+  double nav_time = 0;           // mean over successful episodes and CP-using agents [s]; NaN if none
+  double ego_deviation = 0;      // [m]
+  double other_deviation = 0;    // [m]
+  double misdetection = 0;       // over (episode, calibrated agent, step) with U > q + 1 nm; NaN when q = 0
+  std::vector<double> misdetection_step;  // (H) per step k = 1..H
+  std::vector<int64_t> status_count;      // (kNumEpisodeStatus)
+};
+
+// One deployed policy π(q⁽ʳ⁾) of a method and how q⁽ʳ⁾ came about.
+struct IterationResult {
+  int iteration = 0;
+  std::vector<double> q;        // (N, H) deployed radii
+  std::vector<double> q_hat;    // (N, H) CP estimate behind q (NaN at row 0)
+  double delta_q = 0;           // ‖q̂⁽ʳ⁾ − q⁽ʳ⁻¹⁾‖ (max over calibrated agents); NaN at row 0
+  std::vector<double> w1;       // (N, H) W₁ between this and the previous calibration scores
+  double w1_norm = 0;           // max_j ‖w1_j‖₂; NaN when there is no previous set
+  double contraction = 0;       // Δq⁽ʳ⁾ / Δq⁽ʳ⁻¹⁾; NaN for r < 2
+  ConformalRankChoice rank;     // K, v, p, ε′ (zeros at row 0)
+  std::string test_set;         // run-file group of the test episodes
+  EvaluationMetrics metrics;
+};
+
+struct MethodResult {
+  std::string name;             // "ncp", "bcp", "icp", "iscp"
+  double gamma = 1.0;
+  std::vector<IterationResult> rows;  // r = 0..R
+  int stop_iteration = -1;      // first r with Δq ≤ φ; −1 if never
+  int final_iteration = 0;      // the row reported in the comparison table
+};
+
+struct ProtocolResult {
+  int num_agents = 0, horizon = 0;
+  std::vector<int> calibrated_agents;  // agents whose predictions some CP-using agent relies on
+  std::vector<MethodResult> methods;   // in the order ncp, bcp, icp, iscp (those run)
+  bool cancelled = false;
+  double wall_time_s = 0;
+  int64_t episodes_simulated = 0;
+  double training_time_s = 0;
+};
+
+// What a long run reports while it works; every member may be empty.
+struct ProtocolObserver {
+  // A unit of work starts: an episode set ("icp/iter_2/test", 200 episodes) or a training.
+  std::function<void(const std::string& stage, int64_t total)> begin;
+  std::function<void(int64_t done, int64_t total, const std::string& detail)> progress;
+  std::function<void()> end;
+  std::function<void(const std::string& line)> log;  // one finished result, human-readable
+};
+
+// Runs the protocol and writes the run file through `output` (groups /sets, /predictors,
+// /methods; docs/file_format.md). The caller writes provenance and commits. On cancel the
+// result has cancelled = true and the output must not be committed. Throws
+// std::invalid_argument for bad settings, std::runtime_error for I/O failures.
+ProtocolResult RunProtocol(const ProtocolSettings& settings, H5Output& output,
+                           const ProtocolObserver& observer, const std::atomic<bool>* cancel);
+
+// Evaluation metrics of one set from its per-episode records' summaries; exposed for tests.
+struct EpisodeSummary {
+  int8_t status = 0;
+  int8_t success = 0;
+  std::vector<int8_t> collided;   // (N)
+  std::vector<int8_t> reached_goal;
+  std::vector<double> nav_time;   // (N)
+  std::vector<double> deviation;  // (N)
+  std::vector<double> scores;     // (N, H)
+};
+EvaluationMetrics Evaluate(const std::vector<EpisodeSummary>& episodes, int num_agents,
+                           int horizon, const std::vector<double>& q,
+                           const std::vector<int>& calibrated_agents,
+                           const std::vector<int>& cp_agents, bool per_agent_collisions);
+
+}  // namespace endocp

@@ -1,0 +1,378 @@
+// endocp reproduce: the paper's protocol end to end (engine/protocol.h), its tables beside
+// the published ones, and the figures (tools/report/endocp_report.py).
+#include <spawn.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+#include <memory>
+
+#include <fmt/format.h>
+
+#include "engine/h5_output.h"
+#include "engine/protocol.h"
+#include "tools/endocp/commands.h"
+#include "tools/endocp/config_registry.h"
+#include "tools/endocp/paper_tables.h"
+#include "tools/endocp/progress.h"
+#include "tools/endocp/shared_options.h"
+
+extern char** environ;
+
+namespace endocp::cli {
+namespace {
+
+struct ReproduceOptions {
+  WorldOptions world;
+  LstmOptions lstm;
+  bool others_use_q = false;
+  double eps = 0.15;
+  double delta = 0.01;
+  std::string score = "per-agent";
+  int64_t tune_episodes = 1000;
+  int64_t cal_episodes = 1000;
+  int64_t iteration_cal = 250;
+  int64_t iteration_tune = 250;
+  int64_t test_episodes = 200;
+  double gamma_icp = 0.8;
+  double gamma_iscp = 0.9;
+  double phi = 0.1;
+  int max_iterations = 8;
+  int extra_iterations = 0;
+  double radius_cap = 10.0;
+  std::vector<std::string> methods{"ncp", "bcp", "icp", "iscp"};
+  int threads = 0;
+  std::string out = "reproduce.h5";
+  int deflate = 4;
+  std::string report_dir;  // empty = <out stem>_report
+  bool no_report = false;
+  bool no_progress = false;
+  bool print_config = false;
+};
+
+// The defaults of the protocol's predictor: smaller and shorter than `endocp train`'s, so
+// that the five trainings of a run fit in about two minutes (docs/protocol.md).
+LstmOptions ProtocolLstmDefaults() {
+  LstmOptions l;
+  l.hidden = 32;
+  l.epochs = 12;
+  l.patience = 4;
+  l.lr = 5e-3;
+  l.lr_decay = 0.85;
+  return l;
+}
+
+std::string Cell(double v, int precision) {
+  if (std::isnan(v)) return "-";
+  if (std::isinf(v)) return "inf";
+  return fmt::format("{:.{}f}", v, precision);
+}
+
+// "ours | paper" in a fixed width.
+std::string Pair(double ours, double paper, int precision, bool have_paper) {
+  const std::string a = Cell(ours, precision);
+  return have_paper ? fmt::format("{:>7} | {:<7}", a, Cell(paper, precision))
+                    : fmt::format("{:>7}", a);
+}
+
+PaperMetrics Ours(const EvaluationMetrics& m) {
+  return {m.collision, m.ego_deviation, m.other_deviation, m.misdetection, m.nav_time, m.success};
+}
+
+void MetricsHeader(const std::string& first, bool paper) {
+  const int w = paper ? 17 : 9;
+  fmt::print("  {:<8}{:>{w}}{:>{w}}{:>{w}}{:>{w}}{:>{w}}{:>{w}}\n", first, "Collision %",
+             "Dev. ego m", "Dev. other m", "Misdet. %", "Nav time s", "Success %", fmt::arg("w", w));
+}
+
+void MetricsRow(const std::string& first, const PaperMetrics& o, const PaperMetrics* p) {
+  const bool have = p != nullptr;
+  const PaperMetrics z{};
+  const PaperMetrics& q = have ? *p : z;
+  const int w = have ? 17 : 9;
+  fmt::print("  {:<8}{:>{w}}{:>{w}}{:>{w}}{:>{w}}{:>{w}}{:>{w}}\n", first,
+             Pair(o.collision, q.collision, 2, have), Pair(o.ego_deviation, q.ego_deviation, 2, have),
+             Pair(o.other_deviation, q.other_deviation, 2, have),
+             Pair(o.misdetection, q.misdetection, 2, have), Pair(o.nav_time, q.nav_time, 2, have),
+             Pair(o.success, q.success, 2, have), fmt::arg("w", w));
+}
+
+const MethodResult* Find(const ProtocolResult& r, const std::string& name) {
+  for (const MethodResult& m : r.methods)
+    if (m.name == name) return &m;
+  return nullptr;
+}
+
+std::string Upper(std::string s) {
+  for (char& c : s) c = static_cast<char>(std::toupper(static_cast<unsigned char>(c)));
+  return s;
+}
+
+void PrintTables(const ProtocolResult& r, const ReproduceOptions& o) {
+  const PaperTables* paper = PaperTablesFor(r.num_agents);
+  const bool have = paper != nullptr;
+  const std::string unit = r.num_agents > 2 ? "collision and misdetection per (episode, agent)"
+                                            : "every rate per test episode";
+  fmt::print("\nPerformance metrics comparison for {} agents ({} test episodes; {}){}\n",
+             r.num_agents, o.test_episodes, unit, have ? "; ours | paper" : "");
+  MetricsHeader("Method", have);
+  for (const MethodResult& m : r.methods) {
+    const PaperMetrics* p = nullptr;
+    if (have) {
+      for (const PaperMethodRow& row : paper->comparison)
+        if (row.method == Upper(m.name)) p = &row.metrics;
+    }
+    const IterationResult& row = m.rows[m.final_iteration];
+    MetricsRow(m.name == "icp" || m.name == "iscp"
+                   ? fmt::format("{} r={}", Upper(m.name), m.final_iteration)
+                   : Upper(m.name),
+               Ours(row.metrics), p);
+  }
+
+  for (const char* name : {"icp", "iscp"}) {
+    const MethodResult* m = Find(r, name);
+    if (m == nullptr) continue;
+    const std::vector<PaperIterationRow>* prow =
+        have ? (std::string(name) == "icp" ? &paper->icp : &paper->iscp) : nullptr;
+    const std::vector<PaperStepRow>* psteps =
+        have ? (std::string(name) == "icp" ? &paper->icp_steps : &paper->iscp_steps) : nullptr;
+    fmt::print("\nPerformance metrics over iterations of the {} framework (gamma = {}; stop at "
+               "r = {}){}\n",
+               Upper(name), m->gamma,
+               m->stop_iteration >= 0 ? std::to_string(m->stop_iteration) : "never",
+               have ? "; ours | paper" : "");
+    MetricsHeader("r", have);
+    for (const IterationResult& row : m->rows) {
+      const PaperMetrics* p = nullptr;
+      if (prow) {
+        for (const PaperIterationRow& pr : *prow)
+          if (pr.iteration == row.iteration) p = &pr.metrics;
+      }
+      MetricsRow(std::to_string(row.iteration), Ours(row.metrics), p);
+    }
+
+    fmt::print("\nMisdetection rate (%) of {} over the H = {} prediction steps{}\n", Upper(name),
+               r.horizon, have ? " (paper row below ours)" : "");
+    std::string head = fmt::format("  {:<9}{:>7}", "r", "All");
+    for (int k = 1; k <= r.horizon; ++k) head += fmt::format("{:>7}", fmt::format("k={}", k));
+    fmt::print("{}\n", head);
+    for (const IterationResult& row : m->rows) {
+      if (row.iteration == 0) continue;
+      std::string line = fmt::format("  {:<9}{:>7}", row.iteration, Cell(row.metrics.misdetection, 2));
+      for (double v : row.metrics.misdetection_step) line += fmt::format("{:>7}", Cell(v, 2));
+      fmt::print("{}\n", line);
+      if (psteps) {
+        for (const PaperStepRow& ps : *psteps) {
+          if (ps.iteration != row.iteration) continue;
+          std::string pl = fmt::format("  {:<9}{:>7}", "  paper", Cell(ps.all_steps, 2));
+          for (double v : ps.step) pl += fmt::format("{:>7}", Cell(v, 2));
+          fmt::print("{}\n", pl);
+        }
+      }
+    }
+  }
+
+  fmt::print("\nConvergence (beyond the paper): dq = ||q_hat^(r) - q^(r-1)||, W1 = max_j "
+             "||W1(U^(r)_j, U^(r-1)_j)||_2 over steps,\nratio = dq^(r) / dq^(r-1) (an empirical "
+             "estimate of L_MPC * L_CP); K, p, eps' of the order statistic\n");
+  fmt::print("  {:<6}{:>4}{:>10}{:>10}{:>10}{:>7}{:>7}{:>9}   q_k (k = 1, H/2, H) of each calibrated agent\n",
+             "method", "r", "dq", "W1", "ratio", "K", "p", "eps'");
+  for (const MethodResult& m : r.methods) {
+    for (const IterationResult& row : m.rows) {
+      if (row.iteration == 0) continue;
+      std::string qs;
+      for (int j : r.calibrated_agents) {
+        const double* q = &row.q[static_cast<size_t>(j) * r.horizon];
+        qs += fmt::format("  j={}: {} {} {}", j, Cell(q[0], 2), Cell(q[r.horizon / 2 - (r.horizon > 1)], 2),
+                          Cell(q[r.horizon - 1], 2));
+      }
+      fmt::print("  {:<6}{:>4}{:>10}{:>10}{:>10}{:>7}{:>7}{:>9}{}\n", m.name, row.iteration,
+                 Cell(row.delta_q, 3), Cell(row.w1_norm, 3), Cell(row.contraction, 2), row.rank.k,
+                 row.rank.p, Cell(row.rank.epsilon_effective, 4), qs);
+    }
+  }
+}
+
+// Runs the report tool with Debian's Python when it has h5py and matplotlib.
+void RunReport(const std::string& run, const std::string& dir) {
+  const char* python = "/usr/bin/python3";
+  const std::string script = ENDOCP_REPORT_SCRIPT;
+  const std::string manual = fmt::format("{} {} {} --out {}", python, script, run, dir);
+  auto spawn = [&](std::vector<std::string> args) {
+    std::vector<char*> argv;
+    for (std::string& a : args) argv.push_back(a.data());
+    argv.push_back(nullptr);
+    pid_t pid = 0;
+    if (posix_spawn(&pid, python, nullptr, nullptr, argv.data(), environ) != 0) return -1;
+    int status = 0;
+    while (waitpid(pid, &status, 0) < 0) {
+      if (errno != EINTR) return -1;
+    }
+    return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  };
+  if (access(python, X_OK) != 0 || access(script.c_str(), R_OK) != 0 ||
+      spawn({python, "-c", "import h5py, matplotlib, numpy"}) != 0) {
+    fmt::print("\nfigures: skipped ({} with h5py, numpy and matplotlib is needed: apt-get install "
+               "python3-h5py python3-matplotlib); to draw them later run\n  {}\n",
+               python, manual);
+    return;
+  }
+  fmt::print("\nfigures: {}\n", dir);
+  std::fflush(stdout);
+  if (spawn({python, script, run, "--out", dir, "--quiet"}) != 0)
+    fmt::print("figures: the report tool failed; run it by hand to see why:\n  {}\n", manual);
+}
+
+}  // namespace
+
+std::function<int()> RegisterReproduce(CLI::App& app) {
+  auto opts = std::make_shared<ReproduceOptions>();
+  ReproduceOptions& o = *opts;
+  o.lstm = ProtocolLstmDefaults();
+  CLI::App* sub = app.add_subcommand(
+      "reproduce",
+      "Run the paper's whole protocol and print its tables beside the published ones:\n"
+      "collect D_tune with pi(0) and train the LSTM; NCP = pi(0); BCP = one calibration on\n"
+      "D_cal; ICP = Algorithm 1 from q = 0 with K episodes per iteration; ISCP = Algorithm 1\n"
+      "with the predictor retrained every iteration, starting from agents that ignore each\n"
+      "other. Every method and iteration is tested on the same fresh test scenarios. Writes\n"
+      "one HDF5 run file (every episode set, radii, predictors, metrics) and its figures.\n"
+      "With no options: the 2-agent setup. The 3-agent setup:\n"
+      "  endocp reproduce --config configs/paper-3agent.toml\n"
+      "Protocol and every choice the paper leaves open: docs/protocol.md.");
+  auto reg = std::make_shared<ConfigRegistry>(sub);
+  RegisterWorldOptions(*reg, o.world);
+  reg->AddFlag("others-use-q", o.others_use_q,
+               "Agents 1..N-1 also plan with conformal radii (the paper's 3-agent setup); "
+               "default: only the ego does");
+  reg->Add("eps", o.eps, "Target misdetection probability epsilon")->check(CLI::Range(1e-6, 0.999999));
+  reg->Add("delta", o.delta, "Probability delta that a calibration set is unlucky (Beta "
+           "adjustment)")->check(CLI::Range(1e-9, 0.999999));
+  reg->Add("score", o.score, "Radii per predicted agent (per-agent) or one set for all (joint)")
+      ->check(CLI::IsMember({"per-agent", "joint"}));
+  reg->Add("tune-episodes", o.tune_episodes, "|D_tune^BCP|: episodes the BCP/ICP predictor is "
+           "trained on")->check(CLI::PositiveNumber);
+  reg->Add("cal-episodes", o.cal_episodes, "|D_cal^BCP|: BCP's calibration episodes")
+      ->check(CLI::PositiveNumber);
+  reg->Add("iteration-cal", o.iteration_cal, "K: calibration episodes per ICP/ISCP iteration")
+      ->check(CLI::PositiveNumber);
+  reg->Add("iteration-tune", o.iteration_tune, "K_tune: training episodes added per ISCP "
+           "iteration")->check(CLI::PositiveNumber);
+  reg->Add("test-episodes", o.test_episodes, "Test episodes of every evaluation (the same "
+           "scenarios for every method and iteration)")->check(CLI::PositiveNumber);
+  reg->Add("gamma-icp", o.gamma_icp, "Smoothing gamma of ICP")->check(CLI::Range(1e-6, 1.0));
+  reg->Add("gamma-iscp", o.gamma_iscp, "Smoothing gamma of ISCP")->check(CLI::Range(1e-6, 1.0));
+  reg->Add("phi", o.phi, "Stop when dq <= phi [m]")->check(CLI::NonNegativeNumber);
+  reg->Add("max-iterations", o.max_iterations, "Iteration cap of ICP and ISCP when dq never "
+           "reaches phi")->check(CLI::Range(1, 100));
+  reg->Add("extra-iterations", o.extra_iterations, "Iterations to run past the stop (the "
+           "paper's gamma study); the tables still report the stop")->check(CLI::Range(0, 100));
+  reg->Add("radius-cap", o.radius_cap, "Deployed radius when a calibration set is too small "
+           "for (eps, delta) and q_hat = inf [m]")->check(CLI::PositiveNumber);
+  reg->Add("methods", o.methods, "Methods to run, any of ncp bcp icp iscp")
+      ->check(CLI::IsMember({"ncp", "bcp", "icp", "iscp"}));
+  RegisterLstmOptions(*reg, o.lstm, "train-");
+  reg->Add("threads", o.threads, "Worker threads; 0 = all cores (results do not depend on it)",
+           false)->check(CLI::NonNegativeNumber);
+  reg->Add("out", o.out, "Run file (HDF5); written to a temporary name, renamed when complete",
+           false);
+  reg->Add("deflate", o.deflate, "HDF5 gzip level 0..9", true)->check(CLI::Range(0, 9));
+  reg->Add("report-dir", o.report_dir, "Directory for the figures; empty = <out without .h5>_report",
+           false);
+  reg->AddFlag("no-report", o.no_report, "Do not draw the figures", false);
+  reg->AddFlag("no-progress", o.no_progress, "Do not print progress", false);
+  sub->add_flag("--print-config", o.print_config,
+                "Print the effective configuration as TOML (readable by --config) and exit");
+
+  return [opts, reg]() -> int {
+    ReproduceOptions& o = *opts;
+    if (o.print_config) {
+      fmt::print("{}", reg->ToToml("reproduce", false));
+      return 0;
+    }
+    ProtocolSettings ps;
+    ps.episode = MakeEpisodeSettings(o.world);
+    ps.episode.others_use_q = o.others_use_q;
+    ps.solver = MakeSolverSettings(o.world);
+    ps.train = MakeLstmTrainSettings(o.lstm);
+    ps.train.horizon = o.world.horizon;
+    ps.conformal.epsilon = o.eps;
+    ps.conformal.delta = o.delta;
+    ps.score_mode = ParseScoreMode(o.score);
+    ps.tune_episodes = o.tune_episodes;
+    ps.cal_episodes = o.cal_episodes;
+    ps.iteration_cal = o.iteration_cal;
+    ps.iteration_tune = o.iteration_tune;
+    ps.test_episodes = o.test_episodes;
+    ps.gamma_icp = o.gamma_icp;
+    ps.gamma_iscp = o.gamma_iscp;
+    ps.phi = o.phi;
+    ps.max_iterations = o.max_iterations;
+    ps.extra_iterations = o.extra_iterations;
+    ps.radius_cap = o.radius_cap;
+    ps.run_ncp = ps.run_bcp = ps.run_icp = ps.run_iscp = false;
+    for (const std::string& m : o.methods) {
+      ps.run_ncp |= m == "ncp";
+      ps.run_bcp |= m == "bcp";
+      ps.run_icp |= m == "icp";
+      ps.run_iscp |= m == "iscp";
+    }
+    ps.threads = o.threads;
+    ps.Validate();  // std::invalid_argument → exit 2 with the message
+
+    H5Settings h5;
+    h5.deflate_level = o.deflate;
+    std::unique_ptr<H5Output> output =
+        CreateOutput(o.out, h5, reg->ToToml("reproduce", true), o.world.seed);
+
+    fmt::print("endocp reproduce: {} agents ({}), eps = {}, delta = {}, phi = {}, methods {}, "
+               "output {}\n",
+               o.world.agents, o.others_use_q ? "every agent uses CP" : "only the ego uses CP",
+               o.eps, o.delta, o.phi, fmt::join(o.methods, " "), o.out);
+    std::fflush(stdout);
+    const auto t0 = std::chrono::steady_clock::now();
+    std::unique_ptr<Progress> progress;
+    std::string stage;
+    ProtocolObserver obs;
+    obs.begin = [&](const std::string& what, int64_t total) {
+      const double t = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      stage = what;
+      progress = std::make_unique<Progress>(fmt::format("[{:3.0f}s] {}", t, what), total,
+                                            !o.no_progress);
+    };
+    obs.progress = [&](int64_t done, int64_t, const std::string& detail) {
+      if (progress) progress->Update(done, detail);
+    };
+    obs.end = [&] {
+      if (progress) progress->Finish();
+      progress.reset();
+    };
+    obs.log = [&](const std::string& line) {
+      fmt::print("{}\n", line);
+      std::fflush(stdout);
+    };
+    const ProtocolResult result = RunProtocol(ps, *output, obs, &g_cancel);
+    if (result.cancelled) {
+      fmt::print(stderr, "endocp reproduce: interrupted during {}; no output written to {}\n",
+                 stage, o.out);
+      return 130;  // `output` is destroyed uncommitted: its temporary file is removed
+    }
+    output->Commit();
+    PrintTables(result, o);
+    fmt::print("\n{} episodes simulated, {:.0f} s training, {:.0f} s wall; run file {}\n",
+               result.episodes_simulated, result.training_time_s, result.wall_time_s, o.out);
+    if (!o.no_report) {
+      std::string dir = o.report_dir;
+      if (dir.empty()) {
+        dir = o.out;
+        if (dir.size() > 3 && dir.compare(dir.size() - 3, 3, ".h5") == 0) dir.resize(dir.size() - 3);
+        dir += "_report";
+      }
+      RunReport(o.out, dir);
+    }
+    return 0;
+  };
+}
+
+}  // namespace endocp::cli

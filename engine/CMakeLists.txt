@@ -4,11 +4,14 @@ add_library(endocp_engine
   episode_record.cpp
   h5_output.cpp
   scenario.cpp
+  fault_injection.cpp
   episode.cpp
   metrics.cpp
   batch.cpp
   calibration_reduce.cpp
   training_data.cpp
+  journal.cpp
+  checkpoint_writer.cpp
   protocol.cpp
 )
 target_include_directories(endocp_engine PUBLIC ${PROJECT_SOURCE_DIR})

@@ -24,6 +24,8 @@ BatchResult RunBatch(const EpisodeSettings& episode, const SolverSettings& solve
                      const std::atomic<bool>* cancel) {
   episode.Validate();
   if (batch.num_episodes < 1) throw std::invalid_argument("episodes must be >= 1");
+  if (batch.first_episode < 0 || batch.first_episode >= batch.num_episodes)
+    throw std::invalid_argument("first episode must be in [0, episodes)");
   if (batch.threads < 0) throw std::invalid_argument("threads must be >= 0");
   const int threads = batch.threads > 0 ? batch.threads : tbb::info::default_concurrency();
   const int live = batch.live_episodes > 0 ? batch.live_episodes : 2 * threads;
@@ -57,7 +59,8 @@ BatchResult RunBatch(const EpisodeSettings& episode, const SolverSettings& solve
           if (writer != nullptr) writer->Append(*rec);
           result.metrics.Add(*rec);
           ++result.episodes_done;
-          if (progress) progress(result.episodes_done, batch.num_episodes, result.metrics);
+          if (progress)
+            progress(batch.first_episode + result.episodes_done, batch.num_episodes, result.metrics);
         } catch (...) {
           writer_error = std::current_exception();
           writer_failed.store(true);
@@ -72,7 +75,7 @@ BatchResult RunBatch(const EpisodeSettings& episode, const SolverSettings& solve
   std::exception_ptr pipeline_error;
   try {
     tbb::enumerable_thread_specific<std::unique_ptr<EpisodeWorker>> workers;
-    int64_t next = 0;
+    int64_t next = batch.first_episode;
     tbb::task_arena arena(threads);
     // Annotation addresses: state built before the pipeline starts, and everything the
     // stages did before parallel_pipeline returns (workers are destroyed on this thread).
@@ -133,7 +136,7 @@ BatchResult RunBatch(const EpisodeSettings& episode, const SolverSettings& solve
       std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   if (pipeline_error) std::rethrow_exception(pipeline_error);
   if (writer_error) std::rethrow_exception(writer_error);
-  result.cancelled = result.episodes_done < batch.num_episodes;
+  result.cancelled = batch.first_episode + result.episodes_done < batch.num_episodes;
   return result;
 }
 

@@ -17,6 +17,7 @@ class EpisodeSetWriter;
 
 struct BatchSettings {
   int64_t num_episodes = 100;  // E
+  int64_t first_episode = 0;   // runs episodes first_episode … E − 1 (a resumed run skips the rest)
   int threads = 0;             // worker threads; 0 = all cores
   int live_episodes = 0;       // episodes in flight; 0 = 2 × threads
   int write_queue = 0;         // finished records waiting for the writer; 0 = 2 × threads
@@ -24,13 +25,14 @@ struct BatchSettings {
 
 struct BatchResult {
   AggregateMetrics metrics;
-  int64_t episodes_done = 0;   // episodes written (fewer than E if cancelled)
+  int64_t episodes_done = 0;   // episodes written by this call (fewer than E − first if cancelled)
   bool cancelled = false;
   double wall_time_s = 0.0;
   int threads = 0;
 };
 
-// Called by the writer thread after each episode, in index order.
+// Called by the writer thread after each episode, in index order; `done` counts from episode
+// 0 (first_episode + episodes written), `so_far` covers this call's episodes.
 using ProgressCallback = std::function<void(int64_t done, int64_t total,
                                             const AggregateMetrics& so_far)>;
 

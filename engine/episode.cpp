@@ -48,6 +48,7 @@ void EpisodeSettings::Validate() const {
   for (double r : q)
     if (!(std::isfinite(r) && r >= 0))
       throw std::invalid_argument("every radius q must be finite and >= 0");
+  faults.Validate();
 }
 
 void EpisodeWorker::AllocateRecord(const EpisodeSettings& s, EpisodeRecord& record) {
@@ -74,6 +75,7 @@ void EpisodeWorker::Run(int64_t episode_index, EpisodeRecord& rec) {
   const int n = s.num_agents(), h = s.horizon(), max_steps = s.max_steps();
   rec.Clear();
   rec.episode_index = episode_index;
+  episode_index_ = episode_index;
 
   Rng rng(EpisodeSeed(s.seed, s.set_id, static_cast<uint64_t>(episode_index)));
   const Scenario sc = GenerateScenario(s.scenario, rng);
@@ -162,8 +164,12 @@ void EpisodeWorker::Decide(int t, EpisodeRecord& rec) {
   predictor_->Observe(joint_);
   double* pred_row = rec.PredictionRow(t);
   for (int j = 0; j < n; ++j) {
-    if (!predictor_->Predict(j, prediction_[j])) {
+    bool finite = predictor_->Predict(j, prediction_[j]);
+    if (Fault(t, j, FaultKind::kPredictorNaN)) prediction_[j].leftCols(h).setConstant(kNaN);
+    finite = finite && prediction_[j].leftCols(h).allFinite();
+    if (!finite) {
       // A non-finite prediction is replaced by "stays where it is".
+      rec.predictor_failures[j] += 1;
       for (int k = 0; k < h; ++k) prediction_[j].col(k) = state_[j].head<2>();
     }
     for (int k = 0; k < h; ++k) {
@@ -192,14 +198,28 @@ void EpisodeWorker::Decide(int t, EpisodeRecord& rec) {
     MpcPlan& plan = plan_[i];
     problem_.ShiftPlan(params_, plan);
     fallback_ = plan;
-    const SolveInfo info = solver_->Solve(problem_, params_, plan);
+    SolveInfo info;
+    if (Fault(t, i, FaultKind::kSolveFail)) {
+      info.status = SolveStatus::kNumericalFailure;  // injected: no solve, plan untouched
+    } else {
+      info = solver_->Solve(problem_, params_, plan);
+      if (Fault(t, i, FaultKind::kSolveNaN)) {
+        // Injected: a "successful" solve whose plan is NaN past its first step, which a
+        // check of the first control alone would let through.
+        plan.u.col(h - 1).setConstant(kNaN);
+        plan.x.col(h - 1).setConstant(kNaN);
+      }
+    }
     const size_t cell = static_cast<size_t>(t) * n + i;
     rec.solves[i] += 1;
     rec.solve_time_s += info.solve_time_s;
     rec.solve_iterations[cell] =
         static_cast<int16_t>(std::min(info.iterations, static_cast<int>(INT16_MAX)));
     SolveStatus status = info.status;
-    if (IsUsable(status) && !plan.u.col(0).allFinite()) status = SolveStatus::kNumericalFailure;
+    // A plan with any non-finite entry is a failure, whatever the solver reported.
+    const bool plan_finite = plan.u.leftCols(h).allFinite() && plan.x.leftCols(h).allFinite() &&
+                             plan.slack.topLeftCorner(params_.num_obstacles, h).allFinite();
+    if (IsUsable(status) && !plan_finite) status = SolveStatus::kNumericalFailure;
     rec.solve_status[cell] = static_cast<int8_t>(status);
     if (!IsUsable(status)) {
       // Documented fallback: apply the warm start (the previous plan shifted by one step,

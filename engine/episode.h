@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "engine/episode_record.h"
+#include "engine/fault_injection.h"
 #include "engine/scenario.h"
 #include "predictors/predictor.h"
 #include "solvers/mpc_problem.h"
@@ -26,6 +27,7 @@ struct EpisodeSettings {
   std::vector<double> q;              // (N, H) radius q_{j,k} per predicted agent j [m]
   uint64_t seed = 1;                  // run seed
   uint64_t set_id = 0;                // episode-set id (part of every episode's seed)
+  FaultSettings faults;               // injected solve/prediction faults (tests); none by default
 
   int num_agents() const { return scenario.num_agents; }
   int horizon() const { return mpc.horizon; }
@@ -51,6 +53,10 @@ class EpisodeWorker {
 
  private:
   void Decide(int t, EpisodeRecord& rec);
+  // Whether fault `kind` hits agent i at step t of the running episode.
+  bool Fault(int t, int i, FaultKind kind) const {
+    return FaultHits(settings_.faults, settings_.set_id, episode_index_, t, i, kind);
+  }
   void FinishMetrics(EpisodeRecord& rec) const;
 
   const EpisodeSettings& settings_;
@@ -65,6 +71,7 @@ class EpisodeWorker {
   MpcParameters params_;
   PredictedTrack prediction_[kMaxAgents];  // shared Ŷ of agent j at this step
   JointState joint_;
+  int64_t episode_index_ = -1;             // the episode Run is running
 };
 
 }  // namespace endocp

@@ -33,6 +33,7 @@ void EpisodeRecord::Allocate(int n_agents, int h, int rows) {
   nav_time.assign(n, 0.0);
   deviation.assign(n, 0.0);
   solver_failures.assign(n, 0);
+  predictor_failures.assign(n, 0);
   solves.assign(n, 0);
   scores.assign(n * static_cast<size_t>(h), 0.0);
   Clear();
@@ -48,6 +49,7 @@ void EpisodeRecord::Clear() {
   std::fill(nav_time.begin(), nav_time.end(), std::numeric_limits<double>::quiet_NaN());
   std::fill(deviation.begin(), deviation.end(), 0.0);
   std::fill(solver_failures.begin(), solver_failures.end(), 0);
+  std::fill(predictor_failures.begin(), predictor_failures.end(), 0);
   std::fill(solves.begin(), solves.end(), 0);
   std::fill(scores.begin(), scores.end(), 0.0);
   min_distance = std::numeric_limits<double>::infinity();

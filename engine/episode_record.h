@@ -49,6 +49,7 @@ struct EpisodeRecord {
   std::vector<double> nav_time;         // (N): first time inside goal region [s], NaN if never
   std::vector<double> deviation;        // (N): mean distance to start→goal segment [m]
   std::vector<int32_t> solver_failures; // (N): solves whose status was not usable
+  std::vector<int32_t> predictor_failures; // (N): steps whose prediction of agent j was not finite
   std::vector<int32_t> solves;          // (N): MPC solves attempted
   std::vector<double> scores;           // (N, H): U_{j,k} = max_t ‖Y_{t+k,j} − Ŷ_{t+k|t,j}‖ [m]
   double min_distance = 0.0;            // smallest centre distance between any two agents [m]
@@ -64,6 +65,9 @@ struct EpisodeRecord {
   }
   const double* StateRow(int t) const {
     return state.data() + static_cast<size_t>(t) * num_agents * 4;
+  }
+  const double* PredictionRow(int t) const {
+    return prediction.data() + static_cast<size_t>(t) * num_agents * horizon * 2;
   }
 };
 

@@ -296,8 +296,8 @@ constexpr DatasetSpec kStepSpecs[] = {
 static_assert(std::size(kStepSpecs) == kNumStepColumns, "one spec per step column");
 
 enum EpisodeColumn { kCollided, kReachedGoal, kSuccess, kNavTime, kDeviation, kSolverFailures,
-                     kSolves, kMinDistance, kStatus, kEpisodeIndex, kStart, kGoal, kScores,
-                     kNumEpisodeColumns };
+                     kSolves, kPredictorFailures, kMinDistance, kStatus, kEpisodeIndex, kStart,
+                     kGoal, kScores, kNumEpisodeColumns };
 constexpr DatasetSpec kEpisodeSpecs[] = {
     {"collided", Kind::kInt8, 1, {kDimN}},
     {"reached_goal", Kind::kInt8, 1, {kDimN}},
@@ -306,6 +306,7 @@ constexpr DatasetSpec kEpisodeSpecs[] = {
     {"deviation", Kind::kFloat64, 1, {kDimN}},
     {"solver_failures", Kind::kInt32, 1, {kDimN}},
     {"solves", Kind::kInt32, 1, {kDimN}},
+    {"predictor_failures", Kind::kInt32, 1, {kDimN}},
     {"min_distance", Kind::kFloat64, 0, {}},
     {"status", Kind::kEpisodeStatus, 0, {}},
     {"episode_index", Kind::kInt64, 0, {}},
@@ -654,6 +655,7 @@ class SetCore {
       episodes_[kDeviation].Append(r.deviation.data(), 1);
       episodes_[kSolverFailures].Append(r.solver_failures.data(), 1);
       episodes_[kSolves].Append(r.solves.data(), 1);
+      episodes_[kPredictorFailures].Append(r.predictor_failures.data(), 1);
       episodes_[kMinDistance].Append(&r.min_distance, 1);
       episodes_[kStatus].Append(&status, 1);
       episodes_[kEpisodeIndex].Append(&index, 1);
@@ -738,6 +740,7 @@ class SetCore {
         r.slack.size() >= rows * n && r.start.size() >= n * 2 && r.goal.size() >= n * 2 &&
         r.collided.size() >= n && r.reached_goal.size() >= n && r.nav_time.size() >= n &&
         r.deviation.size() >= n && r.solver_failures.size() >= n && r.solves.size() >= n &&
+        r.predictor_failures.size() >= n &&
         r.scores.size() >= n * static_cast<size_t>(h_);
     if (!sizes_ok) fail("record buffers are smaller than num_rows needs (call Allocate)");
   }
@@ -902,6 +905,22 @@ class H5OutputImpl : public H5Output {
       CheckOk(H5Awrite(attr.get(), H5T_NATIVE_INT64, values.data()), final_path_, what, "H5Awrite");
     CheckOk(attr.Close(), final_path_, what, "H5Aclose");
   }
+  void CopyGroup(const std::string& src_file, const std::string& src_group,
+                 const std::string& dst_group) override {
+    const std::string full = NormalizeGroup(dst_group);
+    const size_t slash = full.rfind('/');
+    if (full == "/" || slash == std::string::npos)
+      throw std::invalid_argument(fmt::format("{}: cannot copy onto '{}'", final_path_, full));
+    Handle parent = Group(slash == 0 ? "/" : full.substr(0, slash));
+    const std::string what = fmt::format("copy of '{}:{}' to '{}'", src_file, src_group, full);
+    Handle src(CheckId(H5Fopen(src_file.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), final_path_, what,
+                       "H5Fopen"),
+               H5Fclose);
+    CheckOk(H5Ocopy(src.get(), src_group.c_str(), parent.get(), full.substr(slash + 1).c_str(),
+                    H5P_DEFAULT, H5P_DEFAULT),
+            final_path_, what, "H5Ocopy");
+  }
+
   void WithGroup(const std::string& path, const std::function<void(int64_t)>& write) override {
     Handle g = Group(path);
     write(static_cast<int64_t>(g.get()));
@@ -1067,6 +1086,7 @@ class H5EpisodeSetReader : public EpisodeSetReader {
     ReadBlock(episodes_[kDeviation], ep, 1, out.deviation.data());
     ReadBlock(episodes_[kSolverFailures], ep, 1, out.solver_failures.data());
     ReadBlock(episodes_[kSolves], ep, 1, out.solves.data());
+    ReadBlock(episodes_[kPredictorFailures], ep, 1, out.predictor_failures.data());
     ReadBlock(episodes_[kMinDistance], ep, 1, &out.min_distance);
     ReadBlock(episodes_[kStatus], ep, 1, &status);
     ReadBlock(episodes_[kEpisodeIndex], ep, 1, &out.episode_index);
@@ -1101,9 +1121,15 @@ class H5EpisodeSetReader : public EpisodeSetReader {
     summary_.format_version = ReadNumberAttribute<int>(g, file_name_, group_name_,
                                                        "format_version", H5T_INTEGER,
                                                        H5T_NATIVE_INT);
+    if (summary_.format_version == 1) {
+      throw std::runtime_error(fmt::format(
+          "{}: attribute 'format_version' of '{}': expected {}, found 1 (a file from an older "
+          "endocp, without the 'scores' and 'predictor_failures' datasets; simulate it again)",
+          file_name_, group_name_, kH5FormatVersion));
+    }
     if (summary_.format_version < 1 || summary_.format_version > kH5FormatVersion) {
       throw std::runtime_error(fmt::format(
-          "{}: attribute 'format_version' of '{}': expected 1..{}, found {}", file_name_,
+          "{}: attribute 'format_version' of '{}': expected {}, found {}", file_name_,
           group_name_, kH5FormatVersion, summary_.format_version));
     }
     summary_.num_agents = ReadNumberAttribute<int>(g, file_name_, group_name_, "num_agents",

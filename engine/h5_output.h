@@ -85,6 +85,12 @@ class H5Output {
   // content that another library writes (LSTM models). The id is valid only during the call.
   virtual void WithGroup(const std::string& path, const std::function<void(int64_t)>& write) = 0;
 
+  // Copies group `src_group` of the HDF5 file `src_file` (everything in it: datasets,
+  // attributes, subgroups) to the absolute path `dst_group` of this file; missing parents
+  // are created. Used to assemble a run file from journal units.
+  virtual void CopyGroup(const std::string& src_file, const std::string& src_group,
+                         const std::string& dst_group) = 0;
+
   // Closes, fsyncs and atomically renames to the final path.
   virtual void Commit() = 0;
   virtual const std::string& temp_path() const = 0;
@@ -94,8 +100,9 @@ class H5Output {
 std::string Hdf5Version();
 
 // The file layout version written as the `format_version` attribute of the root and of
-// every set group. Readers accept files up to this version.
-inline constexpr int kH5FormatVersion = 1;
+// every set group. Version 2 added the per-episode `scores` and `predictor_failures`;
+// readers accept exactly this version and say so for version 1.
+inline constexpr int kH5FormatVersion = 2;
 
 // Reads the root attributes written by H5Output::WriteProvenance. Throws
 // std::runtime_error naming the file and attribute if one is missing or mistyped.

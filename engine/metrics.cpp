@@ -1,5 +1,6 @@
 #include "engine/metrics.h"
 
+#include <cmath>
 #include <limits>
 
 namespace endocp {
@@ -21,8 +22,10 @@ void AggregateMetrics::Add(const EpisodeRecord& rec) {
   for (int i = 0; i < n; ++i) {
     solves += rec.solves[i];
     solver_failures += rec.solver_failures[i];
+    predictor_failures += rec.predictor_failures[i];
   }
-  solve_time_s += rec.solve_time_s;
+  predictions += static_cast<int64_t>(rec.num_rows - 1) * n;
+  if (std::isfinite(rec.solve_time_s)) solve_time_s += rec.solve_time_s;  // NaN when read back from a file
   status_count[static_cast<int>(rec.status)] += 1;
   for (int t = 0; t < rec.num_rows; ++t)
     for (int i = 0; i < n; ++i)

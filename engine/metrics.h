@@ -22,7 +22,9 @@ struct AggregateMetrics {
   int64_t other_count = 0;
   int64_t rows = 0;                  // stored rows (steps + 1 per episode)
   int64_t solves = 0;
-  int64_t solver_failures = 0;
+  int64_t solver_failures = 0;       // solves with an unusable status or a non-finite plan
+  int64_t predictions = 0;           // (step, predicted agent) predictions made
+  int64_t predictor_failures = 0;    // of those, non-finite ones replaced by "stays put"
   double solve_time_s = 0.0;
   std::array<int64_t, kNumEpisodeStatus> status_count{};
   std::array<int64_t, kNumSolveStatus> solve_status_count{};

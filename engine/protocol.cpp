@@ -12,6 +12,7 @@
 #include "calibration/wasserstein.h"
 #include "engine/batch.h"
 #include "engine/h5_output.h"
+#include "engine/journal.h"
 #include "predictors/lstm_model.h"
 
 namespace endocp {
@@ -125,9 +126,9 @@ double Norm2(const double* a, const double* b, int h) {
 
 class Runner {
  public:
-  Runner(const ProtocolSettings& s, H5Output& out, const ProtocolObserver& obs,
-         const std::atomic<bool>* cancel)
-      : s_(s), out_(out), obs_(obs), cancel_(cancel), n_(s.episode.num_agents()),
+  Runner(const ProtocolSettings& s, RunJournal& journal, H5Output& out,
+         const ProtocolObserver& obs, const std::atomic<bool>* cancel)
+      : s_(s), journal_(journal), out_(out), obs_(obs), cancel_(cancel), n_(s.episode.num_agents()),
         h_(s.episode.horizon()) {
     for (int i = 0; i < n_; ++i)
       if (s.episode.UsesCp(i)) cp_agents_.push_back(i);
@@ -146,7 +147,6 @@ class Runner {
     result_.num_agents = n_;
     result_.horizon = h_;
     result_.calibrated_agents = calibrated_;
-    WriteRootAttributes();
     try {
       const std::vector<double> zero(static_cast<size_t>(n_) * h_, 0.0);
       PredictorSettings cv;  // constant velocity: the predictor before anything is learned
@@ -161,6 +161,7 @@ class Runner {
         if (s_.run_icp) RunIcp(row0, bcp);
       }
       if (s_.run_iscp) RunIscp(cv);
+      Assemble();
     } catch (const Cancelled&) {
       result_.cancelled = true;
     }
@@ -371,7 +372,12 @@ class Runner {
     info.description = description;
     SetData data;
     data.path = "/sets/" + name;
-    std::unique_ptr<EpisodeSetWriter> writer = out_.BeginSet(data.path, info);
+    const std::string unit = "set." + UnitName(name);
+    const std::string file = journal_.UnitPath(unit);
+    copies_.push_back({file, "/set", data.path});
+    if (journal_.Has(unit)) return ReadSet(file, std::move(data), keep_states);
+    std::unique_ptr<H5Output> part = H5Output::Create(file, s_.storage);
+    std::unique_ptr<EpisodeSetWriter> writer = part->BeginSet("/set", info);
     CollectingWriter tee(*writer, keep_states);
     BatchSettings batch;
     batch.num_episodes = count;
@@ -386,15 +392,55 @@ class Runner {
         },
         cancel_);
     if (obs_.end) obs_.end();
-    if (r.cancelled) throw Cancelled{};
+    if (r.cancelled) throw Cancelled{};  // `part` is destroyed uncommitted: nothing is left
     tee.Finish();
+    part->Commit();
     result_.episodes_simulated += r.episodes_done;
     data.episodes = std::move(tee.summaries);
     data.trajectories = std::move(tee.trajectories);
     return data;
   }
 
+  // A set the journal already holds, read back episode by episode.
+  SetData ReadSet(const std::string& file, SetData data, bool keep_states) {
+    std::unique_ptr<EpisodeSetReader> reader = EpisodeSetReader::Open(file, "/set");
+    EpisodeRecord rec;
+    struct Null final : EpisodeSetWriter {
+      void Append(const EpisodeRecord&) override {}
+      void Finish() override {}
+      int64_t num_episodes() const override { return 0; }
+    } null;
+    CollectingWriter tee(null, keep_states);
+    for (int64_t e = 0; e < reader->summary().num_episodes; ++e) {
+      reader->ReadEpisode(e, rec);
+      tee.Append(rec);
+    }
+    data.episodes = std::move(tee.summaries);
+    data.trajectories = std::move(tee.trajectories);
+    ++result_.units_resumed;
+    Log(fmt::format("  {}: {} episodes read back from the journal", data.path, data.episodes.size()));
+    return data;
+  }
+
+  static std::string UnitName(std::string name) {
+    for (char& c : name)
+      if (c == '/') c = '.';
+    return name;
+  }
+
   PredictorSettings Train(const std::string& name, const std::vector<const SetData*>& sets) {
+    const std::string unit = "predictor." + name;
+    const std::string file = journal_.UnitPath(unit);
+    const std::string group = "/predictors/" + name;
+    copies_.push_back({file, "/model", group});
+    PredictorSettings p;
+    p.kind = PredictorKind::kLstm;
+    if (journal_.Has(unit)) {
+      p.lstm_model = LoadLstmModel(file, "/model");
+      ++result_.units_resumed;
+      Log(fmt::format("  predictor {}: read back from the journal", name));
+      return p;
+    }
     std::vector<Trajectory> episodes;
     for (const SetData* s : sets)
       episodes.insert(episodes.end(), s->trajectories.begin(), s->trajectories.end());
@@ -423,13 +469,12 @@ class Runner {
         "endocp reproduce: predictor {} trained on {} episodes; seed {}; best epoch {} of {}, "
         "validation loss {} m^2",
         name, count, ts.seed, r.best_epoch, r.epochs.size(), r.best_validation_loss);
-    const std::string group = "/predictors/" + name;
-    out_.WithGroup(group, [&](int64_t id) { WriteLstmModel(*r.model, id, group); });
+    std::unique_ptr<H5Output> part = H5Output::Create(file, s_.storage);
+    part->WithGroup("/model", [&](int64_t id) { WriteLstmModel(*r.model, id, file + ":/model"); });
+    part->Commit();
     Log(fmt::format("  predictor {}: {} episodes, {} epochs (best {}), validation loss {:.5f} m^2, "
                     "{:.1f} s",
                     name, count, r.epochs.size(), r.best_epoch, r.best_validation_loss, secs));
-    PredictorSettings p;
-    p.kind = PredictorKind::kLstm;
     p.lstm_model = r.model;
     return p;
   }
@@ -438,6 +483,14 @@ class Runner {
 
   void Log(const std::string& line) const {
     if (obs_.log) obs_.log(line);
+  }
+
+  // The run file, in one pass: root attributes, every unit in the order the protocol made
+  // it, then the methods.
+  void Assemble() {
+    WriteRootAttributes();
+    for (const Copy& c : copies_) out_.CopyGroup(c.file, c.src, c.dst);
+    for (const MethodResult& m : result_.methods) WriteMethod(m);
   }
 
   void WriteRootAttributes() {
@@ -473,7 +526,6 @@ class Runner {
                                                  : fmt::format("{:.2f}%", e.misdetection),
                       e.ego_deviation, e.other_deviation, e.nav_time));
     }
-    WriteMethod(m);
     result_.methods.push_back(std::move(m));
   }
 
@@ -537,12 +589,18 @@ class Runner {
     out_.WriteInts(mg + "/status_count", {rows, kNumEpisodeStatus}, status);
   }
 
+  struct Copy {
+    std::string file, src, dst;
+  };
+
   const ProtocolSettings& s_;
+  RunJournal& journal_;
   H5Output& out_;
   const ProtocolObserver& obs_;
   const std::atomic<bool>* cancel_;
   const int n_, h_;
   std::vector<int> cp_agents_, calibrated_;
+  std::vector<Copy> copies_;  // journal units to copy into the run file, in protocol order
   ProtocolResult result_;
 };
 
@@ -607,10 +665,11 @@ EvaluationMetrics Evaluate(const std::vector<EpisodeSummary>& episodes, int num_
   return m;
 }
 
-ProtocolResult RunProtocol(const ProtocolSettings& settings, H5Output& output,
-                           const ProtocolObserver& observer, const std::atomic<bool>* cancel) {
+ProtocolResult RunProtocol(const ProtocolSettings& settings, RunJournal& journal,
+                           H5Output& output, const ProtocolObserver& observer,
+                           const std::atomic<bool>* cancel) {
   settings.Validate();
-  Runner runner(settings, output, observer, cancel);
+  Runner runner(settings, journal, output, observer, cancel);
   return runner.Run();
 }
 

@@ -14,11 +14,12 @@
 #include "calibration/conformal.h"
 #include "engine/calibration_reduce.h"
 #include "engine/episode.h"
+#include "engine/h5_output.h"
 #include "predictors/lstm_trainer.h"
 
 namespace endocp {
 
-class H5Output;
+class RunJournal;
 
 struct ProtocolSettings {
   EpisodeSettings episode;      // world, MPC, seed, others_use_q; q and ignore_others are per set
@@ -39,6 +40,7 @@ struct ProtocolSettings {
   double radius_cap = 10.0;       // deployed radii are clipped here when q̂ = ∞ (set too small) [m]
   bool run_ncp = true, run_bcp = true, run_icp = true, run_iscp = true;
   int threads = 0;                // 0 = all cores; results do not depend on it
+  H5Settings storage;             // chunking and compression of every episode set
   void Validate() const;          // throws std::invalid_argument
 };
 
@@ -84,7 +86,8 @@ struct ProtocolResult {
   std::vector<MethodResult> methods;   // in the order ncp, bcp, icp, iscp (those run)
   bool cancelled = false;
   double wall_time_s = 0;
-  int64_t episodes_simulated = 0;
+  int64_t episodes_simulated = 0;  // by this invocation (resumed units are read back)
+  int64_t units_resumed = 0;       // journal units read back instead of recomputed
   double training_time_s = 0;
 };
 
@@ -97,12 +100,18 @@ struct ProtocolObserver {
   std::function<void(const std::string& line)> log;  // one finished result, human-readable
 };
 
-// Runs the protocol and writes the run file through `output` (groups /sets, /predictors,
-// /methods; docs/file_format.md). The caller writes provenance and commits. On cancel the
-// result has cancelled = true and the output must not be committed. Throws
-// std::invalid_argument for bad settings, std::runtime_error for I/O failures.
-ProtocolResult RunProtocol(const ProtocolSettings& settings, H5Output& output,
-                           const ProtocolObserver& observer, const std::atomic<bool>* cancel);
+// Runs the protocol. Every episode set and every trained predictor is a unit of `journal`,
+// committed to its own file as soon as it is complete; units already in the journal (a
+// resumed run) are read back instead of recomputed, which gives the same result because
+// every unit is deterministic. Once all is done, the run file is assembled into `output`
+// from the units, in the protocol's order (groups /sets, /predictors, /methods;
+// docs/file_format.md); the caller writes provenance and commits. On cancel the result has
+// cancelled = true, `output` holds nothing and must not be committed, and the journal keeps
+// the completed units. Throws std::invalid_argument for bad settings, std::runtime_error
+// for I/O failures.
+ProtocolResult RunProtocol(const ProtocolSettings& settings, RunJournal& journal,
+                           H5Output& output, const ProtocolObserver& observer,
+                           const std::atomic<bool>* cancel);
 
 // Evaluation metrics of one set from its per-episode records' summaries; exposed for tests.
 struct EpisodeSummary {

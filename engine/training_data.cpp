@@ -7,6 +7,7 @@
 #include <fmt/format.h>
 
 #include "engine/h5_output.h"
+#include "predictors/hdf5_handle.h"
 
 namespace endocp {
 
@@ -79,6 +80,126 @@ void H5TrajectorySource::Load(int64_t i, Trajectory& out) {
     cache_.push_back(out.state);
     cached_bytes_ += bytes;
   }
+}
+
+}  // namespace endocp
+
+// ---------------------------------------------------------------------------------------
+// Training checkpoints
+
+namespace endocp {
+namespace {
+
+std::vector<double> ToVector(const Eigen::VectorXd& v) { return {v.data(), v.data() + v.size()}; }
+
+[[noreturn]] void CheckpointError(const std::string& path, const std::string& what) {
+  throw std::runtime_error(fmt::format("{}: training checkpoint: {}", path, what));
+}
+
+std::vector<double> ReadVector(hid_t file, const std::string& path, const char* name,
+                               hsize_t expected) {
+  h5::Handle d(H5Dopen2(file, name, H5P_DEFAULT), H5Dclose);
+  if (!d.valid()) CheckpointError(path, fmt::format("dataset '{}' is missing", name));
+  h5::Handle space(H5Dget_space(d.get()), H5Sclose);
+  hsize_t n = 0;
+  if (H5Sget_simple_extent_ndims(space.get()) != 1 ||
+      H5Sget_simple_extent_dims(space.get(), &n, nullptr) < 0 || n != expected) {
+    CheckpointError(path, fmt::format("dataset '{}': expected {} values, found {}", name, expected,
+                                      n));
+  }
+  std::vector<double> v(n);
+  if (n > 0 && H5Dread(d.get(), H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT, v.data()) < 0)
+    CheckpointError(path, fmt::format("dataset '{}' cannot be read as float64", name));
+  return v;
+}
+
+template <class T>
+T ReadAttr(hid_t file, const std::string& path, const char* name, hid_t mem_type) {
+  T v{};
+  if (H5Aexists(file, name) <= 0) CheckpointError(path, fmt::format("attribute '{}' is missing", name));
+  h5::Handle a(H5Aopen(file, name, H5P_DEFAULT), H5Aclose);
+  if (!a.valid() || H5Aread(a.get(), mem_type, &v) < 0)
+    CheckpointError(path, fmt::format("attribute '{}' cannot be read", name));
+  return v;
+}
+
+Eigen::VectorXd ToEigen(const std::vector<double>& v) {
+  return Eigen::Map<const Eigen::VectorXd>(v.data(), static_cast<Eigen::Index>(v.size()));
+}
+
+}  // namespace
+
+void SaveTrainCheckpoint(const LstmTrainCheckpoint& c, const std::string& path) {
+  std::unique_ptr<H5Output> out = H5Output::Create(path, H5Settings{});
+  const auto p = static_cast<int64_t>(c.optimizer.params.size());
+  const auto e = static_cast<int64_t>(c.epochs.size());
+  out->SetStringAttr("/", "format", "endocp-train-checkpoint");
+  out->SetIntAttr("/", "epoch", c.optimizer.epoch);
+  out->SetIntAttr("/", "adam_step", c.optimizer.adam_step);
+  out->SetIntAttr("/", "best_epoch", c.best_epoch);
+  out->SetIntAttr("/", "since_best", c.since_best);
+  out->SetDoubleAttr("/", "best_loss", c.best_loss);
+  out->WriteDoubles("/params", {p}, ToVector(c.optimizer.params));
+  out->WriteDoubles("/adam_m", {p}, ToVector(c.optimizer.adam_m));
+  out->WriteDoubles("/adam_v", {p}, ToVector(c.optimizer.adam_v));
+  out->WriteDoubles("/best", {p}, ToVector(c.best));
+  std::vector<double> train, val, improved, secs, wps;
+  for (const LstmEpochReport& r : c.epochs) {
+    train.push_back(r.train_loss);
+    val.push_back(r.validation_loss);
+    improved.push_back(r.improved ? 1.0 : 0.0);
+    secs.push_back(r.seconds);
+    wps.push_back(r.windows_per_second);
+  }
+  out->WriteDoubles("/epoch_train_loss", {e}, train);
+  out->WriteDoubles("/epoch_validation_loss", {e}, val);
+  out->WriteDoubles("/epoch_improved", {e}, improved);
+  out->WriteDoubles("/epoch_seconds", {e}, secs);
+  out->WriteDoubles("/epoch_windows_per_second", {e}, wps);
+  out->Commit();
+}
+
+LstmTrainCheckpoint LoadTrainCheckpoint(const std::string& path) {
+  h5::QuietHdf5();
+  h5::Handle file(H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), H5Fclose);
+  if (!file.valid()) CheckpointError(path, "cannot open it as HDF5");
+  const hid_t f = file.get();
+  LstmTrainCheckpoint c;
+  c.optimizer.epoch = static_cast<int>(ReadAttr<int64_t>(f, path, "epoch", H5T_NATIVE_INT64));
+  c.optimizer.adam_step = ReadAttr<int64_t>(f, path, "adam_step", H5T_NATIVE_INT64);
+  c.best_epoch = static_cast<int>(ReadAttr<int64_t>(f, path, "best_epoch", H5T_NATIVE_INT64));
+  c.since_best = static_cast<int>(ReadAttr<int64_t>(f, path, "since_best", H5T_NATIVE_INT64));
+  c.best_loss = ReadAttr<double>(f, path, "best_loss", H5T_NATIVE_DOUBLE);
+  if (c.optimizer.epoch < 0 || c.optimizer.epoch > 1000000)
+    CheckpointError(path, fmt::format("attribute 'epoch' = {} is out of range", c.optimizer.epoch));
+  h5::Handle d(H5Dopen2(f, "params", H5P_DEFAULT), H5Dclose);
+  if (!d.valid()) CheckpointError(path, "dataset 'params' is missing");
+  h5::Handle space(H5Dget_space(d.get()), H5Sclose);
+  hsize_t p = 0;
+  if (H5Sget_simple_extent_ndims(space.get()) != 1 ||
+      H5Sget_simple_extent_dims(space.get(), &p, nullptr) < 0 || p > (hsize_t{1} << 26))
+    CheckpointError(path, "dataset 'params' must be one-dimensional and at most 2^26 values");
+  c.optimizer.params = ToEigen(ReadVector(f, path, "params", p));
+  c.optimizer.adam_m = ToEigen(ReadVector(f, path, "adam_m", p));
+  c.optimizer.adam_v = ToEigen(ReadVector(f, path, "adam_v", p));
+  c.best = ToEigen(ReadVector(f, path, "best", p));
+  const auto e = static_cast<hsize_t>(c.optimizer.epoch);
+  const std::vector<double> train = ReadVector(f, path, "epoch_train_loss", e);
+  const std::vector<double> val = ReadVector(f, path, "epoch_validation_loss", e);
+  const std::vector<double> improved = ReadVector(f, path, "epoch_improved", e);
+  const std::vector<double> secs = ReadVector(f, path, "epoch_seconds", e);
+  const std::vector<double> wps = ReadVector(f, path, "epoch_windows_per_second", e);
+  for (hsize_t i = 0; i < e; ++i) {
+    LstmEpochReport r;
+    r.epoch = static_cast<int>(i + 1);
+    r.train_loss = train[i];
+    r.validation_loss = val[i];
+    r.improved = improved[i] != 0.0;
+    r.seconds = secs[i];
+    r.windows_per_second = wps[i];
+    c.epochs.push_back(r);
+  }
+  return c;
 }
 
 }  // namespace endocp

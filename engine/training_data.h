@@ -69,3 +69,14 @@ class H5TrajectorySource final : public TrajectorySource {
 };
 
 }  // namespace endocp
+
+namespace endocp {
+
+// `endocp train --resume`: the training loop's state after an epoch, in one HDF5 file
+// (written atomically through H5Output: temporary name, fsync, rename). Layout:
+// docs/file_format.md ("Training checkpoints").
+void SaveTrainCheckpoint(const LstmTrainCheckpoint& checkpoint, const std::string& path);
+// Throws std::runtime_error naming the file and dataset if it is unreadable or inconsistent.
+LstmTrainCheckpoint LoadTrainCheckpoint(const std::string& path);
+
+}  // namespace endocp

@@ -651,6 +651,25 @@ double LstmTrainer::TrainEpoch(const std::function<void(int64_t, int64_t)>& prog
   return windows_sum > 0 ? loss_sum / windows_sum : 0.0;
 }
 
+LstmTrainer::OptimizerState LstmTrainer::SaveState() const {
+  return {epoch_, model_->params(), impl_->adam_m, impl_->adam_v, impl_->adam_step};
+}
+
+void LstmTrainer::RestoreState(const OptimizerState& st) {
+  const Eigen::Index n = model_->params().size();
+  if (st.params.size() != n || st.adam_m.size() != n || st.adam_v.size() != n || st.epoch < 0 ||
+      st.adam_step < 0) {
+    throw std::invalid_argument(
+        "LSTM training checkpoint: it holds " + std::to_string(st.params.size()) +
+        " parameters, this model has " + std::to_string(n) + " (other settings or data?)");
+  }
+  epoch_ = st.epoch;
+  model_->params() = st.params;
+  impl_->adam_m = st.adam_m;
+  impl_->adam_v = st.adam_v;
+  impl_->adam_step = st.adam_step;
+}
+
 double LstmTrainer::ValidationLoss() {
   Impl& im = *impl_;
   const LstmModel& m = *model_;
@@ -685,16 +704,25 @@ double LstmTrainer::ValidationLoss() {
 LstmTrainResult TrainLstm(TrajectorySource& source, const LstmTrainSettings& settings,
                           const std::function<void(const LstmEpochReport&)>& on_epoch,
                           const std::function<void(int64_t, int64_t)>& on_batch,
-                          const std::atomic<bool>* cancel) {
+                          const std::atomic<bool>* cancel, const LstmTrainCheckpoint* resume_from,
+                          const std::function<void(const LstmTrainCheckpoint&)>& on_checkpoint) {
   using Clock = std::chrono::steady_clock;
   const auto start = Clock::now();
   LstmTrainer trainer(source, settings);
   LstmTrainResult result;
   result.validation_episodes = trainer.validation_episodes();
-  Eigen::VectorXd best = trainer.model().params();
-  double best_loss = std::numeric_limits<double>::infinity();
-  int since_best = 0;
-  for (int epoch = 1; epoch <= settings.epochs; ++epoch) {
+  LstmTrainCheckpoint state;
+  state.best = trainer.model().params();
+  state.best_loss = std::numeric_limits<double>::infinity();
+  if (resume_from != nullptr) {
+    if (resume_from->best.size() != state.best.size())
+      throw std::invalid_argument("LSTM training checkpoint: best weights have the wrong size");
+    state = *resume_from;
+    trainer.RestoreState(state.optimizer);
+  }
+  bool stop = state.since_best >= settings.patience && !state.epochs.empty();
+  result.stopped_early = stop;
+  for (int epoch = trainer.epochs_done() + 1; !stop && epoch <= settings.epochs; ++epoch) {
     const auto t0 = Clock::now();
     LstmEpochReport r;
     r.epoch = epoch;
@@ -708,25 +736,29 @@ LstmTrainResult TrainLstm(TrajectorySource& source, const LstmTrainSettings& set
     const double watched = std::isnan(r.validation_loss) ? r.train_loss : r.validation_loss;
     r.seconds = std::chrono::duration<double>(Clock::now() - t0).count();
     r.windows_per_second = r.seconds > 0 ? trainer.train_windows() / r.seconds : 0.0;
-    r.improved = watched < best_loss;
+    r.improved = watched < state.best_loss;
     if (r.improved) {
-      best_loss = watched;
-      best = trainer.model().params();
-      result.best_epoch = epoch;
-      since_best = 0;
+      state.best_loss = watched;
+      state.best = trainer.model().params();
+      state.best_epoch = epoch;
+      state.since_best = 0;
     } else {
-      ++since_best;
+      ++state.since_best;
     }
-    result.epochs.push_back(r);
+    state.epochs.push_back(r);
     if (on_epoch) on_epoch(r);
-    if (since_best >= settings.patience) {
-      result.stopped_early = true;
-      break;
+    stop = state.since_best >= settings.patience;
+    result.stopped_early = stop;
+    if (on_checkpoint) {
+      state.optimizer = trainer.SaveState();
+      on_checkpoint(state);
     }
   }
+  result.epochs = state.epochs;
+  result.best_epoch = state.best_epoch;
   result.model = std::make_shared<LstmModel>(trainer.model());
-  result.model->params() = best;
-  result.best_validation_loss = best_loss;
+  result.model->params() = state.best;
+  result.best_validation_loss = state.best_loss;
   result.seconds = std::chrono::duration<double>(Clock::now() - start).count();
   return result;
 }

@@ -144,6 +144,15 @@ class LstmTrainer {
   const std::vector<int64_t>& validation_episodes() const { return validation_; }
   int64_t train_windows() const { return train_windows_; }  // per epoch
   int epochs_done() const { return epoch_; }
+  // The optimiser state between epochs (weights, Adam moments and step, epochs done), to
+  // checkpoint a run and continue it bit-identically.
+  struct OptimizerState {
+    int epoch = 0;
+    Eigen::VectorXd params, adam_m, adam_v;
+    int64_t adam_step = 0;
+  };
+  OptimizerState SaveState() const;
+  void RestoreState(const OptimizerState& state);  // throws std::invalid_argument on a size mismatch
 
  private:
   struct Impl;
@@ -174,12 +183,27 @@ struct LstmTrainResult {
   std::vector<int64_t> validation_episodes;
 };
 
+// Everything the training loop carries from one epoch to the next. Restoring it continues
+// a run exactly as if it had never stopped (`endocp train --resume`).
+struct LstmTrainCheckpoint {
+  LstmTrainer::OptimizerState optimizer;
+  Eigen::VectorXd best;             // weights of the best epoch so far
+  double best_loss = 0.0;           // +inf before the first epoch
+  int best_epoch = 0;
+  int since_best = 0;               // epochs without improvement
+  std::vector<LstmEpochReport> epochs;
+};
+
 // The loop: epochs with early stopping on the validation loss (patience), keeping the
-// best weights. `on_epoch` runs after each epoch, `on_batch` as in TrainEpoch.
+// best weights. `on_epoch` runs after each epoch, `on_batch` as in TrainEpoch. With
+// `resume_from`, training continues from that checkpoint (made with the same data and
+// settings); `on_checkpoint` receives the state after every completed epoch.
 LstmTrainResult TrainLstm(TrajectorySource& source, const LstmTrainSettings& settings,
                           const std::function<void(const LstmEpochReport&)>& on_epoch = {},
                           const std::function<void(int64_t, int64_t)>& on_batch = {},
-                          const std::atomic<bool>* cancel = nullptr);
+                          const std::atomic<bool>* cancel = nullptr,
+                          const LstmTrainCheckpoint* resume_from = nullptr,
+                          const std::function<void(const LstmTrainCheckpoint&)>& on_checkpoint = {});
 
 // Constant velocity from the state's speed and heading, Ŷ_{t+k} = p_t + k Δ v_t (cos θ_t,
 // sin θ_t): the kinematic first step of the LSTM, without anything learned. A baseline.

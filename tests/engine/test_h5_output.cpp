@@ -134,6 +134,7 @@ EpisodeRecord MakeRecord(int64_t index, int rows, int n = kN, int h = kH) {
     r.deviation[i] = v.Real(0, 2);
     r.solver_failures[i] = v.Int(0, 5);
     r.solves[i] = v.Int(5, 500);
+    r.predictor_failures[i] = v.Int(0, 7);
   }
   r.min_distance = v.Real(0.1, 3);
   r.solve_time_s = v.Real(0, 1);  // wall time: must not reach the file
@@ -222,6 +223,7 @@ void ExpectSameRecord(const EpisodeRecord& want, const EpisodeRecord& got) {
   ExpectSameBits(want.deviation, got.deviation, n, "deviation", e);
   ExpectSameBits(want.solver_failures, got.solver_failures, n, "solver_failures", e);
   ExpectSameBits(want.solves, got.solves, n, "solves", e);
+  ExpectSameBits(want.predictor_failures, got.predictor_failures, n, "predictor_failures", e);
   EXPECT_EQ(got.status, want.status) << e;
   EXPECT_EQ(got.success, want.success) << e;
   EXPECT_EQ(std::memcmp(&got.min_distance, &want.min_distance, sizeof(double)), 0) << e;
@@ -463,6 +465,7 @@ TEST(H5Output, LayoutMatchesTheSpecification) {
       {"deviation", "f8", {e, n}, {c, n}},
       {"solver_failures", "i4", {e, n}, {c, n}},
       {"solves", "i4", {e, n}, {c, n}},
+      {"predictor_failures", "i4", {e, n}, {c, n}},
       {"min_distance", "f8", {e}, {c}},
       {"status", "e1", {e}, {c}},
       {"episode_index", "i8", {e}, {c}},
@@ -510,7 +513,7 @@ TEST(H5Output, LayoutMatchesTheSpecification) {
   EXPECT_EQ(IntAttr(f.id, "horizon"), kH);
   EXPECT_EQ(AttrType(f.id, "dt"), "f8");
   EXPECT_EQ(AttrType(f.id, "format_version"), "i4");
-  EXPECT_EQ(IntAttr(f.id, "format_version"), 1);
+  EXPECT_EQ(IntAttr(f.id, "format_version"), kH5FormatVersion);
   EXPECT_EQ(StringAttr(f.id, "description"), MakeInfo().description);
   EXPECT_EQ(StringAttr(f.id, "version"), p.version);
   EXPECT_EQ(StringAttr(f.id, "git_commit"), p.git_commit);
@@ -681,6 +684,20 @@ TEST(EpisodeSetReader, RejectsMissingDataset) {
   });
   EXPECT_THAT(msg, HasSubstr("dataset '/slack': expected float64"));
   EXPECT_THAT(msg, HasSubstr("found no such dataset"));
+}
+
+TEST(EpisodeSetReader, RejectsFilesWithoutPredictorFailures) {
+  TempDir dir;
+  const std::string msg = OpenError(dir, "no_predictor_failures.h5", [](hid_t f) {
+    ASSERT_GE(H5Ldelete(f, "predictor_failures", H5P_DEFAULT), 0);
+  });
+  EXPECT_THAT(msg, HasSubstr("dataset '/predictor_failures': expected int32"));
+  EXPECT_THAT(msg, HasSubstr("found no such dataset"));
+  const std::string dtype = OpenError(dir, "predictor_failures_dtype.h5", [](hid_t f) {
+    Replace(f, "predictor_failures", H5T_STD_I16LE, {10, kN}, nullptr);
+  });
+  EXPECT_THAT(dtype, HasSubstr("dataset '/predictor_failures': expected int32 of shape"));
+  EXPECT_THAT(dtype, HasSubstr("found int16"));
 }
 
 TEST(EpisodeSetReader, RejectsWrongDtype) {

@@ -20,6 +20,7 @@
 
 #include "calibration/conformal.h"
 #include "engine/h5_output.h"
+#include "engine/journal.h"
 #include "predictors/lstm_model.h"
 
 namespace endocp {
@@ -133,14 +134,16 @@ ProtocolSettings Small() {
 }
 
 std::string RunToFile(const ProtocolSettings& s, const std::string& path, ProtocolResult* out) {
+  auto journal = RunJournal::Open(path, {"test", "config"}, false);
   auto output = H5Output::Create(path, H5Settings{});
   RunProvenance prov;
   prov.version = "test";
   prov.seed = s.episode.seed;
   output->WriteProvenance(prov);
-  ProtocolResult r = RunProtocol(s, *output, {}, nullptr);
+  ProtocolResult r = RunProtocol(s, *journal, *output, {}, nullptr);
   EXPECT_FALSE(r.cancelled);
   output->Commit();
+  journal->Remove();
   if (out) *out = std::move(r);
   return path;
 }
@@ -303,16 +306,75 @@ TEST_F(Protocol, StopRuleExtraIterationsAndThreadCountIndependence) {
   EXPECT_EQ(icp.rows.size(), 3u);  // r = 0, the stop, one extra
 }
 
+TEST_F(Protocol, AnInterruptedRunResumesToTheSameBytes) {
+  ProtocolSettings s = Small();
+  s.max_iterations = 2;
+  const std::string clean = RunToFile(s, Path("clean.h5"), nullptr);
+  // Interrupt after a varying number of progress reports, resume, repeat until done.
+  const std::string path = Path("resumed.h5");
+  int interruptions = 0;
+  for (int attempt = 0; attempt < 40; ++attempt) {
+    auto journal = RunJournal::Open(path, {"test", "config"}, attempt > 0);
+    EXPECT_EQ(journal->resumed(), attempt > 0);
+    auto output = H5Output::Create(path, H5Settings{});
+    output->WriteProvenance(RunProvenance{"test", "", "", "", s.episode.seed});
+    std::atomic<bool> cancel{false};
+    int reports = 0;
+    ProtocolObserver obs;
+    obs.progress = [&](int64_t, int64_t, const std::string&) {
+      if (++reports == 7 + 5 * attempt) cancel = true;
+    };
+    const ProtocolResult r = RunProtocol(s, *journal, *output, obs, &cancel);
+    if (r.cancelled) {
+      ++interruptions;
+      EXPECT_FALSE(fs::exists(path));
+      continue;
+    }
+    if (attempt > 0) {
+      EXPECT_GT(r.units_resumed, 0);
+    }
+    output->Commit();
+    journal->Remove();
+    break;
+  }
+  EXPECT_GE(interruptions, 3);
+  EXPECT_EQ(Bytes(path), Bytes(clean)) << "a resumed run differs from an uninterrupted one";
+  EXPECT_FALSE(fs::exists(path + ".parts"));
+}
+
+TEST_F(Protocol, ResumeRefusesAnotherConfigurationOrVersion) {
+  const std::string path = Path("r.h5");
+  { auto j = RunJournal::Open(path, {"endocp 1 (abc)", "[reproduce]\nseed = 1\n"}, false); }
+  try {
+    RunJournal::Open(path, {"endocp 1 (abc)", "[reproduce]\nseed = 2\n"}, true);
+    ADD_FAILURE() << "resumed with another seed";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("seed = 1"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("configuration"), std::string::npos) << e.what();
+  }
+  try {
+    RunJournal::Open(path, {"endocp 2 (def)", "[reproduce]\nseed = 1\n"}, true);
+    ADD_FAILURE() << "resumed with another version";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("version"), std::string::npos) << e.what();
+  }
+  // Without --resume an existing journal is never silently overwritten.
+  EXPECT_THROW(RunJournal::Open(path, {"endocp 1 (abc)", "[reproduce]\nseed = 1\n"}, false),
+               std::invalid_argument);
+  EXPECT_NO_THROW(RunJournal::Open(path, {"endocp 1 (abc)", "[reproduce]\nseed = 1\n"}, true));
+}
+
 TEST_F(Protocol, TooSmallCalibrationSetsDeployTheCapAndSayWhy) {
   ProtocolSettings s = Small();
   s.run_ncp = s.run_icp = s.run_iscp = false;
   s.conformal.epsilon = 0.01;  // K = 20 cannot give a 99% bound
   s.radius_cap = 3.0;
+  auto journal = RunJournal::Open(Path("small.h5"), {"test", "config"}, false);
   auto output = H5Output::Create(Path("small.h5"), H5Settings{});
   std::vector<std::string> log;
   ProtocolObserver obs;
   obs.log = [&](const std::string& line) { log.push_back(line); };
-  const ProtocolResult r = RunProtocol(s, *output, obs, nullptr);
+  const ProtocolResult r = RunProtocol(s, *journal, *output, obs, nullptr);
   ASSERT_EQ(r.methods.size(), 1u);
   const IterationResult& row = r.methods[0].rows.at(1);
   EXPECT_TRUE(std::isinf(row.q_hat[s.episode.horizon()]));

@@ -340,6 +340,37 @@ LstmTrainSettings SmallSettings(int threads) {
   return s;
 }
 
+TEST(LstmTraining, ACheckpointedRunContinuesBitIdentically) {
+  std::vector<Trajectory> eps;
+  for (int e = 0; e < 8; ++e) eps.push_back(MakeEpisode(2, 25 + 3 * e, 100 + e));
+  InMemoryTrajectorySource source(eps, kDt);
+  LstmTrainSettings s = SmallSettings(2);
+  s.epochs = 5;
+  s.patience = 100;
+  std::vector<LstmTrainCheckpoint> saved;
+  const LstmTrainResult whole =
+      TrainLstm(source, s, {}, {}, nullptr, nullptr,
+                [&](const LstmTrainCheckpoint& c) { saved.push_back(c); });
+  ASSERT_EQ(saved.size(), 5u);
+  for (int stop : {1, 3}) {
+    // As if killed after epoch `stop`: a fresh process resumes from that checkpoint.
+    const LstmTrainResult rest = TrainLstm(source, s, {}, {}, nullptr, &saved[stop - 1]);
+    ASSERT_EQ(rest.model->num_params(), whole.model->num_params());
+    EXPECT_EQ(0, std::memcmp(rest.model->params().data(), whole.model->params().data(),
+                             sizeof(double) * whole.model->num_params()))
+        << "resumed after epoch " << stop;
+    EXPECT_EQ(rest.best_epoch, whole.best_epoch);
+    EXPECT_EQ(rest.best_validation_loss, whole.best_validation_loss);
+    ASSERT_EQ(rest.epochs.size(), whole.epochs.size());
+    for (size_t i = 0; i < whole.epochs.size(); ++i)
+      EXPECT_EQ(rest.epochs[i].train_loss, whole.epochs[i].train_loss);
+  }
+  // A checkpoint of another architecture is refused.
+  LstmTrainSettings other = s;
+  other.model.hidden = 4;
+  EXPECT_THROW(TrainLstm(source, other, {}, {}, nullptr, &saved[0]), std::invalid_argument);
+}
+
 TEST(LstmTraining, SameSeedGivesBitIdenticalWeightsAtOneAndTwoThreads) {
   std::vector<Trajectory> eps;
   for (int e = 0; e < 8; ++e) eps.push_back(MakeEpisode(2, 25 + 3 * e, 100 + e));

@@ -10,6 +10,7 @@
 #include <CLI/CLI.hpp>
 
 #include "engine/h5_output.h"
+#include "engine/journal.h"
 
 namespace endocp::cli {
 
@@ -28,6 +29,14 @@ std::function<int()> RegisterCalibrate(CLI::App& app);
 std::function<int()> RegisterReproduce(CLI::App& app);
 
 std::string LibraryVersions();
+
+// "endocp <version> (<commit>)": what a resumed run must have been made by.
+std::string CodeVersion();
+
+// The crash-safety journal of `out` (engine/journal.h) for a command whose effective
+// configuration is `config_toml`; a journal that cannot be created is a UsageError (exit 2).
+std::unique_ptr<RunJournal> OpenJournal(const std::string& out, const std::string& config_toml,
+                                        bool resume);
 
 // Creates the output file (an unwritable path is a UsageError: exit 2) and writes the run
 // provenance: version, commit, the effective configuration, library versions and seed.

@@ -11,6 +11,7 @@
 #include <fmt/format.h>
 
 #include "engine/h5_output.h"
+#include "engine/journal.h"
 #include "engine/protocol.h"
 #include "tools/endocp/commands.h"
 #include "tools/endocp/config_registry.h"
@@ -48,6 +49,7 @@ struct ReproduceOptions {
   std::string report_dir;  // empty = <out stem>_report
   bool no_report = false;
   bool no_progress = false;
+  bool resume = false;
   bool print_config = false;
 };
 
@@ -69,13 +71,6 @@ std::string Cell(double v, int precision) {
   return fmt::format("{:.{}f}", v, precision);
 }
 
-// "ours | paper" in a fixed width.
-std::string Pair(double ours, double paper, int precision, bool have_paper) {
-  const std::string a = Cell(ours, precision);
-  return have_paper ? fmt::format("{:>7} | {:<7}", a, Cell(paper, precision))
-                    : fmt::format("{:>7}", a);
-}
-
 PaperMetrics Ours(const EvaluationMetrics& m) {
   return {m.collision, m.ego_deviation, m.other_deviation, m.misdetection, m.nav_time, m.success};
 }
@@ -86,16 +81,22 @@ void MetricsHeader(const std::string& first, bool paper) {
              "Dev. ego m", "Dev. other m", "Misdet. %", "Nav time s", "Success %", fmt::arg("w", w));
 }
 
-void MetricsRow(const std::string& first, const PaperMetrics& o, const PaperMetrics* p) {
-  const bool have = p != nullptr;
-  const PaperMetrics z{};
-  const PaperMetrics& q = have ? *p : z;
-  const int w = have ? 17 : 9;
+// One table row; with `paper_columns` every cell is "ours | paper", the paper's part blank
+// when it has no such row (`p` null).
+void MetricsRow(const std::string& first, const PaperMetrics& o, const PaperMetrics* p,
+                bool paper_columns) {
+  auto cell = [&](double ours, double PaperMetrics::*field) {
+    if (!paper_columns) return fmt::format("{:>7}", Cell(ours, 2));
+    return fmt::format("{:>7} | {:<7}", Cell(ours, 2), p ? Cell(p->*field, 2) : "");
+  };
+  const int w = paper_columns ? 17 : 9;
   fmt::print("  {:<8}{:>{w}}{:>{w}}{:>{w}}{:>{w}}{:>{w}}{:>{w}}\n", first,
-             Pair(o.collision, q.collision, 2, have), Pair(o.ego_deviation, q.ego_deviation, 2, have),
-             Pair(o.other_deviation, q.other_deviation, 2, have),
-             Pair(o.misdetection, q.misdetection, 2, have), Pair(o.nav_time, q.nav_time, 2, have),
-             Pair(o.success, q.success, 2, have), fmt::arg("w", w));
+             cell(o.collision, &PaperMetrics::collision),
+             cell(o.ego_deviation, &PaperMetrics::ego_deviation),
+             cell(o.other_deviation, &PaperMetrics::other_deviation),
+             cell(o.misdetection, &PaperMetrics::misdetection),
+             cell(o.nav_time, &PaperMetrics::nav_time), cell(o.success, &PaperMetrics::success),
+             fmt::arg("w", w));
 }
 
 const MethodResult* Find(const ProtocolResult& r, const std::string& name) {
@@ -127,7 +128,7 @@ void PrintTables(const ProtocolResult& r, const ReproduceOptions& o) {
     MetricsRow(m.name == "icp" || m.name == "iscp"
                    ? fmt::format("{} r={}", Upper(m.name), m.final_iteration)
                    : Upper(m.name),
-               Ours(row.metrics), p);
+               Ours(row.metrics), p, have);
   }
 
   for (const char* name : {"icp", "iscp"}) {
@@ -149,7 +150,7 @@ void PrintTables(const ProtocolResult& r, const ReproduceOptions& o) {
         for (const PaperIterationRow& pr : *prow)
           if (pr.iteration == row.iteration) p = &pr.metrics;
       }
-      MetricsRow(std::to_string(row.iteration), Ours(row.metrics), p);
+      MetricsRow(std::to_string(row.iteration), Ours(row.metrics), p, have);
     }
 
     fmt::print("\nMisdetection rate (%) of {} over the H = {} prediction steps{}\n", Upper(name),
@@ -226,6 +227,8 @@ void RunReport(const std::string& run, const std::string& dir) {
 
 }  // namespace
 
+std::string CodeVersion() { return fmt::format("endocp {} ({})", ENDOCP_VERSION, ENDOCP_GIT_COMMIT); }
+
 std::function<int()> RegisterReproduce(CLI::App& app) {
   auto opts = std::make_shared<ReproduceOptions>();
   ReproduceOptions& o = *opts;
@@ -282,6 +285,9 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
            false);
   reg->AddFlag("no-report", o.no_report, "Do not draw the figures", false);
   reg->AddFlag("no-progress", o.no_progress, "Do not print progress", false);
+  reg->AddFlag("resume", o.resume, "Continue an interrupted run with this --out from its last "
+               "completed episode set or predictor (same options required); the result is "
+               "identical to an uninterrupted run", false);
   sub->add_flag("--print-config", o.print_config,
                 "Print the effective configuration as TOML (readable by --config) and exit");
 
@@ -319,12 +325,14 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
       ps.run_iscp |= m == "iscp";
     }
     ps.threads = o.threads;
+    ps.storage.deflate_level = o.deflate;
     ps.Validate();  // std::invalid_argument → exit 2 with the message
 
-    H5Settings h5;
-    h5.deflate_level = o.deflate;
-    std::unique_ptr<H5Output> output =
-        CreateOutput(o.out, h5, reg->ToToml("reproduce", true), o.world.seed);
+    const std::string config = reg->ToToml("reproduce", true);
+    std::unique_ptr<RunJournal> journal =
+        OpenJournal(o.out, config, o.resume);
+    std::unique_ptr<H5Output> output = CreateOutput(o.out, ps.storage, config, o.world.seed);
+    if (journal->resumed()) fmt::print("resuming the interrupted run in {}\n", journal->directory());
 
     fmt::print("endocp reproduce: {} agents ({}), eps = {}, delta = {}, phi = {}, methods {}, "
                "output {}\n",
@@ -352,16 +360,24 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
       fmt::print("{}\n", line);
       std::fflush(stdout);
     };
-    const ProtocolResult result = RunProtocol(ps, *output, obs, &g_cancel);
+    const ProtocolResult result = RunProtocol(ps, *journal, *output, obs, &g_cancel);
     if (result.cancelled) {
-      fmt::print(stderr, "endocp reproduce: interrupted during {}; no output written to {}\n",
-                 stage, o.out);
+      fmt::print(stderr,
+                 "endocp reproduce: interrupted during {}; nothing written to {}; the completed "
+                 "episode sets and predictors are kept in {}: add --resume to the same command "
+                 "to continue\n",
+                 stage, o.out, journal->directory());
       return 130;  // `output` is destroyed uncommitted: its temporary file is removed
     }
     output->Commit();
+    journal->Remove();
     PrintTables(result, o);
-    fmt::print("\n{} episodes simulated, {:.0f} s training, {:.0f} s wall; run file {}\n",
-               result.episodes_simulated, result.training_time_s, result.wall_time_s, o.out);
+    fmt::print("\n{} episodes simulated, {:.0f} s training, {:.0f} s wall{}; run file {}\n",
+               result.episodes_simulated, result.training_time_s, result.wall_time_s,
+               result.units_resumed > 0
+                   ? fmt::format(" ({} units read back from the interrupted run)", result.units_resumed)
+                   : "",
+               o.out);
     if (!o.no_report) {
       std::string dir = o.report_dir;
       if (dir.empty()) {

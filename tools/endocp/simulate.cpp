@@ -9,6 +9,8 @@
 #include <oneapi/tbb/version.h>
 
 #include "engine/batch.h"
+#include "engine/checkpoint_writer.h"
+#include "engine/journal.h"
 #include "engine/h5_output.h"
 #include "tools/endocp/commands.h"
 #include "tools/endocp/config_registry.h"
@@ -29,11 +31,14 @@ struct SimulateOptions {
   std::vector<std::string> q_agent;
   bool others_use_q = false;
   bool ignore_others = false;
+  FaultSettings faults;  // fault injection, for testing fault isolation
   std::string out = "simulate.h5";
   // Output and display.
   int chunk_rows = 1024;
   int deflate = 4;
+  int64_t checkpoint_episodes = 500;
   bool no_progress = false;
+  bool resume = false;
   bool print_config = false;
 };
 
@@ -82,8 +87,12 @@ void PrintSummary(const SimulateOptions& o, const BatchResult& r, const std::str
   const AggregateMetrics& m = r.metrics;
   const double eps = r.wall_time_s > 0 ? r.episodes_done / r.wall_time_s : 0.0;
   const double sps = r.wall_time_s > 0 ? m.solves / r.wall_time_s : 0.0;
-  fmt::print("\nendocp simulate: {} episodes, {} agents, solver {}, predictor {}, {} threads\n",
-             r.episodes_done, o.world.agents, o.world.solver, o.predictor, r.threads);
+  fmt::print("\nendocp simulate: {} episodes{}, {} agents, solver {}, predictor {}, {} threads\n",
+             m.episodes,
+             m.episodes != r.episodes_done
+                 ? fmt::format(" ({} simulated now, the rest resumed)", r.episodes_done)
+                 : "",
+             o.world.agents, o.world.solver, o.predictor, r.threads);
   fmt::print("  {:<28}{:>10.2f} %   ({} of {} episodes)\n", "collision", 100 * m.CollisionRate(),
              m.collisions, m.episodes);
   fmt::print("  {:<28}{:>10.2f} %   ({} of {} agent-episodes)\n", "collision (per agent)",
@@ -96,6 +105,14 @@ void PrintSummary(const SimulateOptions& o, const BatchResult& r, const std::str
   fmt::print("  {:<28}{:>10.3f} m\n", "deviation, other agents", m.MeanOtherDeviation());
   fmt::print("  {:<28}{:>10} of {} solves ({:.3f} %)\n", "solver failures", m.solver_failures,
              m.solves, m.solves ? 100.0 * m.solver_failures / m.solves : 0.0);
+  fmt::print("  {:<28}{:>10} of {} predictions ({:.3f} %)\n", "predictor failures",
+             m.predictor_failures, m.predictions,
+             m.predictions ? 100.0 * m.predictor_failures / m.predictions : 0.0);
+  std::string ss;
+  for (int s = 0; s < kNumSolveStatus; ++s)
+    ss += fmt::format("{}{} {}", s ? ", " : "", ToString(static_cast<SolveStatus>(s)),
+                      m.solve_status_count[s]);
+  fmt::print("  {:<28}{}\n", "solve status", ss);
   std::string st;
   for (int s = 0; s < kNumEpisodeStatus; ++s)
     st += fmt::format("{}{} {}", s ? ", " : "", ToString(static_cast<EpisodeStatus>(s)),
@@ -134,6 +151,15 @@ std::unique_ptr<H5Output> CreateOutput(const std::string& path, const H5Settings
   return output;
 }
 
+std::unique_ptr<RunJournal> OpenJournal(const std::string& out, const std::string& config_toml,
+                                        bool resume) {
+  try {
+    return RunJournal::Open(out, {CodeVersion(), config_toml}, resume);
+  } catch (const std::runtime_error& e) {
+    throw UsageError(std::string("--out: ") + e.what());  // e.g. a missing directory, exit 2
+  }
+}
+
 std::function<int()> RegisterSimulate(CLI::App& app) {
   auto opts = std::make_shared<SimulateOptions>();
   SimulateOptions& o = *opts;
@@ -164,12 +190,28 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
                "Agents 1..N-1 also tighten with q (default: they plan with q = 0)");
   reg->AddFlag("ignore-others", o.ignore_others,
                "Agents plan without collision constraints (ISCP iteration 0)");
+  reg->Add("fault-solve-fail", o.faults.solve_fail_fraction,
+           "For testing fault isolation: fraction of MPC solves made to fail (the agent "
+           "applies the fallback plan)")->check(CLI::Range(0.0, 1.0));
+  reg->Add("fault-solve-nan", o.faults.solve_nan_fraction,
+           "For testing fault isolation: fraction of MPC solves made to return a NaN plan "
+           "(detected, counted as failures, fallback applied)")->check(CLI::Range(0.0, 1.0));
+  reg->Add("fault-predictor-nan", o.faults.predictor_nan_fraction,
+           "For testing fault isolation: fraction of (step, agent) predictions replaced by NaN "
+           "(replaced by 'stays where it is')")->check(CLI::Range(0.0, 1.0));
+  reg->Add("fault-seed", o.faults.seed,
+           "For testing fault isolation: seed of the injected faults (independent of --seed)");
   reg->Add("out", o.out, "Output HDF5 file; written to a temporary name, renamed when complete",
            false);
   reg->Add("chunk-rows", o.chunk_rows, "HDF5 chunk length of per-step datasets [rows]")
       ->check(CLI::Range(1, 1 << 20));
   reg->Add("deflate", o.deflate, "HDF5 gzip level 0..9", true)->check(CLI::Range(0, 9));
   reg->AddFlag("no-progress", o.no_progress, "Do not print progress", false);
+  reg->Add("checkpoint-episodes", o.checkpoint_episodes, "Episodes per crash-safe checkpoint in "
+           "<out>.parts/ (a kill loses at most this many)", false)->check(CLI::PositiveNumber);
+  reg->AddFlag("resume", o.resume, "Continue an interrupted run with this --out from its last "
+               "checkpoint (same options required); the file is identical to an uninterrupted "
+               "run's", false);
   sub->add_flag("--print-config", o.print_config,
                 "Print the effective configuration as TOML (readable by --config) and exit");
 
@@ -184,6 +226,7 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
     es.ignore_others = o.ignore_others;
     es.q = BuildRadii(o);
     es.set_id = o.set_id;
+    es.faults = o.faults;
     es.Validate();  // std::invalid_argument → exit 2 with the message
 
     const SolverSettings solver = MakeSolverSettings(o.world);
@@ -202,8 +245,9 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
     H5Settings h5;
     h5.chunk_rows = o.chunk_rows;
     h5.deflate_level = o.deflate;
-    std::unique_ptr<H5Output> output =
-        CreateOutput(o.out, h5, reg->ToToml("simulate", true), o.world.seed);
+    const std::string config = reg->ToToml("simulate", true);
+    std::unique_ptr<RunJournal> journal = OpenJournal(o.out, config, o.resume);
+    std::unique_ptr<H5Output> output = CreateOutput(o.out, h5, config, o.world.seed);
     EpisodeSetInfo info;
     info.num_agents = o.world.agents;
     info.horizon = o.world.horizon;
@@ -213,23 +257,40 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
     info.description = "endocp simulate";
     std::unique_ptr<EpisodeSetWriter> writer = output->BeginSet("/", info);
 
-    Progress progress("episodes", o.episodes, !o.no_progress);
-    const BatchResult result = RunBatch(
-        es, solver, predictor, batch, writer.get(),
-        [&](int64_t done, int64_t, const AggregateMetrics& m) {
-          progress.Update(done, fmt::format("collision {:.1f}%  success {:.1f}%",
-                                            100 * m.CollisionRate(), 100 * m.SuccessRate()));
-        },
-        &g_cancel);
-    progress.Finish();
+    // Completed checkpoints of an interrupted run go into the output first, unchanged.
+    AggregateMetrics totals;
+    batch.first_episode = ReplayCheckpoints(*journal, info, o.episodes, *writer, totals);
+    if (journal->resumed())
+      fmt::print("resuming: {} of {} episodes read back from {}\n", batch.first_episode,
+                 o.episodes, journal->directory());
+    CheckpointedSetWriter checkpointed(*writer, *journal, info, o.checkpoint_episodes,
+                                       batch.first_episode, &totals);
+    BatchResult result;
+    if (batch.first_episode < o.episodes) {
+      Progress progress("episodes", o.episodes, !o.no_progress);
+      result = RunBatch(
+          es, solver, predictor, batch, &checkpointed,
+          [&](int64_t done, int64_t, const AggregateMetrics&) {
+            progress.Update(done, fmt::format("collision {:.1f}%  success {:.1f}%",
+                                              100 * totals.CollisionRate(),
+                                              100 * totals.SuccessRate()));
+          },
+          &g_cancel);
+      progress.Finish();
+    }
     if (result.cancelled) {
       fmt::print(stderr,
-                 "endocp simulate: interrupted after {} of {} episodes; no output written to {}\n",
-                 result.episodes_done, o.episodes, o.out);
+                 "endocp simulate: interrupted after {} of {} episodes; nothing written to {}; "
+                 "the completed checkpoints are kept in {}: add --resume to the same command "
+                 "to continue\n",
+                 batch.first_episode + result.episodes_done, o.episodes, o.out,
+                 journal->directory());
       return 130;  // `output` is destroyed uncommitted: its temporary file is removed
     }
-    writer->Finish();
+    checkpointed.Finish();
     output->Commit();
+    journal->Remove();
+    result.metrics = totals;  // every episode of the file; throughput stays this invocation's
     PrintSummary(o, result, o.out);
     return 0;
   };

@@ -6,6 +6,7 @@
 
 #include <fmt/format.h>
 
+#include "engine/journal.h"
 #include "engine/training_data.h"
 #include "predictors/lstm_model.h"
 #include "predictors/lstm_trainer.h"
@@ -30,6 +31,7 @@ struct TrainOptions {
   int threads = 0;
   int64_t cache_mb = 512;
   bool no_progress = false;
+  bool resume = false;
   bool print_config = false;
 };
 
@@ -121,6 +123,9 @@ std::function<int()> RegisterTrain(CLI::App& app) {
   reg->Add("cache-mb", o.cache_mb, "Memory for episodes kept after their first read [MiB]", false)
       ->check(CLI::NonNegativeNumber);
   reg->AddFlag("no-progress", o.no_progress, "Do not print the progress line", false);
+  reg->AddFlag("resume", o.resume, "Continue an interrupted training with this --out from its "
+               "last completed epoch (same options and data required); the model file is "
+               "identical to an uninterrupted run's", false);
   sub->add_flag("--print-config", o.print_config,
                 "Print the effective configuration as TOML (readable by --config) and exit");
 
@@ -175,10 +180,26 @@ std::function<int()> RegisterTrain(CLI::App& app) {
                  r.windows_per_second, r.improved ? "  *best" : "");
       std::fflush(stdout);
     };
-    LstmTrainResult result = TrainLstm(source, s, on_epoch, on_batch, &g_cancel);
+    // Every completed epoch is checkpointed in <out>.parts/ (atomically), so a killed run
+    // loses at most the epoch in flight and --resume continues it.
+    const std::string config = reg->ToToml("train", true);
+    std::unique_ptr<RunJournal> journal = OpenJournal(o.out, config, o.resume);
+    const std::string checkpoint_path = journal->UnitPath("checkpoint");
+    std::unique_ptr<LstmTrainCheckpoint> resume_from;
+    if (journal->Has("checkpoint")) {
+      resume_from = std::make_unique<LstmTrainCheckpoint>(LoadTrainCheckpoint(checkpoint_path));
+      epoch_now = resume_from->optimizer.epoch + 1;
+      fmt::print("resuming after epoch {} (best so far: epoch {}, val {:.6f} m^2)\n",
+                 resume_from->optimizer.epoch, resume_from->best_epoch, resume_from->best_loss);
+    }
+    LstmTrainResult result =
+        TrainLstm(source, s, on_epoch, on_batch, &g_cancel, resume_from.get(),
+                  [&](const LstmTrainCheckpoint& c) { SaveTrainCheckpoint(c, checkpoint_path); });
     if (progress) progress->Finish();
     if (result.cancelled) {
-      fmt::print(stderr, "endocp train: interrupted after {} epochs; no model written to {}\n",
+      fmt::print(stderr,
+                 "endocp train: interrupted after {} epochs; no model written to {}; add "
+                 "--resume to the same command to continue from the last completed epoch\n",
                  result.epochs.size(), o.out);
       return 130;
     }
@@ -187,10 +208,11 @@ std::function<int()> RegisterTrain(CLI::App& app) {
                result.seconds, result.best_epoch, result.best_validation_loss);
 
     result.model->training_info =
-        reg->ToToml("train", true) +
+        config +
         fmt::format("# result: best_epoch = {}, best_validation_loss = {}, epochs = {}\n",
                     result.best_epoch, result.best_validation_loss, result.epochs.size());
     SaveLstmModel(*result.model, o.out);
+    journal->Remove();
     fmt::print("model written to {}\n", o.out);
 
     const std::shared_ptr<const LstmModel> model = result.model;

@@ -1,0 +1,84 @@
+#include "engine/checkpoint_writer.h"
+
+#include <stdexcept>
+#include <string>
+
+#include <fmt/format.h>
+
+namespace endocp {
+namespace {
+
+std::string UnitName(int64_t first) { return fmt::format("episodes.{}", first); }
+
+}  // namespace
+
+CheckpointedSetWriter::CheckpointedSetWriter(EpisodeSetWriter& final_writer,
+                                             const RunJournal& journal, const EpisodeSetInfo& info,
+                                             int64_t chunk, int64_t first,
+                                             AggregateMetrics* totals)
+    : final_(final_writer), journal_(journal), info_(info), chunk_(chunk), next_index_(first),
+      totals_(totals) {
+  if (chunk < 1) throw std::invalid_argument("checkpoint chunk must be >= 1 episode");
+}
+
+CheckpointedSetWriter::~CheckpointedSetWriter() = default;
+
+void CheckpointedSetWriter::Append(const EpisodeRecord& record) {
+  final_.Append(record);
+  if (totals_ != nullptr) totals_->Add(record);
+  if (!unit_) {
+    H5Settings raw;
+    raw.deflate_level = 0;
+    unit_ = H5Output::Create(journal_.UnitPath(UnitName(next_index_)), raw);
+    unit_set_ = unit_->BeginSet("/", info_);
+    unit_count_ = 0;
+  }
+  // A unit is an episode set of its own, so its episode indices restart at 0.
+  EpisodeRecord& copy = scratch_;
+  copy = record;
+  copy.episode_index = unit_count_;
+  unit_set_->Append(copy);
+  ++next_index_;
+  if (++unit_count_ == chunk_) {
+    unit_set_->Finish();
+    unit_->Commit();
+    unit_set_.reset();
+    unit_.reset();
+  }
+}
+
+void CheckpointedSetWriter::Finish() {
+  final_.Finish();
+  unit_set_.reset();
+  unit_.reset();  // destroyed uncommitted: its temporary file is removed
+}
+
+int64_t ReplayCheckpoints(const RunJournal& journal, const EpisodeSetInfo& info,
+                          int64_t max_episodes, EpisodeSetWriter& writer,
+                          AggregateMetrics& metrics) {
+  int64_t done = 0;
+  EpisodeRecord rec;
+  while (done < max_episodes && journal.Has(UnitName(done))) {
+    const std::string path = journal.UnitPath(UnitName(done));
+    std::unique_ptr<EpisodeSetReader> reader = EpisodeSetReader::Open(path, "/");
+    const EpisodeSetSummary& s = reader->summary();
+    if (s.num_agents != info.num_agents || s.horizon != info.horizon || s.num_episodes < 1 ||
+        done + s.num_episodes > max_episodes) {
+      throw std::runtime_error(fmt::format(
+          "{}: checkpoint holds {} episodes of N = {}, H = {}; this run expects N = {}, H = {} "
+          "and at most {} more episodes",
+          path, s.num_episodes, s.num_agents, s.horizon, info.num_agents, info.horizon,
+          max_episodes - done));
+    }
+    for (int64_t e = 0; e < s.num_episodes; ++e) {
+      reader->ReadEpisode(e, rec);
+      rec.episode_index = done + e;
+      writer.Append(rec);
+      metrics.Add(rec);
+    }
+    done += s.num_episodes;
+  }
+  return done;
+}
+
+}  // namespace endocp

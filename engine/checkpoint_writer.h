@@ -1,0 +1,50 @@
+// Crash-safe episode streams for `endocp simulate`: every `chunk` consecutive episodes are
+// also committed to their own journal unit, so a killed run keeps all completed chunks and
+// `--resume` replays them into a fresh output before simulating the rest. The final file
+// receives the same records in the same order either way, so it is byte-identical.
+#pragma once
+
+#include <cstdint>
+#include <memory>
+
+#include "engine/h5_output.h"
+#include "engine/journal.h"
+#include "engine/metrics.h"
+
+namespace endocp {
+
+class CheckpointedSetWriter final : public EpisodeSetWriter {
+ public:
+  // Appends go to `final_writer` and to unit "episodes.<first index>" of `journal`, one unit
+  // per `chunk` episodes, starting at episode `first`. Units are written uncompressed
+  // (they are temporary) and committed (fsync, rename) as soon as they are full.
+  // Every record is also added to `totals` when it is not null.
+  CheckpointedSetWriter(EpisodeSetWriter& final_writer, const RunJournal& journal,
+                        const EpisodeSetInfo& info, int64_t chunk, int64_t first,
+                        AggregateMetrics* totals);
+  ~CheckpointedSetWriter() override;
+  void Append(const EpisodeRecord& record) override;
+  // Finishes the final set; a partly filled unit is dropped (the run is complete anyway).
+  void Finish() override;
+  int64_t num_episodes() const override { return final_.num_episodes(); }
+
+ private:
+  EpisodeSetWriter& final_;
+  const RunJournal& journal_;
+  EpisodeSetInfo info_;
+  int64_t chunk_;
+  int64_t next_index_;                 // index of the next episode to arrive
+  std::unique_ptr<H5Output> unit_;     // the unit being filled, if any
+  std::unique_ptr<EpisodeSetWriter> unit_set_;
+  int64_t unit_count_ = 0;             // episodes in the unit being filled
+  AggregateMetrics* totals_;
+  EpisodeRecord scratch_;              // the record re-indexed for the unit
+};
+
+// Replays the complete units of `journal` (episodes 0, 1, … in order, as many as there are)
+// into `writer`, adding each episode to `metrics`. Returns the number of episodes replayed.
+// Throws std::runtime_error naming the unit if one does not match `info` (N, H).
+int64_t ReplayCheckpoints(const RunJournal& journal, const EpisodeSetInfo& info,
+                          int64_t max_episodes, EpisodeSetWriter& writer, AggregateMetrics& metrics);
+
+}  // namespace endocp

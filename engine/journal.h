@@ -1,0 +1,50 @@
+// Crash-safe progress of a long run: a directory "<out>.parts/" beside the output holding
+// one HDF5 file per completed unit of work (a chunk of episodes, an episode set, a trained
+// predictor) and a manifest naming the configuration and code that made them.
+//
+// Each unit file is written under a temporary name, fsynced and atomically renamed (by
+// H5Output::Commit), so after a SIGKILL at any moment every unit file that exists is
+// complete; at most the units in flight are lost. `--resume` reopens the journal, checks
+// that the configuration and the code are the same, and the run skips (replays) the units
+// already there. The final output is built from the same records in the same order either
+// way, so it is byte-identical to an uninterrupted run. Layout: docs/file_format.md.
+#pragma once
+
+#include <memory>
+#include <string>
+
+namespace endocp {
+
+class RunJournal {
+ public:
+  // What must match for a resume: the code version and the effective configuration.
+  struct Identity {
+    std::string version;      // endocp version and commit
+    std::string config_text;  // provenance TOML (no thread count, no output path)
+  };
+
+  // Creates the journal of `output_path`. Without `resume`, a journal left by an earlier
+  // run is an error (std::invalid_argument: "rerun with --resume or delete …"). With
+  // `resume`, an existing journal must have the same identity (std::invalid_argument
+  // saying what differs); a missing one is created (nothing to skip). Stale temporary
+  // files of killed writers are removed. std::runtime_error for I/O failures.
+  static std::unique_ptr<RunJournal> Open(const std::string& output_path,
+                                          const Identity& identity, bool resume);
+  ~RunJournal();
+
+  const std::string& directory() const { return dir_; }
+  bool resumed() const { return resumed_; }  // an earlier run's journal was reopened
+  // Path of unit `name` ("[A-Za-z0-9_.-]+"); the unit is complete iff the file exists.
+  std::string UnitPath(const std::string& name) const;
+  bool Has(const std::string& name) const;
+  // Deletes the directory once the final output is committed.
+  void Remove();
+
+ private:
+  RunJournal() = default;
+  std::string dir_;
+  bool resumed_ = false;
+  bool removed_ = false;
+};
+
+}  // namespace endocp

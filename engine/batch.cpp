@@ -14,7 +14,7 @@
 #include <tbb/task_arena.h>
 
 #include "engine/h5_output.h"
-#include "engine/tsan_annotations.h"
+#include "predictors/tsan_annotations.h"
 
 namespace endocp {
 
@@ -86,7 +86,7 @@ BatchResult RunBatch(const EpisodeSettings& episode, const SolverSettings& solve
           static_cast<size_t>(live),
           tbb::make_filter<void, EpisodeRecord*>(
               tbb::filter_mode::serial_in_order,
-              [&](tbb::flow_control& fc) -> EpisodeRecord* {
+              TbbBody([&](tbb::flow_control& fc) -> EpisodeRecord* {
                 ENDOCP_RECEIVE(&pipeline_setup);
                 ENDOCP_RECEIVE(&next);  // serial stage: the previous run may be elsewhere
                 if (next >= batch.num_episodes || writer_failed.load() ||
@@ -104,10 +104,10 @@ BatchResult RunBatch(const EpisodeSettings& episode, const SolverSettings& solve
                 ENDOCP_HAND_OFF(rec);
                 ENDOCP_HAND_OFF(&pipeline_done);
                 return rec;
-              }) &
+              })) &
               tbb::make_filter<EpisodeRecord*, EpisodeRecord*>(
                   tbb::filter_mode::parallel,
-                  [&](EpisodeRecord* rec) {
+                  TbbBody([&](EpisodeRecord* rec) {
                     ENDOCP_RECEIVE(&pipeline_setup);
                     ENDOCP_RECEIVE(rec);
                     std::unique_ptr<EpisodeWorker>& w = workers.local();
@@ -116,15 +116,15 @@ BatchResult RunBatch(const EpisodeSettings& episode, const SolverSettings& solve
                     ENDOCP_HAND_OFF(rec);
                     ENDOCP_HAND_OFF(&pipeline_done);
                     return rec;
-                  }) &
+                  })) &
               tbb::make_filter<EpisodeRecord*, void>(
                   tbb::filter_mode::serial_in_order,
-                  [&](EpisodeRecord* rec) {
+                  TbbBody([&](EpisodeRecord* rec) {
                     ENDOCP_RECEIVE(rec);
                     ENDOCP_HAND_OFF(rec);
                     to_write.push(rec);
                     ENDOCP_HAND_OFF(&pipeline_done);
-                  }));
+                  })));
     });
     ENDOCP_RECEIVE(&pipeline_done);
   } catch (...) {

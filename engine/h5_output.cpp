@@ -474,8 +474,13 @@ class Column {
     Handle ftype = FileType(spec.kind);
     mem_type_ = MemType(spec.kind);
     if (!ftype.valid() || !mem_type_.valid()) ThrowHdf5(file_, what_, "creating the datatype");
+    // No chunk cache: Column writes whole, aligned chunks itself, and HDF5's default cache
+    // (1 MiB per dataset) would keep written chunks resident, so memory would grow with E.
+    Handle dapl(CheckId(H5Pcreate(H5P_DATASET_ACCESS), file_, what_, "H5Pcreate"), H5Pclose);
+    CheckOk(H5Pset_chunk_cache(dapl.get(), 0, 0, H5D_CHUNK_CACHE_W0_DEFAULT), file_, what_,
+            "H5Pset_chunk_cache");
     dset_ = Handle(CheckId(H5Dcreate2(group, spec.name, ftype.get(), space.get(), H5P_DEFAULT,
-                                      dcpl.get(), H5P_DEFAULT),
+                                      dcpl.get(), dapl.get()),
                            file_, what_, "H5Dcreate2"),
                    H5Dclose);
   }

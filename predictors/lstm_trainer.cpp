@@ -1,5 +1,7 @@
 #include "predictors/lstm_trainer.h"
 
+#include "predictors/tsan_annotations.h"
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -608,10 +610,13 @@ double LstmTrainer::TrainEpoch(const std::function<void(int64_t, int64_t)>& prog
     // Fixed partition of the batch by position: chunk c holds items [c·count/C, (c+1)·count/C).
     const int chunks = std::min<int>(static_cast<int>(im.chunk_grad.size()), count);
     const double scale = 1.0 / static_cast<double>(windows);
+    [[maybe_unused]] int loop_start = 0, loop_done = 0;
+    ENDOCP_HAND_OFF(&loop_start);
     im.arena.execute([&] {
       tbb::parallel_for(
           tbb::blocked_range<int>(0, chunks, 1),
-          [&](const tbb::blocked_range<int>& r) {
+          TbbBody([&](const tbb::blocked_range<int>& r) {
+            ENDOCP_RECEIVE(&loop_start);
             LstmSequenceGraph& graph = im.graphs.local();
             for (int c = r.begin(); c < r.end(); ++c) {
               im.chunk_grad[c].setZero();
@@ -622,9 +627,11 @@ double LstmTrainer::TrainEpoch(const std::function<void(int64_t, int64_t)>& prog
                                im.chunk_grad[c].data());
               im.chunk_loss[c] = l;
             }
-          },
+            ENDOCP_HAND_OFF(&loop_done);
+          }),
           tbb::simple_partitioner());
     });
+    ENDOCP_RECEIVE(&loop_done);
     im.grad.setZero();
     double batch_loss = 0.0;
     for (int c = 0; c < chunks; ++c) {
@@ -686,16 +693,21 @@ double LstmTrainer::ValidationLoss() {
       MakeAgentSequence(im.Episode(it.episode), it.agent, m.config().dt, im.sequences[i]);
       windows += it.windows;
     }
+    [[maybe_unused]] int loop_start = 0, loop_done = 0;
+    ENDOCP_HAND_OFF(&loop_start);
     im.arena.execute([&] {
       tbb::parallel_for(
           tbb::blocked_range<int>(0, count, 1),
-          [&](const tbb::blocked_range<int>& r) {
+          TbbBody([&](const tbb::blocked_range<int>& r) {
+            ENDOCP_RECEIVE(&loop_start);
             LstmSequenceGraph& graph = im.graphs.local();
             for (int i = r.begin(); i < r.end(); ++i)
               im.item_loss[i] = graph.Run(m, im.sequences[i], im.s.horizon, 0, 1, 1.0, nullptr);
-          },
+            ENDOCP_HAND_OFF(&loop_done);
+          }),
           tbb::simple_partitioner());
     });
+    ENDOCP_RECEIVE(&loop_done);
     for (int i = 0; i < count; ++i) loss += im.item_loss[i];
   }
   return windows > 0 ? loss / windows : std::numeric_limits<double>::quiet_NaN();
@@ -804,8 +816,11 @@ DisplacementErrors EvaluatePredictor(
   for (int64_t b0 = 0; b0 < n; b0 += kEvalBlock) {
     const int count = static_cast<int>(std::min<int64_t>(kEvalBlock, n - b0));
     for (int i = 0; i < count; ++i) source.Load(episodes[b0 + i], block[i]);
+    [[maybe_unused]] int loop_start = 0, loop_done = 0;
+    ENDOCP_HAND_OFF(&loop_start);
     arena.execute([&] {
-      tbb::parallel_for(tbb::blocked_range<int>(0, count, 1), [&](const tbb::blocked_range<int>& r) {
+      tbb::parallel_for(tbb::blocked_range<int>(0, count, 1), TbbBody([&](const tbb::blocked_range<int>& r) {
+        ENDOCP_RECEIVE(&loop_start);
         TrajectoryPredictor& p = *predictors.local();
         PredictedTrack track;
         for (int i = r.begin(); i < r.end(); ++i) {
@@ -837,8 +852,10 @@ DisplacementErrors EvaluatePredictor(
           }
           sums[i] = s;
         }
-      });
+        ENDOCP_HAND_OFF(&loop_done);
+      }));
     });
+    ENDOCP_RECEIVE(&loop_done);
     for (int i = 0; i < count; ++i) {
       total.ade += sums[i].ade;
       total.fde += sums[i].fde;

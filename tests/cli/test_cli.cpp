@@ -307,6 +307,10 @@ TEST_F(Cli, ReportToolDrawsASyntheticRunAndRejectsOtherFiles) {
 
 // ------------------------------------------------------------------ crash safety
 
+double Seconds(std::chrono::steady_clock::time_point since) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
+}
+
 pid_t SpawnQuiet(const std::string& args) {
   const std::string cmd = "exec " + std::string(ENDOCP_BINARY) + " " + args;
   const pid_t pid = fork();
@@ -320,15 +324,17 @@ pid_t SpawnQuiet(const std::string& args) {
   return pid;
 }
 
-// Runs `args --out out` and kills it with SIGKILL after a random delay, then again with
-// --resume, until a run finishes by itself. Returns the number of kills.
+// Runs `args --out out` and kills it with SIGKILL after a random delay of 5-35 % of a clean
+// run's duration, then again with --resume, until a run finishes by itself. No attempt can
+// do more than 35 % of the work, so there are always at least two kills. Returns them.
 int KillNineUntilDone(const std::string& args, const std::string& out, uint64_t seed,
-                      int min_ms, int max_ms) {
+                      double clean_seconds) {
   std::mt19937_64 rng(seed);
-  std::uniform_int_distribution<int> delay(min_ms, max_ms);
+  const int clean_ms = static_cast<int>(1000 * clean_seconds);
+  std::uniform_int_distribution<int> delay(std::max(20, clean_ms / 20), std::max(40, clean_ms * 7 / 20));
   int kills = 0;
   for (int attempt = 0; attempt < 60; ++attempt) {
-    const bool last = attempt >= 8;  // enough kills: let the last one finish
+    const bool last = attempt >= 12;  // enough kills: let the last one finish
     const pid_t pid = SpawnQuiet(args + " --out " + out + (attempt > 0 ? " --resume" : ""));
     if (pid < 0) return -1;
     int status = 0;
@@ -360,10 +366,11 @@ TEST_F(Cli, ReproduceSurvivesKillNineAndResumesToTheSameBytes) {
       "reproduce --tune-episodes 80 --cal-episodes 80 --iteration-cal 40 --iteration-tune 20 "
       "--test-episodes 20 --train-epochs 2 --train-hidden 6 --train-layers 1 --eps 0.3 "
       "--delta 0.2 --max-iterations 2 --no-progress --no-report --threads 2";
+  const auto t0 = std::chrono::steady_clock::now();
   const CommandResult clean = Endocp(args + " --out " + Path("clean.h5"));
   ASSERT_EQ(clean.code, 0) << clean.output;
-  const int kills = KillNineUntilDone(args, Path("killed.h5"), 2026, 150, 1500);
-  EXPECT_GE(kills, 3);
+  const int kills = KillNineUntilDone(args, Path("killed.h5"), 2026, Seconds(t0));
+  EXPECT_GE(kills, 2);
   EXPECT_TRUE(ReadAll(Path("clean.h5")) == ReadAll(Path("killed.h5")))
       << "after " << kills << " SIGKILLs the resumed run file differs from a clean run";
   EXPECT_FALSE(fs::exists(Path("killed.h5.parts")));
@@ -390,10 +397,11 @@ TEST_F(Cli, TrainSurvivesKillNineAndResumesToTheSameModelFile) {
   const std::string args = "train --data " + Path("data.h5") +
                            " --epochs 20 --hidden 16 --layers 1 --patience 100 --threads 2 "
                            "--no-progress";
+  const auto t0 = std::chrono::steady_clock::now();
   const CommandResult clean = Endocp(args + " --out " + Path("clean.h5"));
   ASSERT_EQ(clean.code, 0) << clean.output;
-  const int kills = KillNineUntilDone(args, Path("killed.h5"), 7, 200, 1500);
-  EXPECT_GE(kills, 3);
+  const int kills = KillNineUntilDone(args, Path("killed.h5"), 7, Seconds(t0));
+  EXPECT_GE(kills, 2);
   EXPECT_TRUE(ReadAll(Path("clean.h5")) == ReadAll(Path("killed.h5")))
       << "after " << kills << " SIGKILLs the resumed model file differs from a clean run";
   EXPECT_FALSE(fs::exists(Path("killed.h5.parts")));
@@ -402,10 +410,11 @@ TEST_F(Cli, TrainSurvivesKillNineAndResumesToTheSameModelFile) {
 TEST_F(Cli, SimulateSurvivesKillNineAndResumesToTheSameBytes) {
   const std::string args =
       "simulate --episodes 1500 --seed 11 --checkpoint-episodes 100 --threads 2 --no-progress";
+  const auto t0 = std::chrono::steady_clock::now();
   const CommandResult clean = Endocp(args + " --out " + Path("clean.h5"));
   ASSERT_EQ(clean.code, 0) << clean.output;
-  const int kills = KillNineUntilDone(args, Path("killed.h5"), 11, 200, 1500);
-  EXPECT_GE(kills, 3);
+  const int kills = KillNineUntilDone(args, Path("killed.h5"), 11, Seconds(t0));
+  EXPECT_GE(kills, 2);
   EXPECT_TRUE(ReadAll(Path("clean.h5")) == ReadAll(Path("killed.h5")))
       << "after " << kills << " SIGKILLs the resumed file differs from a clean run";
   EXPECT_TRUE(DirHasOnly({"clean.h5", "killed.h5"}));

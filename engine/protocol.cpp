@@ -115,15 +115,6 @@ struct Calibration {
   ConformalRankChoice rank;
 };
 
-double Norm2(const double* a, const double* b, int h) {
-  double s = 0.0;
-  for (int k = 0; k < h; ++k) {
-    const double d = a[k] - (b ? b[k] : 0.0);
-    s += d * d;
-  }
-  return std::sqrt(s);
-}
-
 class Runner {
  public:
   Runner(const ProtocolSettings& s, RunJournal& journal, H5Output& out,
@@ -278,12 +269,9 @@ class Runner {
     const SmoothingStep step = SmoothRadii(prev.q, c.q_hat, n_, h_, gamma);
     row.q = step.q;
     for (double& x : row.q) x = std::min(x, s_.radius_cap);  // only ∞ (set too small) reaches it
-    // Δq over the calibrated agents only (the others keep q = 0 and are not estimated).
-    row.delta_q = 0.0;
-    for (int j : calibrated_) {
-      const double d = Norm2(&c.q_hat[static_cast<size_t>(j) * h_], &prev.q[static_cast<size_t>(j) * h_], h_);
-      row.delta_q = std::max(row.delta_q, d);
-    }
+    // Agents nobody calibrates have q̂ = q = 0, so the filter's maximum over all agents is
+    // the maximum over the calibrated ones.
+    row.delta_q = step.delta_q;
     row.w1.assign(static_cast<size_t>(n_) * h_, kNaN);
     row.w1_norm = kNaN;
     row.contraction = kNaN;

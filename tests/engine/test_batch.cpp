@@ -8,20 +8,12 @@
 #include "engine/batch.h"
 #include "engine/h5_output.h"
 
+#include "tests/engine/test_support.h"
+
 namespace endocp {
 namespace {
 
-// Keeps a copy of every record it is given, and checks the order.
-class CollectingWriter : public EpisodeSetWriter {
- public:
-  void Append(const EpisodeRecord& r) override {
-    EXPECT_EQ(r.episode_index, static_cast<int64_t>(records.size()));
-    records.push_back(r);
-  }
-  void Finish() override {}
-  int64_t num_episodes() const override { return static_cast<int64_t>(records.size()); }
-  std::vector<EpisodeRecord> records;
-};
+using test::CollectingWriter;
 
 EpisodeSettings Settings(int n) {
   EpisodeSettings s;

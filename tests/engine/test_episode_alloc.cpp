@@ -10,21 +10,14 @@
 
 #include "engine/episode.h"
 
-namespace {
-std::atomic<bool> g_counting{false};
-std::atomic<long> g_allocations{0};
-}  // namespace
-
-void* operator new(std::size_t n) {
-  if (g_counting.load(std::memory_order_relaxed)) g_allocations.fetch_add(1);
-  if (void* p = std::malloc(n == 0 ? 1 : n)) return p;
-  throw std::bad_alloc();
-}
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t) noexcept { std::free(p); }
+#define ENDOCP_TEST_COUNT_ALLOCATIONS
+#include "tests/engine/test_support.h"
 
 namespace endocp {
 namespace {
+
+using test::g_allocations;
+using test::g_counting;
 
 // A backend that accepts the warm start as its answer: deterministic and allocation-free,
 // so the test measures the engine's own loop, not Ipopt's internals.

@@ -14,39 +14,18 @@
 #include "engine/batch.h"
 #include "engine/fault_injection.h"
 #include "engine/h5_output.h"
+#define ENDOCP_TEST_COUNT_ALLOCATIONS
+#include "tests/engine/test_support.h"
 
-namespace {
-std::atomic<bool> g_counting{false};
-std::atomic<long> g_allocations{0};
-}  // namespace
-
-// Counts every allocation while g_counting is set (as in test_episode_alloc.cpp).
-void* operator new(std::size_t n) {
-  if (g_counting.load(std::memory_order_relaxed)) g_allocations.fetch_add(1);
-  if (void* p = std::malloc(n == 0 ? 1 : n)) return p;
-  throw std::bad_alloc();
-}
-// Not inlined: GCC would otherwise pair the inlined free with its builtin operator new and
-// warn (-Wmismatched-new-delete) about the pair this replacement makes consistent.
-__attribute__((noinline)) void operator delete(void* p) noexcept { std::free(p); }
-__attribute__((noinline)) void operator delete(void* p, std::size_t) noexcept { std::free(p); }
 
 namespace endocp {
 namespace {
 
 constexpr int64_t kEpisodes = 60;
 
-// Keeps a copy of every record it is given.
-class CollectingWriter : public EpisodeSetWriter {
- public:
-  void Append(const EpisodeRecord& r) override {
-    EXPECT_EQ(r.episode_index, static_cast<int64_t>(records.size()));
-    records.push_back(r);
-  }
-  void Finish() override {}
-  int64_t num_episodes() const override { return static_cast<int64_t>(records.size()); }
-  std::vector<EpisodeRecord> records;
-};
+using test::CollectingWriter;
+using test::g_allocations;
+using test::g_counting;
 
 EpisodeSettings Settings() {
   EpisodeSettings s;

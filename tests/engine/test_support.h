@@ -33,7 +33,7 @@ class CollectingWriter : public EpisodeSetWriter {
 }  // namespace endocp::test
 
 #ifdef ENDOCP_TEST_COUNT_ALLOCATIONS
-void* operator new(std::size_t n) {
+__attribute__((noinline)) void* operator new(std::size_t n) {
   if (endocp::test::g_counting.load(std::memory_order_relaxed))
     endocp::test::g_allocations.fetch_add(1);
   if (void* p = std::malloc(n == 0 ? 1 : n)) return p;

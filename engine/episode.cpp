@@ -36,7 +36,8 @@ void EpisodeSettings::Validate() const {
   mpc.Validate();
   if (!(std::isfinite(max_time) && max_time > 0 && max_steps() >= 1))
     throw std::invalid_argument("max_time must be at least one time step");
-  if (max_steps() > 100000) throw std::invalid_argument("max_time / dt exceeds 100000 steps");
+  if (max_steps() > kMaxEpisodeSteps)
+    throw std::invalid_argument("max_time / dt exceeds " + std::to_string(kMaxEpisodeSteps) + " steps");
   if (!(std::isfinite(goal_radius) && goal_radius > 0))
     throw std::invalid_argument("goal_radius must be > 0");
   if (!(std::isfinite(collision_distance) && collision_distance >= 0))

@@ -10,6 +10,8 @@
 namespace endocp {
 
 inline constexpr int kMaxAgents = 8;
+// The most decisions an episode may take (max_time / Δ); an episode has at most one row more.
+inline constexpr int kMaxEpisodeSteps = 100000;
 
 // Why an episode ended. Stored per episode as an HDF5 enum named "status".
 enum class EpisodeStatus : int8_t {

@@ -31,6 +31,10 @@ namespace {
 // Per-episode datasets hold one row per episode, so their chunks hold this many episodes
 // at most; episode counts are often small, and chunk_rows may be tiny in tests.
 constexpr hsize_t kMaxEpisodeChunk = 1024;
+// The largest chunk a reader accepts, and the writer's largest chunk_rows: 65536 rows of
+// N = 8, H = 30 predictions are 240 MiB.
+constexpr size_t kMaxChunkBytes = size_t{256} << 20;
+constexpr int kMaxChunkRows = 65536;
 // Offsets are validated in blocks of this many values so Open's memory does not grow with E.
 constexpr hsize_t kOffsetScanBlock = 4096;
 // HDF5's default per-dataset chunk cache; a reader dataset whose chunks are larger gets a
@@ -407,25 +411,12 @@ T ReadNumberAttribute(hid_t obj, const std::string& file, const std::string& obj
 std::string ReadStringAttribute(hid_t obj, const std::string& file, const std::string& obj_name,
                                 const char* name) {
   Handle attr = OpenAttribute(obj, file, obj_name, name, "a string");
-  const std::string what = fmt::format("attribute '{}' of '{}'", name, obj_name);
-  Handle type(CheckId(H5Aget_type(attr.get()), file, what, "H5Aget_type"), H5Tclose);
-  if (H5Tget_class(type.get()) != H5T_STRING) {
-    throw std::runtime_error(fmt::format("{}: {}: expected a string, found {}", file, what,
-                                         DescribeType(type.get())));
+  std::string value;
+  const std::string problem = h5::ReadStringAttribute(attr.get(), &value);
+  if (!problem.empty()) {
+    throw std::runtime_error(fmt::format("{}: attribute '{}' of '{}': expected a string, found {}",
+                                         file, name, obj_name, problem));
   }
-  // Accept variable-length strings too, so files edited by other tools still read.
-  if (H5Tis_variable_str(type.get()) > 0) {
-    char* text = nullptr;
-    Handle mem(CheckId(H5Tcopy(H5T_C_S1), file, what, "H5Tcopy"), H5Tclose);
-    CheckOk(H5Tset_size(mem.get(), H5T_VARIABLE), file, what, "H5Tset_size");
-    CheckOk(H5Aread(attr.get(), mem.get(), &text), file, what, "H5Aread");
-    std::string value = text != nullptr ? text : "";
-    H5free_memory(text);
-    return value;
-  }
-  std::string value(H5Tget_size(type.get()), '\0');
-  CheckOk(H5Aread(attr.get(), type.get(), value.data()), file, what, "H5Aread");
-  value.resize(std::strlen(value.c_str()));  // drop NUL padding
   return value;
 }
 
@@ -1054,6 +1045,15 @@ class H5EpisodeSetReader : public EpisodeSetReader {
     return static_cast<int>(range[1] - range[0]);
   }
 
+  EpisodeStatus Status(int64_t e) override {
+    QuietHdf5();
+    int64_t range[2];
+    ReadOffsets(e, range);  // checks e
+    int8_t status = 0;
+    ReadBlock(episodes_[kStatus], static_cast<hsize_t>(e), 1, &status);
+    return CheckedStatus(e, status);
+  }
+
   void ReadEpisode(int64_t e, EpisodeRecord& out) override {
     QuietHdf5();
     int64_t range[2];
@@ -1098,13 +1098,9 @@ class H5EpisodeSetReader : public EpisodeSetReader {
     ReadBlock(episodes_[kStart], ep, 1, out.start.data());
     ReadBlock(episodes_[kGoal], ep, 1, out.goal.data());
     ReadBlock(episodes_[kScores], ep, 1, out.scores.data());
-    if (status < 0 || status >= kNumEpisodeStatus) {
-      throw std::runtime_error(
-          fmt::format("{}: dataset '{}': episode {} holds {}, which is not a status label",
-                      file_name_, episodes_[kStatus].name, e, status));
-    }
-    out.status = static_cast<EpisodeStatus>(status);
+    out.status = CheckedStatus(e, status);
     out.solve_time_s = std::numeric_limits<double>::quiet_NaN();
+    if (out.status != EpisodeStatus::kNonFiniteState) CheckFinite(e, first, out);
   }
 
  private:
@@ -1141,10 +1137,16 @@ class H5EpisodeSetReader : public EpisodeSetReader {
                                                    H5T_INTEGER, H5T_NATIVE_INT);
     summary_.horizon = ReadNumberAttribute<int>(g, file_name_, group_name_, "horizon",
                                                 H5T_INTEGER, H5T_NATIVE_INT);
-    if (summary_.num_agents < 1 || summary_.horizon < 1) {
+    // Bounded before anything is sized by them: a file of a few bytes must not be able
+    // to ask for gigabytes.
+    if (summary_.num_agents < 1 || summary_.num_agents > kMaxAgents) {
       throw std::runtime_error(fmt::format(
-          "{}: group '{}': expected num_agents >= 1 and horizon >= 1, found {} and {}",
-          file_name_, group_name_, summary_.num_agents, summary_.horizon));
+          "{}: attribute 'num_agents' of '{}': expected 1..{}, found {}", file_name_,
+          group_name_, kMaxAgents, summary_.num_agents));
+    }
+    if (summary_.horizon < 1 || summary_.horizon > kMaxHorizon) {
+      throw std::runtime_error(fmt::format("{}: attribute 'horizon' of '{}': expected 1..{}, found {}",
+                                           file_name_, group_name_, kMaxHorizon, summary_.horizon));
     }
     info_.num_agents = summary_.num_agents;
     info_.horizon = summary_.horizon;
@@ -1154,15 +1156,21 @@ class H5EpisodeSetReader : public EpisodeSetReader {
 
     const auto n = static_cast<hsize_t>(summary_.num_agents);
     const auto h = static_cast<hsize_t>(summary_.horizon);
-    info_.q.resize(n * h);
-    info_.uses_cp.resize(n);
     Dataset q = OpenChecked("q", Kind::kFloat64, {n, h});
     Dataset uses_cp = OpenChecked("uses_cp", Kind::kInt8, {n});
+    info_.q.resize(n * h);
+    info_.uses_cp.resize(n);
     CheckOk(H5Dread(q.id.get(), q.mem_type.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, info_.q.data()),
             file_name_, DatasetWhat(q.name), "H5Dread");
     CheckOk(H5Dread(uses_cp.id.get(), uses_cp.mem_type.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT,
                     info_.uses_cp.data()),
             file_name_, DatasetWhat(uses_cp.name), "H5Dread");
+    for (size_t i = 0; i < info_.q.size(); ++i) {
+      if (!(std::isfinite(info_.q[i]) && info_.q[i] >= 0)) {
+        Mismatch(q.name, "finite radii >= 0",
+                 fmt::format("q[{}][{}] = {}", i / h, i % h, info_.q[i]));
+      }
+    }
   }
 
   // Opens `name`, checks its dtype and shape (`any_first`: any extent along axis 0) and
@@ -1199,18 +1207,36 @@ class H5EpisodeSetReader : public EpisodeSetReader {
     if (!TypeMatches(type.get(), kind) || !shape_ok) Mismatch(d.name, expected_text, found_text);
     d.inner.assign(dims.begin() + (dims.empty() ? 0 : 1), dims.end());
 
-    // Give datasets with large chunks a cache of two chunks, so reading episode by episode
-    // decompresses each chunk once instead of once per episode.
+    // Only storage inside this file: external storage reads raw data from any file the
+    // dataset names (a FIFO would hang the reader), and a virtual dataset may map itself
+    // (libhdf5 then recurses until the stack overflows).
     Handle dcpl(CheckId(H5Dget_create_plist(probe.get()), file_name_, what, "H5Dget_create_plist"),
                 H5Pclose);
-    size_t chunk_bytes = 0;
-    if (H5Pget_layout(dcpl.get()) == H5D_CHUNKED && rank > 0) {
-      std::vector<hsize_t> chunk(dims.size());
-      if (H5Pget_chunk(dcpl.get(), rank, chunk.data()) == rank) {
-        chunk_bytes = H5Tget_size(type.get());
-        for (hsize_t c : chunk) chunk_bytes *= static_cast<size_t>(c);
-      }
+    const H5D_layout_t layout = H5Pget_layout(dcpl.get());
+    if (layout != H5D_CHUNKED && layout != H5D_CONTIGUOUS && layout != H5D_COMPACT) {
+      Mismatch(d.name, "chunked, contiguous or compact storage",
+               layout == H5D_VIRTUAL ? "a virtual dataset" : "an unknown storage layout");
     }
+    if (H5Pget_external_count(dcpl.get()) != 0) {
+      Mismatch(d.name, "storage inside the file", "external storage in another file");
+    }
+    // Chunks are bounded: libhdf5 allocates a whole chunk to read any part of it.
+    size_t chunk_bytes = 0;
+    if (layout == H5D_CHUNKED && rank > 0) {
+      std::vector<hsize_t> chunk(dims.size());
+      if (H5Pget_chunk(dcpl.get(), rank, chunk.data()) != rank) {
+        Mismatch(d.name, "a chunk shape of the dataset's rank", "an unreadable chunk shape");
+      }
+      double bytes = static_cast<double>(H5Tget_size(type.get()));
+      for (hsize_t c : chunk) bytes *= static_cast<double>(c);
+      if (bytes > static_cast<double>(kMaxChunkBytes)) {
+        Mismatch(d.name, fmt::format("chunks of at most {} MiB", kMaxChunkBytes >> 20),
+                 fmt::format("chunks of {:.0f} MiB", bytes / (1 << 20)));
+      }
+      chunk_bytes = static_cast<size_t>(bytes);
+    }
+    // Give datasets with large chunks a cache of two chunks, so reading episode by episode
+    // decompresses each chunk once instead of once per episode.
     if (2 * chunk_bytes > kDefaultChunkCacheBytes) {
       // The cache belongs to the open dataset object, which a second H5Dopen2 shares, so
       // the probe must be closed for the new access list to take effect.
@@ -1304,11 +1330,46 @@ class H5EpisodeSetReader : public EpisodeSetReader {
       Mismatch(offsets_.name, fmt::format("offset[E = {}] = S = {}", total - 1, s),
                fmt::format("offset[{}] = {}", total - 1, previous));
     }
-    if (longest > std::numeric_limits<int>::max()) {
-      Mismatch(offsets_.name, "episodes shorter than 2^31 rows",
+    if (longest > kMaxEpisodeSteps + 1) {
+      Mismatch(offsets_.name,
+               fmt::format("episodes of at most {} rows (the simulator's limit)",
+                           kMaxEpisodeSteps + 1),
                fmt::format("an episode of {} rows", longest));
     }
     summary_.max_episode_rows = static_cast<int>(longest);
+  }
+
+  EpisodeStatus CheckedStatus(int64_t e, int8_t status) const {
+    if (status < 0 || status >= kNumEpisodeStatus) {
+      throw std::runtime_error(
+          fmt::format("{}: dataset '{}': episode {} holds {}, which is not a status label",
+                      file_name_, episodes_[kStatus].name, e, status));
+    }
+    return static_cast<EpisodeStatus>(status);
+  }
+
+  // The simulator writes non-finite numbers only where nothing was decided (the final
+  // row's controls and predictions) and in episodes it stopped as non_finite_state. Any
+  // other NaN or Inf would silently count as a zero error in the scores, or train the
+  // predictor on NaN, so it is refused, naming the dataset, episode and row.
+  void CheckFinite(int64_t e, hsize_t first, const EpisodeRecord& r) const {
+    const int n = r.num_agents, h = r.horizon;
+    auto check = [&](const Dataset& d, const double* data, int rows, int per_row) {
+      for (int t = 0; t < rows; ++t) {
+        for (int c = 0; c < per_row; ++c) {
+          const double v = data[static_cast<size_t>(t) * per_row + c];
+          if (std::isfinite(v)) continue;
+          throw std::runtime_error(fmt::format(
+              "{}: dataset '{}': expected finite values (non-finite ones only on an episode's "
+              "final row, or in a non_finite_state episode), found {} at row {} (episode {}, "
+              "step {}), element {}",
+              file_name_, d.name, v, first + static_cast<hsize_t>(t), e, t, c));
+        }
+      }
+    };
+    check(steps_[kState], r.state.data(), r.num_rows, 4 * n);
+    check(steps_[kControl], r.control.data(), r.num_rows - 1, 2 * n);
+    check(steps_[kPrediction], r.prediction.data(), r.num_rows - 1, 2 * n * h);
   }
 
   void ReadOffsets(int64_t e, int64_t range[2]) {
@@ -1363,9 +1424,10 @@ class H5EpisodeSetReader : public EpisodeSetReader {
 std::unique_ptr<H5Output> H5Output::Create(const std::string& final_path,
                                            const H5Settings& settings) {
   QuietHdf5();
-  if (settings.chunk_rows < 1 || settings.deflate_level < 0 || settings.deflate_level > 9) {
+  if (settings.chunk_rows < 1 || settings.chunk_rows > kMaxChunkRows ||
+      settings.deflate_level < 0 || settings.deflate_level > 9) {
     throw std::invalid_argument(fmt::format(
-        "{}: H5Settings need chunk_rows >= 1 and deflate_level 0..9, got {} and {}", final_path,
+        "{}: H5Settings need chunk_rows 1..65536 and deflate_level 0..9, got {} and {}", final_path,
         settings.chunk_rows, settings.deflate_level));
   }
   if (final_path.empty()) throw std::runtime_error(OutputError(final_path, "empty path"));

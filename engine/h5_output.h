@@ -132,10 +132,14 @@ class EpisodeSetReader {
   virtual const EpisodeSetInfo& info() const = 0;
   // Rows of episode e (its steps + 1).
   virtual int EpisodeRows(int64_t e) = 0;
+  // Why episode e ended.
+  virtual EpisodeStatus Status(int64_t e) = 0;
   // Fills `out` with episode e. If `out` has another shape or too few rows it is
   // re-allocated to (N, H, max_episode_rows), so reusing one record allocates once.
   // solve_time_s is not stored in files (it is wall time) and reads back as NaN.
-  // Throws std::out_of_range for e outside [0, E).
+  // Throws std::out_of_range for e outside [0, E), and std::runtime_error for contents the
+  // simulator cannot have written: labels outside the enums, or NaN / Inf anywhere but the
+  // final row's controls and predictions (and anywhere in a non_finite_state episode).
   virtual void ReadEpisode(int64_t e, EpisodeRecord& out) = 0;
 };
 

@@ -28,23 +28,29 @@ H5TrajectorySource::H5TrajectorySource(const TrainingDataSettings& settings)
     if (sets_.empty()) {
       dt_ = dt;
     } else if (dt != dt_) {
-      throw std::invalid_argument(fmt::format("{}: group '{}' has dt = {} s, group '{}' {} s",
+      throw std::runtime_error(fmt::format("{}: group '{}' has dt = {} s, group '{}' {} s",
                                               settings.path, group, dt, sets_[0].group, dt_));
     }
     if (sum.num_agents < 1 || sum.num_agents > kMaxPredictedAgents)
-      throw std::invalid_argument(fmt::format("{}: group '{}': {} agents, the predictor holds 1..{}",
+      throw std::runtime_error(fmt::format("{}: group '{}': {} agents, the predictor holds 1..{}",
                                               settings.path, group, sum.num_agents,
                                               kMaxPredictedAgents));
     set.num_agents = sum.num_agents;
     const int64_t end = settings.episode_end < 0 ? sum.num_episodes
                                                  : std::min(settings.episode_end, sum.num_episodes);
     const int s = static_cast<int>(sets_.size());
-    for (int64_t e = settings.episode_begin; e < end; ++e)
-      index_.push_back({s, set.reader->EpisodeRows(e), e, -1});
+    for (int64_t e = settings.episode_begin; e < end; ++e) {
+      // A non_finite_state episode ends on the row whose state is not finite; the rows
+      // before it are a valid trajectory.
+      const bool cut = set.reader->Status(e) == EpisodeStatus::kNonFiniteState;
+      const int rows = set.reader->EpisodeRows(e) - (cut ? 1 : 0);
+      if (rows >= 1) index_.push_back({s, rows, e, -1});
+    }
     sets_.push_back(std::move(set));
   }
   if (!(std::isfinite(dt_) && dt_ > 0))
-    throw std::invalid_argument(fmt::format("{}: dt = {} is not > 0", settings.path, dt_));
+    throw std::runtime_error(fmt::format("{}: attribute 'dt': expected a finite Δ > 0 [s], found {}",
+                                         settings.path, dt_));
   if (index_.empty())
     throw std::invalid_argument(fmt::format("{}: no episode in range [{}, {}) of the given groups",
                                             settings.path, settings.episode_begin,
@@ -118,8 +124,13 @@ T ReadAttr(hid_t file, const std::string& path, const char* name, hid_t mem_type
   T v{};
   if (H5Aexists(file, name) <= 0) CheckpointError(path, fmt::format("attribute '{}' is missing", name));
   h5::Handle a(H5Aopen(file, name, H5P_DEFAULT), H5Aclose);
-  if (!a.valid() || H5Aread(a.get(), mem_type, &v) < 0)
-    CheckpointError(path, fmt::format("attribute '{}' cannot be read", name));
+  h5::Handle space(a.valid() ? H5Aget_space(a.get()) : H5I_INVALID_HID, H5Sclose);
+  h5::Handle type(a.valid() ? H5Aget_type(a.get()) : H5I_INVALID_HID, H5Tclose);
+  const H5T_class_t cls = H5Tget_class(mem_type);
+  if (!space.valid() || !type.valid() || H5Sget_simple_extent_npoints(space.get()) != 1 ||
+      H5Tget_class(type.get()) != cls || H5Aread(a.get(), mem_type, &v) < 0)
+    CheckpointError(path, fmt::format("attribute '{}': expected a scalar {}", name,
+                                      cls == H5T_FLOAT ? "float" : "integer"));
   return v;
 }
 

@@ -6,6 +6,7 @@
 
 #include <hdf5.h>
 
+#include <cstddef>
 #include <string>
 #include <utility>
 
@@ -63,6 +64,58 @@ inline std::string TakeHdf5Error() {
       &message);
   H5Eclear2(H5E_DEFAULT);
   return message.empty() ? std::string("unknown HDF5 error") : message;
+}
+
+// The longest string attribute a reader accepts (a config or a description is a few KB).
+inline constexpr size_t kMaxStringAttributeBytes = size_t{1} << 24;
+
+// Reads the string attribute `attr` into *value: one value (scalar, or a simple dataspace
+// of one point), fixed-length (NUL- or space-padded, padding dropped) or variable-length
+// (as h5py writes str), ASCII or UTF-8, at most kMaxStringAttributeBytes. Returns "" on
+// success, else what was wrong in words that follow "expected a string, found ...".
+inline std::string ReadStringAttribute(hid_t attr, std::string* value) {
+  Handle type(H5Aget_type(attr), H5Tclose);
+  Handle space(H5Aget_space(attr), H5Sclose);
+  if (!type.valid() || !space.valid()) return "an unreadable type or dataspace";
+  if (H5Tget_class(type.get()) != H5T_STRING) return "a value that is not a string";
+  const H5S_class_t space_class = H5Sget_simple_extent_type(space.get());
+  const hssize_t points = H5Sget_simple_extent_npoints(space.get());
+  if (space_class == H5S_NULL || points != 1) {
+    return "a dataspace of " + std::to_string(space_class == H5S_NULL ? 0 : points) +
+           " strings (expected one)";
+  }
+  const H5T_cset_t cset = H5Tget_cset(type.get());
+  if (cset != H5T_CSET_ASCII && cset != H5T_CSET_UTF8) return "a string of an unknown encoding";
+  if (H5Tis_variable_str(type.get()) > 0) {
+    // The memory type must have the file's encoding: HDF5 converts no string to another.
+    Handle mem(H5Tcopy(H5T_C_S1), H5Tclose);
+    char* text = nullptr;
+    if (!mem.valid() || H5Tset_size(mem.get(), H5T_VARIABLE) < 0 ||
+        H5Tset_cset(mem.get(), cset) < 0 || H5Aread(attr, mem.get(), &text) < 0) {
+      return "a variable-length string that cannot be read (" + TakeHdf5Error() + ")";
+    }
+    const size_t length = text != nullptr ? std::char_traits<char>::length(text) : 0;
+    if (length <= kMaxStringAttributeBytes) value->assign(text != nullptr ? text : "", length);
+    H5free_memory(text);
+    if (length > kMaxStringAttributeBytes) return "a string longer than 2^24 bytes";
+    return "";
+  }
+  const size_t size = H5Tget_size(type.get());
+  if (size == 0 || size > kMaxStringAttributeBytes) {
+    return "a string type of " + std::to_string(size) + " bytes (at most 2^24)";
+  }
+  std::string buffer(size, '\0');
+  if (H5Aread(attr, type.get(), buffer.data()) < 0) {
+    return "a string that cannot be read (" + TakeHdf5Error() + ")";
+  }
+  size_t end = buffer.find('\0');
+  if (end == std::string::npos) end = size;
+  if (H5Tget_strpad(type.get()) == H5T_STR_SPACEPAD) {
+    while (end > 0 && buffer[end - 1] == ' ') --end;
+  }
+  buffer.resize(end);
+  *value = std::move(buffer);
+  return "";
 }
 
 }  // namespace endocp::h5

@@ -249,18 +249,12 @@ class Reader {
 
   std::string StringAttr(const char* name) {
     Handle a = OpenAttr(name);
-    const std::string what = fmt::format("attribute '{}'", name);
-    Handle type(CheckId(H5Aget_type(a.get()), label_, what, "H5Aget_type"), H5Tclose);
-    if (H5Tget_class(type.get()) != H5T_STRING || H5Tis_variable_str(type.get()) > 0)
-      Fail(label_, what, "expected a fixed-length string");
-    RequireScalar(a.get(), what);
-    const size_t size = H5Tget_size(type.get());
-    if (size == 0 || size > (size_t{1} << 26)) Fail(label_, what, fmt::format("bad string size {}", size));
-    std::string buf(size, '\0');
-    CheckOk(H5Aread(a.get(), type.get(), buf.data()), label_, what, "H5Aread");
-    const size_t nul = buf.find('\0');
-    if (nul != std::string::npos) buf.resize(nul);
-    return buf;
+    std::string value;
+    const std::string problem = h5::ReadStringAttribute(a.get(), &value);
+    if (!problem.empty()) {
+      Fail(label_, fmt::format("attribute '{}'", name), "expected a string, found " + problem);
+    }
+    return value;
   }
 
   bool HasAttr(const char* name) { return H5Aexists(loc_, name) > 0; }

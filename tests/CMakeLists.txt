@@ -14,7 +14,8 @@ function(endocp_add_tests folder library)
     target_compile_definitions(${name} PRIVATE
       ENDOCP_BINARY="$<TARGET_FILE:endocp>"
       ENDOCP_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-    if(name STREQUAL "test_h5_output" OR name STREQUAL "test_protocol")
+    if(name STREQUAL "test_h5_output" OR name STREQUAL "test_protocol" OR
+       name STREQUAL "test_hostile_inputs")
       target_link_libraries(${name} PRIVATE hdf5::hdf5)  # inspects files with the raw C API
     endif()
     gtest_discover_tests(${name} DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 600)

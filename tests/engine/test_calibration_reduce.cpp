@@ -83,7 +83,7 @@ std::vector<double> NaiveRadii(const std::vector<EpisodeRecord>& eps, int64_t p,
 TEST(CalibrationReduce, MatchesANaiveComputationAndIgnoresChunking) {
   const std::vector<EpisodeRecord> eps = MakeEpisodes(300, 5);
   const std::string small = Write(eps, "endocp_cal_small.h5", 3);
-  const std::string whole = Write(eps, "endocp_cal_whole.h5", 100000);
+  const std::string whole = Write(eps, "endocp_cal_whole.h5", 65536);
   const ConformalSettings cs{0.15, 0.01};
   for (ScoreMode mode : {ScoreMode::kPerAgent, ScoreMode::kJoint}) {
     const CalibrationResult a = CalibrateFromFile(small, "/", cs, mode);

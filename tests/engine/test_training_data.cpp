@@ -45,7 +45,7 @@ Trajectory MakeEpisode(int agents, int rows, int salt) {
 }
 
 void WriteSet(H5Output& out, const std::string& group, const std::vector<Trajectory>& eps,
-              double dt) {
+              double dt, const std::vector<EpisodeStatus>& statuses = {}) {
   const int n = eps[0].num_agents, h = 3;
   EpisodeSetInfo info;
   info.num_agents = n;
@@ -60,6 +60,7 @@ void WriteSet(H5Output& out, const std::string& group, const std::vector<Traject
     rec.episode_index = static_cast<int64_t>(e);
     rec.num_rows = eps[e].num_rows;
     std::copy(eps[e].state.begin(), eps[e].state.end(), rec.state.begin());
+    if (e < statuses.size()) rec.status = statuses[e];
     w->Append(rec);
   }
   w->Finish();
@@ -117,6 +118,46 @@ TEST_F(TrainingData, LoadsExactStatesOverGroupsAndRanges) {
   EXPECT_EQ(t.state, b_[1].state);
 }
 
+// A non_finite_state episode ends on its non-finite row: training sees the rows before it.
+// The same row in an episode that ended otherwise is damage, and is refused.
+TEST_F(TrainingData, NonFiniteStateEpisodesLoseTheirLastRowOtherNaNsAreRefused) {
+  std::vector<Trajectory> eps = {MakeEpisode(2, 10, 1), MakeEpisode(2, 9, 2), MakeEpisode(2, 1, 3)};
+  for (Trajectory* t : {&eps[0], &eps[2]}) t->state[t->state.size() - 3] = std::nan("");
+  const std::string path = TempPath("nonfinite.h5");
+  {
+    auto out = H5Output::Create(path, H5Settings{});
+    WriteSet(*out, "/ok", eps, 0.1,
+             {EpisodeStatus::kNonFiniteState, EpisodeStatus::kAllAtGoal,
+              EpisodeStatus::kNonFiniteState});
+    WriteSet(*out, "/bad", {eps[0]}, 0.1, {EpisodeStatus::kCollision});
+    out->Commit();
+  }
+  TrainingDataSettings s = Settings({"/ok"});
+  s.path = path;
+  H5TrajectorySource source(s);
+  ASSERT_EQ(source.size(), 2);  // the 1-row episode has nothing left
+  EXPECT_EQ(source.num_rows(0), 9);
+  EXPECT_EQ(source.num_rows(1), 9);
+  Trajectory t;
+  source.Load(0, t);
+  ASSERT_EQ(t.num_rows, 9);
+  EXPECT_TRUE(std::equal(t.state.begin(), t.state.end(), eps[0].state.begin()));
+  source.Load(1, t);
+  EXPECT_EQ(t.state, eps[1].state);
+
+  s.groups = {"/bad"};
+  H5TrajectorySource bad(s);
+  try {
+    bad.Load(0, t);
+    ADD_FAILURE() << "a NaN state in a collision episode was accepted";
+  } catch (const std::runtime_error& e) {
+    EXPECT_THAT(e.what(), HasSubstr(path));
+    EXPECT_THAT(e.what(), HasSubstr("/bad/state"));
+    EXPECT_THAT(e.what(), HasSubstr("row 9 (episode 0, step 9)"));
+  }
+  std::remove(path.c_str());
+}
+
 TEST_F(TrainingData, CacheIsBoundedAndSparesRereads) {
   Trajectory t;
   TrainingDataSettings s = Settings({"/a"});
@@ -149,7 +190,7 @@ TEST_F(TrainingData, BadInputsGiveClearErrors) {
   try {
     H5TrajectorySource mixed(Settings({"/a", "/slow"}));
     ADD_FAILURE();
-  } catch (const std::invalid_argument& e) {
+  } catch (const std::runtime_error& e) {
     EXPECT_THAT(e.what(), HasSubstr("dt"));
   }
   TrainingDataSettings s = Settings({"/a"});

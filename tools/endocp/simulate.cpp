@@ -204,7 +204,7 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
   reg->Add("out", o.out, "Output HDF5 file; written to a temporary name, renamed when complete",
            false);
   reg->Add("chunk-rows", o.chunk_rows, "HDF5 chunk length of per-step datasets [rows]")
-      ->check(CLI::Range(1, 1 << 20));
+      ->check(CLI::Range(1, 65536));
   reg->Add("deflate", o.deflate, "HDF5 gzip level 0..9", true)->check(CLI::Range(0, 9));
   reg->AddFlag("no-progress", o.no_progress, "Do not print progress", false);
   reg->Add("checkpoint-episodes", o.checkpoint_episodes, "Episodes per crash-safe checkpoint in "

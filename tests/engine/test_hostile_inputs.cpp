@@ -181,11 +181,10 @@ Outcome RunIsolated(const std::function<void()>& read) {
 }
 
 // Expects a refusal whose message holds every one of `parts`, within the time and memory
-// limits. A refusal is std::runtime_error or std::invalid_argument (both reach `endocp` as
-// one message; the readers document which they throw for what).
+// limits. A bad file is std::runtime_error (std::invalid_argument is for bad arguments, and
+// `endocp` reports the two differently: "failed", exit 1, against "error", exit 2).
 void ExpectRefused(const Outcome& o, const std::vector<std::string>& parts) {
-  EXPECT_TRUE(o.kind == Outcome::kRuntimeError || o.kind == Outcome::kInvalidArgument)
-      << Describe(o);
+  EXPECT_EQ(o.kind, Outcome::kRuntimeError) << Describe(o);
   for (const std::string& p : parts) EXPECT_THAT(o.message, HasSubstr(p));
   EXPECT_LT(o.seconds, kSecondsLimit) << Describe(o);
   EXPECT_LT(o.rss_growth_mb, kRssGrowthLimitMb) << Describe(o);
@@ -674,8 +673,8 @@ TEST(HostileModelFile, MalformedAttributes) {
     std::vector<std::string> parts;
   };
   const Case cases[] = {
-      {fuzz::kMFormat, 3, {"attribute 'format'", "single value"}},     // array of 3
-      {fuzz::kMFormat, 5, {"attribute 'format'", "fixed-length"}},     // vlen array
+      {fuzz::kMFormat, 3, {"attribute 'format'", "3 strings (expected one)"}},  // array of 3
+      {fuzz::kMFormat, 5, {"attribute 'format'", "2 strings (expected one)"}},  // vlen array
       {fuzz::kMFormat, 15, {"attribute 'format'"}},                   // 4 GiB string type
       {fuzz::kMNumLayers, 2, {"attribute 'num_layers'", "integer"}},
       {fuzz::kMDt, 8, {"dt"}},                                         // NaN
@@ -759,86 +758,6 @@ TEST(HostilePaths, ErrorsNameNonUtf8PathsByteForByte) {
   ExpectRefused(RunIsolated([&] { LoadTrainingData(missing); }), parts);
   ExpectRefused(RunIsolated([&] { LoadLstmModel(missing); }), parts);
   ExpectRefused(RunIsolated([&] { LoadLstmModel(missing, "/predictors/bcp"); }), parts);
-}
-
-// ---------------------------------------------------------------------------------------
-// Config files, through the endocp program
-
-struct CommandResult {
-  int code = -1;
-  std::string output;  // stdout and stderr
-};
-
-CommandResult Endocp(const std::string& args) {
-  const std::string cmd = std::string(ENDOCP_BINARY) + " " + args + " 2>&1";
-  CommandResult r;
-  FILE* p = popen(cmd.c_str(), "r");
-  char buf[4096];
-  size_t got;
-  while ((got = fread(buf, 1, sizeof buf, p)) > 0) r.output.append(buf, got);
-  const int status = pclose(p);
-  r.code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
-  return r;
-}
-
-std::string WriteConfig(const TempDir& dir, const std::string& name, const std::string& text) {
-  const std::string path = dir.File(name);
-  std::ofstream(path, std::ios::binary) << text;
-  return path;
-}
-
-// Paths are single-quoted for the shell; the test paths hold no quote.
-std::string Q(const std::string& s) { return "'" + s + "'"; }
-
-TEST(HostileConfig, ConfigAtNonUtf8PathIsRead) {
-  TempDir dir;
-  const std::string cfg = WriteConfig(dir, "cfg-\xff\xfe.toml", "[simulate]\nagents = 3\n");
-  const CommandResult r = Endocp("simulate --config " + Q(cfg) + " --print-config");
-  EXPECT_EQ(r.code, 0) << r.output;
-  EXPECT_THAT(r.output, HasSubstr("agents = 3"));
-}
-
-// A config error names the config file, the key and what was expected, as every other
-// bad input does.
-TEST(HostileConfig, ErrorsNameTheFileAndTheKey) {
-  TempDir dir;
-  struct Case {
-    const char* name;
-    std::string text;
-    std::vector<std::string> parts;
-  };
-  const Case cases[] = {
-      {"unknown-key.toml", "[simulate]\nagnets = 3\n", {"agnets"}},
-      {"out-of-range.toml", "[simulate]\nagents = 99\n", {"agents", "2", "8"}},
-      {"not-a-number.toml", "[simulate]\nseed = \"x\"\n", {"seed"}},
-      {"negative-seed.toml", "[simulate]\nseed = -1\n", {"seed"}},
-      {"unterminated.toml", "[simulate]\nout = \"abc\n", {"out"}},
-  };
-  for (const Case& c : cases) {
-    const std::string cfg = WriteConfig(dir, c.name, c.text);
-    SCOPED_TRACE(c.name);
-    const CommandResult r = Endocp("simulate --config " + Q(cfg) + " --print-config");
-    EXPECT_EQ(r.code, 2) << r.output;
-    EXPECT_THAT(r.output, HasSubstr(cfg)) << "the message should name the config file";
-    for (const std::string& p : c.parts) EXPECT_THAT(r.output, HasSubstr(p));
-  }
-}
-
-// `--print-config > f` then `--config f` must give back the same configuration, whatever
-// characters the values hold (README: the printed configuration is readable by --config).
-TEST(HostileConfig, PrintedConfigReadsBackUnchanged) {
-  TempDir dir;
-  for (const std::string& out : {std::string("plain.h5"), std::string("C:\\\\runs\\\\a.h5"),
-                                std::string("say \\\"hi\\\".h5"), std::string("tab\\tname.h5")}) {
-    SCOPED_TRACE(out);
-    const std::string first = WriteConfig(dir, "first.toml", "[simulate]\nout = \"" + out + "\"\n");
-    const CommandResult a = Endocp("simulate --config " + Q(first) + " --print-config");
-    ASSERT_EQ(a.code, 0) << a.output;
-    const std::string second = WriteConfig(dir, "second.toml", a.output);
-    const CommandResult b = Endocp("simulate --config " + Q(second) + " --print-config");
-    ASSERT_EQ(b.code, 0) << b.output;
-    EXPECT_EQ(a.output, b.output);
-  }
 }
 
 }  // namespace

@@ -27,3 +27,6 @@ endocp_add_tests(predictors endocp_predictors)
 endocp_add_tests(solvers endocp_solvers)
 endocp_add_tests(engine endocp_engine)
 endocp_add_tests(cli endocp_engine)
+
+# Fuzz targets and the seed corpus they replay as tests (docs/fuzzing.md).
+add_subdirectory(fuzz)

@@ -5,9 +5,12 @@ add_executable(endocp
   endocp/train.cpp
   endocp/bench.cpp
   endocp/calibrate.cpp
+  endocp/config_file.cpp
   endocp/config_registry.cpp
   endocp/progress.cpp
   endocp/shared_options.cpp
+  endocp/toml_reader.cpp
+  endocp/validators.cpp
   endocp/paper_tables.cpp
   endocp/reproduce.cpp
 )

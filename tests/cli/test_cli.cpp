@@ -18,27 +18,15 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include "tests/scratch.h"
+
 namespace {
 
 namespace fs = std::filesystem;
 using ::testing::HasSubstr;
+using endocp::test::CommandResult;
+using endocp::test::Endocp;
 
-struct CommandResult {
-  int code = -1;
-  std::string output;  // stdout and stderr
-};
-
-CommandResult Endocp(const std::string& args) {
-  const std::string cmd = std::string(ENDOCP_BINARY) + " " + args + " 2>&1";
-  CommandResult r;
-  FILE* p = popen(cmd.c_str(), "r");
-  char buf[4096];
-  size_t got;
-  while ((got = fread(buf, 1, sizeof buf, p)) > 0) r.output.append(buf, got);
-  const int status = pclose(p);
-  r.code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
-  return r;
-}
 
 class Cli : public ::testing::Test {
  protected:

@@ -37,6 +37,7 @@
 #include "predictors/lstm_model.h"
 #include "tests/fuzz/episode_set_recipe.h"
 #include "tests/fuzz/model_file_recipe.h"
+#include "tests/scratch.h"
 
 namespace endocp {
 namespace {
@@ -45,6 +46,12 @@ using ::testing::HasSubstr;
 using fuzz::DatasetVariant;
 using fuzz::EpisodeSetRecipe;
 using fuzz::ModelRecipe;
+
+// Every file of these tests lives in a directory whose name is not valid UTF-8.
+class TempDir : public test::NonUtf8TempDir {
+ public:
+  TempDir() : NonUtf8TempDir("endocp_hostile") {}
+};
 
 #if defined(__SANITIZE_ADDRESS__)
 constexpr bool kAsan = true;
@@ -63,24 +70,6 @@ constexpr int kN = 2, kH = 3, kE = 2, kS = 3;
 constexpr double kSecondsLimit = 1.0;
 constexpr long kRssGrowthLimitMb = 200;
 
-// A scratch directory whose name is not valid UTF-8.
-class TempDir {
- public:
-  TempDir() {
-    std::string pattern = ::testing::TempDir() + "endocp_hostile_\xff\xfe_XXXXXX";
-    char* made = mkdtemp(pattern.data());
-    EXPECT_NE(made, nullptr);
-    path_ = pattern;
-  }
-  ~TempDir() {
-    std::error_code ec;
-    std::filesystem::remove_all(path_, ec);
-  }
-  std::string File(const std::string& name) const { return path_ + "/" + name; }
-
- private:
-  std::string path_;
-};
 
 // ---------------------------------------------------------------------------------------
 // Running a reader in a child process

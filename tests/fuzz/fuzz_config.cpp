@@ -1,6 +1,7 @@
 // Fuzz target: TOML config files (`endocp <command> --config F`) through the real
-// command-line parser: CLI11's config reader with every option the Register* functions of
-// tools/endocp/ add, their validators and defaults.
+// command-line parser: endocp's config reader (tools/endocp/config_file.h, toml_reader.h)
+// with every option the Register* functions of tools/endocp/ add, their checks and
+// defaults.
 //
 // tools/endocp/ is a program, not a library, so this target links its sources except
 // main.cpp (CMakeLists.txt) and builds the CLI::App with the same settings main() uses
@@ -12,9 +13,11 @@
 //   calibrate, bench:            parse only.
 // Input: first byte (mod 5) = the command, the rest = the file.
 // Oracle: parsing may fail only with CLI::ParseError (main() maps it to exit status 2; any
-// other exception would reach main()'s "failed" branch, exit 1); and the printed config
-// must be a fixed point: read back with --config it is accepted and prints the same text
-// (the README promises `--print-config > my.toml` is readable by --config).
+// other exception would reach main()'s "failed" branch, exit 1), and its message must name
+// the config file byte for byte, unless it is the RequiredError of an option the file did
+// not set (train's --data, calibrate's --in: the command line here gives none); and the
+// printed config must be a fixed point: read back with --config it is accepted and prints
+// the same text (the README promises `--print-config > my.toml` is readable by --config).
 #include <fcntl.h>
 #include <unistd.h>
 
@@ -29,6 +32,7 @@
 
 #include "tests/fuzz/fuzz_common.h"
 #include "tools/endocp/commands.h"
+#include "tools/endocp/config_file.h"
 
 namespace endocp::cli {
 std::atomic<bool> g_cancel{false};  // defined in main.cpp, which is not linked
@@ -48,8 +52,7 @@ struct App {
 // tools/endocp/main.cpp's App settings.
 void MakeApp(App& a) {
   a.app.set_version_flag("--version", "fuzz");
-  a.app.set_config("--config", "", "Read options from a TOML file", false);
-  a.app.allow_config_extras(false);
+  endocp::cli::AddConfigOption(a.app);
   a.app.require_subcommand(1);
   a.run[0] = endocp::cli::RegisterSimulate(a.app);
   a.run[1] = endocp::cli::RegisterTrain(a.app);
@@ -110,8 +113,15 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   std::string printed;
   try {
     printed = Parse(path, command, out);
-  } catch (const CLI::ParseError&) {
-    return 0;  // the expected refusal: main() prints it and exits 2
+  } catch (const CLI::RequiredError&) {
+    return 0;  // e.g. "--data is required": about the command line, which names no file
+  } catch (const CLI::ParseError& e) {
+    // The expected refusal: main() prints it and exits 2.
+    const std::string message = e.what();
+    if (Verbose()) std::fprintf(stderr, "  %s\n", message.c_str());
+    if (message.find(path) == std::string::npos)
+      Finding("a config error does not name the config file: " + message);
+    return 0;
   } catch (const std::exception& e) {
     Finding(std::string("the parser threw a non-CLI11 exception (main() would exit 1, "
                         "'failed'): ") + e.what());

@@ -11,6 +11,7 @@
 #include "engine/h5_output.h"
 #include "tools/endocp/commands.h"
 #include "tools/endocp/config_registry.h"
+#include "tools/endocp/validators.h"
 
 namespace endocp::cli {
 namespace {
@@ -43,13 +44,13 @@ std::function<int()> RegisterBench(CLI::App& app) {
       "thread count, on the same seeded episodes, and print the speed-ups and the solver\n"
       "throughput ratio. Example: endocp bench --solvers native ipopt --threads 1 2");
   auto reg = std::make_shared<ConfigRegistry>(sub);
-  reg->Add("agents", o.agents, "Agents per episode")->check(CLI::Range(2, kMaxAgents));
+  reg->Add("agents", o.agents, "Agents per episode")->check(Between(2, kMaxAgents));
   reg->Add("episodes", o.episodes, "Episodes per measurement (solvers other than ipopt)")
-      ->check(CLI::PositiveNumber);
+      ->check(Positive());
   reg->Add("ipopt-episodes", o.ipopt_episodes, "Episodes per measurement with ipopt (slow)")
-      ->check(CLI::PositiveNumber);
+      ->check(Positive());
   reg->Add("solvers", o.solvers, "Solvers to measure, in order");
-  reg->Add("threads", o.threads, "Thread counts to measure")->check(CLI::Range(1, 256));
+  reg->Add("threads", o.threads, "Thread counts to measure")->check(Between(1, 256));
   reg->Add("seed", o.seed, "Run seed (every measurement runs the same episodes)");
   reg->AddFlag("write", o.write, "Also stream every episode to an HDF5 file in --scratch");
   reg->Add("scratch", o.scratch, "Directory for --write output (deleted afterwards)");

@@ -7,6 +7,7 @@
 #include "engine/calibration_reduce.h"
 #include "tools/endocp/commands.h"
 #include "tools/endocp/config_registry.h"
+#include "tools/endocp/validators.h"
 
 namespace endocp::cli {
 namespace {
@@ -37,9 +38,9 @@ std::function<int()> RegisterCalibrate(CLI::App& app) {
   auto reg = std::make_shared<ConfigRegistry>(sub);
   reg->Add("in", o.in, "HDF5 file written by endocp simulate")->required()->check(CLI::ExistingFile);
   reg->Add("group", o.group, "Episode-set group in the file ('/' for simulate output)");
-  reg->Add("eps", o.eps, "Target misdetection probability epsilon")->check(CLI::Range(1e-9, 1 - 1e-9));
+  reg->Add("eps", o.eps, "Target misdetection probability epsilon")->check(Between(1e-9, 1 - 1e-9));
   reg->Add("delta", o.delta, "Probability delta that the calibration set is unlucky")
-      ->check(CLI::Range(1e-9, 1 - 1e-9));
+      ->check(Between(1e-9, 1 - 1e-9));
   reg->Add("score", o.score, "per-agent (q per predicted agent) or joint (max over agents)")
       ->check(CLI::IsMember({"per-agent", "joint"}));
   reg->AddFlag("json", o.json, "Print {K, v, p, eps_effective, q} as JSON (infinite q as null)");

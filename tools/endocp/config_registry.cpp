@@ -2,22 +2,12 @@
 
 #include <fmt/format.h>
 
+#include "tools/endocp/config_file.h"
+#include "tools/endocp/toml_reader.h"
+#include "tools/endocp/validators.h"
+
 namespace endocp::cli {
 namespace {
-
-std::string Quote(const std::string& s) {
-  std::string out = "\"";
-  for (char c : s) {
-    switch (c) {
-      case '"': out += "\\\""; break;
-      case '\\': out += "\\\\"; break;
-      case '\n': out += "\\n"; break;
-      case '\t': out += "\\t"; break;
-      default: out += c;
-    }
-  }
-  return out + "\"";
-}
 
 std::string Toml(int v) { return std::to_string(v); }
 std::string Toml(int64_t v) { return std::to_string(v); }
@@ -28,7 +18,7 @@ std::string Toml(double v) {
   return s;
 }
 std::string Toml(bool v) { return v ? "true" : "false"; }
-std::string Toml(const std::string& v) { return Quote(v); }
+std::string Toml(const std::string& v) { return TomlQuote(v); }
 std::string Toml(const std::vector<double>& v) {
   std::string s = "[";
   for (size_t i = 0; i < v.size(); ++i) s += (i ? ", " : "") + Toml(v[i]);
@@ -36,9 +26,33 @@ std::string Toml(const std::vector<double>& v) {
 }
 std::string Toml(const std::vector<std::string>& v) {
   std::string s = "[";
-  for (size_t i = 0; i < v.size(); ++i) s += (i ? ", " : "") + Quote(v[i]);
+  for (size_t i = 0; i < v.size(); ++i) s += (i ? ", " : "") + TomlQuote(v[i]);
   return s + "]";
 }
+
+// The TOML type a key takes, the check every option of the C++ type gets (NaN, Inf, "-1"
+// for unsigned and the like are refused from the command line and config files alike),
+// and whether the default is an empty list.
+ConfigType TypeOf(const int&) { return ConfigType::kInt; }
+ConfigType TypeOf(const int64_t&) { return ConfigType::kInt64; }
+ConfigType TypeOf(const uint64_t&) { return ConfigType::kUint64; }
+ConfigType TypeOf(const double&) { return ConfigType::kDouble; }
+ConfigType TypeOf(const std::string&) { return ConfigType::kString; }
+ConfigType TypeOf(const std::vector<double>&) { return ConfigType::kDoubleList; }
+ConfigType TypeOf(const std::vector<std::string>&) { return ConfigType::kStringList; }
+
+void AddTypeCheck(CLI::Option* opt, const int&) { opt->transform(IntegerOf<int>()); }
+void AddTypeCheck(CLI::Option* opt, const int64_t&) { opt->transform(IntegerOf<int64_t>()); }
+void AddTypeCheck(CLI::Option* opt, const uint64_t&) { opt->transform(IntegerOf<uint64_t>()); }
+void AddTypeCheck(CLI::Option* opt, const double&) { opt->check(FiniteNumber()); }
+void AddTypeCheck(CLI::Option* opt, const std::vector<double>&) { opt->check(FiniteNumber()); }
+void AddTypeCheck(CLI::Option*, const std::string&) {}
+void AddTypeCheck(CLI::Option*, const std::vector<std::string>&) {}
+
+template <class T>
+bool EmptyList(const T&) { return false; }
+template <class T>
+bool EmptyList(const std::vector<T>& v) { return v.empty(); }
 
 }  // namespace
 
@@ -46,6 +60,8 @@ template <class T>
 CLI::Option* ConfigRegistry::AddImpl(const std::string& name, T& v, const std::string& help,
                                      bool provenance) {
   CLI::Option* opt = app_->add_option("--" + name, v, help)->capture_default_str();
+  AddTypeCheck(opt, v);  // before the option's own checks, which then see a valid number
+  ConfigFileReader::DeclareIn(app_, name, opt, TypeOf(v), EmptyList(v));
   entries_.push_back({name, [&v] { return Toml(v); }, provenance});
   return opt;
 }
@@ -61,6 +77,7 @@ CLI::Option* ConfigRegistry::Add(const std::string& n, std::vector<std::string>&
 CLI::Option* ConfigRegistry::AddFlag(const std::string& name, bool& v, const std::string& help,
                                      bool provenance) {
   CLI::Option* opt = app_->add_flag("--" + name, v, help);
+  ConfigFileReader::DeclareIn(app_, name, opt, ConfigType::kBool, false);
   entries_.push_back({name, [&v] { return Toml(v); }, provenance});
   return opt;
 }
@@ -70,7 +87,8 @@ std::string ConfigRegistry::ToToml(const std::string& section, bool provenance_o
   for (const Entry& e : entries_) {
     if (provenance_only && !e.provenance) continue;
     const std::string value = e.value();
-    // CLI11 cannot read an empty list back, so an unset list is shown as a comment.
+    // An empty list (only ever the default) is shown as a comment; `key = []` reads back
+    // as that default.
     out += (value == "[]" ? "# " : "") + e.name + " = " + value + "\n";
   }
   return out;

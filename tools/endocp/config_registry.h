@@ -1,7 +1,9 @@
 // Registers command-line options and remembers how to print each one's current value,
 // so the effective configuration (--print-config, and the provenance stored in output
 // files) is generated from the very options that were parsed, in TOML that --config reads
-// back.
+// back byte for byte. Each option it adds is also a config key of its subcommand's
+// section (ConfigFileReader::Declare, with the option's type), and gets the check its type
+// needs: a finite number for doubles, an integer that fits for the integer types.
 #pragma once
 
 #include <cstdint>

@@ -10,6 +10,7 @@
 #include <fmt/format.h>
 
 #include "tools/endocp/commands.h"
+#include "tools/endocp/config_file.h"
 
 namespace endocp::cli {
 std::atomic<bool> g_cancel{false};
@@ -53,9 +54,7 @@ int main(int argc, char** argv) {
       "streams every trajectory and prediction into one HDF5 file.",
       "endocp"};
   app.set_version_flag("--version", std::string(ENDOCP_VERSION) + " (" ENDOCP_GIT_COMMIT ")");
-  app.set_config("--config", "", "Read options from a TOML file; keys go in a section named "
-                 "after the subcommand, e.g. [simulate] (see configs/)", false);
-  app.allow_config_extras(false);
+  endocp::cli::AddConfigOption(app);  // before the subcommands, which share its reader
   app.require_subcommand(1);
   app.footer("Run 'endocp <command> --help' for the options of a command.");
 

@@ -18,6 +18,7 @@
 #include "tools/endocp/paper_tables.h"
 #include "tools/endocp/progress.h"
 #include "tools/endocp/shared_options.h"
+#include "tools/endocp/validators.h"
 
 extern char** environ;
 
@@ -249,38 +250,38 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
   reg->AddFlag("others-use-q", o.others_use_q,
                "Agents 1..N-1 also plan with conformal radii (the paper's 3-agent setup); "
                "default: only the ego does");
-  reg->Add("eps", o.eps, "Target misdetection probability epsilon")->check(CLI::Range(1e-6, 0.999999));
+  reg->Add("eps", o.eps, "Target misdetection probability epsilon")->check(Between(1e-6, 0.999999));
   reg->Add("delta", o.delta, "Probability delta that a calibration set is unlucky (Beta "
-           "adjustment)")->check(CLI::Range(1e-9, 0.999999));
+           "adjustment)")->check(Between(1e-9, 0.999999));
   reg->Add("score", o.score, "Radii per predicted agent (per-agent) or one set for all (joint)")
       ->check(CLI::IsMember({"per-agent", "joint"}));
   reg->Add("tune-episodes", o.tune_episodes, "|D_tune^BCP|: episodes the BCP/ICP predictor is "
-           "trained on")->check(CLI::PositiveNumber);
+           "trained on")->check(Positive());
   reg->Add("cal-episodes", o.cal_episodes, "|D_cal^BCP|: BCP's calibration episodes")
-      ->check(CLI::PositiveNumber);
+      ->check(Positive());
   reg->Add("iteration-cal", o.iteration_cal, "K: calibration episodes per ICP/ISCP iteration")
-      ->check(CLI::PositiveNumber);
+      ->check(Positive());
   reg->Add("iteration-tune", o.iteration_tune, "K_tune: training episodes added per ISCP "
-           "iteration")->check(CLI::PositiveNumber);
+           "iteration")->check(Positive());
   reg->Add("test-episodes", o.test_episodes, "Test episodes of every evaluation (the same "
-           "scenarios for every method and iteration)")->check(CLI::PositiveNumber);
-  reg->Add("gamma-icp", o.gamma_icp, "Smoothing gamma of ICP")->check(CLI::Range(1e-6, 1.0));
-  reg->Add("gamma-iscp", o.gamma_iscp, "Smoothing gamma of ISCP")->check(CLI::Range(1e-6, 1.0));
-  reg->Add("phi", o.phi, "Stop when dq <= phi [m]")->check(CLI::NonNegativeNumber);
+           "scenarios for every method and iteration)")->check(Positive());
+  reg->Add("gamma-icp", o.gamma_icp, "Smoothing gamma of ICP")->check(Between(1e-6, 1.0));
+  reg->Add("gamma-iscp", o.gamma_iscp, "Smoothing gamma of ISCP")->check(Between(1e-6, 1.0));
+  reg->Add("phi", o.phi, "Stop when dq <= phi [m]")->check(NonNegative());
   reg->Add("max-iterations", o.max_iterations, "Iteration cap of ICP and ISCP when dq never "
-           "reaches phi")->check(CLI::Range(1, 100));
+           "reaches phi")->check(Between(1, 100));
   reg->Add("extra-iterations", o.extra_iterations, "Iterations to run past the stop (the "
-           "paper's gamma study); the tables still report the stop")->check(CLI::Range(0, 100));
+           "paper's gamma study); the tables still report the stop")->check(Between(0, 100));
   reg->Add("radius-cap", o.radius_cap, "Deployed radius when a calibration set is too small "
-           "for (eps, delta) and q_hat = inf [m]")->check(CLI::PositiveNumber);
+           "for (eps, delta) and q_hat = inf [m]")->check(Positive());
   reg->Add("methods", o.methods, "Methods to run, any of ncp bcp icp iscp")
       ->check(CLI::IsMember({"ncp", "bcp", "icp", "iscp"}));
   RegisterLstmOptions(*reg, o.lstm, "train-");
   reg->Add("threads", o.threads, "Worker threads; 0 = all cores (results do not depend on it)",
-           false)->check(CLI::NonNegativeNumber);
+           false)->check(NonNegative());
   reg->Add("out", o.out, "Run file (HDF5); written to a temporary name, renamed when complete",
            false);
-  reg->Add("deflate", o.deflate, "HDF5 gzip level 0..9", true)->check(CLI::Range(0, 9));
+  reg->Add("deflate", o.deflate, "HDF5 gzip level 0..9", true)->check(Between(0, 9));
   reg->Add("report-dir", o.report_dir, "Directory for the figures; empty = <out without .h5>_report",
            false);
   reg->AddFlag("no-report", o.no_report, "Do not draw the figures", false);

@@ -16,6 +16,7 @@
 #include "tools/endocp/config_registry.h"
 #include "tools/endocp/progress.h"
 #include "tools/endocp/shared_options.h"
+#include "tools/endocp/validators.h"
 
 namespace endocp::cli {
 namespace {
@@ -175,9 +176,9 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
 
   RegisterWorldOptions(*reg, o.world);
   reg->Add("episodes", o.episodes, "Number of episodes E to simulate")
-      ->check(CLI::PositiveNumber);
+      ->check(Positive());
   reg->Add("threads", o.threads, "Worker threads; 0 = all cores (results do not depend on it)",
-           false)->check(CLI::NonNegativeNumber);
+           false)->check(NonNegative());
   reg->Add("set-id", o.set_id, "Episode-set id, part of every episode's seed");
   reg->Add("predictor", o.predictor, "Trajectory predictor: cv (constant velocity) or lstm "
            "(needs --model)")->check(CLI::IsMember({"cv", "lstm"}));
@@ -192,23 +193,23 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
                "Agents plan without collision constraints (ISCP iteration 0)");
   reg->Add("fault-solve-fail", o.faults.solve_fail_fraction,
            "For testing fault isolation: fraction of MPC solves made to fail (the agent "
-           "applies the fallback plan)")->check(CLI::Range(0.0, 1.0));
+           "applies the fallback plan)")->check(Between(0.0, 1.0));
   reg->Add("fault-solve-nan", o.faults.solve_nan_fraction,
            "For testing fault isolation: fraction of MPC solves made to return a NaN plan "
-           "(detected, counted as failures, fallback applied)")->check(CLI::Range(0.0, 1.0));
+           "(detected, counted as failures, fallback applied)")->check(Between(0.0, 1.0));
   reg->Add("fault-predictor-nan", o.faults.predictor_nan_fraction,
            "For testing fault isolation: fraction of (step, agent) predictions replaced by NaN "
-           "(replaced by 'stays where it is')")->check(CLI::Range(0.0, 1.0));
+           "(replaced by 'stays where it is')")->check(Between(0.0, 1.0));
   reg->Add("fault-seed", o.faults.seed,
            "For testing fault isolation: seed of the injected faults (independent of --seed)");
   reg->Add("out", o.out, "Output HDF5 file; written to a temporary name, renamed when complete",
            false);
   reg->Add("chunk-rows", o.chunk_rows, "HDF5 chunk length of per-step datasets [rows]")
-      ->check(CLI::Range(1, 65536));
-  reg->Add("deflate", o.deflate, "HDF5 gzip level 0..9", true)->check(CLI::Range(0, 9));
+      ->check(Between(1, 65536));
+  reg->Add("deflate", o.deflate, "HDF5 gzip level 0..9", true)->check(Between(0, 9));
   reg->AddFlag("no-progress", o.no_progress, "Do not print progress", false);
   reg->Add("checkpoint-episodes", o.checkpoint_episodes, "Episodes per crash-safe checkpoint in "
-           "<out>.parts/ (a kill loses at most this many)", false)->check(CLI::PositiveNumber);
+           "<out>.parts/ (a kill loses at most this many)", false)->check(Positive());
   reg->AddFlag("resume", o.resume, "Continue an interrupted run with this --out from its last "
                "checkpoint (same options required); the file is identical to an uninterrupted "
                "run's", false);

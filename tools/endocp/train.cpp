@@ -15,6 +15,7 @@
 #include "tools/endocp/config_registry.h"
 #include "tools/endocp/progress.h"
 #include "tools/endocp/shared_options.h"
+#include "tools/endocp/validators.h"
 
 namespace endocp::cli {
 namespace {
@@ -115,13 +116,13 @@ std::function<int()> RegisterTrain(CLI::App& app) {
   reg->Add("out", o.out, "Output model file (HDF5, written atomically)", false);
   RegisterLstmOptions(*reg, o.lstm, "");
   reg->Add("neighbours", o.neighbours, "Nearest other agents in the features; -1 = N-1 of the "
-           "data")->check(CLI::Range(-1, kLstmMaxNeighbours));
+           "data")->check(Between(-1, kLstmMaxNeighbours));
   reg->Add("horizon", o.horizon, "Prediction horizon H of the roll-out loss and the table [steps]")
-      ->check(CLI::Range(1, kMaxPredictionHorizon));
+      ->check(Between(1, kMaxPredictionHorizon));
   reg->Add("threads", o.threads, "Threads; 0 = all cores (the weights do not depend on it)", false)
-      ->check(CLI::NonNegativeNumber);
+      ->check(NonNegative());
   reg->Add("cache-mb", o.cache_mb, "Memory for episodes kept after their first read [MiB]", false)
-      ->check(CLI::NonNegativeNumber);
+      ->check(NonNegative());
   reg->AddFlag("no-progress", o.no_progress, "Do not print the progress line", false);
   reg->AddFlag("resume", o.resume, "Continue an interrupted training with this --out from its "
                "last completed epoch (same options and data required); the model file is "

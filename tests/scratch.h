@@ -1,0 +1,59 @@
+// Test helpers shared across tests/<lib>/ folders: a scratch directory whose name is not
+// valid UTF-8 (so every path a test uses also checks that), and running the endocp
+// program (ENDOCP_BINARY, defined for every test program by tests/CMakeLists.txt).
+#pragma once
+
+#include <stdlib.h>
+#include <sys/wait.h>
+
+#include <cstdio>
+#include <filesystem>
+#include <string>
+
+#include <gtest/gtest.h>
+
+namespace endocp::test {
+
+// Created under the test temporary directory, removed with everything in it.
+class NonUtf8TempDir {
+ public:
+  explicit NonUtf8TempDir(const std::string& prefix) {
+    std::string pattern = ::testing::TempDir() + prefix + "_\xff\xfe_XXXXXX";
+    EXPECT_NE(mkdtemp(pattern.data()), nullptr) << "mkdtemp " << pattern;
+    path_ = pattern;
+  }
+  ~NonUtf8TempDir() {
+    std::error_code ec;
+    std::filesystem::remove_all(path_, ec);
+  }
+  NonUtf8TempDir(const NonUtf8TempDir&) = delete;
+  NonUtf8TempDir& operator=(const NonUtf8TempDir&) = delete;
+  const std::string& path() const { return path_; }
+  std::string File(const std::string& name) const { return path_ + "/" + name; }
+
+ private:
+  std::string path_;
+};
+
+struct CommandResult {
+  int code = -1;       // exit status, or 128 + signal
+  std::string output;  // stdout and stderr
+};
+
+#ifdef ENDOCP_BINARY
+// Runs `endocp <args>` through the shell (quote arguments yourself).
+inline CommandResult Endocp(const std::string& args) {
+  const std::string cmd = std::string(ENDOCP_BINARY) + " " + args + " 2>&1";
+  CommandResult r;
+  FILE* p = popen(cmd.c_str(), "r");
+  if (p == nullptr) return r;
+  char buf[4096];
+  size_t got;
+  while ((got = fread(buf, 1, sizeof buf, p)) > 0) r.output.append(buf, got);
+  const int status = pclose(p);
+  r.code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+  return r;
+}
+#endif
+
+}  // namespace endocp::test

@@ -1,0 +1,71 @@
+// --config: endocp's reader of TOML config files, installed in place of CLI11's (which
+// ends values at a '#' inside quotes, does not unescape, accepts unterminated strings and
+// names neither the file nor the line in its errors; docs/fuzzing.md, C1-C7).
+//
+// The file is read with ParseToml (toml_reader.h). Every `key = value` must be in the
+// [section] of a command and name an option that ConfigRegistry declared there, with a
+// value of the option's type; it is then given to that option as the command line would
+// give it, unless the command line already set the option (the command line wins), and the
+// option's checks run at once. Every error, the checks' included, is a CLI::ConfigError
+// (exit status 2) that starts "config file '<path>', line <n>: [<section>] <key> ...".
+#pragma once
+
+#include <istream>
+#include <map>
+#include <string>
+#include <vector>
+
+#include <CLI/CLI.hpp>
+
+#include "tools/endocp/toml_reader.h"
+
+namespace endocp::cli {
+
+// The C++ type of an option, which decides the TOML values its key accepts.
+enum class ConfigType { kBool, kInt, kInt64, kUint64, kDouble, kString, kDoubleList, kStringList };
+
+// Adds --config to `app`, the main app, with a ConfigFileReader. Call it before adding
+// subcommands: they share the main app's reader, and ConfigRegistry finds it through them.
+void AddConfigOption(CLI::App& app);
+
+class ConfigFileReader : public CLI::Config {
+ public:
+  explicit ConfigFileReader(CLI::App* app) : app_(app) {}
+
+  // Makes `key` in [<sub's name>] set `option`. `empty_default`: the option's default is an
+  // empty list, so `key = []` (what --print-config writes, commented out) means the default.
+  void Declare(CLI::App* sub, const std::string& key, CLI::Option* option, ConfigType type,
+               bool empty_default);
+
+  // If `sub` uses a ConfigFileReader (AddConfigOption), declares the key there; else nothing.
+  static void DeclareIn(CLI::App* sub, const std::string& key, CLI::Option* option,
+                        ConfigType type, bool empty_default);
+
+  // Reads the --config file CLI11 has opened, checks it and applies every value to its
+  // option (see the top of this file), then returns no items for CLI11 to apply: the values
+  // are applied here so that an error in any of them can name the file, line and key.
+  std::vector<CLI::ConfigItem> from_config(std::istream& input) const override;
+
+  // Not used: endocp prints its configuration with ConfigRegistry::ToToml.
+  std::string to_config(const CLI::App*, bool, bool, std::string) const override { return ""; }
+
+ private:
+  struct Key {
+    CLI::Option* option;
+    ConfigType type;
+    bool empty_default;
+  };
+  struct Section {
+    CLI::App* app;
+    std::map<std::string, Key> keys;
+  };
+  std::string NextPath() const;
+  void Apply(const std::string& path, const TomlLine& line) const;
+  std::string KnownSections() const;
+
+  CLI::App* app_;
+  std::map<std::string, Section> sections_;  // by subcommand name
+  mutable size_t files_read_ = 0;
+};
+
+}  // namespace endocp::cli

@@ -1,0 +1,80 @@
+#include "tools/endocp/validators.h"
+
+#include <charconv>
+#include <cmath>
+#include <cstdint>
+#include <cstdlib>
+#include <limits>
+#include <string>
+
+#include <fmt/format.h>
+
+namespace endocp::cli {
+namespace {
+
+// The whole text as a double; false if it is not a number.
+bool ParseNumber(const std::string& text, double& value) {
+  if (text.empty()) return false;
+  char* end = nullptr;
+  value = std::strtod(text.c_str(), &end);
+  return end == text.c_str() + text.size();
+}
+
+// A check that `text` is a number with `accept(value)`; `expected` completes "expected ...".
+template <class Accept>
+CLI::Validator NumberCheck(const std::string& description, const std::string& expected,
+                           Accept accept) {
+  return CLI::Validator(
+      [expected, accept](std::string& text) -> std::string {
+        double value = 0;
+        if (!ParseNumber(text, value) || !accept(value))
+          return fmt::format("expected {}, got {}", expected, text);
+        return "";
+      },
+      description);
+}
+
+}  // namespace
+
+CLI::Validator FiniteNumber() {
+  return NumberCheck("", "a finite number", [](double v) { return std::isfinite(v); });
+}
+
+template <class T>
+CLI::Validator IntegerOf() {
+  const std::string expected = fmt::format("an integer from {} to {}",
+                                           std::numeric_limits<T>::min(),
+                                           std::numeric_limits<T>::max());
+  return CLI::Validator(
+      [expected](std::string& text) -> std::string {
+        const char* begin = text.c_str();
+        const char* end = begin + text.size();
+        if (begin != end && *begin == '+') ++begin;  // from_chars takes '-' only
+        T value{};
+        const auto [stop, error] = std::from_chars(begin, end, value);
+        if (begin == end || error != std::errc() || stop != end)
+          return fmt::format("expected {}, got {}", expected, text);
+        text = std::to_string(value);
+        return "";
+      },
+      "");
+}
+
+template CLI::Validator IntegerOf<int>();
+template CLI::Validator IntegerOf<int64_t>();
+template CLI::Validator IntegerOf<uint64_t>();
+
+CLI::Validator Between(double lo, double hi) {
+  return NumberCheck(fmt::format("in [{}, {}]", lo, hi), fmt::format("a value from {} to {}", lo, hi),
+                     [lo, hi](double v) { return v >= lo && v <= hi; });
+}
+
+CLI::Validator Positive() {
+  return NumberCheck("> 0", "a value > 0", [](double v) { return v > 0; });
+}
+
+CLI::Validator NonNegative() {
+  return NumberCheck(">= 0", "a value >= 0", [](double v) { return v >= 0; });
+}
+
+}  // namespace endocp::cli

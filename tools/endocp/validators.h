@@ -1,0 +1,30 @@
+// Checks of option values whose messages say what was expected with readable bounds
+// ("expected a value from 2 to 8, got 99"), in place of CLI::Range, PositiveNumber and
+// NonNegativeNumber (whose bounds print as 0.000000 and a 310-digit DBL_MAX, and which
+// let NaN through). They see each value's text, from the command line or a config file,
+// before CLI11 converts it. ConfigRegistry adds FiniteNumber and IntegerOf<T> to every
+// option of those types; the range checks are added where an option needs one.
+#pragma once
+
+#include <CLI/CLI.hpp>
+
+namespace endocp::cli {
+
+// A number that is not NaN or infinite.
+CLI::Validator FiniteNumber();
+
+// A decimal integer that fits in T (int, int64_t or uint64_t, so "-1" is refused for
+// uint64_t rather than wrapped). The text is rewritten without '+' and leading zeros, so
+// that CLI11 (which reads "010" as octal) converts what was meant: add it with
+// Option::transform, as Option::check would discard the rewrite.
+template <class T>
+CLI::Validator IntegerOf();
+
+// lo <= value <= hi.
+CLI::Validator Between(double lo, double hi);
+// value > 0.
+CLI::Validator Positive();
+// value >= 0.
+CLI::Validator NonNegative();
+
+}  // namespace endocp::cli

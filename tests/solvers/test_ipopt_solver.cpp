@@ -9,7 +9,6 @@
 #include <iterator>
 #include <limits>
 #include <random>
-#include <regex>
 #include <sstream>
 #include <string>
 #include <thread>
@@ -57,14 +56,31 @@ MpcParameters RandomInstance(std::mt19937& rng, const MpcProblem& problem) {
   return p;
 }
 
+// "a.b.c" with `parts` non-empty runs of digits.
+bool IsDottedVersion(const std::string& v, int parts) {
+  int seen = 0;
+  size_t i = 0;
+  while (i < v.size()) {
+    const size_t start = i;
+    while (i < v.size() && v[i] >= '0' && v[i] <= '9') ++i;
+    if (i == start) return false;
+    ++seen;
+    if (i == v.size()) break;
+    if (v[i] != '.' || ++i == v.size()) return false;
+  }
+  return seen == parts;
+}
+
 std::string ReadFile(const std::string& path) {
   std::ifstream in(path);
   return std::string(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
 }
 
 TEST(IpoptSolver, VersionAndName) {
-  EXPECT_TRUE(std::regex_match(IpoptVersion(), std::regex(R"(\d+\.\d+\.\d+)")))
-      << IpoptVersion();
+  EXPECT_TRUE(IsDottedVersion(IpoptVersion(), 3)) << IpoptVersion();
+  EXPECT_FALSE(IsDottedVersion("3.14", 3));
+  EXPECT_FALSE(IsDottedVersion("3.14.", 3));
+  EXPECT_FALSE(IsDottedVersion("3.x.4", 3));
   EXPECT_EQ(MakeIpoptSolver(Quiet())->Name(), "ipopt");
   SolverSettings settings;
   EXPECT_EQ(MakeSolver(settings)->Name(), "native");  // the default backend

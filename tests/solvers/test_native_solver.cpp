@@ -281,10 +281,13 @@ TEST(NativeSolver, LinearQuadraticCaseMatchesDenseKktSolution) {
   const SolveInfo info = solver.Solve(problem, p, plan);
   ASSERT_EQ(info.status, SolveStatus::kConverged);
   double err = 0.0;
+  // Dynamic copies: GCC's ASan build cannot see h <= kMaxHorizon and warns
+  // (-Warray-bounds) about indexing the fixed-size plan in this loop.
+  const Eigen::MatrixXd u = plan.u.leftCols(h), x = plan.x.leftCols(h);
   for (int k = 0; k < h; ++k) {
-    err = std::max({err, std::abs(plan.u(1, k) - sol(ia(k))), std::abs(plan.u(0, k)),
-                    std::abs(plan.x(0, k) - sol(ix(k + 1))), std::abs(plan.x(1, k)),
-                    std::abs(plan.x(2, k)), std::abs(plan.x(3, k) - sol(iv(k + 1)))});
+    err = std::max({err, std::abs(u(1, k) - sol(ia(k))), std::abs(u(0, k)),
+                    std::abs(x(0, k) - sol(ix(k + 1))), std::abs(x(1, k)), std::abs(x(2, k)),
+                    std::abs(x(3, k) - sol(iv(k + 1)))});
   }
   EXPECT_LT(err, 1e-6);
   const double j_ref = 0.5 * sol.dot(g * sol) + f.dot(sol) + h * ms.q_diag(0) * gx * gx +

@@ -1,6 +1,7 @@
 # tools: the endocp command-line program, the only code that parses a command line.
-add_executable(endocp
-  endocp/main.cpp
+# endocp_cli holds every command and the config reader; the program adds main(). The fuzz
+# target tests/fuzz/fuzz_config.cpp links endocp_cli to drive the real parser.
+add_library(endocp_cli STATIC
   endocp/simulate.cpp
   endocp/train.cpp
   endocp/bench.cpp
@@ -14,8 +15,13 @@ add_executable(endocp
   endocp/paper_tables.cpp
   endocp/reproduce.cpp
 )
-target_include_directories(endocp PRIVATE ${PROJECT_SOURCE_DIR})
-target_link_libraries(endocp PRIVATE endocp_engine CLI11::CLI11 fmt::fmt TBB::tbb)
-target_compile_definitions(endocp PRIVATE
+target_include_directories(endocp_cli PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(endocp_cli PUBLIC endocp_engine CLI11::CLI11 fmt::fmt TBB::tbb)
+set(endocp_build_definitions
   ENDOCP_VERSION="${PROJECT_VERSION}" ENDOCP_GIT_COMMIT="${ENDOCP_GIT_COMMIT}"
   ENDOCP_REPORT_SCRIPT="${PROJECT_SOURCE_DIR}/tools/report/endocp_report.py")
+target_compile_definitions(endocp_cli PRIVATE ${endocp_build_definitions})
+
+add_executable(endocp endocp/main.cpp)
+target_link_libraries(endocp PRIVATE endocp_cli)
+target_compile_definitions(endocp PRIVATE ${endocp_build_definitions})

@@ -15,27 +15,11 @@ option(ENDOCP_FUZZ "Build the libFuzzer targets (clang only)" OFF)
 set(endocp_fuzz_targets episode_set model_file config)
 set(endocp_fuzz_corpus ${CMAKE_CURRENT_SOURCE_DIR}/corpus)
 
-# The endocp program's sources without main.cpp, so the config target drives the real
-# parser (every Register* function) without running a command.
-get_target_property(endocp_tool_sources endocp SOURCES)
-get_target_property(endocp_tool_dir endocp SOURCE_DIR)
-get_target_property(endocp_tool_definitions endocp COMPILE_DEFINITIONS)
-set(endocp_cli_sources "")
-foreach(src ${endocp_tool_sources})
-  if(NOT src MATCHES "main\\.cpp$")
-    list(APPEND endocp_cli_sources ${endocp_tool_dir}/${src})
-  endif()
-endforeach()
-
-# Per-target libraries (the CLI only for config).
+# Per-target libraries. config drives the real command-line parser: endocp_cli is the
+# endocp program without main.cpp (tools/CMakeLists.txt), so no command runs.
 set(endocp_fuzz_libs_episode_set endocp_engine)
 set(endocp_fuzz_libs_model_file endocp_predictors)
-set(endocp_fuzz_libs_config endocp_fuzz_cli)
-
-add_library(endocp_fuzz_cli STATIC EXCLUDE_FROM_ALL ${endocp_cli_sources})
-target_include_directories(endocp_fuzz_cli PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(endocp_fuzz_cli PUBLIC endocp_engine CLI11::CLI11 fmt::fmt TBB::tbb)
-target_compile_definitions(endocp_fuzz_cli PRIVATE ${endocp_tool_definitions})
+set(endocp_fuzz_libs_config endocp_cli)
 
 foreach(t ${endocp_fuzz_targets})
   add_executable(fuzz_corpus_${t} corpus_runner.cpp fuzz_${t}.cpp)
@@ -65,7 +49,7 @@ elseif(ENDOCP_FUZZ)
   # Copied: the libraries that read files (predictors: model files; engine: episode sets;
   # the CLI). calibration and solvers only compute and are linked as they are (calibration's
   # Boost::headers target is local to its directory and could not be linked from here).
-  set(endocp_fuzz_copies endocp_predictors endocp_engine endocp_fuzz_cli)
+  set(endocp_fuzz_copies endocp_predictors endocp_engine endocp_cli)
   function(endocp_fuzz_copy lib)
     get_target_property(sources ${lib} SOURCES)
     get_target_property(dir ${lib} SOURCE_DIR)

@@ -14,7 +14,10 @@
 // Two deliberate differences from TOML: bytes that are not UTF-8 are kept as they are in
 // strings and comments, so a file path that is not UTF-8 can be configured and printed;
 // and decimal integers are not limited to 64-bit signed values, as the option's type
-// decides (a seed goes up to 2^64 - 1).
+// decides (a seed goes up to 2^64 - 1). These two are why this is not Debian's toml++
+// (libtomlplusplus-dev 3.3) or toml11 (libtoml11-dev 3.7): both keep to TOML, which
+// refuses non-UTF-8 strings and integers beyond int64, so `--print-config` output holding
+// such a path or seed (and the provenance stored in every output file) would not read back.
 #pragma once
 
 #include <stdexcept>

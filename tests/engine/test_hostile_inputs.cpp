@@ -53,17 +53,7 @@ class TempDir : public test::NonUtf8TempDir {
   TempDir() : NonUtf8TempDir("endocp_hostile") {}
 };
 
-#if defined(__SANITIZE_ADDRESS__)
-constexpr bool kAsan = true;
-#elif defined(__has_feature)
-#if __has_feature(address_sanitizer)
-constexpr bool kAsan = true;
-#else
-constexpr bool kAsan = false;
-#endif
-#else
-constexpr bool kAsan = false;
-#endif
+constexpr bool kAsan = endocp::fuzz::kAsanBuild;
 
 // The all-zero recipe: N = 2, H = 3, E = 2 episodes of 1 and 2 rows, so S = 3.
 constexpr int kN = 2, kH = 3, kE = 2, kS = 3;

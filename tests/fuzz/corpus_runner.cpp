@@ -25,21 +25,13 @@
 #include <string>
 #include <vector>
 
+#include "tests/fuzz/fuzz_common.h"
+
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size);
 
 namespace {
 
-#if defined(__SANITIZE_ADDRESS__)
-constexpr bool kAsan = true;
-#elif defined(__has_feature)
-#if __has_feature(address_sanitizer)
-constexpr bool kAsan = true;
-#else
-constexpr bool kAsan = false;
-#endif
-#else
-constexpr bool kAsan = false;
-#endif
+constexpr bool kAsan = endocp::fuzz::kAsanBuild;
 
 char g_current[4096] = "";  // the input being run, for the signal handler
 

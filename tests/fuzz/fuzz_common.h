@@ -25,6 +25,20 @@
 
 namespace endocp::fuzz {
 
+// Whether this is an AddressSanitizer build (GCC defines the macro, clang the feature):
+// its shadow memory needs address space, so address-space caps are left off.
+#if defined(__SANITIZE_ADDRESS__)
+inline constexpr bool kAsanBuild = true;
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+inline constexpr bool kAsanBuild = true;
+#else
+inline constexpr bool kAsanBuild = false;
+#endif
+#else
+inline constexpr bool kAsanBuild = false;
+#endif
+
 // Prints the finding and aborts (libFuzzer then writes the input to crash-<sha1>).
 [[noreturn]] inline void Finding(const std::string& what) {
   std::fprintf(stderr, "\n==endocp-fuzz== FINDING: %s\n", what.c_str());

@@ -88,63 +88,18 @@ void RunReaders(const std::string& path, const std::string& group) {
   if (!left.empty()) Finding("a reader left HDF5 objects open: " + left);
 }
 
-// Bumped when libhdf5 could not close a built file, so the next input uses a fresh name.
-int& Generation() {
-  static int generation = 0;
-  return generation;
-}
-
-Scratch& TheScratch() {
-  static Scratch scratch;
-  return scratch;
-}
-
-// The all-zero recipe's file, for the patch mode; built once.
-const std::vector<uint8_t>& ValidFile() {
-  static const std::vector<uint8_t> bytes = [] {
-    const std::string path = TheScratch().File("valid", ".h5");
-    BuildEpisodeSet(path, EpisodeSetRecipe{});
-    return ReadBytes(path);
-  }();
-  return bytes;
-}
-
 }  // namespace
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
-  H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
-  const std::string path =
-      TheScratch().File("set" + (Generation() == 0 ? "" : std::to_string(Generation())), ".h5");
-  const uint8_t mode = size > 0 ? data[0] % 3 : 0;
-  const uint8_t* body = size > 0 ? data + 1 : data;
-  const size_t body_size = size > 0 ? size - 1 : 0;
-  std::string group = "/";
-  if (mode == 0) {
-    group = BuildEpisodeSet(path, ParseEpisodeSetRecipe(body, body_size));
-  } else if (mode == 1) {
-    WriteBytes(path, body, body_size);
-  } else {
-    std::vector<uint8_t> bytes = ValidFile();
-    ByteReader in(body, body_size);
-    uint16_t keep = 0;
-    in.Field(keep);
-    for (size_t at = 2; at + 4 <= body_size; at += 4) {
-      const uint32_t pos = static_cast<uint32_t>(body[at]) |
-                           static_cast<uint32_t>(body[at + 1]) << 8 |
-                           static_cast<uint32_t>(body[at + 2]) << 16;
-      bytes[pos % bytes.size()] = body[at + 3];
-    }
-    if (keep != 0) bytes.resize(bytes.size() * keep / 65536);
-    WriteBytes(path, bytes.data(), bytes.size());
-  }
-  if (!h5b::OpenObjects(false).empty()) {
-    // libhdf5 failed to close the file it built (not a reader's doing): skip this input and
-    // build the next one under another name, since this one stays open inside HDF5.
-    if (Verbose()) std::fprintf(stderr, "  (the recipe's file could not be closed; skipped)\n");
-    ++Generation();
-    return 0;
-  }
-  MaybeSave(path);
+  const Hdf5Input in = MakeHdf5Input(
+      "set", data, size,
+      [](const std::string& path, const uint8_t* body, size_t n) {
+        return BuildEpisodeSet(path, ParseEpisodeSetRecipe(body, n));
+      },
+      [](const std::string& path) { BuildEpisodeSet(path, EpisodeSetRecipe{}); });
+  if (!in.usable) return 0;
+  const std::string& path = in.path;
+  const std::string& group = in.group;
   RunReaders(path, group);
   return 0;
 }

@@ -868,3 +868,65 @@ inline void Damage(const std::string& path, uint16_t truncate, uint32_t at, uint
 }
 
 }  // namespace endocp::fuzz::h5b
+
+namespace endocp::fuzz {
+
+// One libFuzzer input of the two HDF5 targets, turned into the file it describes.
+struct Hdf5Input {
+  bool usable = false;   // false: libhdf5 could not close the built file; skip the input
+  std::string path;      // the file to read
+  std::string group;     // where the recipe put the object ("/" for raw and patch input)
+};
+
+// The three input modes of docs/fuzzing.md (the first byte mod 3): 0, the rest is a recipe,
+// which build(path, body, size) turns into a file and returns its group; 1, the rest is the
+// file; 2, the rest truncates and pokes the bytes of valid(), the recipe-0 file. Files are
+// `stem`.h5 in the scratch directory, renamed when libhdf5 leaves one open.
+template <class Build, class Valid>
+Hdf5Input MakeHdf5Input(const std::string& stem, const uint8_t* data, size_t size, Build build,
+                        Valid valid) {
+  static Scratch scratch;
+  static int generation = 0;  // bumped when a built file stays open inside libhdf5
+  H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
+  Hdf5Input in;
+  in.path = scratch.File(stem + (generation == 0 ? "" : std::to_string(generation)), ".h5");
+  in.group = "/";
+  const uint8_t mode = size > 0 ? data[0] % 3 : 0;
+  const uint8_t* body = size > 0 ? data + 1 : data;
+  const size_t body_size = size > 0 ? size - 1 : 0;
+  if (mode == 0) {
+    in.group = build(in.path, body, body_size);
+  } else if (mode == 1) {
+    WriteBytes(in.path, body, body_size);
+  } else {
+    static const std::vector<uint8_t> valid_bytes = [&] {
+      const std::string path = scratch.File("valid", ".h5");
+      valid(path);
+      return ReadBytes(path);
+    }();
+    std::vector<uint8_t> bytes = valid_bytes;
+    ByteReader reader(body, body_size);
+    uint16_t keep = 0;
+    reader.Field(keep);
+    for (size_t at = 2; at + 4 <= body_size; at += 4) {
+      const uint32_t pos = static_cast<uint32_t>(body[at]) |
+                           static_cast<uint32_t>(body[at + 1]) << 8 |
+                           static_cast<uint32_t>(body[at + 2]) << 16;
+      bytes[pos % bytes.size()] = body[at + 3];
+    }
+    if (keep != 0) bytes.resize(bytes.size() * keep / 65536);
+    WriteBytes(in.path, bytes.data(), bytes.size());
+  }
+  if (!h5b::OpenObjects(false).empty()) {
+    // libhdf5 failed to close the file it built (not a reader's doing): skip this input and
+    // build the next one under another name, since this one stays open inside HDF5.
+    if (Verbose()) std::fprintf(stderr, "  (the recipe's file could not be closed; skipped)\n");
+    ++generation;
+    return in;
+  }
+  MaybeSave(in.path);
+  in.usable = true;
+  return in;
+}
+
+}  // namespace endocp::fuzz

@@ -47,8 +47,9 @@ if(NOT ENDOCP_GIT_COMMIT)
   set(ENDOCP_GIT_COMMIT "unknown")
 endif()
 
-# Library DAG: calibration, predictors <- (nothing); solvers <- (nothing);
+# Library DAG: common <- (nothing); calibration, predictors, solvers <- common;
 # engine <- solvers, predictors, calibration; tools/tests/bench <- engine.
+add_subdirectory(common)
 add_subdirectory(calibration)
 add_subdirectory(predictors)
 add_subdirectory(solvers)

@@ -1,6 +1,5 @@
 #include "engine/batch.h"
 
-#include <chrono>
 #include <exception>
 #include <memory>
 #include <mutex>
@@ -13,8 +12,9 @@
 #include <tbb/parallel_pipeline.h>
 #include <tbb/task_arena.h>
 
+#include "common/stopwatch.h"
+#include "common/tsan_annotations.h"
 #include "engine/h5_output.h"
-#include "predictors/tsan_annotations.h"
 
 namespace endocp {
 
@@ -71,7 +71,7 @@ BatchResult RunBatch(const EpisodeSettings& episode, const SolverSettings& solve
     }
   });
 
-  const auto t0 = std::chrono::steady_clock::now();
+  const Stopwatch clock;
   std::exception_ptr pipeline_error;
   try {
     tbb::enumerable_thread_specific<std::unique_ptr<EpisodeWorker>> workers;
@@ -132,8 +132,7 @@ BatchResult RunBatch(const EpisodeSettings& episode, const SolverSettings& solve
   }
   to_write.push(nullptr);
   writer_thread.join();
-  result.wall_time_s =
-      std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  result.wall_time_s = clock.Seconds();
   if (pipeline_error) std::rethrow_exception(pipeline_error);
   if (writer_error) std::rethrow_exception(writer_error);
   result.cancelled = batch.first_episode + result.episodes_done < batch.num_episodes;

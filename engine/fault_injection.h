@@ -6,7 +6,7 @@
 
 #include <cstdint>
 
-#include "engine/rng.h"
+#include "common/random.h"
 
 namespace endocp {
 
@@ -40,13 +40,10 @@ struct FaultSettings {
 // Uniform in [0, 1) (53 bits) from a SplitMix64 chain over the fault's coordinates.
 inline double FaultUniform(uint64_t seed, uint64_t set_id, int64_t episode, int t, int agent,
                            FaultKind kind) {
-  uint64_t z = Mix64(seed ^ 0x6661756c74ULL);  // "fault": keeps it apart from EpisodeSeed
-  z = Mix64(z ^ set_id);
-  z = Mix64(z ^ static_cast<uint64_t>(episode));
-  z = Mix64(z ^ static_cast<uint64_t>(t));
-  z = Mix64(z ^ static_cast<uint64_t>(agent));
-  z = Mix64(z ^ static_cast<uint64_t>(kind));
-  return static_cast<double>(z >> 11) * 0x1.0p-53;
+  // "fault" in the seed keeps these streams apart from EpisodeSeed's.
+  return UnitInterval(HashChain(seed ^ 0x6661756c74ULL, set_id, static_cast<uint64_t>(episode),
+                                static_cast<uint64_t>(t), static_cast<uint64_t>(agent),
+                                static_cast<uint64_t>(kind)));
 }
 
 // Whether fault `kind` hits agent `agent` at decision step t of episode `episode`. A

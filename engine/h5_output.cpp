@@ -2,7 +2,6 @@
 // Layout and conventions: docs/file_format.md.
 #include "engine/h5_output.h"
 
-#include <fcntl.h>
 #include <hdf5.h>
 #include <sys/stat.h>
 #include <unistd.h>
@@ -22,7 +21,8 @@
 
 #include <fmt/format.h>
 
-#include "predictors/hdf5_handle.h"
+#include "common/atomic_file.h"
+#include "common/hdf5_handle.h"
 #include "solvers/mpc_solver.h"
 
 namespace endocp {
@@ -775,22 +775,6 @@ std::string OutputError(const std::string& path, const std::string& reason) {
   return fmt::format("cannot write output '{}': {}", path, reason);
 }
 
-// Opens `path`, fsyncs and closes it; `flags` adds O_DIRECTORY for directories.
-void FsyncPath(const std::string& path, int flags, const std::string& final_path) {
-  const int fd = open(path.c_str(), O_RDONLY | O_CLOEXEC | flags);
-  if (fd < 0) {
-    throw std::runtime_error(OutputError(
-        final_path, fmt::format("cannot open '{}' to fsync: {}", path, std::strerror(errno))));
-  }
-  if (fsync(fd) != 0) {
-    const int err = errno;
-    close(fd);
-    throw std::runtime_error(
-        OutputError(final_path, fmt::format("fsync of '{}' failed: {}", path, std::strerror(err))));
-  }
-  close(fd);
-}
-
 std::string NormalizeGroup(const std::string& group) {
   std::string g = group.empty() || group[0] != '/' ? "/" + group : group;
   while (g.size() > 1 && g.back() == '/') g.pop_back();
@@ -799,10 +783,10 @@ std::string NormalizeGroup(const std::string& group) {
 
 class H5OutputImpl : public H5Output {
  public:
-  H5OutputImpl(std::string final_path, std::string temp_path, std::string dir,
-               const H5Settings& settings, Handle file)
+  H5OutputImpl(std::string final_path, std::string temp_path, const H5Settings& settings,
+               Handle file)
       : final_path_(std::move(final_path)), temp_path_(std::move(temp_path)),
-        dir_(std::move(dir)), settings_(settings), file_(std::move(file)) {}
+        settings_(settings), file_(std::move(file)) {}
 
   ~H5OutputImpl() override {
     if (committed_) return;
@@ -931,15 +915,8 @@ class H5OutputImpl : public H5Output {
     const std::string what = fmt::format("file '{}'", temp_path_);
     CheckOk(H5Fflush(file_.get(), H5F_SCOPE_GLOBAL), final_path_, what, "H5Fflush");
     CheckOk(file_.Close(), final_path_, what, "H5Fclose");
-    FsyncPath(temp_path_, 0, final_path_);
-    if (std::rename(temp_path_.c_str(), final_path_.c_str()) != 0) {
-      throw std::runtime_error(OutputError(
-          final_path_,
-          fmt::format("rename from '{}' failed: {}", temp_path_, std::strerror(errno))));
-    }
-    committed_ = true;
-    // The rename is durable only once the directory entry is on disk.
-    FsyncPath(dir_, O_DIRECTORY, final_path_);
+    const std::string failure = CommitAtomically(temp_path_, final_path_, &committed_);
+    if (!failure.empty()) throw std::runtime_error(OutputError(final_path_, failure));
   }
 
   const std::string& temp_path() const override { return temp_path_; }
@@ -982,7 +959,6 @@ class H5OutputImpl : public H5Output {
 
   std::string final_path_;
   std::string temp_path_;
-  std::string dir_;
   H5Settings settings_;
   Handle file_;
   std::vector<std::shared_ptr<SetCore>> sets_;
@@ -1431,8 +1407,7 @@ std::unique_ptr<H5Output> H5Output::Create(const std::string& final_path,
         settings.chunk_rows, settings.deflate_level));
   }
   if (final_path.empty()) throw std::runtime_error(OutputError(final_path, "empty path"));
-  std::string dir = std::filesystem::path(final_path).parent_path().string();
-  if (dir.empty()) dir = ".";
+  const std::string dir = ParentDirectory(final_path);
 
   // Checked up front so a bad path fails before any simulation runs, with a plain reason
   // rather than HDF5's error stack.
@@ -1452,7 +1427,7 @@ std::unique_ptr<H5Output> H5Output::Create(const std::string& final_path,
     throw std::runtime_error(OutputError(final_path, "it is a directory"));
   }
 
-  const std::string temp_path = fmt::format("{}.tmp-{}", final_path, getpid());
+  const std::string temp_path = TemporaryPathFor(final_path);
   const std::string what = fmt::format("file '{}'", temp_path);
   Handle fcpl(CheckId(H5Pcreate(H5P_FILE_CREATE), final_path, what, "H5Pcreate"), H5Pclose);
   // The file creation list is also the root group's creation list.
@@ -1463,7 +1438,7 @@ std::unique_ptr<H5Output> H5Output::Create(const std::string& final_path,
     throw std::runtime_error(OutputError(
         final_path, fmt::format("cannot create '{}': {}", temp_path, TakeHdf5Error())));
   }
-  return std::make_unique<H5OutputImpl>(final_path, temp_path, dir, settings, std::move(file));
+  return std::make_unique<H5OutputImpl>(final_path, temp_path, settings, std::move(file));
 }
 
 std::string Hdf5Version() {

@@ -1,10 +1,5 @@
 #include "engine/journal.h"
 
-#include <fcntl.h>
-#include <unistd.h>
-
-#include <cerrno>
-#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -12,6 +7,8 @@
 #include <vector>
 
 #include <fmt/format.h>
+
+#include "common/atomic_file.h"
 
 namespace endocp {
 namespace {
@@ -26,32 +23,20 @@ std::string ManifestText(const RunJournal::Identity& id) {
                      id.config_text);
 }
 
-void FsyncFd(const std::string& path, int flags) {
-  const int fd = ::open(path.c_str(), flags | O_CLOEXEC);
-  if (fd < 0 || ::fsync(fd) != 0) {
-    const int err = errno;
-    if (fd >= 0) ::close(fd);
-    throw std::runtime_error(fmt::format("{}: fsync failed: {}", path, std::strerror(err)));
-  }
-  ::close(fd);
-}
-
-// Writes `text` to `path` atomically: temporary file, fsync, rename, directory fsync.
-void WriteAtomically(const std::string& path, const std::string& dir, const std::string& text) {
-  const std::string temp = fmt::format("{}.tmp-{}", path, getpid());
+// Writes `text` to `path` atomically (common/atomic_file.h).
+void WriteAtomically(const std::string& path, const std::string& text) {
+  const std::string temp = TemporaryPathFor(path);
   {
     std::ofstream out(temp, std::ios::binary | std::ios::trunc);
     out << text;
     out.flush();
-    if (!out) throw std::runtime_error(fmt::format("{}: cannot write '{}'", path, temp));
+    if (!out) {
+      std::remove(temp.c_str());
+      throw std::runtime_error(fmt::format("{}: cannot write '{}'", path, temp));
+    }
   }
-  FsyncFd(temp, O_RDONLY);
-  if (std::rename(temp.c_str(), path.c_str()) != 0) {
-    const int err = errno;
-    std::remove(temp.c_str());
-    throw std::runtime_error(fmt::format("{}: rename failed: {}", path, std::strerror(err)));
-  }
-  FsyncFd(dir, O_RDONLY | O_DIRECTORY);
+  const std::string failure = CommitAtomically(temp, path);
+  if (!failure.empty()) throw std::runtime_error(fmt::format("{}: {}", path, failure));
 }
 
 // The first line that differs, for the refusal message.
@@ -106,10 +91,10 @@ std::unique_ptr<RunJournal> RunJournal::Open(const std::string& output_path,
     // Temporary files of writers that were killed are incomplete by definition: the units
     // in flight, and the killed run's own output "<out>.tmp-<pid>".
     for (const auto& e : fs::directory_iterator(j->dir_)) {
-      if (e.path().filename().string().find(".tmp-") != std::string::npos) fs::remove(e.path(), ec);
+      if (IsTemporaryName(e.path().filename().string())) fs::remove(e.path(), ec);
     }
     const fs::path out = fs::absolute(output_path);
-    const std::string stale = out.filename().string() + ".tmp-";
+    const std::string stale = out.filename().string() + kTemporaryMarker;
     for (const auto& e : fs::directory_iterator(out.parent_path(), ec)) {
       if (e.path().filename().string().rfind(stale, 0) == 0) fs::remove(e.path(), ec);
     }
@@ -117,19 +102,15 @@ std::unique_ptr<RunJournal> RunJournal::Open(const std::string& output_path,
   }
   // The directory appears only with its manifest in it: built under a temporary name,
   // then renamed, so a kill can never leave a journal without one.
-  const std::string temp_dir = fmt::format("{}.tmp-{}", j->dir_, getpid());
+  const std::string temp_dir = TemporaryPathFor(j->dir_);
   fs::remove_all(temp_dir, ec);
   if (!fs::create_directory(temp_dir, ec) || ec) {
     throw std::runtime_error(fmt::format("{}: cannot create the journal directory: {}", temp_dir,
                                          ec ? ec.message() : "it appeared meanwhile"));
   }
-  WriteAtomically(temp_dir + "/" + kManifest, temp_dir, ManifestText(identity));
-  if (std::rename(temp_dir.c_str(), j->dir_.c_str()) != 0) {
-    const int err = errno;
-    fs::remove_all(temp_dir, ec);
-    throw std::runtime_error(fmt::format("{}: rename failed: {}", j->dir_, std::strerror(err)));
-  }
-  FsyncFd(fs::absolute(j->dir_).parent_path().string(), O_RDONLY | O_DIRECTORY);
+  WriteAtomically(temp_dir + "/" + kManifest, ManifestText(identity));
+  const std::string failure = CommitAtomically(temp_dir, j->dir_);
+  if (!failure.empty()) throw std::runtime_error(fmt::format("{}: {}", j->dir_, failure));
   return j;
 }
 

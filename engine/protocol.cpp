@@ -1,7 +1,6 @@
 #include "engine/protocol.h"
 
 #include <algorithm>
-#include <chrono>
 #include <cmath>
 #include <limits>
 #include <stdexcept>
@@ -10,6 +9,7 @@
 #include <fmt/format.h>
 
 #include "calibration/wasserstein.h"
+#include "common/stopwatch.h"
 #include "engine/batch.h"
 #include "engine/h5_output.h"
 #include "engine/journal.h"
@@ -134,7 +134,7 @@ class Runner {
   }
 
   ProtocolResult Run() {
-    const auto t0 = std::chrono::steady_clock::now();
+    const Stopwatch clock;
     result_.num_agents = n_;
     result_.horizon = h_;
     result_.calibrated_agents = calibrated_;
@@ -156,8 +156,7 @@ class Runner {
     } catch (const Cancelled&) {
       result_.cancelled = true;
     }
-    result_.wall_time_s =
-        std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    result_.wall_time_s = clock.Seconds();
     return std::move(result_);
   }
 
@@ -440,7 +439,7 @@ class Runner {
     ts.threads = s_.threads;
     const std::string stage = fmt::format("train predictor {} ({} episodes)", name, count);
     if (obs_.begin) obs_.begin(stage, ts.epochs);
-    const auto t0 = std::chrono::steady_clock::now();
+    const Stopwatch clock;
     LstmTrainResult r = TrainLstm(
         source, ts,
         [&](const LstmEpochReport& e) {
@@ -451,7 +450,7 @@ class Runner {
         {}, cancel_);
     if (obs_.end) obs_.end();
     if (r.cancelled) throw Cancelled{};
-    const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    const double secs = clock.Seconds();
     result_.training_time_s += secs;
     r.model->training_info = fmt::format(
         "endocp reproduce: predictor {} trained on {} episodes; seed {}; best epoch {} of {}, "

@@ -6,7 +6,7 @@
 #include <Eigen/Core>
 
 #include "engine/episode_record.h"
-#include "engine/rng.h"
+#include "common/random.h"
 
 namespace endocp {
 

@@ -7,7 +7,7 @@
 #include <fmt/format.h>
 
 #include "engine/h5_output.h"
-#include "predictors/hdf5_handle.h"
+#include "common/hdf5_handle.h"
 
 namespace endocp {
 

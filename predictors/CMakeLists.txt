@@ -1,5 +1,5 @@
 # predictors: trajectory predictors (TrajPred): constant velocity and the LSTM (inference,
-# HDF5 model files, training). Depends on no other endocp target.
+# HDF5 model files, training). Depends only on endocp_common.
 add_library(endocp_predictors
   predictor.cpp
   lstm_model.cpp
@@ -9,5 +9,5 @@ add_library(endocp_predictors
 target_include_directories(endocp_predictors PUBLIC ${PROJECT_SOURCE_DIR})
 # HDF5 is public so tests can build malformed model files with the raw C API.
 target_link_libraries(endocp_predictors
-  PUBLIC Eigen3::Eigen hdf5::hdf5
+  PUBLIC endocp_common Eigen3::Eigen hdf5::hdf5
   PRIVATE TBB::tbb fmt::fmt)

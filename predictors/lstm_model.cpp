@@ -1,6 +1,5 @@
 #include "predictors/lstm_model.h"
 
-#include <fcntl.h>
 #include <unistd.h>
 
 #include <cerrno>
@@ -16,7 +15,8 @@
 #include <fmt/format.h>
 #include <hdf5.h>
 
-#include "predictors/hdf5_handle.h"
+#include "common/atomic_file.h"
+#include "common/hdf5_handle.h"
 
 namespace endocp {
 
@@ -203,21 +203,6 @@ class Writer {
   std::string label_;
 };
 
-void FsyncPath(const std::string& path, int flags, const std::string& final_path) {
-  const int fd = open(path.c_str(), O_RDONLY | O_CLOEXEC | flags);
-  if (fd < 0) Fail(final_path, "'" + path + "'", std::string("open for fsync: ") + std::strerror(errno));
-  const int rc = fsync(fd);
-  const int err = errno;
-  close(fd);
-  if (rc != 0) Fail(final_path, "'" + path + "'", std::string("fsync: ") + std::strerror(err));
-}
-
-std::string DirectoryOf(const std::string& path) {
-  const size_t slash = path.find_last_of('/');
-  if (slash == std::string::npos) return ".";
-  return slash == 0 ? "/" : path.substr(0, slash);
-}
-
 // --- reading
 
 class Reader {
@@ -363,7 +348,7 @@ void WriteLstmModel(const LstmModel& model, int64_t location, const std::string&
 void SaveLstmModel(const LstmModel& model, const std::string& path) {
   model.Validate("SaveLstmModel");
   QuietHdf5();
-  const std::string temp = fmt::format("{}.tmp-{}", path, getpid());
+  const std::string temp = TemporaryPathFor(path);
   bool committed = false;
   struct Cleanup {
     const std::string& temp;
@@ -389,11 +374,8 @@ void SaveLstmModel(const LstmModel& model, const std::string& path) {
     CheckOk(H5Fflush(file.get(), H5F_SCOPE_GLOBAL), path, "file '" + temp + "'", "H5Fflush");
     CheckOk(file.Close(), path, "file '" + temp + "'", "H5Fclose");
   }
-  FsyncPath(temp, 0, path);
-  if (std::rename(temp.c_str(), path.c_str()) != 0)
-    Fail(path, "rename from '" + temp + "'", std::strerror(errno));
-  committed = true;
-  FsyncPath(DirectoryOf(path), O_DIRECTORY, path);
+  const std::string failure = CommitAtomically(temp, path, &committed);
+  if (!failure.empty()) Fail(path, "commit", failure);
 }
 
 std::shared_ptr<const LstmModel> ReadLstmModel(int64_t location, const std::string& label) {

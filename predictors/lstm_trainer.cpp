@@ -1,9 +1,6 @@
 #include "predictors/lstm_trainer.h"
 
-#include "predictors/tsan_annotations.h"
-
 #include <algorithm>
-#include <chrono>
 #include <cmath>
 #include <limits>
 #include <stdexcept>
@@ -16,6 +13,10 @@
 #include <oneapi/tbb/partitioner.h>
 #include <oneapi/tbb/task_arena.h>
 
+#include "common/random.h"
+#include "common/stopwatch.h"
+#include "common/tsan_annotations.h"
+
 namespace endocp {
 
 namespace {
@@ -24,24 +25,6 @@ namespace {
 constexpr int kWindowBlock = 64;
 // Episodes loaded per parallel evaluation block.
 constexpr int kEvalBlock = 64;
-
-// SplitMix64: a small, fully specified generator, so weights and splits do not depend on
-// the standard library's distributions.
-class SplitMix64 {
- public:
-  explicit SplitMix64(uint64_t seed) : s_(seed) {}
-  uint64_t Next() {
-    uint64_t z = (s_ += 0x9E3779B97F4A7C15ULL);
-    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ULL;
-    z = (z ^ (z >> 27)) * 0x94D049BB133111EBULL;
-    return z ^ (z >> 31);
-  }
-  double Uniform() { return static_cast<double>(Next() >> 11) * 0x1.0p-53; }  // [0, 1)
-  uint64_t Below(uint64_t n) { return Next() % n; }  // bias < 2^-40 for the sizes here
-
- private:
-  uint64_t s_;
-};
 
 template <class T>
 void Shuffle(std::vector<T>& v, SplitMix64& rng) {
@@ -718,8 +701,7 @@ LstmTrainResult TrainLstm(TrajectorySource& source, const LstmTrainSettings& set
                           const std::function<void(int64_t, int64_t)>& on_batch,
                           const std::atomic<bool>* cancel, const LstmTrainCheckpoint* resume_from,
                           const std::function<void(const LstmTrainCheckpoint&)>& on_checkpoint) {
-  using Clock = std::chrono::steady_clock;
-  const auto start = Clock::now();
+  const Stopwatch total;
   LstmTrainer trainer(source, settings);
   LstmTrainResult result;
   result.validation_episodes = trainer.validation_episodes();
@@ -735,7 +717,7 @@ LstmTrainResult TrainLstm(TrajectorySource& source, const LstmTrainSettings& set
   bool stop = state.since_best >= settings.patience && !state.epochs.empty();
   result.stopped_early = stop;
   for (int epoch = trainer.epochs_done() + 1; !stop && epoch <= settings.epochs; ++epoch) {
-    const auto t0 = Clock::now();
+    const Stopwatch epoch_clock;
     LstmEpochReport r;
     r.epoch = epoch;
     r.train_loss = trainer.TrainEpoch(on_batch, cancel);
@@ -746,7 +728,7 @@ LstmTrainResult TrainLstm(TrajectorySource& source, const LstmTrainSettings& set
     r.validation_loss = trainer.ValidationLoss();
     // Without a validation split, early stopping watches the training loss.
     const double watched = std::isnan(r.validation_loss) ? r.train_loss : r.validation_loss;
-    r.seconds = std::chrono::duration<double>(Clock::now() - t0).count();
+    r.seconds = epoch_clock.Seconds();
     r.windows_per_second = r.seconds > 0 ? trainer.train_windows() / r.seconds : 0.0;
     r.improved = watched < state.best_loss;
     if (r.improved) {
@@ -771,7 +753,7 @@ LstmTrainResult TrainLstm(TrajectorySource& source, const LstmTrainSettings& set
   result.model = std::make_shared<LstmModel>(trainer.model());
   result.model->params() = state.best;
   result.best_validation_loss = state.best_loss;
-  result.seconds = std::chrono::duration<double>(Clock::now() - start).count();
+  result.seconds = total.Seconds();
   return result;
 }
 

@@ -5,7 +5,6 @@
 // Ipopt headers appear only in this file (the library links Ipopt privately).
 
 #include <algorithm>
-#include <chrono>
 #include <cmath>
 #include <exception>
 #include <memory>
@@ -19,6 +18,7 @@
 #include <IpTNLP.hpp>
 #include <IpoptConfig.h>
 
+#include "common/stopwatch.h"
 #include "solvers/mpc_solver.h"
 
 namespace endocp {
@@ -213,11 +213,11 @@ class IpoptSolver : public MpcSolver {
                   MpcPlan& plan) override {
     // solve_time_s excludes the wait for the process-wide lock (reported separately as
     // lock_wait_s), so it measures Ipopt itself whatever the thread count.
-    auto start_time = std::chrono::steady_clock::now();
+    Stopwatch clock;
     SolveInfo info;
     if (!problem.ParametersFinite(params)) {
       info.status = SolveStatus::kInvalidInput;
-      info.solve_time_s = SecondsSince(start_time);
+      info.solve_time_s = clock.Seconds();
       return info;
     }
     const int m = params.num_obstacles;
@@ -236,9 +236,8 @@ class IpoptSolver : public MpcSolver {
     bool finalized = false;
     {
       std::lock_guard<std::mutex> lock(IpoptMutex());
-      const auto locked_time = std::chrono::steady_clock::now();
-      info.lock_wait_s = std::chrono::duration<double>(locked_time - start_time).count();
-      start_time = locked_time;
+      info.lock_wait_s = clock.Seconds();
+      clock.Restart();
       tnlp_->Bind(&problem, &params, &start, &plan);
       try {
         status = app_->OptimizeTNLP(Ipopt::SmartPtr<Ipopt::TNLP>(Ipopt::GetRawPtr(tnlp_)));
@@ -264,15 +263,11 @@ class IpoptSolver : public MpcSolver {
       info.objective = problem.Objective(params, plan);
       info.constraint_violation = problem.ConstraintViolation(params, plan);
     }
-    info.solve_time_s = SecondsSince(start_time);
+    info.solve_time_s = clock.Seconds();
     return info;
   }
 
  private:
-  static double SecondsSince(std::chrono::steady_clock::time_point t0) {
-    return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  }
-
   // Option setters fail loudly: a misspelt or out-of-range option is a configuration
   // error, found when the backend is built rather than as odd solves later.
   void SetInt(const std::string& name, int value) {

@@ -14,19 +14,21 @@ function(endocp_add_tests folder library)
     target_compile_definitions(${name} PRIVATE
       ENDOCP_BINARY="$<TARGET_FILE:endocp>"
       ENDOCP_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-    if(name STREQUAL "test_h5_output" OR name STREQUAL "test_protocol" OR
-       name STREQUAL "test_hostile_inputs")
-      target_link_libraries(${name} PRIVATE hdf5::hdf5)  # inspects files with the raw C API
-    endif()
     gtest_discover_tests(${name} DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 600)
   endforeach()
 endfunction()
 
+endocp_add_tests(common endocp_common)
 endocp_add_tests(calibration endocp_calibration)
 endocp_add_tests(predictors endocp_predictors)
 endocp_add_tests(solvers endocp_solvers)
 endocp_add_tests(engine endocp_engine)
 endocp_add_tests(cli endocp_engine)
+
+# Tests that build or inspect files with the raw HDF5 C API.
+foreach(t test_h5_output test_protocol test_hostile_inputs)
+  target_link_libraries(${t} PRIVATE hdf5::hdf5)
+endforeach()
 
 # Fuzz targets and the seed corpus they replay as tests (docs/fuzzing.md).
 add_subdirectory(fuzz)

@@ -16,7 +16,6 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
-#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -30,6 +29,7 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include "common/stopwatch.h"
 #include "engine/calibration_reduce.h"
 #include "engine/episode_record.h"
 #include "engine/h5_output.h"
@@ -110,7 +110,7 @@ Outcome RunIsolated(const std::function<void()>& read) {
     alarm(30);
     Outcome o;
     const long rss0 = MaxRssMb();
-    const auto t0 = std::chrono::steady_clock::now();
+    const Stopwatch clock;
     try {
       read();
       o.kind = Outcome::kReturned;
@@ -127,7 +127,7 @@ Outcome RunIsolated(const std::function<void()>& read) {
       o.kind = Outcome::kOtherException;
       o.message = e.what();
     }
-    o.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    o.seconds = clock.Seconds();
     o.rss_growth_mb = MaxRssMb() - rss0;
     const std::string report = std::to_string(static_cast<int>(o.kind)) + "\n" +
                                std::to_string(o.seconds) + "\n" +

@@ -3,7 +3,7 @@
 
 #include <gtest/gtest.h>
 
-#include "engine/rng.h"
+#include "common/random.h"
 #include "engine/scenario.h"
 
 namespace endocp {

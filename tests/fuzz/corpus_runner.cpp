@@ -14,7 +14,6 @@
 #include <unistd.h>
 
 #include <algorithm>
-#include <chrono>
 #include <cstdint>
 #include <cstdio>
 #include <cstdlib>
@@ -25,6 +24,7 @@
 #include <string>
 #include <vector>
 
+#include "common/stopwatch.h"
 #include "tests/fuzz/fuzz_common.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size);
@@ -113,7 +113,7 @@ int main(int argc, char** argv) {
     sigaction(sig, &sa, nullptr);
   }
 
-  const auto t0 = std::chrono::steady_clock::now();
+  const endocp::Stopwatch clock;
   std::vector<std::string> failed;
   if (!fork_each) {
     for (const auto& path : inputs) RunOne(path, timeout_s);
@@ -155,7 +155,7 @@ int main(int argc, char** argv) {
       next = static_cast<size_t>(last) + 1;
     }
   }
-  const double total = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  const double total = clock.Seconds();
   std::printf("%zu inputs in %.2f s\n", inputs.size(), total);
   if (failed.empty()) return 0;
   std::printf("%zu failing inputs (findings; see docs/fuzzing.md):\n", failed.size());

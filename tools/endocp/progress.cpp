@@ -10,18 +10,14 @@ Progress::Progress(std::string label, int64_t total, bool enabled)
     : label_(std::move(label)),
       total_(total),
       enabled_(enabled),
-      tty_(isatty(fileno(stderr)) != 0),
-      start_(std::chrono::steady_clock::now()),
-      last_(start_) {}
+      tty_(isatty(fileno(stderr)) != 0) {}
 
 void Progress::Update(int64_t done, const std::string& extra) {
   if (!enabled_) return;
-  const auto now = std::chrono::steady_clock::now();
-  const double since = std::chrono::duration<double>(now - last_).count();
   const bool last = done >= total_;
-  if (!last && since < (tty_ ? 0.2 : 10.0)) return;
-  last_ = now;
-  const double elapsed = std::chrono::duration<double>(now - start_).count();
+  if (!last && since_print_.Seconds() < (tty_ ? 0.2 : 10.0)) return;
+  since_print_.Restart();
+  const double elapsed = since_start_.Seconds();
   const double rate = elapsed > 0 ? done / elapsed : 0.0;
   const double eta = rate > 0 ? (total_ - done) / rate : 0.0;
   const std::string line =

@@ -2,10 +2,11 @@
 // log lines otherwise (so CI logs and nohup files stay readable).
 #pragma once
 
-#include <chrono>
 #include <cstdint>
 #include <cstdio>
 #include <string>
+
+#include "common/stopwatch.h"
 
 namespace endocp::cli {
 
@@ -23,8 +24,8 @@ class Progress {
   bool enabled_;
   bool tty_;
   bool printed_ = false;
-  std::chrono::steady_clock::time_point start_;
-  std::chrono::steady_clock::time_point last_;
+  Stopwatch since_start_;
+  Stopwatch since_print_;
 };
 
 }  // namespace endocp::cli

@@ -4,12 +4,12 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
-#include <chrono>
 #include <cmath>
 #include <memory>
 
 #include <fmt/format.h>
 
+#include "common/stopwatch.h"
 #include "engine/h5_output.h"
 #include "engine/journal.h"
 #include "engine/protocol.h"
@@ -340,12 +340,12 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
                o.world.agents, o.others_use_q ? "every agent uses CP" : "only the ego uses CP",
                o.eps, o.delta, o.phi, fmt::join(o.methods, " "), o.out);
     std::fflush(stdout);
-    const auto t0 = std::chrono::steady_clock::now();
+    const Stopwatch clock;
     std::unique_ptr<Progress> progress;
     std::string stage;
     ProtocolObserver obs;
     obs.begin = [&](const std::string& what, int64_t total) {
-      const double t = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      const double t = clock.Seconds();
       stage = what;
       progress = std::make_unique<Progress>(fmt::format("[{:3.0f}s] {}", t, what), total,
                                             !o.no_progress);

@@ -1,6 +1,6 @@
 // RAII ownership of HDF5 identifiers and HDF5 error-stack helpers, shared by every file
 // that reads or writes HDF5 (the LSTM model files here, the episode sets in engine/).
-// It lives in the lowest library that uses HDF5; engine links predictors, so the DAG holds.
+// It lives in common/, below every library that uses HDF5.
 // Include it only from .cpp files: it pulls in <hdf5.h>.
 #pragma once
 

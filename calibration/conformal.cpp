@@ -7,6 +7,8 @@
 
 #include <boost/math/distributions/beta.hpp>
 
+#include "calibration/scores.h"
+
 namespace endocp {
 
 void ConformalSettings::Validate() const {
@@ -36,11 +38,7 @@ ConformalRankChoice DatasetConditionalRank(int64_t k, const ConformalSettings& s
 }
 
 double DatasetConditionalQuantile(std::vector<double>& scores, const ConformalSettings& s) {
-  const ConformalRankChoice c = DatasetConditionalRank(static_cast<int64_t>(scores.size()), s);
-  if (c.too_small()) return std::numeric_limits<double>::infinity();
-  auto nth = scores.begin() + (c.p - 1);
-  std::nth_element(scores.begin(), nth, scores.end());
-  return *nth;
+  return OrderStatistic(scores, DatasetConditionalRank(static_cast<int64_t>(scores.size()), s).p);
 }
 
 SmoothingStep SmoothRadii(const std::vector<double>& q_prev, const std::vector<double>& q_hat,

@@ -36,13 +36,16 @@ int64_t ConformalRank(int64_t k, double epsilon) {
   return static_cast<int64_t>(std::ceil(x));
 }
 
-double ConformalQuantile(std::vector<double>& scores, double epsilon) {
-  const int64_t k = static_cast<int64_t>(scores.size());
-  const int64_t p = ConformalRank(k, epsilon);
-  if (p > k || p < 1) return std::numeric_limits<double>::infinity();
-  auto nth = scores.begin() + (p - 1);
-  std::nth_element(scores.begin(), nth, scores.end());
+double OrderStatistic(std::vector<double>& values, int64_t p) {
+  if (p < 1) throw std::invalid_argument("OrderStatistic: rank p must be >= 1");
+  if (p > static_cast<int64_t>(values.size())) return std::numeric_limits<double>::infinity();
+  auto nth = values.begin() + (p - 1);
+  std::nth_element(values.begin(), nth, values.end());
   return *nth;
+}
+
+double ConformalQuantile(std::vector<double>& scores, double epsilon) {
+  return OrderStatistic(scores, ConformalRank(static_cast<int64_t>(scores.size()), epsilon));
 }
 
 }  // namespace endocp

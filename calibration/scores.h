@@ -17,6 +17,10 @@ namespace endocp {
 void EpisodeMaxScores(int rows, int num_agents, int horizon, const double* state,
                       const double* prediction, double* scores);
 
+// U_(p), the p-th smallest of `values` (1-based; reordered); +∞ when p > values.size().
+// The one order statistic every calibration path uses. Throws for p < 1.
+double OrderStatistic(std::vector<double>& values, int64_t p);
+
 // Order statistic U_(p), p = ⌈(K+1)(1−ε)⌉, of K scores (eq. CP_threshold); +∞ when
 // p > K. `scores` is reordered. Throws std::invalid_argument for ε ∉ (0, 1).
 double ConformalQuantile(std::vector<double>& scores, double epsilon);

@@ -41,12 +41,7 @@ CalibrationResult CalibrateScores(std::vector<double> scores, int n, int h,
           column[i] = u[j * h + step];
         }
       }
-      double q = std::numeric_limits<double>::infinity();
-      if (!r.rank.too_small()) {
-        auto nth = column.begin() + (r.rank.p - 1);
-        std::nth_element(column.begin(), nth, column.end());
-        q = *nth;
-      }
+      const double q = OrderStatistic(column, r.rank.p);
       if (mode == ScoreMode::kJoint) {
         for (int a = 0; a < n; ++a) r.q[a * h + step] = q;
       } else {

@@ -10,38 +10,21 @@
 
 #include "calibration/conformal.h"
 #include "calibration/scores.h"
+#include "tests/calibration/binomial_reference.h"
 
 namespace endocp {
 namespace {
 
-// P[Binomial(n, x) ≥ a] by direct summation in log space: independent of Boost. The
-// identity P[Beta(a, n+1−a) ≤ x] = P[Binomial(n, x) ≥ a] makes it the Beta CDF.
-double BinomialUpperTail(int64_t n, double x, int64_t a) {
-  double total = 0;
-  for (int64_t i = a; i <= n; ++i) {
-    const double log_term = std::lgamma(n + 1.0) - std::lgamma(i + 1.0) -
-                            std::lgamma(n - i + 1.0) + i * std::log(x) + (n - i) * std::log1p(-x);
-    total += std::exp(log_term);
-  }
-  return total;
-}
-
-// Beta⁻¹_{K+1−v, v}(δ) ≥ 1 − ε  ⟺  P[Beta ≤ 1 − ε] ≤ δ.
-bool MeetsGuarantee(int64_t k, int64_t v, double eps, double delta) {
-  return BinomialUpperTail(k, 1.0 - eps, k + 1 - v) <= delta * (1 + 1e-9);
-}
+using testing_reference::BruteForceConditionalRank;
 
 TEST(DatasetConditionalRank, IsTheLargestValidVByBruteForce) {
   for (int64_t k : {5, 10, 30, 100, 250, 1000}) {
     for (double eps : {0.10, 0.15, 0.3}) {
       for (double delta : {0.01, 0.1, 0.5}) {
         const ConformalRankChoice c = DatasetConditionalRank(k, {eps, delta});
-        int64_t want = 0;
-        const int64_t v_max = static_cast<int64_t>(std::floor((k + 1) * eps + 1e-12));
-        for (int64_t v = 1; v <= std::min(v_max, k); ++v)
-          if (MeetsGuarantee(k, v, eps, delta)) want = v;
-        EXPECT_EQ(c.v, want) << "K=" << k << " eps=" << eps << " delta=" << delta;
-        EXPECT_EQ(c.p, k + 1 - c.v);
+        EXPECT_EQ(c.p, BruteForceConditionalRank(k, eps, delta))
+            << "K=" << k << " eps=" << eps << " delta=" << delta;
+        EXPECT_EQ(c.v, k + 1 - c.p);
         EXPECT_DOUBLE_EQ(c.epsilon_effective, static_cast<double>(c.v) / (k + 1));
         EXPECT_LE(c.epsilon_effective, eps);
       }

@@ -1,5 +1,6 @@
-// The reduction stage against a naive computation, and independent of how the file was
-// chunked.
+// The reduction stage against a naive computation with an independently computed rank,
+// independent of how the file was chunked; the order statistic it returns on a known
+// permutation; and its coverage against the exact probability of its rank.
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
@@ -11,6 +12,7 @@
 
 #include "engine/calibration_reduce.h"
 #include "engine/h5_output.h"
+#include "tests/calibration/binomial_reference.h"
 
 namespace endocp {
 namespace {
@@ -91,8 +93,10 @@ TEST(CalibrationReduce, MatchesANaiveComputationAndIgnoresChunking) {
     EXPECT_EQ(a.scores, b.scores);
     EXPECT_EQ(a.q, b.q);
     ASSERT_EQ(a.rank.k, 300);
-    ASSERT_FALSE(a.rank.too_small());
-    const std::vector<double> want = NaiveRadii(eps, a.rank.p, mode == ScoreMode::kJoint);
+    const int64_t p = testing_reference::BruteForceConditionalRank(300, cs.epsilon, cs.delta);
+    ASSERT_LE(p, 300);
+    EXPECT_EQ(a.rank.p, p);
+    const std::vector<double> want = NaiveRadii(eps, p, mode == ScoreMode::kJoint);
     for (int i = 0; i < kN * kH; ++i) EXPECT_DOUBLE_EQ(a.q[i], want[i]) << i;
   }
   std::filesystem::remove(small);
@@ -111,6 +115,72 @@ TEST(CalibrationReduce, TooSmallSetsGiveInfiniteRadiiAndBadInputThrows) {
                std::invalid_argument);
   EXPECT_THROW(ParseScoreMode("mean"), std::invalid_argument);
   std::filesystem::remove(path);
+}
+
+// Each (agent, step) column holds a different permutation of 1..K, so the radius must be
+// exactly the rank p, in every column, whatever the column's order.
+TEST(CalibrateScores, ReturnsThePthSmallestOfAKnownPermutation) {
+  const int n = 2, h = 5;
+  const int64_t k = 250;
+  const ConformalSettings cs{0.15, 0.01};
+  const int64_t p = testing_reference::BruteForceConditionalRank(k, cs.epsilon, cs.delta);
+  ASSERT_LE(p, k);
+  std::mt19937_64 gen(17);
+  std::vector<double> scores(static_cast<size_t>(k) * n * h);
+  for (int c = 0; c < n * h; ++c) {
+    std::vector<double> column(k);
+    for (int64_t i = 0; i < k; ++i) column[i] = static_cast<double>(i + 1);
+    std::shuffle(column.begin(), column.end(), gen);
+    for (int64_t i = 0; i < k; ++i) scores[static_cast<size_t>(i) * n * h + c] = column[i];
+  }
+  const CalibrationResult r = CalibrateScores(scores, n, h, cs, ScoreMode::kPerAgent);
+  EXPECT_EQ(r.rank.p, p);
+  for (int c = 0; c < n * h; ++c) EXPECT_EQ(r.q[c], static_cast<double>(p)) << "column " << c;
+  // Joint: the max over agents of two permutations; the radius is that column's U_(p).
+  const CalibrationResult j = CalibrateScores(scores, n, h, cs, ScoreMode::kJoint);
+  for (int step = 0; step < h; ++step) {
+    std::vector<double> joint(k);
+    for (int64_t i = 0; i < k; ++i) {
+      const double* u = scores.data() + static_cast<size_t>(i) * n * h;
+      joint[i] = std::max(u[step], u[h + step]);
+    }
+    std::sort(joint.begin(), joint.end());
+    for (int a = 0; a < n; ++a) EXPECT_EQ(j.q[a * h + step], joint[p - 1]) << "step " << step;
+  }
+}
+
+// With uniform scores the conditional coverage of a radius q is q itself, so "coverage
+// ≥ 1 − ε" happens with the exact probability P[Binomial(K, 1 − ε) ≤ p − 1] for rank p.
+// The observed frequency must lie within 4σ of it on both sides, and the test is sized so
+// that the neighbouring ranks p − 1 and p + 1 lie more than 8σ away: an off-by-one rank
+// in either direction, or a conservative answer such as +∞, fails.
+TEST(CalibrateScores, CoverageFrequencyIsTheExactProbabilityOfItsRank) {
+  const int64_t k = 250;
+  const int h = 10;  // every step is an independent trial
+  const int calls = 2500;
+  const int trials = calls * h;
+  for (const ConformalSettings cs : {ConformalSettings{0.15, 0.1}, ConformalSettings{0.1, 0.05}}) {
+    const int64_t p = testing_reference::BruteForceConditionalRank(k, cs.epsilon, cs.delta);
+    ASSERT_LT(p, k);
+    const double want = testing_reference::ProbabilityCoverageMet(k, p, cs.epsilon);
+    const double sigma = std::sqrt(want * (1 - want) / trials);
+    for (int64_t other : {p - 1, p + 1}) {
+      const double off = testing_reference::ProbabilityCoverageMet(k, other, cs.epsilon);
+      ASSERT_GT(std::abs(off - want), 8 * sigma) << "too few trials to tell rank " << other;
+    }
+    EXPECT_GE(want, 1 - cs.delta) << "the rank itself keeps the 1 − δ promise";
+    std::mt19937_64 gen(42);
+    std::uniform_real_distribution<double> u(0.0, 1.0);
+    std::vector<double> scores(static_cast<size_t>(k) * h);
+    int covered = 0;
+    for (int c = 0; c < calls; ++c) {
+      for (double& x : scores) x = u(gen);
+      const CalibrationResult r = CalibrateScores(scores, 1, h, cs, ScoreMode::kPerAgent);
+      for (double q : r.q) covered += q >= 1.0 - cs.epsilon;
+    }
+    const double rate = static_cast<double>(covered) / trials;
+    EXPECT_NEAR(rate, want, 4 * sigma) << "eps " << cs.epsilon << " delta " << cs.delta;
+  }
 }
 
 }  // namespace

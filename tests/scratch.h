@@ -40,10 +40,9 @@ struct CommandResult {
   std::string output;  // stdout and stderr
 };
 
-#ifdef ENDOCP_BINARY
-// Runs `endocp <args>` through the shell (quote arguments yourself).
-inline CommandResult Endocp(const std::string& args) {
-  const std::string cmd = std::string(ENDOCP_BINARY) + " " + args + " 2>&1";
+// Runs `command` through the shell (quote arguments yourself), stdout and stderr together.
+inline CommandResult Run(const std::string& command) {
+  const std::string cmd = command + " 2>&1";
   CommandResult r;
   FILE* p = popen(cmd.c_str(), "r");
   if (p == nullptr) return r;
@@ -53,6 +52,12 @@ inline CommandResult Endocp(const std::string& args) {
   const int status = pclose(p);
   r.code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
   return r;
+}
+
+#ifdef ENDOCP_BINARY
+// Runs `endocp <args>` through the shell (quote arguments yourself).
+inline CommandResult Endocp(const std::string& args) {
+  return Run(std::string(ENDOCP_BINARY) + " " + args);
 }
 #endif
 

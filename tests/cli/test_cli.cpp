@@ -153,6 +153,56 @@ TEST_F(Cli, ThreadCountDoesNotChangeTheOutputFile) {
   EXPECT_TRUE(DirHasOnly({"t1.h5", "t2.h5"}));
 }
 
+// The numbers of a JSON value that follows `key` (arrays flattened; null as NaN), up to
+// the next key or the end of the document.
+std::vector<double> NumbersAfter(const std::string& json, const std::string& key) {
+  std::vector<double> out;
+  size_t i = json.find("\"" + key + "\":");
+  if (i == std::string::npos) return out;
+  i += key.size() + 3;
+  while (i < json.size() && json[i] != '"' && json[i] != '}') {
+    if (json.compare(i, 4, "null") == 0) {
+      out.push_back(std::nan(""));
+      i += 4;
+    } else if (json[i] == '-' || (json[i] >= '0' && json[i] <= '9')) {
+      char* end = nullptr;
+      out.push_back(std::strtod(json.c_str() + i, &end));
+      i = static_cast<size_t>(end - json.c_str());
+    } else {
+      ++i;
+    }
+  }
+  return out;
+}
+
+// calibrate --json against tests/cli/calibrate_reference.py: h5py, explicit loops over
+// the raw datasets and a brute-force binomial rank, sharing no code with endocp.
+TEST_F(Cli, CalibrateJsonEqualsAnIndependentReference) {
+  if (std::system("/usr/bin/python3 -c 'import h5py, numpy' >/dev/null 2>&1") != 0)
+    GTEST_SKIP() << "/usr/bin/python3 lacks h5py or numpy";
+  const CommandResult sim = Endocp("simulate --episodes 120 --seed 4 --no-progress --out " +
+                                   Path("cal.h5"));
+  ASSERT_EQ(sim.code, 0) << sim.output;
+  for (const char* mode : {"per-agent", "joint"}) {
+    const std::string args = std::string(" 0.2 0.1 ") + mode;
+    const CommandResult ours = Endocp("calibrate --in " + Path("cal.h5") +
+                                      " --eps 0.2 --delta 0.1 --json --score " + mode);
+    ASSERT_EQ(ours.code, 0) << ours.output;
+    const CommandResult ref = endocp::test::Run(
+        std::string("/usr/bin/python3 ") + ENDOCP_SOURCE_DIR + "/tests/cli/calibrate_reference.py " +
+        Path("cal.h5") + args);
+    ASSERT_EQ(ref.code, 0) << ref.output;
+    EXPECT_EQ(NumbersAfter(ours.output, "K"), NumbersAfter(ref.output, "K"));
+    EXPECT_EQ(NumbersAfter(ours.output, "p"), NumbersAfter(ref.output, "p"));
+    const std::vector<double> q = NumbersAfter(ours.output, "q");
+    const std::vector<double> want = NumbersAfter(ref.output, "q");
+    ASSERT_EQ(q.size(), 20u) << ours.output;
+    ASSERT_EQ(want.size(), q.size()) << ref.output;
+    for (size_t i = 0; i < q.size(); ++i)
+      EXPECT_NEAR(q[i], want[i], 1e-12 * std::max(1.0, want[i])) << mode << " radius " << i;
+  }
+}
+
 TEST_F(Cli, CalibratePrintsRadiiAsJson) {
   const CommandResult sim = Endocp("simulate --episodes 40 --seed 3 --no-progress --out " +
                                    Path("cal.h5"));

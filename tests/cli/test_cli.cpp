@@ -4,7 +4,10 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
+#include <cctype>
 #include <chrono>
+#include <cmath>
 #include <csignal>
 #include <cstdio>
 #include <cstdlib>
@@ -14,9 +17,11 @@
 #include <sstream>
 #include <string>
 #include <thread>
+#include <vector>
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
+#include <hdf5.h>
 
 #include "tests/scratch.h"
 
@@ -252,6 +257,66 @@ const char kTinyProtocol[] =
     "--test-episodes 8 --train-epochs 1 --train-hidden 6 --train-layers 1 --eps 0.3 "
     "--delta 0.2 --max-iterations 2 --no-progress";
 
+// One metric of every row of /methods/<method>/metrics/<name> in a run file.
+std::vector<double> ReadMetric(const std::string& file, const std::string& method,
+                               const std::string& name) {
+  std::vector<double> out;
+  const hid_t f = H5Fopen(file.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+  if (f < 0) return out;
+  const std::string path = "/methods/" + method + "/metrics/" + name;
+  const hid_t d = H5Dopen2(f, path.c_str(), H5P_DEFAULT);
+  if (d >= 0) {
+    const hid_t space = H5Dget_space(d);
+    out.resize(static_cast<size_t>(H5Sget_simple_extent_npoints(space)));
+    if (H5Dread(d, H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT, out.data()) < 0) out.clear();
+    H5Sclose(space);
+    H5Dclose(d);
+  }
+  H5Fclose(f);
+  return out;
+}
+
+// The comparison table's own numbers (the left of each "ours | paper" pair) against the
+// run file: every method's row holds that method's metrics at the row the label names.
+void ExpectComparisonTableMatchesRunFile(const std::string& output, const std::string& run) {
+  const size_t table = output.find("Performance metrics comparison for");
+  ASSERT_NE(table, std::string::npos) << output;
+  std::istringstream lines(output.substr(table));
+  std::string line;
+  std::getline(lines, line);  // title
+  std::getline(lines, line);  // column heads
+  const char* metrics[] = {"collision", "ego_deviation", "other_deviation",
+                           "misdetection", "nav_time", "success"};
+  int rows = 0;
+  while (std::getline(lines, line) && !line.empty()) {
+    std::istringstream in(line);
+    std::string label, method;
+    in >> label;
+    for (char c : label) method += static_cast<char>(std::tolower(c));
+    size_t row = method == "ncp" ? 0 : ReadMetric(run, method, "collision").size() - 1;
+    if (method == "icp" || method == "iscp") {
+      std::string r;
+      in >> r;  // "r=R"
+      row = std::stoul(r.substr(2));
+    }
+    for (const char* m : metrics) {
+      std::string ours, bar, paper;
+      in >> ours >> bar >> paper;
+      ASSERT_EQ(bar, "|") << line;
+      const std::vector<double> values = ReadMetric(run, method, m);
+      ASSERT_LT(row, values.size()) << method << " " << m;
+      const double v = values[row];
+      if (ours == "-") {
+        EXPECT_TRUE(std::isnan(v)) << line << ": " << m << " = " << v;
+      } else {
+        EXPECT_NEAR(std::stod(ours), v, 0.005 + 1e-9) << line << ": " << m;
+      }
+    }
+    ++rows;
+  }
+  EXPECT_EQ(rows, 4) << "NCP, BCP, ICP and ISCP rows";
+}
+
 bool PythonHasReportModules() {
   return std::system("/usr/bin/python3 -c 'import h5py, matplotlib, numpy' >/dev/null 2>&1") == 0;
 }
@@ -269,10 +334,7 @@ TEST_F(Cli, ReproducePrintsThePapersTablesAndWritesTheRunFileAndFigures) {
         "predictor bcp", "predictor iscp_2", "run file"}) {
     EXPECT_THAT(r.output, HasSubstr(s));
   }
-  // The paper's published values stand beside ours: NCP collision 43.00, ISCP success 97.00.
-  EXPECT_THAT(r.output, HasSubstr("| 43.00"));
-  EXPECT_THAT(r.output, HasSubstr("| 97.00"));
-  EXPECT_TRUE(fs::exists(out));
+  ExpectComparisonTableMatchesRunFile(r.output, out);
   if (PythonHasReportModules()) {
     for (const char* png : {"q_icp.png", "q_iscp.png", "convergence.png", "metrics_icp.png",
                             "misdetection_steps_iscp.png", "trajectories_ep0.png"}) {

@@ -88,6 +88,8 @@ ChildRun RunEndocp(const std::vector<std::string>& args, const std::string& log)
   return r;
 }
 
+constexpr int kUnit = 50;  // checkpoint unit [episodes]: many units, so a per-unit leak shows
+
 class Memory : public ::testing::Test {
  protected:
   void SetUp() override {
@@ -100,8 +102,8 @@ class Memory : public ::testing::Test {
 
   ChildRun Simulate(int episodes) {
     const std::string n = std::to_string(episodes);
-    ChildRun r = RunEndocp({"simulate", "--episodes", n, "--threads", "2", "--max-time", "10",
-                            "--no-progress", "--out", Path("run_" + n + ".h5")},
+    ChildRun r = RunEndocp({"simulate", "--episodes", n, "--threads", "2", "--checkpoint-episodes",
+                            std::to_string(kUnit), "--no-progress", "--out", Path("run_" + n + ".h5")},
                            Path("run_" + n + ".log"));
     // The file is checked only for existence; the other tests check its contents.
     EXPECT_EQ(r.exit_code, 0) << "endocp simulate --episodes " << n << ":\n" << r.output;
@@ -128,9 +130,10 @@ TEST_F(Memory, SimulatePeakRssDoesNotGrowWithTheEpisodeCount) {
   std::printf("peak RSS: %ld kB at %d episodes (%.1f s), %ld kB at %d episodes (%.1f s)\n",
               small.max_rss_kb, kSmall, small.wall_s, large.max_rss_kb, kLarge, large.wall_s);
 
-  // A per-episode leak of even one record's rows (tens of kB per episode) would add
-  // hundreds of MB here; allocator and library noise stays within the allowance.
-  const long allowed_kb = std::max(small.max_rss_kb / 4, 20L * 1024);
+  // Measured growth from 500 to 4000 episodes: 0.5-0.6 MB (HDF5's chunk index). A leak of
+  // one record per checkpoint unit (301 rows x 2 agents, about 130 kB, 70 more units)
+  // adds about 9 MB, so 4 MB separates the two.
+  const long allowed_kb = 4L * 1024;
   EXPECT_LE(large.max_rss_kb - small.max_rss_kb, allowed_kb)
       << "peak RSS " << small.max_rss_kb << " kB at " << kSmall << " episodes but "
       << large.max_rss_kb << " kB at " << kLarge << " episodes (allowed growth "

@@ -57,8 +57,14 @@ constexpr bool kAsan = endocp::fuzz::kAsanBuild;
 
 // The all-zero recipe: N = 2, H = 3, E = 2 episodes of 1 and 2 rows, so S = 3.
 constexpr int kN = 2, kH = 3, kE = 2, kS = 3;
+// A refusal must come fast: within max(1 s, 100 × a valid read of the same small file in
+// this process). The ratio keeps the bound meaningful under ASan and on a loaded machine,
+// where every read is slower alike; a reader that walks a declared billion episodes or
+// rows still takes orders of magnitude longer.
 constexpr double kSecondsLimit = 1.0;
+constexpr double kTimeRatio = 100.0;
 constexpr long kRssGrowthLimitMb = 200;
+double TimeLimit();
 
 
 // ---------------------------------------------------------------------------------------
@@ -165,7 +171,7 @@ Outcome RunIsolated(const std::function<void()>& read) {
 void ExpectRefused(const Outcome& o, const std::vector<std::string>& parts) {
   EXPECT_EQ(o.kind, Outcome::kRuntimeError) << Describe(o);
   for (const std::string& p : parts) EXPECT_THAT(o.message, HasSubstr(p));
-  EXPECT_LT(o.seconds, kSecondsLimit) << Describe(o);
+  EXPECT_LT(o.seconds, TimeLimit()) << Describe(o);
   EXPECT_LT(o.rss_growth_mb, kRssGrowthLimitMb) << Describe(o);
 }
 
@@ -227,6 +233,22 @@ std::string Build(const TempDir& dir, const std::string& name, const EpisodeSetR
 }
 
 std::string Dataset(const std::string& name) { return "dataset '/" + name + "'"; }
+
+// The calibration run of the time limit: the median of five isolated calibrations of the
+// valid recipe file, measured once per process.
+double TimeLimit() {
+  static const double limit = [] {
+    TempDir dir;
+    const std::string path = Build(dir, "reference.h5", EpisodeSetRecipe{});
+    std::vector<double> seconds;
+    for (int i = 0; i < 5; ++i) seconds.push_back(RunIsolated([&] { Calibrate(path); }).seconds);
+    std::sort(seconds.begin(), seconds.end());
+    const double l = std::max(kSecondsLimit, kTimeRatio * seconds[2]);
+    std::printf("hostile-input time limit: %.3f s (valid read %.4f s)\n", l, seconds[2]);
+    return l;
+  }();
+  return limit;
+}
 
 // ---------------------------------------------------------------------------------------
 // Episode sets

@@ -153,6 +153,24 @@ TEST(IpoptSolver, SilentAtPrintLevelZero) {
   EXPECT_EQ(testing::internal::GetCapturedStdout(), "");
 }
 
+// The paper's MPC cost (Appendix, "MPC Cost Function") written out from its constants,
+// sharing no code with MpcProblem: Σ_k (x_{k+1} − x_g)ᵀQ(x_{k+1} − x_g) + u_kᵀRu_k +
+// 0.01 v_{k+1}, plus (x_H − x_g)ᵀQ_T(x_H − x_g) and ρ = 1000 per unit of collision slack.
+double PaperObjective(const MpcPlan& plan, const Eigen::Vector4d& goal, int h, int obstacles) {
+  const double q[4] = {1.0, 1.0, 0.001, 0.1}, r[2] = {0.001, 0.01};
+  const double qt[4] = {5.0, 5.0, 0.01, 5.5};
+  double j = 0;
+  for (int k = 0; k < h; ++k) {
+    for (int i = 0; i < 4; ++i) j += q[i] * (plan.x(i, k) - goal(i)) * (plan.x(i, k) - goal(i));
+    for (int i = 0; i < 2; ++i) j += r[i] * plan.u(i, k) * plan.u(i, k);
+    j += 0.01 * plan.x(3, k);
+    for (int o = 0; o < obstacles; ++o) j += 1000.0 * plan.slack(o, k);
+  }
+  for (int i = 0; i < 4; ++i)
+    j += qt[i] * (plan.x(i, h - 1) - goal(i)) * (plan.x(i, h - 1) - goal(i));
+  return j;
+}
+
 TEST(IpoptSolver, LoneAgentAcceleratesTowardsGoal) {
   const MpcProblem problem{MpcSettings{}};
   MpcParameters p;  // at rest at the origin, heading +x
@@ -169,11 +187,12 @@ TEST(IpoptSolver, LoneAgentAcceleratesTowardsGoal) {
   EXPECT_GT(plan.x(0, problem.horizon() - 1), 0.1);  // and moves towards it
   EXPECT_LT(problem.ConstraintViolation(p, plan), 1e-6);
   EXPECT_LT(info.constraint_violation, 1e-6);
-  EXPECT_DOUBLE_EQ(info.objective, problem.Objective(p, plan));
+  const double paper = PaperObjective(plan, p.goal, problem.horizon(), 0);
+  EXPECT_NEAR(info.objective, paper, 1e-9 * std::abs(paper));
   // The initial guess (standing still) is worse than the solution.
   MpcPlan guess;
   problem.InitialGuess(p, guess);
-  EXPECT_LT(info.objective, problem.Objective(p, guess));
+  EXPECT_LT(info.objective, PaperObjective(guess, p.goal, problem.horizon(), 0));
 }
 
 // The straight path to the goal runs into a static obstacle: the collision constraint

@@ -14,9 +14,17 @@ function(endocp_add_tests folder library)
     target_compile_definitions(${name} PRIVATE
       ENDOCP_BINARY="$<TARGET_FILE:endocp>"
       ENDOCP_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-    gtest_discover_tests(${name} DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 600)
+    set(serial FALSE)
+    if(name IN_LIST ENDOCP_SERIAL_TESTS)
+      set(serial TRUE)
+    endif()
+    gtest_discover_tests(${name} DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 600 RUN_SERIAL ${serial})
   endforeach()
 endfunction()
+
+# Programs whose tests kill processes or measure a whole machine's worth of work: ctest
+# runs each of their tests alone (RUN_SERIAL), so a parallel neighbour cannot skew them.
+set(ENDOCP_SERIAL_TESTS test_crash_safety test_memory)
 
 endocp_add_tests(common endocp_common)
 endocp_add_tests(calibration endocp_calibration)

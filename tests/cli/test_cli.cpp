@@ -31,19 +31,11 @@ namespace fs = std::filesystem;
 using ::testing::HasSubstr;
 using endocp::test::CommandResult;
 using endocp::test::Endocp;
+using endocp::test::ReadFile;
 
 
-class Cli : public ::testing::Test {
+class Cli : public endocp::test::ScratchDirTest {
  protected:
-  void SetUp() override {
-    dir_ = fs::temp_directory_path() /
-           ("endocp_cli_" + std::to_string(getpid()) + "_" +
-            ::testing::UnitTest::GetInstance()->current_test_info()->name());
-    fs::remove_all(dir_);
-    fs::create_directories(dir_);
-  }
-  void TearDown() override { fs::remove_all(dir_); }
-  std::string Path(const std::string& name) const { return (dir_ / name).string(); }
   std::string Write(const std::string& name, const std::string& text) const {
     std::ofstream(Path(name)) << text;
     return Path(name);
@@ -57,15 +49,7 @@ class Cli : public ::testing::Test {
     }
     return count == names.size();
   }
-  fs::path dir_;
 };
-
-std::string ReadAll(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
 
 TEST_F(Cli, BadInputGetsOneClearMessageAndNonZeroExit) {
   const std::string out = " --out " + Path("x.h5");
@@ -152,7 +136,7 @@ TEST_F(Cli, ThreadCountDoesNotChangeTheOutputFile) {
   ASSERT_EQ(two.code, 0) << two.output;
   EXPECT_THAT(one.output, HasSubstr("collision"));
   EXPECT_THAT(one.output, HasSubstr("episodes/s"));
-  const std::string a = ReadAll(Path("t1.h5")), b = ReadAll(Path("t2.h5"));
+  const std::string a = ReadFile(Path("t1.h5")), b = ReadFile(Path("t2.h5"));
   ASSERT_GT(a.size(), 1000u);
   EXPECT_TRUE(a == b) << "HDF5 files differ between --threads 1 and --threads 2";
   EXPECT_TRUE(DirHasOnly({"t1.h5", "t2.h5"}));
@@ -222,29 +206,6 @@ TEST_F(Cli, CalibratePrintsRadiiAsJson) {
   EXPECT_THAT(tiny.output, HasSubstr("null"));
   EXPECT_NE(Endocp("calibrate --in " + Path("nothing.h5")).code, 0);
   EXPECT_NE(Endocp("calibrate --in " + Path("cal.h5") + " --score mean").code, 0);
-}
-
-TEST_F(Cli, InterruptLeavesNoOutputFile) {
-  const std::string cmd = std::string(ENDOCP_BINARY) + " simulate --episodes 100000 --no-progress --out " +
-                          Path("int.h5");
-  const pid_t pid = fork();
-  ASSERT_GE(pid, 0);
-  if (pid == 0) {
-    const int devnull = ::open("/dev/null", O_WRONLY);
-    dup2(devnull, 1);
-    dup2(devnull, 2);
-    execl("/bin/sh", "sh", "-c", ("exec " + cmd).c_str(), static_cast<char*>(nullptr));
-    _exit(127);
-  }
-  std::this_thread::sleep_for(std::chrono::milliseconds(1500));
-  kill(pid, SIGINT);
-  int status = 0;
-  waitpid(pid, &status, 0);
-  ASSERT_TRUE(WIFEXITED(status));
-  EXPECT_EQ(WEXITSTATUS(status), 130);
-  // No output and no temporary file; the completed checkpoints stay for --resume.
-  EXPECT_TRUE(DirHasOnly({"int.h5.parts"})) << "neither the output nor its temporary file may remain";
-  EXPECT_TRUE(fs::exists(Path("int.h5.parts/manifest.txt")));
 }
 
 }  // namespace
@@ -403,119 +364,4 @@ TEST_F(Cli, ReportToolDrawsASyntheticRunAndRejectsOtherFiles) {
   ASSERT_EQ(Endocp("simulate --episodes 2 --max-time 3 --no-progress --out " + Path("sim.h5")).code, 0);
   EXPECT_EQ(run("/usr/bin/python3 " + tools + "endocp_report.py " + Path("sim.h5")), 2);
   EXPECT_EQ(run("/usr/bin/python3 " + tools + "endocp_report.py " + Path("none.h5")), 2);
-}
-
-// ------------------------------------------------------------------ crash safety
-
-double Seconds(std::chrono::steady_clock::time_point since) {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
-}
-
-pid_t SpawnQuiet(const std::string& args) {
-  const std::string cmd = "exec " + std::string(ENDOCP_BINARY) + " " + args;
-  const pid_t pid = fork();
-  if (pid == 0) {
-    const int devnull = ::open("/dev/null", O_WRONLY);
-    dup2(devnull, 1);
-    dup2(devnull, 2);
-    execl("/bin/sh", "sh", "-c", cmd.c_str(), static_cast<char*>(nullptr));
-    _exit(127);
-  }
-  return pid;
-}
-
-// Runs `args --out out` and kills it with SIGKILL after a random delay of 5-35 % of a clean
-// run's duration, then again with --resume, until a run finishes by itself. No attempt can
-// do more than 35 % of the work, so there are always at least two kills. Returns them.
-int KillNineUntilDone(const std::string& args, const std::string& out, uint64_t seed,
-                      double clean_seconds) {
-  std::mt19937_64 rng(seed);
-  const int clean_ms = static_cast<int>(1000 * clean_seconds);
-  std::uniform_int_distribution<int> delay(std::max(20, clean_ms / 20), std::max(40, clean_ms * 7 / 20));
-  int kills = 0;
-  for (int attempt = 0; attempt < 60; ++attempt) {
-    const bool last = attempt >= 12;  // enough kills: let the last one finish
-    const pid_t pid = SpawnQuiet(args + " --out " + out + (attempt > 0 ? " --resume" : ""));
-    if (pid < 0) return -1;
-    int status = 0;
-    if (!last) {
-      const auto until = std::chrono::steady_clock::now() + std::chrono::milliseconds(delay(rng));
-      while (std::chrono::steady_clock::now() < until) {
-        if (waitpid(pid, &status, WNOHANG) == pid) break;
-        std::this_thread::sleep_for(std::chrono::milliseconds(5));
-      }
-      if (waitpid(pid, &status, WNOHANG) == 0) {
-        kill(pid, SIGKILL);
-        waitpid(pid, &status, 0);
-        ++kills;
-        continue;
-      }
-    } else {
-      waitpid(pid, &status, 0);
-    }
-    if (WIFEXITED(status) && WEXITSTATUS(status) == 0) return kills;
-    ADD_FAILURE() << "run " << attempt << " ended with status " << status;
-    return kills;
-  }
-  return kills;
-}
-
-TEST_F(Cli, ReproduceSurvivesKillNineAndResumesToTheSameBytes) {
-  // A few seconds of work, so that the kills land in every stage.
-  const std::string args =
-      "reproduce --tune-episodes 80 --cal-episodes 80 --iteration-cal 40 --iteration-tune 20 "
-      "--test-episodes 20 --train-epochs 2 --train-hidden 6 --train-layers 1 --eps 0.3 "
-      "--delta 0.2 --max-iterations 2 --no-progress --no-report --threads 2";
-  const auto t0 = std::chrono::steady_clock::now();
-  const CommandResult clean = Endocp(args + " --out " + Path("clean.h5"));
-  ASSERT_EQ(clean.code, 0) << clean.output;
-  const int kills = KillNineUntilDone(args, Path("killed.h5"), 2026, Seconds(t0));
-  EXPECT_GE(kills, 2);
-  EXPECT_TRUE(ReadAll(Path("clean.h5")) == ReadAll(Path("killed.h5")))
-      << "after " << kills << " SIGKILLs the resumed run file differs from a clean run";
-  EXPECT_FALSE(fs::exists(Path("killed.h5.parts")));
-  for (const auto& e : fs::directory_iterator(dir_))
-    EXPECT_EQ(e.path().filename().string().find(".tmp-"), std::string::npos) << e.path();
-  // Resuming with other options is refused, and says what differs.
-  const std::string parts_args = args + " --out " + Path("other.h5");
-  const pid_t pid = SpawnQuiet(parts_args);
-  std::this_thread::sleep_for(std::chrono::milliseconds(600));
-  kill(pid, SIGKILL);
-  waitpid(pid, nullptr, 0);
-  if (fs::exists(Path("other.h5.parts"))) {
-    const CommandResult r = Endocp(parts_args + " --seed 5 --resume");
-    EXPECT_EQ(r.code, 2) << r.output;
-    EXPECT_THAT(r.output, HasSubstr("seed"));
-    const CommandResult again = Endocp(parts_args);
-    EXPECT_EQ(again.code, 2) << "without --resume an interrupted run's journal must not be reused";
-    EXPECT_THAT(again.output, HasSubstr("--resume"));
-  }
-}
-
-TEST_F(Cli, TrainSurvivesKillNineAndResumesToTheSameModelFile) {
-  ASSERT_EQ(Endocp("simulate --episodes 100 --seed 3 --no-progress --out " + Path("data.h5")).code, 0);
-  const std::string args = "train --data " + Path("data.h5") +
-                           " --epochs 20 --hidden 16 --layers 1 --patience 100 --threads 2 "
-                           "--no-progress";
-  const auto t0 = std::chrono::steady_clock::now();
-  const CommandResult clean = Endocp(args + " --out " + Path("clean.h5"));
-  ASSERT_EQ(clean.code, 0) << clean.output;
-  const int kills = KillNineUntilDone(args, Path("killed.h5"), 7, Seconds(t0));
-  EXPECT_GE(kills, 2);
-  EXPECT_TRUE(ReadAll(Path("clean.h5")) == ReadAll(Path("killed.h5")))
-      << "after " << kills << " SIGKILLs the resumed model file differs from a clean run";
-  EXPECT_FALSE(fs::exists(Path("killed.h5.parts")));
-}
-
-TEST_F(Cli, SimulateSurvivesKillNineAndResumesToTheSameBytes) {
-  const std::string args =
-      "simulate --episodes 1500 --seed 11 --checkpoint-episodes 100 --threads 2 --no-progress";
-  const auto t0 = std::chrono::steady_clock::now();
-  const CommandResult clean = Endocp(args + " --out " + Path("clean.h5"));
-  ASSERT_EQ(clean.code, 0) << clean.output;
-  const int kills = KillNineUntilDone(args, Path("killed.h5"), 11, Seconds(t0));
-  EXPECT_GE(kills, 2);
-  EXPECT_TRUE(ReadAll(Path("clean.h5")) == ReadAll(Path("killed.h5")))
-      << "after " << kills << " SIGKILLs the resumed file differs from a clean run";
-  EXPECT_TRUE(DirHasOnly({"clean.h5", "killed.h5"}));
 }

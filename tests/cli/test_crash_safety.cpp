@@ -1,0 +1,321 @@
+// Crash safety as a user meets it: SIGKILL at many moments, Ctrl-C once and twice, and
+// --resume afterwards, each compared byte for byte with a clean run. Every interruption
+// is timed by the run's own progress (journal units committed, the message the first
+// Ctrl-C prints), never by the clock, so a loaded machine changes how long a test takes
+// but not what it checks. These tests kill processes and run serially (RUN_SERIAL).
+#include <fcntl.h>
+#include <poll.h>
+#include <sys/stat.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <chrono>
+#include <csignal>
+#include <filesystem>
+#include <fstream>
+#include <random>
+#include <set>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include "common/atomic_file.h"
+#include "tests/scratch.h"
+
+namespace {
+
+namespace fs = std::filesystem;
+using ::testing::HasSubstr;
+using endocp::test::CommandResult;
+using endocp::test::Endocp;
+using endocp::test::ReadFile;
+
+// Longest wait for a run to reach a state (generous: a stuck run fails, a slow one waits).
+constexpr auto kPatience = std::chrono::seconds(300);
+
+// A running `endocp` whose stdout and stderr arrive on one pipe.
+class Child {
+ public:
+  explicit Child(const std::string& args) {
+    int fds[2];
+    if (pipe(fds) != 0) return;
+    const std::string cmd = "exec " + std::string(ENDOCP_BINARY) + " " + args;
+    pid_ = fork();
+    if (pid_ == 0) {
+      dup2(fds[1], 1);
+      dup2(fds[1], 2);
+      close(fds[0]);
+      close(fds[1]);
+      execl("/bin/sh", "sh", "-c", cmd.c_str(), static_cast<char*>(nullptr));
+      _exit(127);
+    }
+    close(fds[1]);
+    out_ = fds[0];
+    fcntl(out_, F_SETFL, O_NONBLOCK);
+  }
+  Child(const Child&) = delete;
+  Child& operator=(const Child&) = delete;
+  ~Child() {
+    if (running()) Signal(SIGKILL);
+    Wait();
+    if (out_ >= 0) close(out_);
+  }
+
+  bool started() const { return pid_ > 0; }
+  void Signal(int sig) const { kill(pid_, sig); }
+  // Whether the process still runs (reaps it, keeping its status, once it has ended).
+  bool running() {
+    if (done_) return false;
+    Drain();
+    if (waitpid(pid_, &status_, WNOHANG) == pid_) done_ = true;
+    return !done_;
+  }
+  // Exit code, or 128 + signal.
+  int Wait() {
+    if (!done_ && pid_ > 0) {
+      waitpid(pid_, &status_, 0);
+      done_ = true;
+    }
+    Drain();
+    return WIFEXITED(status_) ? WEXITSTATUS(status_) : 128 + WTERMSIG(status_);
+  }
+  // Waits until the output holds `text` or the process ends; returns whether it appeared.
+  bool WaitForOutput(const std::string& text) {
+    const auto until = std::chrono::steady_clock::now() + kPatience;
+    while (output_.find(text) == std::string::npos && std::chrono::steady_clock::now() < until) {
+      if (!running()) return output_.find(text) != std::string::npos;
+      pollfd p{out_, POLLIN, 0};
+      poll(&p, 1, 5);
+    }
+    return output_.find(text) != std::string::npos;
+  }
+  const std::string& output() {
+    Drain();
+    return output_;
+  }
+
+ private:
+  void Drain() {
+    char buf[4096];
+    ssize_t got;
+    while (out_ >= 0 && (got = read(out_, buf, sizeof buf)) > 0) output_.append(buf, got);
+  }
+  pid_t pid_ = -1;
+  int out_ = -1;
+  int status_ = 0;
+  bool done_ = false;
+  std::string output_;
+};
+
+// What the journal of `out` has committed: each unit file (not the manifest, not a
+// temporary) with its size and modification time, so a rewritten unit (train's
+// checkpoint) counts as progress too.
+std::set<std::string> Committed(const std::string& out) {
+  std::set<std::string> units;
+  std::error_code ec;
+  for (const auto& e : fs::directory_iterator(out + ".parts", ec)) {
+    const std::string name = e.path().filename().string();
+    if (name == "manifest.txt" || endocp::IsTemporaryName(name)) continue;
+    struct stat st {};
+    if (stat(e.path().c_str(), &st) != 0) continue;
+    units.insert(name + ":" + std::to_string(st.st_size) + ":" +
+                 std::to_string(st.st_mtim.tv_sec) + "." + std::to_string(st.st_mtim.tv_nsec));
+  }
+  return units;
+}
+
+// Waits until the journal of `out` has changed `changes` times since `before`, or the
+// child has ended. Returns whether the child is still running.
+bool WaitForUnits(Child& child, const std::string& out, int changes) {
+  std::set<std::string> seen = Committed(out);
+  int changed = 0;
+  const auto until = std::chrono::steady_clock::now() + kPatience;
+  while (changed < changes && std::chrono::steady_clock::now() < until) {
+    if (!child.running()) return false;
+    const std::set<std::string> now = Committed(out);
+    if (now != seen) {
+      ++changed;
+      seen = now;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  }
+  return child.running();
+}
+
+class CrashSafety : public endocp::test::ScratchDirTest {
+ protected:
+  void ExpectNoTemporaryFiles() const {
+    for (const auto& e : fs::recursive_directory_iterator(dir_))
+      EXPECT_FALSE(endocp::IsTemporaryName(e.path().filename().string())) << e.path();
+  }
+
+  // Runs `args --out out`, SIGKILLs it `kills` times, each time after 1 or 2 more journal
+  // units and a random 0-15 ms more (so kills land inside unit writes as well as between
+  // them), resuming each time with --resume; the last resume runs to the end. Returns the
+  // number of kills that hit a running process.
+  int KillNineAndResume(const std::string& args, const std::string& out, uint64_t seed,
+                        int kills) {
+    std::mt19937_64 rng(seed);
+    int done = 0;
+    for (int attempt = 0; attempt <= kills; ++attempt) {
+      Child child(args + " --out " + out + (attempt > 0 ? " --resume" : ""));
+      if (!child.started()) return -1;
+      if (attempt < kills) {
+        const int units = 1 + static_cast<int>(rng() % 2);
+        if (WaitForUnits(child, out, units)) {
+          std::this_thread::sleep_for(std::chrono::milliseconds(rng() % 16));
+          if (child.running()) {
+            child.Signal(SIGKILL);
+            EXPECT_EQ(child.Wait(), 128 + SIGKILL);
+            ++done;
+            continue;
+          }
+        }
+      }
+      const int code = child.Wait();
+      EXPECT_EQ(code, 0) << "attempt " << attempt << ":\n" << child.output();
+      return done;
+    }
+    return done;
+  }
+};
+
+TEST_F(CrashSafety, SimulateSurvivesKillNineAndResumesToTheSameBytes) {
+  const std::string args =
+      "simulate --episodes 1000 --seed 11 --checkpoint-episodes 50 --threads 2 --no-progress";
+  const CommandResult clean = Endocp(args + " --out " + Path("clean.h5"));
+  ASSERT_EQ(clean.code, 0) << clean.output;
+  // 20 units and at most 2 per attempt: all three kills land on a running process.
+  EXPECT_EQ(KillNineAndResume(args, Path("killed.h5"), 11, 3), 3);
+  EXPECT_TRUE(ReadFile(Path("clean.h5")) == ReadFile(Path("killed.h5")))
+      << "after SIGKILLs the resumed file differs from a clean run";
+  EXPECT_FALSE(fs::exists(Path("killed.h5.parts")));
+  ExpectNoTemporaryFiles();
+}
+
+TEST_F(CrashSafety, TrainSurvivesKillNineAndResumesToTheSameModelFile) {
+  ASSERT_EQ(Endocp("simulate --episodes 100 --seed 3 --no-progress --out " + Path("data.h5")).code, 0);
+  const std::string args = "train --data " + Path("data.h5") +
+                           " --epochs 12 --hidden 16 --layers 1 --patience 100 --threads 2 "
+                           "--no-progress";
+  const CommandResult clean = Endocp(args + " --out " + Path("clean.h5"));
+  ASSERT_EQ(clean.code, 0) << clean.output;
+  // One checkpoint per epoch: 12 of them, at most 6 used by the kills.
+  EXPECT_EQ(KillNineAndResume(args, Path("killed.h5"), 7, 3), 3);
+  EXPECT_TRUE(ReadFile(Path("clean.h5")) == ReadFile(Path("killed.h5")))
+      << "after SIGKILLs the resumed model file differs from a clean run";
+  EXPECT_FALSE(fs::exists(Path("killed.h5.parts")));
+  ExpectNoTemporaryFiles();
+}
+
+// A small protocol: every set and predictor is a unit, about twenty of them.
+const char kSmallProtocol[] =
+    "reproduce --tune-episodes 80 --cal-episodes 80 --iteration-cal 40 --iteration-tune 20 "
+    "--test-episodes 20 --train-epochs 2 --train-hidden 6 --train-layers 1 --eps 0.3 "
+    "--delta 0.2 --max-iterations 2 --no-progress --no-report --threads 2";
+
+TEST_F(CrashSafety, ReproduceSurvivesKillNineAndResumesToTheSameBytes) {
+  const std::string args = kSmallProtocol;
+  const CommandResult clean = Endocp(args + " --out " + Path("clean.h5"));
+  ASSERT_EQ(clean.code, 0) << clean.output;
+  EXPECT_EQ(KillNineAndResume(args, Path("killed.h5"), 2026, 3), 3);
+  EXPECT_TRUE(ReadFile(Path("clean.h5")) == ReadFile(Path("killed.h5")))
+      << "after SIGKILLs the resumed run file differs from a clean run";
+  EXPECT_FALSE(fs::exists(Path("killed.h5.parts")));
+  ExpectNoTemporaryFiles();
+}
+
+TEST_F(CrashSafety, AKilledRunsJournalRefusesOtherOptionsAndANewRun) {
+  const std::string args = std::string(kSmallProtocol) + " --out " + Path("other.h5");
+  {
+    Child child(args);
+    ASSERT_TRUE(WaitForUnits(child, Path("other.h5"), 1)) << child.output();
+    child.Signal(SIGKILL);
+    child.Wait();
+  }
+  ASSERT_TRUE(fs::exists(Path("other.h5.parts/manifest.txt")));
+  const CommandResult r = Endocp(args + " --seed 5 --resume");
+  EXPECT_EQ(r.code, 2) << r.output;
+  EXPECT_THAT(r.output, HasSubstr("seed"));
+  const CommandResult again = Endocp(args);
+  EXPECT_EQ(again.code, 2) << "without --resume an interrupted run's journal must not be reused";
+  EXPECT_THAT(again.output, HasSubstr("--resume"));
+}
+
+// The message the first Ctrl-C prints (tools/endocp/main.cpp).
+constexpr char kFirstInterrupt[] = "signal again to abort";
+// What the clean stop prints once the episodes in flight are written.
+constexpr char kResumeHint[] = "add --resume";
+
+TEST_F(CrashSafety, CtrlCStopsCleanlyAndResumeGivesTheSameBytes) {
+  const std::string args =
+      "simulate --episodes 600 --seed 12 --checkpoint-episodes 50 --threads 2 --no-progress";
+  const CommandResult clean = Endocp(args + " --out " + Path("clean.h5"));
+  ASSERT_EQ(clean.code, 0) << clean.output;
+  {
+    Child child(args + " --out " + Path("int.h5"));
+    ASSERT_TRUE(WaitForUnits(child, Path("int.h5"), 3)) << child.output();
+    child.Signal(SIGINT);
+    EXPECT_EQ(child.Wait(), 130) << child.output();
+    EXPECT_THAT(child.output(), HasSubstr(kResumeHint));
+  }
+  // No output and no temporary file; the completed checkpoints stay for --resume.
+  EXPECT_FALSE(fs::exists(Path("int.h5")));
+  EXPECT_TRUE(fs::exists(Path("int.h5.parts/manifest.txt")));
+  ExpectNoTemporaryFiles();
+  const CommandResult resumed = Endocp(args + " --out " + Path("int.h5") + " --resume");
+  ASSERT_EQ(resumed.code, 0) << resumed.output;
+  EXPECT_TRUE(ReadFile(Path("clean.h5")) == ReadFile(Path("int.h5")));
+  EXPECT_FALSE(fs::exists(Path("int.h5.parts")));
+}
+
+// Ipopt episodes take about a second, so the clean stop after the first Ctrl-C is still
+// waiting for them when the second arrives: the second must end the process at once,
+// without the clean stop's message, and the journal must still resume to the same bytes.
+TEST_F(CrashSafety, SecondCtrlCExitsAtOnceAndTheRunStillResumes) {
+  const std::string args =
+      "simulate --solver ipopt --episodes 4 --seed 13 --checkpoint-episodes 1 --threads 2 "
+      "--no-progress";
+  const CommandResult clean = Endocp(args + " --out " + Path("clean.h5"));
+  ASSERT_EQ(clean.code, 0) << clean.output;
+  {
+    Child child(args + " --out " + Path("int.h5"));
+    ASSERT_TRUE(WaitForUnits(child, Path("int.h5"), 1)) << child.output();
+    child.Signal(SIGINT);
+    ASSERT_TRUE(child.WaitForOutput(kFirstInterrupt)) << child.output();
+    child.Signal(SIGINT);
+    EXPECT_EQ(child.Wait(), 130) << child.output();
+    EXPECT_THAT(child.output(), ::testing::Not(HasSubstr(kResumeHint)))
+        << "the second Ctrl-C must not wait for the clean stop";
+  }
+  EXPECT_FALSE(fs::exists(Path("int.h5")));
+  const CommandResult resumed = Endocp(args + " --out " + Path("int.h5") + " --resume");
+  ASSERT_EQ(resumed.code, 0) << resumed.output;
+  EXPECT_TRUE(ReadFile(Path("clean.h5")) == ReadFile(Path("int.h5")));
+  ExpectNoTemporaryFiles();
+}
+
+TEST_F(CrashSafety, AnExistingOutputSurvivesAnInterruptedRun) {
+  const std::string first = "simulate --episodes 50 --seed 1 --no-progress --out " + Path("x.h5");
+  ASSERT_EQ(Endocp(first).code, 0);
+  const std::string before = ReadFile(Path("x.h5"));
+  ASSERT_FALSE(before.empty());
+  for (int sig : {SIGINT, SIGKILL}) {
+    Child child("simulate --episodes 600 --seed 2 --checkpoint-episodes 50 --no-progress --out " +
+                Path("x.h5"));
+    ASSERT_TRUE(WaitForUnits(child, Path("x.h5"), 2)) << child.output();
+    child.Signal(sig);
+    child.Wait();
+    EXPECT_TRUE(ReadFile(Path("x.h5")) == before) << "signal " << sig << " damaged the old output";
+    fs::remove_all(Path("x.h5.parts"));
+    for (const auto& e : fs::directory_iterator(dir_))
+      if (endocp::IsTemporaryName(e.path().filename().string())) fs::remove(e.path());
+  }
+}
+
+}  // namespace

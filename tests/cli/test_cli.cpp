@@ -128,18 +128,34 @@ TEST_F(Cli, HelpTeaches) {
     EXPECT_THAT(r.output, HasSubstr(s));
 }
 
+// The whole file, every dataset and attribute, at 1, 2 and 3 threads, for 2 and 3 agents
+// (every agent using q in the 3-agent case), over several checkpoint units and with
+// injected faults so the failure counts and statuses vary between episodes.
 TEST_F(Cli, ThreadCountDoesNotChangeTheOutputFile) {
-  const std::string common = "simulate --episodes 3 --seed 5 --max-time 8 --no-progress --out ";
-  const CommandResult one = Endocp(common + Path("t1.h5") + " --threads 1");
-  ASSERT_EQ(one.code, 0) << one.output;
-  const CommandResult two = Endocp(common + Path("t2.h5") + " --threads 2");
-  ASSERT_EQ(two.code, 0) << two.output;
-  EXPECT_THAT(one.output, HasSubstr("collision"));
-  EXPECT_THAT(one.output, HasSubstr("episodes/s"));
-  const std::string a = ReadFile(Path("t1.h5")), b = ReadFile(Path("t2.h5"));
-  ASSERT_GT(a.size(), 1000u);
-  EXPECT_TRUE(a == b) << "HDF5 files differ between --threads 1 and --threads 2";
-  EXPECT_TRUE(DirHasOnly({"t1.h5", "t2.h5"}));
+  for (const std::string setup : {"--agents 2 --q 0.1", "--agents 3 --others-use-q --q 0.1"}) {
+    const std::string common = "simulate " + setup +
+                               " --episodes 160 --seed 5 --checkpoint-episodes 50 "
+                               "--fault-solve-fail 0.02 --fault-predictor-nan 0.02 "
+                               "--no-progress --out ";
+    std::string first;
+    for (int threads : {1, 2, 3}) {
+      const std::string name = "t" + std::to_string(threads) + ".h5";
+      const CommandResult r = Endocp(common + Path(name) + " --threads " + std::to_string(threads));
+      ASSERT_EQ(r.code, 0) << r.output;
+      EXPECT_THAT(r.output, HasSubstr("collision"));
+      EXPECT_THAT(r.output, HasSubstr("episodes/s"));
+      const std::string bytes = ReadFile(Path(name));
+      ASSERT_GT(bytes.size(), 100000u);
+      if (threads == 1) {
+        first = bytes;
+      } else {
+        EXPECT_TRUE(bytes == first) << setup << ": the file differs between --threads 1 and "
+                                    << threads;
+      }
+    }
+    EXPECT_TRUE(DirHasOnly({"t1.h5", "t2.h5", "t3.h5"}));
+    for (const char* name : {"t1.h5", "t2.h5", "t3.h5"}) fs::remove(Path(name));
+  }
 }
 
 // The numbers of a JSON value that follows `key` (arrays flattened; null as NaN), up to

@@ -26,17 +26,39 @@ EpisodeSettings Settings(int n) {
   return s;
 }
 
+// The first `count` values of two buffers, bit for bit (NaN included).
+template <class T>
+bool SameBits(const std::vector<T>& a, const std::vector<T>& b, size_t count) {
+  return a.size() >= count && b.size() >= count &&
+         std::memcmp(a.data(), b.data(), count * sizeof(T)) == 0;
+}
+
+// Every field the writer stores, bit for bit. solve_time_s is wall time and not stored.
 void ExpectSameRecords(const EpisodeRecord& a, const EpisodeRecord& b) {
   ASSERT_EQ(a.num_rows, b.num_rows);
+  ASSERT_EQ(a.num_agents, b.num_agents);
+  ASSERT_EQ(a.horizon, b.horizon);
   const size_t n = a.num_agents, rows = a.num_rows, h = a.horizon;
-  // Bitwise comparison, NaN included.
-  EXPECT_EQ(0, std::memcmp(a.state.data(), b.state.data(), rows * n * 4 * sizeof(double)));
-  EXPECT_EQ(0, std::memcmp(a.control.data(), b.control.data(), rows * n * 2 * sizeof(double)));
-  EXPECT_EQ(0, std::memcmp(a.prediction.data(), b.prediction.data(),
-                           rows * n * h * 2 * sizeof(double)));
+  EXPECT_EQ(a.episode_index, b.episode_index);
+  EXPECT_TRUE(SameBits(a.state, b.state, rows * n * 4)) << "state";
+  EXPECT_TRUE(SameBits(a.control, b.control, rows * n * 2)) << "control";
+  EXPECT_TRUE(SameBits(a.prediction, b.prediction, rows * n * h * 2)) << "prediction";
+  EXPECT_TRUE(SameBits(a.solve_status, b.solve_status, rows * n)) << "solve_status";
+  EXPECT_TRUE(SameBits(a.solve_iterations, b.solve_iterations, rows * n)) << "solve_iterations";
+  EXPECT_TRUE(SameBits(a.slack, b.slack, rows * n)) << "slack";
+  EXPECT_TRUE(SameBits(a.start, b.start, n * 2)) << "start";
+  EXPECT_TRUE(SameBits(a.goal, b.goal, n * 2)) << "goal";
   EXPECT_EQ(a.status, b.status);
-  EXPECT_EQ(a.collided, b.collided);
-  EXPECT_EQ(0, std::memcmp(a.deviation.data(), b.deviation.data(), n * sizeof(double)));
+  EXPECT_EQ(a.success, b.success);
+  EXPECT_TRUE(SameBits(std::vector<double>{a.min_distance}, {b.min_distance}, 1)) << "min_distance";
+  EXPECT_TRUE(SameBits(a.collided, b.collided, n)) << "collided";
+  EXPECT_TRUE(SameBits(a.reached_goal, b.reached_goal, n)) << "reached_goal";
+  EXPECT_TRUE(SameBits(a.nav_time, b.nav_time, n)) << "nav_time";
+  EXPECT_TRUE(SameBits(a.deviation, b.deviation, n)) << "deviation";
+  EXPECT_TRUE(SameBits(a.solver_failures, b.solver_failures, n)) << "solver_failures";
+  EXPECT_TRUE(SameBits(a.predictor_failures, b.predictor_failures, n)) << "predictor_failures";
+  EXPECT_TRUE(SameBits(a.solves, b.solves, n)) << "solves";
+  EXPECT_TRUE(SameBits(a.scores, b.scores, n * h)) << "scores";
 }
 
 TEST(Batch, OneAndTwoThreadsGiveIdenticalRecordsInIndexOrder) {

@@ -228,7 +228,11 @@ TEST_F(Protocol, RunFileNumbersFollowFromItsEpisodeSets) {
 
   for (const std::string m : {"bcp", "icp", "iscp"}) {
     const std::string g = "/methods/" + m;
-    const double gamma = DoubleAttr(f, g, "gamma");
+    // γ from the settings, not from the file: BCP deploys its one estimate (γ = 1).
+    const double gamma = m == "icp" ? s.gamma_icp : m == "iscp" ? s.gamma_iscp : 1.0;
+    EXPECT_EQ(DoubleAttr(f, g, "gamma"), gamma) << m;
+    const std::vector<double> w1_step = Doubles(f, g + "/w1");
+    const std::vector<double> contraction = Doubles(f, g + "/contraction");
     std::vector<hsize_t> qd;
     const std::vector<double> q = Doubles(f, g + "/q", &qd);
     const std::vector<double> q_hat = Doubles(f, g + "/q_hat");
@@ -267,6 +271,31 @@ TEST_F(Protocol, RunFileNumbersFollowFromItsEpisodeSets) {
       }
       EXPECT_NEAR(dq[r], std::sqrt(sq), 1e-12);
       EXPECT_EQ(std::isnan(w1[r]), m == "bcp" || r == 1) << m << " r=" << r;
+      if (m != "bcp" && r >= 2) {
+        // W1 between successive calibration sets of agent 1, per step: for two samples of
+        // equal size, the mean distance between their sorted values.
+        const std::string before = "/sets/" + m + "/iter_" + std::to_string(r - 1) + "/cal/scores";
+        std::vector<hsize_t> bd;
+        const std::vector<double> prior = Doubles(f, before, &bd);
+        ASSERT_EQ(bd[0], sd[0]);
+        double w1_sq = 0;
+        for (int k = 0; k < h; ++k) {
+          std::vector<double> now_k, before_k;
+          for (size_t e = 0; e < kcount; ++e) {
+            now_k.push_back(scores[(e * n + 1) * h + k]);
+            before_k.push_back(prior[(e * n + 1) * h + k]);
+          }
+          std::sort(now_k.begin(), now_k.end());
+          std::sort(before_k.begin(), before_k.end());
+          double w = 0;
+          for (size_t e = 0; e < kcount; ++e) w += std::abs(now_k[e] - before_k[e]);
+          w /= static_cast<double>(kcount);
+          EXPECT_NEAR(w1_step[(static_cast<size_t>(r) * n + 1) * h + k], w, 1e-12) << m << " r=" << r;
+          w1_sq += w * w;
+        }
+        EXPECT_NEAR(w1[r], std::sqrt(w1_sq), 1e-12) << m << " r=" << r;
+        EXPECT_NEAR(contraction[r], dq[r] / dq[r - 1], 1e-12) << m << " r=" << r;
+      }
       // Misdetection recounted from the test set's scores and the deployed radii.
       std::vector<hsize_t> td;
       const std::vector<double> ts = Doubles(f, tests[r] + "/scores", &td);

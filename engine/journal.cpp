@@ -1,5 +1,11 @@
 #include "engine/journal.h"
 
+#include <fcntl.h>
+#include <sys/file.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -16,6 +22,7 @@ namespace {
 namespace fs = std::filesystem;
 
 constexpr char kManifest[] = "manifest.txt";
+constexpr char kOwner[] = "owner.txt";
 constexpr char kMagic[] = "endocp-journal 1";
 
 std::string ManifestText(const RunJournal::Identity& id) {
@@ -39,6 +46,39 @@ void WriteAtomically(const std::string& path, const std::string& text) {
   if (!failure.empty()) throw std::runtime_error(fmt::format("{}: {}", path, failure));
 }
 
+std::string HostName() {
+  char host[256] = {};
+  if (gethostname(host, sizeof host - 1) != 0) return "unknown host";
+  return host;
+}
+
+std::string OwnerText() { return fmt::format("pid {}\nhost {}\n", getpid(), HostName()); }
+
+// "pid P on host H" from an owner file, or what is known when it cannot be read.
+std::string DescribeOwner(const std::string& dir) {
+  std::ifstream in(dir + "/" + kOwner);
+  std::string key, pid, host;
+  while (in >> key) {
+    if (key == "pid") in >> pid;
+    if (key == "host") std::getline(in >> std::ws, host);
+  }
+  if (pid.empty()) return "another process";
+  return fmt::format("process {} on host {}", pid, host.empty() ? "?" : host);
+}
+
+// Opens `dir` and takes its flock without waiting; -1 (errno set) when that fails.
+int TryLockDirectory(const std::string& dir) {
+  const int fd = open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+  if (fd < 0) return -1;
+  if (flock(fd, LOCK_EX | LOCK_NB) != 0) {
+    const int err = errno;
+    close(fd);
+    errno = err;
+    return -1;
+  }
+  return fd;
+}
+
 // The first line that differs, for the refusal message.
 std::string FirstDifference(const std::string& a, const std::string& b) {
   std::istringstream sa(a), sb(b);
@@ -59,62 +99,100 @@ std::unique_ptr<RunJournal> RunJournal::Open(const std::string& output_path,
                                              const Identity& identity, bool resume) {
   std::unique_ptr<RunJournal> j(new RunJournal());
   j->dir_ = output_path + ".parts";
-  const std::string manifest = j->dir_ + "/" + kManifest;
   std::error_code ec;
-  const bool exists = fs::exists(j->dir_, ec);
-  if (exists && !resume) {
-    throw std::invalid_argument(fmt::format(
-        "'{}' holds the completed work of an interrupted run with this output; rerun with "
-        "--resume to continue it, or delete that directory to start again",
-        j->dir_));
+  // Two passes at most: a journal another run creates between our look and our rename is
+  // handled as an existing one.
+  for (int pass = 0; pass < 2; ++pass) {
+    if (fs::exists(j->dir_, ec)) {
+      j->LockExisting();
+      if (!resume) {
+        throw std::invalid_argument(fmt::format(
+            "'{}' holds the completed work of an interrupted run with this output; rerun with "
+            "--resume to continue it, or delete that directory to start again",
+            j->dir_));
+      }
+      j->Reopen(identity, output_path);
+      return j;
+    }
+    // The directory appears only with its manifest, its owner and its lock: built and
+    // locked under a temporary name, then renamed, so no other run can ever see it unlocked
+    // and a kill can never leave a journal without a manifest.
+    const std::string temp_dir = TemporaryPathFor(j->dir_);
+    fs::remove_all(temp_dir, ec);
+    if (!fs::create_directory(temp_dir, ec) || ec) {
+      throw std::runtime_error(fmt::format("{}: cannot create the journal directory: {}", temp_dir,
+                                           ec ? ec.message() : "it appeared meanwhile"));
+    }
+    const int fd = TryLockDirectory(temp_dir);
+    if (fd < 0) {
+      const std::string why = std::strerror(errno);
+      fs::remove_all(temp_dir, ec);
+      throw std::runtime_error(fmt::format("{}: cannot lock the journal directory: {}", temp_dir, why));
+    }
+    j->lock_fd_ = fd;
+    WriteAtomically(temp_dir + "/" + kManifest, ManifestText(identity));
+    WriteAtomically(temp_dir + "/" + kOwner, OwnerText());
+    const std::string failure = CommitAtomically(temp_dir, j->dir_);
+    if (failure.empty()) return j;
+    close(j->lock_fd_);
+    j->lock_fd_ = -1;
+    if (!fs::exists(j->dir_, ec)) throw std::runtime_error(fmt::format("{}: {}", j->dir_, failure));
   }
-  if (exists) {
-    std::ifstream in(manifest, std::ios::binary);
-    if (!in) {
-      throw std::invalid_argument(fmt::format(
-          "--resume: '{}' has no manifest ({}), so it is not a journal endocp can continue; "
-          "delete it to start again",
-          j->dir_, kManifest));
-    }
-    std::stringstream text;
-    text << in.rdbuf();
-    const std::string want = ManifestText(identity);
-    if (text.str() != want) {
-      const std::string old = text.str();
-      const bool same_version = old.rfind(fmt::format("{}\nversion = {}\n", kMagic, identity.version), 0) == 0;
-      throw std::invalid_argument(fmt::format(
-          "--resume refused: the {} differs from the interrupted run's ({}); resume with the "
-          "same options and the same endocp, or delete '{}' to start again",
-          same_version ? "configuration" : "endocp version", FirstDifference(old, want), j->dir_));
-    }
-    j->resumed_ = true;
-    // Temporary files of writers that were killed are incomplete by definition: the units
-    // in flight, and the killed run's own output "<out>.tmp-<pid>".
-    for (const auto& e : fs::directory_iterator(j->dir_)) {
-      if (IsTemporaryName(e.path().filename().string())) fs::remove(e.path(), ec);
-    }
-    const fs::path out = fs::absolute(output_path);
-    const std::string stale = out.filename().string() + kTemporaryMarker;
-    for (const auto& e : fs::directory_iterator(out.parent_path(), ec)) {
-      if (e.path().filename().string().rfind(stale, 0) == 0) fs::remove(e.path(), ec);
-    }
-    return j;
-  }
-  // The directory appears only with its manifest in it: built under a temporary name,
-  // then renamed, so a kill can never leave a journal without one.
-  const std::string temp_dir = TemporaryPathFor(j->dir_);
-  fs::remove_all(temp_dir, ec);
-  if (!fs::create_directory(temp_dir, ec) || ec) {
-    throw std::runtime_error(fmt::format("{}: cannot create the journal directory: {}", temp_dir,
-                                         ec ? ec.message() : "it appeared meanwhile"));
-  }
-  WriteAtomically(temp_dir + "/" + kManifest, ManifestText(identity));
-  const std::string failure = CommitAtomically(temp_dir, j->dir_);
-  if (!failure.empty()) throw std::runtime_error(fmt::format("{}: {}", j->dir_, failure));
-  return j;
+  throw std::runtime_error(fmt::format("{}: the journal directory keeps changing", j->dir_));
 }
 
-RunJournal::~RunJournal() = default;
+void RunJournal::LockExisting() {
+  lock_fd_ = TryLockDirectory(dir_);
+  if (lock_fd_ >= 0) return;
+  if (errno == EWOULDBLOCK) {
+    throw std::invalid_argument(fmt::format(
+        "'{}' is being written by another endocp run ({}, which holds the lock on '{}'); "
+        "wait for it to finish or stop it, then rerun (with --resume to continue its work)",
+        dir_.substr(0, dir_.size() - 6), DescribeOwner(dir_), dir_));
+  }
+  throw std::runtime_error(fmt::format("{}: cannot lock the journal directory: {}", dir_,
+                                       std::strerror(errno)));
+}
+
+void RunJournal::Reopen(const Identity& identity, const std::string& output_path) {
+  std::error_code ec;
+  std::ifstream in(dir_ + "/" + kManifest, std::ios::binary);
+  if (!in) {
+    throw std::invalid_argument(fmt::format(
+        "--resume: '{}' has no manifest ({}), so it is not a journal endocp can continue; "
+        "delete it to start again",
+        dir_, kManifest));
+  }
+  std::stringstream text;
+  text << in.rdbuf();
+  const std::string want = ManifestText(identity);
+  if (text.str() != want) {
+    const std::string old = text.str();
+    const bool same_version =
+        old.rfind(fmt::format("{}\nversion = {}\n", kMagic, identity.version), 0) == 0;
+    throw std::invalid_argument(fmt::format(
+        "--resume refused: the {} differs from the interrupted run's ({}); resume with the "
+        "same options and the same endocp, or delete '{}' to start again",
+        same_version ? "configuration" : "endocp version", FirstDifference(old, want), dir_));
+  }
+  resumed_ = true;
+  // Under the lock, temporary files of writers that were killed are incomplete by
+  // definition: the units in flight, and the killed run's own output "<out>.tmp-<pid>".
+  for (const auto& e : fs::directory_iterator(dir_)) {
+    if (IsTemporaryName(e.path().filename().string())) fs::remove(e.path(), ec);
+  }
+  const fs::path out = fs::absolute(output_path);
+  const std::string stale = out.filename().string() + kTemporaryMarker;
+  for (const auto& e : fs::directory_iterator(out.parent_path(), ec)) {
+    if (e.path().filename().string().rfind(stale, 0) == 0) fs::remove(e.path(), ec);
+  }
+  WriteAtomically(dir_ + "/" + kOwner, OwnerText());
+}
+
+RunJournal::~RunJournal() {
+  if (lock_fd_ >= 0) close(lock_fd_);
+}
+
 
 std::string RunJournal::UnitPath(const std::string& name) const {
   for (char c : name) {

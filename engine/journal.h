@@ -8,6 +8,12 @@
 // that the configuration and the code are the same, and the run skips (replays) the units
 // already there. The final output is built from the same records in the same order either
 // way, so it is byte-identical to an uninterrupted run. Layout: docs/file_format.md.
+//
+// One writer per output: the journal holds an advisory lock (flock) on its directory from
+// before the directory appears until the run ends, and records its owner (pid, host) in
+// "owner.txt". A second run, or a --resume, of the same output while the owner lives is
+// refused and names the owner; the lock of a killed process is released by the kernel, so
+// a dead run never blocks a resume. Stale temporary files are deleted only under the lock.
 #pragma once
 
 #include <memory>
@@ -23,14 +29,18 @@ class RunJournal {
     std::string config_text;  // provenance TOML (no thread count, no output path)
   };
 
-  // Creates the journal of `output_path`. Without `resume`, a journal left by an earlier
-  // run is an error (std::invalid_argument: "rerun with --resume or delete …"). With
-  // `resume`, an existing journal must have the same identity (std::invalid_argument
-  // saying what differs); a missing one is created (nothing to skip). Stale temporary
-  // files of killed writers are removed. std::runtime_error for I/O failures.
+  // Creates the journal of `output_path` and locks it. A journal another live process
+  // holds is an error (std::invalid_argument naming its pid and host). Without `resume`,
+  // a journal left by an earlier run is an error (std::invalid_argument: "rerun with
+  // --resume or delete …"). With `resume`, an existing journal must have the same identity
+  // (std::invalid_argument saying what differs); a missing one is created (nothing to
+  // skip). Stale temporary files of killed writers are removed. std::runtime_error for
+  // I/O failures.
   static std::unique_ptr<RunJournal> Open(const std::string& output_path,
                                           const Identity& identity, bool resume);
-  ~RunJournal();
+  ~RunJournal();  // releases the lock
+  RunJournal(const RunJournal&) = delete;
+  RunJournal& operator=(const RunJournal&) = delete;
 
   const std::string& directory() const { return dir_; }
   bool resumed() const { return resumed_; }  // an earlier run's journal was reopened
@@ -42,7 +52,12 @@ class RunJournal {
 
  private:
   RunJournal() = default;
+  // Locks the existing directory dir_, or throws std::invalid_argument naming its owner.
+  void LockExisting();
+  // Checks an existing journal's identity, deletes stale temporaries, records the owner.
+  void Reopen(const Identity& identity, const std::string& output_path);
   std::string dir_;
+  int lock_fd_ = -1;  // open descriptor of the directory, holding the flock
   bool resumed_ = false;
   bool removed_ = false;
 };

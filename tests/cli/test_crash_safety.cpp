@@ -112,15 +112,15 @@ class Child {
   std::string output_;
 };
 
-// What the journal of `out` has committed: each unit file (not the manifest, not a
-// temporary) with its size and modification time, so a rewritten unit (train's
+// What the journal of `out` has committed: each unit file (not the manifest or the owner,
+// not a temporary) with its size and modification time, so a rewritten unit (train's
 // checkpoint) counts as progress too.
 std::set<std::string> Committed(const std::string& out) {
   std::set<std::string> units;
   std::error_code ec;
   for (const auto& e : fs::directory_iterator(out + ".parts", ec)) {
     const std::string name = e.path().filename().string();
-    if (name == "manifest.txt" || endocp::IsTemporaryName(name)) continue;
+    if (name == "manifest.txt" || name == "owner.txt" || endocp::IsTemporaryName(name)) continue;
     struct stat st {};
     if (stat(e.path().c_str(), &st) != 0) continue;
     units.insert(name + ":" + std::to_string(st.st_size) + ":" +
@@ -297,6 +297,46 @@ TEST_F(CrashSafety, SecondCtrlCExitsAtOnceAndTheRunStillResumes) {
   const CommandResult resumed = Endocp(args + " --out " + Path("int.h5") + " --resume");
   ASSERT_EQ(resumed.code, 0) << resumed.output;
   EXPECT_TRUE(ReadFile(Path("clean.h5")) == ReadFile(Path("int.h5")));
+  ExpectNoTemporaryFiles();
+}
+
+// One writer per output: a second run and a --resume started while the first works are
+// refused at once, naming the owner, and the first run then completes untouched.
+TEST_F(CrashSafety, ASecondRunOrAResumeOfALiveRunIsRefused) {
+  const std::string args =
+      "simulate --episodes 600 --seed 14 --checkpoint-episodes 50 --threads 1 --no-progress";
+  const CommandResult clean = Endocp(args + " --out " + Path("clean.h5"));
+  ASSERT_EQ(clean.code, 0) << clean.output;
+  Child owner(args + " --out " + Path("x.h5"));
+  ASSERT_TRUE(WaitForUnits(owner, Path("x.h5"), 1)) << owner.output();
+  char host[256] = {};
+  gethostname(host, sizeof host - 1);
+  for (const char* extra : {"", " --resume"}) {
+    const CommandResult second = Endocp(args + " --out " + Path("x.h5") + extra);
+    EXPECT_EQ(second.code, 2) << extra << ": " << second.output;
+    EXPECT_THAT(second.output, HasSubstr("another endocp run")) << extra;
+    EXPECT_THAT(second.output, HasSubstr(std::string("on host ") + host)) << extra;
+  }
+  EXPECT_EQ(owner.Wait(), 0) << owner.output();
+  EXPECT_TRUE(ReadFile(Path("clean.h5")) == ReadFile(Path("x.h5")));
+  ExpectNoTemporaryFiles();
+}
+
+// Started in the same instant, exactly one of two runs of one output works; the other is
+// refused with the owner's name, whichever side of the journal's creation it lands on.
+TEST_F(CrashSafety, TwoRunsStartedTogetherGiveOneWriter) {
+  const std::string args =
+      "simulate --episodes 400 --seed 15 --checkpoint-episodes 50 --threads 1 --no-progress --out " +
+      Path("x.h5");
+  for (int round = 0; round < 3; ++round) {
+    Child a(args), b(args);
+    const int ca = a.Wait(), cb = b.Wait();
+    EXPECT_EQ(std::min(ca, cb), 0) << a.output() << b.output();
+    EXPECT_EQ(std::max(ca, cb), 2) << a.output() << b.output();
+    EXPECT_THAT((ca == 2 ? a : b).output(), HasSubstr("another endocp run"));
+    EXPECT_FALSE(fs::exists(Path("x.h5.parts")));
+    fs::remove(Path("x.h5"));
+  }
   ExpectNoTemporaryFiles();
 }
 

@@ -6,7 +6,7 @@
 #include <stdexcept>
 
 #include "calibration/scores.h"
-#include "engine/h5_output.h"
+#include "engine/episode_set_reader.h"
 
 namespace endocp {
 

@@ -5,6 +5,8 @@
 
 #include <fmt/format.h>
 
+#include "engine/episode_set_reader.h"
+
 namespace endocp {
 namespace {
 

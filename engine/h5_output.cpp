@@ -1,6 +1,7 @@
 // HDF5 writer and reader for episode sets; the only file that includes HDF5 headers.
 // Layout and conventions: docs/file_format.md.
 #include "engine/h5_output.h"
+#include "engine/episode_set_reader.h"
 
 #include <hdf5.h>
 #include <sys/stat.h>

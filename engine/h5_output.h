@@ -1,5 +1,8 @@
-// HDF5 output: one file, one group per episode set, columnar chunked datasets written
-// by a single writer in episode-index order. Layout: docs/file_format.md.
+// The public HDF5 writer: H5Output (one output file) and EpisodeSetWriter (one set in it).
+//
+// One file, one group per episode set, columnar chunked datasets written by a single writer
+// in episode-index order. Layout: docs/file_format.md; the reader is
+// engine/episode_set_reader.h.
 //
 // Crash safety: everything is written to "<out>.tmp-<pid>" beside the final path; Commit()
 // flushes, fsyncs and renames it into place. A destroyed, uncommitted output removes its
@@ -13,31 +16,13 @@
 #include <vector>
 
 #include "engine/episode_record.h"
+#include "engine/h5_metadata.h"
 
 namespace endocp {
 
 struct H5Settings {
   int chunk_rows = 1024;   // rows per chunk of the per-step datasets
   int deflate_level = 4;   // gzip level 0..9 (0 = no compression); shuffle is always on
-};
-
-// Root attributes (strings unless noted).
-struct RunProvenance {
-  std::string version;           // endocp version
-  std::string git_commit;        // source commit the binary was built from
-  std::string config_text;       // effective configuration (TOML), thread count excluded
-  std::string library_versions;  // "tbb=…, eigen=…, ipopt=…, hdf5=…, fmt=…"
-  uint64_t seed = 0;             // run seed (uint64 attribute)
-};
-
-// Per-set static description, written as datasets/attributes of the set's group.
-struct EpisodeSetInfo {
-  int num_agents = 0;                 // N
-  int horizon = 0;                    // H
-  double dt = 0.1;                    // Δ [s]
-  std::vector<double> q;              // (N, H): radius per predicted agent and step [m]
-  std::vector<int8_t> uses_cp;        // (N): agent i plans with q (1) or with q = 0 (0)
-  std::string description;            // free text attribute
 };
 
 class EpisodeSetWriter {
@@ -98,49 +83,5 @@ class H5Output {
 
 // Version of the HDF5 library linked in, e.g. "1.10.8".
 std::string Hdf5Version();
-
-// The file layout version written as the `format_version` attribute of the root and of
-// every set group. Version 2 added the per-episode `scores` and `predictor_failures`;
-// readers accept exactly this version and say so for version 1.
-inline constexpr int kH5FormatVersion = 2;
-
-// Reads the root attributes written by H5Output::WriteProvenance. Throws
-// std::runtime_error naming the file and attribute if one is missing or mistyped.
-RunProvenance ReadRunProvenance(const std::string& path);
-
-struct EpisodeSetSummary {
-  int num_agents = 0;           // N
-  int horizon = 0;              // H
-  int64_t num_episodes = 0;     // E
-  int64_t num_rows = 0;         // S, rows over all episodes
-  int max_episode_rows = 0;     // longest episode, to size an EpisodeRecord once
-  int format_version = 0;
-};
-
-// Reads one episode set back, one episode at a time (a hyperslab per dataset), so memory
-// does not grow with E. Open validates every dataset's presence, dtype and shape and the
-// episode offsets; a bad file gives std::runtime_error
-// "<file>: dataset '<name>': expected …, found …". Like the writer, an instance must be
-// used by one thread at a time.
-class EpisodeSetReader {
- public:
-  static std::unique_ptr<EpisodeSetReader> Open(const std::string& path,
-                                                const std::string& group = "/");
-  virtual ~EpisodeSetReader() = default;
-  virtual const EpisodeSetSummary& summary() const = 0;
-  // The set description (q, uses_cp, dt, description attribute).
-  virtual const EpisodeSetInfo& info() const = 0;
-  // Rows of episode e (its steps + 1).
-  virtual int EpisodeRows(int64_t e) = 0;
-  // Why episode e ended.
-  virtual EpisodeStatus Status(int64_t e) = 0;
-  // Fills `out` with episode e. If `out` has another shape or too few rows it is
-  // re-allocated to (N, H, max_episode_rows), so reusing one record allocates once.
-  // solve_time_s is not stored in files (it is wall time) and reads back as NaN.
-  // Throws std::out_of_range for e outside [0, E), and std::runtime_error for contents the
-  // simulator cannot have written: labels outside the enums, or NaN / Inf anywhere but the
-  // final row's controls and predictions (and anywhere in a non_finite_state episode).
-  virtual void ReadEpisode(int64_t e, EpisodeRecord& out) = 0;
-};
 
 }  // namespace endocp

@@ -11,6 +11,7 @@
 #include "calibration/wasserstein.h"
 #include "common/stopwatch.h"
 #include "engine/batch.h"
+#include "engine/episode_set_reader.h"
 #include "engine/h5_output.h"
 #include "engine/journal.h"
 #include "predictors/lstm_model.h"

@@ -6,6 +6,7 @@
 
 #include <fmt/format.h>
 
+#include "engine/episode_set_reader.h"
 #include "engine/h5_output.h"
 #include "common/hdf5_handle.h"
 

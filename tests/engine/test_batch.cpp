@@ -6,7 +6,6 @@
 #include <gtest/gtest.h>
 
 #include "engine/batch.h"
-#include "engine/h5_output.h"
 
 #include "tests/engine/test_support.h"
 

@@ -13,7 +13,6 @@
 
 #include "engine/batch.h"
 #include "engine/fault_injection.h"
-#include "engine/h5_output.h"
 #define ENDOCP_TEST_COUNT_ALLOCATIONS
 #include "tests/engine/test_support.h"
 

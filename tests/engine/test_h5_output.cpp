@@ -1,6 +1,7 @@
 // H5Output / EpisodeSetReader: exact round trips, the on-disk layout, byte-identical files,
 // crash-safe temporaries and the reader's validation. Layout: docs/file_format.md.
 #include "engine/h5_output.h"
+#include "engine/episode_set_reader.h"
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>

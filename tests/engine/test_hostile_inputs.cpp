@@ -32,6 +32,7 @@
 #include "common/stopwatch.h"
 #include "engine/calibration_reduce.h"
 #include "engine/episode_record.h"
+#include "engine/episode_set_reader.h"
 #include "engine/h5_output.h"
 #include "engine/training_data.h"
 #include "predictors/lstm_model.h"

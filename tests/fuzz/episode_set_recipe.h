@@ -13,7 +13,7 @@
 #include <string>
 #include <vector>
 
-#include "engine/h5_output.h"  // kH5FormatVersion, the one number taken from the code
+#include "engine/h5_metadata.h"  // kH5FormatVersion, the one number taken from the code
 #include "tests/fuzz/fuzz_common.h"
 #include "tests/fuzz/h5_build.h"
 

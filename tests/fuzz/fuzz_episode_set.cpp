@@ -22,7 +22,7 @@
 
 #include "engine/calibration_reduce.h"
 #include "engine/episode_record.h"
-#include "engine/h5_output.h"
+#include "engine/episode_set_reader.h"
 #include "engine/training_data.h"
 #include "tests/fuzz/episode_set_recipe.h"
 #include "tests/fuzz/fuzz_common.h"

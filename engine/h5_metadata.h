@@ -1,0 +1,35 @@
+// What an episode-set file says about itself: written by H5Output, read by EpisodeSetReader.
+// Plain values, no HDF5 types; the layout is in docs/file_format.md.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace endocp {
+
+// The file layout version written as the `format_version` attribute of the root and of
+// every set group. Version 2 added the per-episode `scores` and `predictor_failures`;
+// readers accept exactly this version and say so for version 1.
+inline constexpr int kH5FormatVersion = 2;
+
+// Root attributes (strings unless noted).
+struct RunProvenance {
+  std::string version;           // endocp version
+  std::string git_commit;        // source commit the binary was built from
+  std::string config_text;       // effective configuration (TOML), thread count excluded
+  std::string library_versions;  // "tbb=…, eigen=…, ipopt=…, hdf5=…, fmt=…"
+  uint64_t seed = 0;             // run seed (uint64 attribute)
+};
+
+// Per-set static description, written as datasets/attributes of the set's group.
+struct EpisodeSetInfo {
+  int num_agents = 0;                 // N
+  int horizon = 0;                    // H
+  double dt = 0.1;                    // Δ [s]
+  std::vector<double> q;              // (N, H): radius per predicted agent and step [m]
+  std::vector<int8_t> uses_cp;        // (N): agent i plans with q (1) or with q = 0 (0)
+  std::string description;            // free text attribute
+};
+
+}  // namespace endocp

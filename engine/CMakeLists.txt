@@ -2,6 +2,9 @@
 # Links solvers, predictors and calibration; only tools, tests and bench link it.
 add_library(endocp_engine
   episode_record.cpp
+  h5_schema.cpp
+  episode_set_writer.cpp
+  episode_set_reader.cpp
   h5_output.cpp
   scenario.cpp
   fault_injection.cpp

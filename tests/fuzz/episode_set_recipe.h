@@ -1,6 +1,6 @@
 // A recipe for an episode-set file (docs/file_format.md) built with the raw HDF5 C API,
-// independently of engine/h5_output.cpp: every field is a small integer choosing one
-// variant, and the all-zero recipe is a valid two-episode set at "/". The fuzz target
+// independently of engine/episode_set_writer.cpp: every field is a small integer choosing
+// one variant, and the all-zero recipe is a valid two-episode set at "/". The fuzz target
 // reads a recipe from its input bytes; the corpus generator and the hostile-input tests
 // write recipes for the named cases (E = 10^9, NaN contents, wrong dtypes, ...).
 #pragma once

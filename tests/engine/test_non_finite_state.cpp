@@ -9,6 +9,7 @@
 #include <gtest/gtest.h>
 
 #include "engine/episode.h"
+#include "engine/episode_set_reader.h"
 #include "engine/h5_output.h"
 #include "engine/training_data.h"
 #include "tests/scratch.h"

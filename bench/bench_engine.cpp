@@ -10,7 +10,6 @@ namespace {
 void BM_EngineEpisodes(benchmark::State& state) {
   EpisodeSettings s;
   s.scenario.num_agents = static_cast<int>(state.range(1));
-  s.scenario.circle_diameter = s.scenario.num_agents == 2 ? 10.0 : 15.0;
   s.q.assign(s.scenario.num_agents * s.mpc.horizon, 0.0);
   BatchSettings b;
   b.threads = static_cast<int>(state.range(0));

@@ -10,8 +10,8 @@
 namespace endocp {
 
 void ConformalSettings::Validate() const {
-  if (!(epsilon > 0 && epsilon < 1)) throw std::invalid_argument("epsilon must be in (0, 1)");
-  if (!(delta > 0 && delta < 1)) throw std::invalid_argument("delta must be in (0, 1)");
+  RequireIn(epsilon, kProbabilityBounds, "ConformalSettings.epsilon");
+  RequireIn(delta, kProbabilityBounds, "ConformalSettings.delta");
 }
 
 ConformalRankChoice DatasetConditionalRank(int64_t k, const ConformalSettings& s) {

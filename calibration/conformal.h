@@ -6,12 +6,17 @@
 #include <cstdint>
 #include <vector>
 
+#include "common/bounds.h"
+
 namespace endocp {
 
 struct ConformalSettings {
   double epsilon = 0.15;  // ε, target misdetection probability, in (0, 1)
   double delta = 0.01;    // δ, probability that the calibration set is unlucky, in (0, 1)
-  void Validate() const;  // throws std::invalid_argument
+
+  static constexpr Bounds kProbabilityBounds = Bounds::Open(0, 1);  // of ε and δ
+
+  void Validate() const;  // throws std::invalid_argument naming the field
 };
 
 // The order statistic to use with K scores so that, with probability ≥ 1 − δ over the

@@ -8,6 +8,7 @@
 #include <cstdint>
 #include <functional>
 
+#include "common/bounds.h"
 #include "engine/episode.h"
 #include "engine/metrics.h"
 
@@ -16,11 +17,23 @@ namespace endocp {
 class EpisodeSetWriter;
 
 struct BatchSettings {
-  int64_t num_episodes = 100;  // E
+  int64_t num_episodes = 1000;  // E
   int64_t first_episode = 0;   // runs episodes first_episode … E − 1 (a resumed run skips the rest)
   int threads = 0;             // worker threads; 0 = all cores
   int live_episodes = 0;       // episodes in flight; 0 = 2 × threads
   int write_queue = 0;         // finished records waiting for the writer; 0 = 2 × threads
+
+  // Ranges of the fields above that the command line sets (Validate checks them).
+  static constexpr Bounds kNumEpisodesBounds = Bounds::Above(0);
+  static constexpr Bounds kThreadsBounds = Bounds::AtLeast(0);
+
+  // Throws std::invalid_argument naming the field (RunBatch checks the same).
+  void Validate() const {
+    RequireIn(num_episodes, kNumEpisodesBounds, "BatchSettings.num_episodes");
+    RequireField(first_episode >= 0 && first_episode < num_episodes, first_episode,
+                 "BatchSettings.first_episode", "must be in [0, num_episodes)");
+    RequireIn(threads, kThreadsBounds, "BatchSettings.threads");
+  }
 };
 
 struct BatchResult {

@@ -10,6 +10,14 @@
 
 namespace endocp {
 
+const char* ToString(ScoreMode m) {
+  switch (m) {
+    case ScoreMode::kPerAgent: return "per-agent";
+    case ScoreMode::kJoint: return "joint";
+  }
+  return "unknown";
+}
+
 ScoreMode ParseScoreMode(const std::string& name) {
   if (name == "per-agent") return ScoreMode::kPerAgent;
   if (name == "joint") return ScoreMode::kJoint;

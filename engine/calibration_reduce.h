@@ -15,7 +15,8 @@ enum class ScoreMode {
   kPerAgent,  // q_{j,k} from the scores of predicted agent j (the paper's 3-agent figures)
   kJoint,     // one q_k from max_j U_{j,k}, repeated for every agent ("across all N agents")
 };
-ScoreMode ParseScoreMode(const std::string& name);  // "per-agent" | "joint"
+const char* ToString(ScoreMode m);                  // "per-agent" | "joint"
+ScoreMode ParseScoreMode(const std::string& name);  // throws std::invalid_argument
 
 struct CalibrationResult {
   int num_agents = 0;              // N

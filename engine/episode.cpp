@@ -34,14 +34,13 @@ int EpisodeSettings::max_steps() const {
 void EpisodeSettings::Validate() const {
   scenario.Validate();
   mpc.Validate();
-  if (!(std::isfinite(max_time) && max_time > 0 && max_steps() >= 1))
-    throw std::invalid_argument("max_time must be at least one time step");
-  if (max_steps() > kMaxEpisodeSteps)
-    throw std::invalid_argument("max_time / dt exceeds " + std::to_string(kMaxEpisodeSteps) + " steps");
-  if (!(std::isfinite(goal_radius) && goal_radius > 0))
-    throw std::invalid_argument("goal_radius must be > 0");
-  if (!(std::isfinite(collision_distance) && collision_distance >= 0))
-    throw std::invalid_argument("collision_distance must be >= 0");
+  RequireIn(max_time, kMaxTimeBounds, "EpisodeSettings.max_time");
+  RequireField(max_steps() >= 1, max_time, "EpisodeSettings.max_time",
+               "must be at least one time step");
+  RequireField(max_steps() <= kMaxEpisodeSteps, max_time, "EpisodeSettings.max_time",
+               "max_time / dt exceeds " + std::to_string(kMaxEpisodeSteps) + " steps");
+  RequireIn(goal_radius, kGoalRadiusBounds, "EpisodeSettings.goal_radius");
+  RequireIn(collision_distance, kCollisionDistanceBounds, "EpisodeSettings.collision_distance");
   const size_t want = static_cast<size_t>(num_agents()) * horizon();
   if (q.size() != want)
     throw std::invalid_argument("q must hold N*H = " + std::to_string(want) + " radii, got " +

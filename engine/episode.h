@@ -7,6 +7,7 @@
 #include <memory>
 #include <vector>
 
+#include "common/bounds.h"
 #include "engine/episode_record.h"
 #include "engine/fault_injection.h"
 #include "engine/scenario.h"
@@ -28,6 +29,11 @@ struct EpisodeSettings {
   uint64_t seed = 1;                  // run seed
   uint64_t set_id = 0;                // episode-set id (part of every episode's seed)
   FaultSettings faults;               // injected solve/prediction faults (tests); none by default
+
+  // Ranges of the fields above that the command line sets (Validate checks them).
+  static constexpr Bounds kMaxTimeBounds = Bounds::Above(0);
+  static constexpr Bounds kGoalRadiusBounds = Bounds::Above(0);
+  static constexpr Bounds kCollisionDistanceBounds = Bounds::AtLeast(0);
 
   int num_agents() const { return scenario.num_agents; }
   int horizon() const { return mpc.horizon; }

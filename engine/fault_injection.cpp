@@ -1,9 +1,5 @@
 #include "engine/fault_injection.h"
 
-#include <cmath>
-#include <stdexcept>
-#include <string>
-
 namespace endocp {
 
 const char* ToString(FaultKind k) {
@@ -16,14 +12,9 @@ const char* ToString(FaultKind k) {
 }
 
 void FaultSettings::Validate() const {
-  auto check = [](double v, const char* name) {
-    if (!(std::isfinite(v) && v >= 0.0 && v <= 1.0))
-      throw std::invalid_argument(std::string("faults.") + name + " must be in [0, 1], got " +
-                                  std::to_string(v));
-  };
-  check(solve_fail_fraction, "solve_fail_fraction");
-  check(solve_nan_fraction, "solve_nan_fraction");
-  check(predictor_nan_fraction, "predictor_nan_fraction");
+  RequireIn(solve_fail_fraction, kFractionBounds, "FaultSettings.solve_fail_fraction");
+  RequireIn(solve_nan_fraction, kFractionBounds, "FaultSettings.solve_nan_fraction");
+  RequireIn(predictor_nan_fraction, kFractionBounds, "FaultSettings.predictor_nan_fraction");
 }
 
 }  // namespace endocp

@@ -6,6 +6,7 @@
 
 #include <cstdint>
 
+#include "common/bounds.h"
 #include "common/random.h"
 
 namespace endocp {
@@ -22,6 +23,8 @@ struct FaultSettings {
   double solve_nan_fraction = 0.0;      // fraction of (step, agent) solves returning NaN, [0, 1]
   double predictor_nan_fraction = 0.0;  // fraction of (step, agent) predictions made NaN, [0, 1]
   uint64_t seed = 0;                    // fault seed, independent of the run seed
+
+  static constexpr Bounds kFractionBounds = Bounds::Closed(0, 1);  // of each fraction
 
   bool Enabled() const {
     return solve_fail_fraction > 0 || solve_nan_fraction > 0 || predictor_nan_fraction > 0;

@@ -12,6 +12,7 @@
 #include <string>
 #include <vector>
 
+#include "common/bounds.h"
 #include "engine/episode_record.h"
 
 namespace endocp {
@@ -19,6 +20,16 @@ namespace endocp {
 struct H5Settings {
   int chunk_rows = 1024;   // rows per chunk of the per-step datasets
   int deflate_level = 4;   // gzip level 0..9 (0 = no compression); shuffle is always on
+
+  // At most 65536 rows: a chunk of N = 8, H = 30 predictions is then 240 MiB, below the
+  // readers' 256 MiB cap (docs/fuzzing.md, F5).
+  static constexpr Bounds kChunkRowsBounds = Bounds::Closed(1, 65536);
+  static constexpr Bounds kDeflateLevelBounds = Bounds::Closed(0, 9);  // gzip's levels
+
+  void Validate() const {  // throws std::invalid_argument naming the field
+    RequireIn(chunk_rows, kChunkRowsBounds, "H5Settings.chunk_rows");
+    RequireIn(deflate_level, kDeflateLevelBounds, "H5Settings.deflate_level");
+  }
 };
 
 // Root attributes (strings unless noted).

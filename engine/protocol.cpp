@@ -19,31 +19,24 @@ namespace endocp {
 
 void ProtocolSettings::Validate() const {
   episode.Validate();
+  solver.Validate();
   conformal.Validate();
   train.Validate();
-  auto positive = [](int64_t v, const char* what) {
-    if (v < 1) throw std::invalid_argument(fmt::format("{} must be >= 1, got {}", what, v));
-  };
-  positive(tune_episodes, "tune episodes");
-  positive(cal_episodes, "calibration episodes");
-  positive(iteration_cal, "calibration episodes per iteration");
-  positive(iteration_tune, "training episodes per iteration");
-  positive(test_episodes, "test episodes");
-  for (double g : {gamma_icp, gamma_iscp}) {
-    if (!(g > 0.0 && g <= 1.0))
-      throw std::invalid_argument(fmt::format("smoothing gamma must be in (0, 1], got {}", g));
-  }
-  if (!(std::isfinite(phi) && phi >= 0))
-    throw std::invalid_argument(fmt::format("phi must be finite and >= 0, got {}", phi));
-  if (max_iterations < 1 || max_iterations > 100)
-    throw std::invalid_argument(fmt::format("max iterations must be in [1, 100], got {}", max_iterations));
-  if (extra_iterations < 0 || extra_iterations > 100)
-    throw std::invalid_argument(fmt::format("extra iterations must be in [0, 100], got {}", extra_iterations));
-  if (!(std::isfinite(radius_cap) && radius_cap > 0))
-    throw std::invalid_argument(fmt::format("radius cap must be finite and > 0, got {}", radius_cap));
+  storage.Validate();
+  RequireIn(tune_episodes, kEpisodeCountBounds, "ProtocolSettings.tune_episodes");
+  RequireIn(cal_episodes, kEpisodeCountBounds, "ProtocolSettings.cal_episodes");
+  RequireIn(iteration_cal, kEpisodeCountBounds, "ProtocolSettings.iteration_cal");
+  RequireIn(iteration_tune, kEpisodeCountBounds, "ProtocolSettings.iteration_tune");
+  RequireIn(test_episodes, kEpisodeCountBounds, "ProtocolSettings.test_episodes");
+  RequireIn(gamma_icp, kGammaBounds, "ProtocolSettings.gamma_icp");
+  RequireIn(gamma_iscp, kGammaBounds, "ProtocolSettings.gamma_iscp");
+  RequireIn(phi, kPhiBounds, "ProtocolSettings.phi");
+  RequireIn(max_iterations, kMaxIterationsBounds, "ProtocolSettings.max_iterations");
+  RequireIn(extra_iterations, kExtraIterationsBounds, "ProtocolSettings.extra_iterations");
+  RequireIn(radius_cap, kRadiusCapBounds, "ProtocolSettings.radius_cap");
   if (!(run_ncp || run_bcp || run_icp || run_iscp))
     throw std::invalid_argument("no method selected");
-  if (threads < 0) throw std::invalid_argument("threads must be >= 0");
+  RequireIn(threads, kThreadsBounds, "ProtocolSettings.threads");
 }
 
 namespace {

@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "calibration/conformal.h"
+#include "common/bounds.h"
 #include "engine/calibration_reduce.h"
 #include "engine/episode.h"
 #include "engine/h5_output.h"
@@ -21,10 +22,24 @@ namespace endocp {
 
 class RunJournal;
 
+// The protocol's predictor training: smaller and shorter than LstmTrainSettings' defaults
+// (those of `endocp train`), so that the six trainings of a 2-agent run take about three
+// minutes (docs/protocol.md).
+inline LstmTrainSettings ProtocolTrainSettings() {
+  LstmTrainSettings s;
+  s.model.hidden = 32;
+  s.epochs = 12;
+  s.patience = 4;
+  s.learning_rate = 5e-3;
+  s.learning_rate_decay = 0.85;
+  return s;
+}
+
 struct ProtocolSettings {
   EpisodeSettings episode;      // world, MPC, seed, others_use_q; q and ignore_others are per set
   SolverSettings solver;
-  LstmTrainSettings train;      // every predictor training (BCP and each ISCP iteration)
+  // Every predictor training (BCP and each ISCP iteration); horizon = episode's H.
+  LstmTrainSettings train = ProtocolTrainSettings();
   ConformalSettings conformal;  // ε, δ
   ScoreMode score_mode = ScoreMode::kPerAgent;
   int64_t tune_episodes = 1000;   // |D_tune^BCP|
@@ -41,7 +56,17 @@ struct ProtocolSettings {
   bool run_ncp = true, run_bcp = true, run_icp = true, run_iscp = true;
   int threads = 0;                // 0 = all cores; results do not depend on it
   H5Settings storage;             // chunking and compression of every episode set
-  void Validate() const;          // throws std::invalid_argument
+
+  // Ranges of the fields above that the command line sets (Validate checks them).
+  static constexpr Bounds kEpisodeCountBounds = Bounds::Above(0);  // of the five *_episodes, K
+  static constexpr Bounds kGammaBounds = Bounds::OpenClosed(0, 1);  // γ = 0 would never update q
+  static constexpr Bounds kPhiBounds = Bounds::AtLeast(0);
+  static constexpr Bounds kMaxIterationsBounds = Bounds::Closed(1, 100);
+  static constexpr Bounds kExtraIterationsBounds = Bounds::Closed(0, 100);
+  static constexpr Bounds kRadiusCapBounds = Bounds::Above(0);
+  static constexpr Bounds kThreadsBounds = Bounds::AtLeast(0);
+
+  void Validate() const;          // throws std::invalid_argument naming the field
 };
 
 // Metrics of one test set (docs/protocol.md, "Metrics"). Percentages are in %.

@@ -4,26 +4,22 @@
 #include <stdexcept>
 #include <string>
 
+#include <fmt/format.h>
+
 namespace endocp {
 
 void ScenarioSettings::Validate() const {
-  if (num_agents < 2 || num_agents > kMaxAgents)
-    throw std::invalid_argument("agents must be between 2 and " + std::to_string(kMaxAgents) +
-                                ", got " + std::to_string(num_agents));
-  if (!(std::isfinite(circle_diameter) && circle_diameter > 0))
-    throw std::invalid_argument("circle_diameter must be > 0");
-  if (!(start_jitter >= 0 && start_jitter <= M_PI && goal_jitter >= 0 && goal_jitter <= M_PI))
-    throw std::invalid_argument("start_jitter and goal_jitter must be in [0, pi]");
-  if (!(std::isfinite(min_separation) && min_separation >= 0))
-    throw std::invalid_argument("min_separation must be >= 0");
+  RequireIn(num_agents, kNumAgentsBounds, "ScenarioSettings.num_agents");
+  RequireIn(circle_diameter, kCircleDiameterBounds, "ScenarioSettings.circle_diameter");
+  RequireIn(start_jitter, kJitterBounds, "ScenarioSettings.start_jitter");
+  RequireIn(goal_jitter, kJitterBounds, "ScenarioSettings.goal_jitter");
+  RequireIn(min_separation, kMinSeparationBounds, "ScenarioSettings.min_separation");
   // N points on a circle can be at most the side of the regular N-gon apart.
-  const double best = circle_diameter * std::sin(M_PI / num_agents);
-  if (min_separation >= best)
-    throw std::invalid_argument("min_separation " + std::to_string(min_separation) +
-                                " m cannot be met by " + std::to_string(num_agents) +
-                                " agents on a circle of diameter " +
-                                std::to_string(circle_diameter) + " m");
-  if (max_attempts < 1) throw std::invalid_argument("max_attempts must be >= 1");
+  const double best = diameter() * std::sin(M_PI / num_agents);
+  RequireField(min_separation < best, min_separation, "ScenarioSettings.min_separation",
+               fmt::format("{} m cannot be met by {} agents on a circle of diameter {} m",
+                           min_separation, num_agents, diameter()));
+  RequireIn(max_attempts, Bounds::AtLeast(1), "ScenarioSettings.max_attempts");
 }
 
 namespace {
@@ -40,7 +36,7 @@ Scenario GenerateScenario(const ScenarioSettings& s, Rng& rng) {
   sc.num_agents = s.num_agents;
   sc.start.setZero();
   sc.goal.setZero();
-  const double radius = 0.5 * s.circle_diameter;
+  const double radius = 0.5 * s.diameter();
   for (int attempt = 1; attempt <= s.max_attempts; ++attempt) {
     const double alpha0 = rng.Uniform(0.0, 2.0 * M_PI);
     for (int i = 0; i < s.num_agents; ++i) {

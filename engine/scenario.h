@@ -3,21 +3,34 @@
 // separations between starts and between goals.
 #pragma once
 
+#include <cmath>
+
 #include <Eigen/Core>
 
-#include "engine/episode_record.h"
+#include "common/bounds.h"
 #include "common/random.h"
+#include "engine/episode_record.h"
 
 namespace endocp {
 
 struct ScenarioSettings {
   int num_agents = 2;             // N ≥ 2
-  double circle_diameter = 10.0;  // D [m]; the paper uses 10 (2 agents) and 15 (3 agents)
+  double circle_diameter = 0.0;   // D [m]; 0 = the paper's: 10 for 2 agents, 15 for more
   double start_jitter = 0.35;     // max angular displacement of a start around its slot [rad]
   double goal_jitter = 0.35;      // max angular displacement of a goal from opposition [rad]
   double min_separation = 2.0;    // minimum distance between any two starts / goals [m]
   int max_attempts = 1000;        // rejection-sampling attempts before giving up
 
+  // Ranges of the fields above that the command line sets (Validate checks them).
+  static constexpr Bounds kNumAgentsBounds = Bounds::Closed(2, kMaxAgents);
+  static constexpr Bounds kCircleDiameterBounds = Bounds::AtLeast(0);
+  static constexpr Bounds kJitterBounds = Bounds::Closed(0, M_PI);  // start and goal
+  static constexpr Bounds kMinSeparationBounds = Bounds::AtLeast(0);
+
+  // D in use [m]: circle_diameter, or the paper's for N if it is 0.
+  double diameter() const {
+    return circle_diameter > 0 ? circle_diameter : num_agents == 2 ? 10.0 : 15.0;
+  }
   void Validate() const;  // throws std::invalid_argument
 };
 

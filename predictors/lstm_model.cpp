@@ -23,18 +23,15 @@ namespace endocp {
 // ---------------------------------------------------------------------------------------
 // Model
 
+void LstmConfig::ValidateArchitecture() const {
+  RequireIn(num_layers, kNumLayersBounds, "LstmConfig.num_layers");
+  RequireIn(hidden, kHiddenBounds, "LstmConfig.hidden");
+  RequireIn(neighbours, kNeighboursBounds, "LstmConfig.neighbours");
+}
+
 void LstmConfig::Validate() const {
-  if (num_layers < 1 || num_layers > kLstmMaxLayers)
-    throw std::invalid_argument(
-        fmt::format("LSTM num_layers must be in [1, {}], got {}", kLstmMaxLayers, num_layers));
-  if (hidden < 1 || hidden > kLstmMaxHidden)
-    throw std::invalid_argument(
-        fmt::format("LSTM hidden size must be in [1, {}], got {}", kLstmMaxHidden, hidden));
-  if (neighbours < 0 || neighbours > kLstmMaxNeighbours)
-    throw std::invalid_argument(fmt::format("LSTM neighbours must be in [0, {}], got {}",
-                                            kLstmMaxNeighbours, neighbours));
-  if (!(std::isfinite(dt) && dt > 0))
-    throw std::invalid_argument(fmt::format("LSTM dt must be finite and > 0, got {}", dt));
+  ValidateArchitecture();
+  RequireIn(dt, Bounds::Above(0), "LstmConfig.dt");
 }
 
 LstmModel::LstmModel(const LstmConfig& config) : config_(config) {

@@ -11,6 +11,7 @@
 
 #include <Eigen/Core>
 
+#include "common/bounds.h"
 #include "predictors/lstm_features.h"
 
 namespace endocp {
@@ -31,8 +32,13 @@ struct LstmConfig {
   int neighbours = 1;   // K nearest other agents in the input features, 0..kLstmMaxNeighbours
   double dt = 0.1;      // Δ the kinematic features assume [s] (the training data's dt)
 
+  static constexpr Bounds kNumLayersBounds = Bounds::Closed(1, kLstmMaxLayers);
+  static constexpr Bounds kHiddenBounds = Bounds::Closed(1, kLstmMaxHidden);
+  static constexpr Bounds kNeighboursBounds = Bounds::Closed(0, kLstmMaxNeighbours);
+
   int num_features() const { return LstmNumFeatures(neighbours); }  // F = 4 + 5K
   void Validate() const;  // throws std::invalid_argument naming the field
+  void ValidateArchitecture() const;  // the same without dt
 };
 
 // Inputs: x̃ = (x − input_mean) / input_std. Output: the network's ỹ (2) is the change of

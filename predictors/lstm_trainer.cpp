@@ -397,29 +397,22 @@ double LstmSequenceGraph::Run(const LstmModel& m, const AgentSequence& s, int ho
 // Trainer
 
 void LstmTrainSettings::Validate() const {
-  LstmConfig c = model;
-  c.dt = 0.1;  // replaced by the data's Δ
-  c.Validate();
-  auto require = [](bool ok, const std::string& msg) {
-    if (!ok) throw std::invalid_argument(msg);
-  };
-  require(horizon >= 1 && horizon <= kMaxPredictionHorizon,
-          fmt::format("horizon must be in [1, {}], got {}", kMaxPredictionHorizon, horizon));
-  require(history >= 0, "history must be >= 0 (0 = whole episode)");
-  require(window_stride >= 1, "window stride must be >= 1");
-  require(epochs >= 0, "epochs must be >= 0");
-  require(batch_size >= 1, "batch size must be >= 1");
-  require(std::isfinite(learning_rate) && learning_rate > 0, "learning rate must be > 0");
-  require(learning_rate_decay > 0 && learning_rate_decay <= 1,
-          "learning rate decay must be in (0, 1]");
-  require(beta1 >= 0 && beta1 < 1 && beta2 >= 0 && beta2 < 1, "Adam betas must be in [0, 1)");
-  require(std::isfinite(adam_epsilon) && adam_epsilon > 0, "Adam epsilon must be > 0");
-  require(std::isfinite(clip_norm) && clip_norm >= 0, "clip norm must be >= 0");
-  require(validation_fraction >= 0 && validation_fraction < 1,
-          "validation fraction must be in [0, 1)");
-  require(patience >= 1, "patience must be >= 1");
-  require(threads >= 0, "threads must be >= 0");
-  require(gradient_chunks >= 1, "gradient chunks must be >= 1");
+  model.ValidateArchitecture();  // dt is replaced by the data's Δ
+  RequireIn(horizon, kHorizonBounds, "LstmTrainSettings.horizon");
+  RequireIn(history, kHistoryBounds, "LstmTrainSettings.history");
+  RequireIn(window_stride, kWindowStrideBounds, "LstmTrainSettings.window_stride");
+  RequireIn(epochs, kEpochsBounds, "LstmTrainSettings.epochs");
+  RequireIn(batch_size, kBatchSizeBounds, "LstmTrainSettings.batch_size");
+  RequireIn(learning_rate, kLearningRateBounds, "LstmTrainSettings.learning_rate");
+  RequireIn(learning_rate_decay, kLearningRateDecayBounds, "LstmTrainSettings.learning_rate_decay");
+  RequireIn(beta1, Bounds::ClosedOpen(0, 1), "LstmTrainSettings.beta1");
+  RequireIn(beta2, Bounds::ClosedOpen(0, 1), "LstmTrainSettings.beta2");
+  RequireIn(adam_epsilon, Bounds::Above(0), "LstmTrainSettings.adam_epsilon");
+  RequireIn(clip_norm, kClipNormBounds, "LstmTrainSettings.clip_norm");
+  RequireIn(validation_fraction, kValidationFractionBounds, "LstmTrainSettings.validation_fraction");
+  RequireIn(patience, kPatienceBounds, "LstmTrainSettings.patience");
+  RequireIn(threads, kThreadsBounds, "LstmTrainSettings.threads");
+  RequireIn(gradient_chunks, kGradientChunksBounds, "LstmTrainSettings.gradient_chunks");
 }
 
 struct LstmTrainer::Impl {

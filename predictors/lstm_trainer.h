@@ -17,6 +17,7 @@
 
 #include <Eigen/Core>
 
+#include "common/bounds.h"
 #include "predictors/lstm_features.h"
 #include "predictors/lstm_model.h"
 #include "predictors/predictor.h"
@@ -121,7 +122,22 @@ struct LstmTrainSettings {
   int threads = 0;                   // TBB threads; 0 = all cores (results do not depend on it)
   int gradient_chunks = 8;           // fixed partition of each batch (the determinism unit)
 
-  void Validate() const;  // throws std::invalid_argument
+  // Ranges of the fields above that the command line sets (Validate checks them).
+  static constexpr Bounds kHorizonBounds = Bounds::Closed(1, kMaxPredictionHorizon);
+  static constexpr Bounds kHistoryBounds = Bounds::AtLeast(0);
+  static constexpr Bounds kWindowStrideBounds = Bounds::Above(0);
+  static constexpr Bounds kEpochsBounds = Bounds::AtLeast(0);
+  static constexpr Bounds kBatchSizeBounds = Bounds::Above(0);
+  static constexpr Bounds kLearningRateBounds = Bounds::Above(0);
+  static constexpr Bounds kLearningRateDecayBounds = Bounds::OpenClosed(0, 1);
+  static constexpr Bounds kClipNormBounds = Bounds::AtLeast(0);
+  static constexpr Bounds kValidationFractionBounds = Bounds::ClosedOpen(0, 1);
+  static constexpr Bounds kPatienceBounds = Bounds::Above(0);
+  static constexpr Bounds kThreadsBounds = Bounds::AtLeast(0);
+  // More chunks than batch_size are allowed: the trainer uses min(chunks, batch_size).
+  static constexpr Bounds kGradientChunksBounds = Bounds::Above(0);
+
+  void Validate() const;  // throws std::invalid_argument naming the field
 };
 
 // Training state: split, normalisation, model, Adam moments.

@@ -25,8 +25,7 @@ int HessianOffset(int k) { return 7 * k + std::max(k - 1, 0); }
 }  // namespace
 
 void MpcSettings::Validate() const {
-  Require(horizon >= 1 && horizon <= kMaxHorizon, "horizon",
-          "must be in [1, " + std::to_string(kMaxHorizon) + "], got " + std::to_string(horizon));
+  RequireIn(horizon, kHorizonBounds, "MpcSettings.horizon");
   Require(std::isfinite(model.dt) && model.dt > 0, "model.dt", "must be > 0");
   Require(std::isfinite(model.wheelbase) && model.wheelbase > 0, "model.wheelbase", "must be > 0");
   Require(FiniteNonNegative(q_diag), "q_diag", "entries must be finite and >= 0");
@@ -34,14 +33,13 @@ void MpcSettings::Validate() const {
           "entries must be finite and > 0");
   Require(FiniteNonNegative(qt_diag), "qt_diag", "entries must be finite and >= 0");
   Require(std::isfinite(speed_weight), "speed_weight", "must be finite");
-  Require(std::isfinite(steer_max) && steer_max > 0 && steer_max < 1.5, "steer_max",
-          "must be in (0, 1.5) rad");
-  Require(std::isfinite(accel_min) && std::isfinite(accel_max) && accel_min < 0 &&
-              accel_max > 0, "accel_min/accel_max", "need accel_min < 0 < accel_max");
-  Require(std::isfinite(speed_min) && std::isfinite(speed_max) && speed_min <= 0 &&
-              speed_max > 0, "speed_min/speed_max", "need speed_min <= 0 < speed_max");
-  Require(std::isfinite(safe_distance) && safe_distance >= 0, "safe_distance", "must be >= 0");
-  Require(std::isfinite(slack_penalty) && slack_penalty > 0, "slack_penalty", "must be > 0");
+  RequireIn(steer_max, kSteerMaxBounds, "MpcSettings.steer_max");
+  RequireIn(accel_min, kAccelMinBounds, "MpcSettings.accel_min");
+  RequireIn(accel_max, kAccelMaxBounds, "MpcSettings.accel_max");
+  Require(std::isfinite(speed_min) && speed_min <= 0, "speed_min", "must be <= 0");
+  RequireIn(speed_max, kSpeedMaxBounds, "MpcSettings.speed_max");
+  RequireIn(safe_distance, kSafeDistanceBounds, "MpcSettings.safe_distance");
+  RequireIn(slack_penalty, kSlackPenaltyBounds, "MpcSettings.slack_penalty");
 }
 
 MpcProblem::MpcProblem(const MpcSettings& settings) : settings_(settings) {

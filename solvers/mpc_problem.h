@@ -17,8 +17,11 @@
 //   [x_{k+1} − f(x_k, u_k) (4),  c_{·,k+1} (M)].
 #pragma once
 
+#include <cmath>
+
 #include <Eigen/Core>
 
+#include "common/bounds.h"
 #include "solvers/bicycle.h"
 
 namespace endocp {
@@ -41,7 +44,17 @@ struct MpcSettings {
   double safe_distance = 1.0;                          // d_safe, centre distance [m]
   double slack_penalty = 1000.0;                       // ρ, cost per m² of slack
 
-  // Throws std::invalid_argument naming the first bad field.
+  // Ranges of the fields above that the command line sets (Validate checks them).
+  static constexpr Bounds kHorizonBounds = Bounds::Closed(1, kMaxHorizon);
+  static constexpr Bounds kSteerMaxBounds = Bounds::Open(0, M_PI / 2);  // tan φ is finite
+  static constexpr Bounds kAccelMinBounds = Bounds::Below(0);
+  static constexpr Bounds kAccelMaxBounds = Bounds::Above(0);
+  static constexpr Bounds kSpeedMaxBounds = Bounds::Above(0);
+  static constexpr Bounds kSafeDistanceBounds = Bounds::AtLeast(0);
+  static constexpr Bounds kSlackPenaltyBounds = Bounds::Above(0);
+
+  // Throws std::invalid_argument (InvalidSetting for a field out of range) naming the
+  // first bad field.
   void Validate() const;
 };
 

@@ -32,6 +32,18 @@ SolverKind ParseSolverKind(const std::string& name) {
   throw std::invalid_argument("unknown solver '" + name + "' (available: native, ipopt)");
 }
 
+void IpoptSettings::Validate() const {
+  RequireIn(max_iterations, kMaxIterationsBounds, "IpoptSettings.max_iterations");
+  RequireIn(tolerance, kToleranceBounds, "IpoptSettings.tolerance");
+  RequireIn(acceptable_tolerance, Bounds::Above(0), "IpoptSettings.acceptable_tolerance");
+  RequireIn(max_cpu_time, Bounds::Above(0), "IpoptSettings.max_cpu_time");
+}
+
+void SolverSettings::Validate() const {
+  ipopt.Validate();
+  native.Validate();
+}
+
 std::unique_ptr<MpcSolver> MakeSolver(const SolverSettings& settings) {
   switch (settings.kind) {
     case SolverKind::kNative: return MakeNativeSolver(settings.native);

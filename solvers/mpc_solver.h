@@ -6,6 +6,7 @@
 #include <memory>
 #include <string>
 
+#include "common/bounds.h"
 #include "solvers/mpc_problem.h"
 #include "solvers/native_settings.h"
 
@@ -62,12 +63,20 @@ struct IpoptSettings {
   int print_level = 0;           // Ipopt print_level (0 = silent)
   std::string derivative_test;   // "", "first-order" or "second-order" (tests only)
   std::string output_file;       // Ipopt output_file; empty for none (tests only)
+
+  // Ranges of the fields above that the command line sets (Validate checks them).
+  static constexpr Bounds kMaxIterationsBounds = Bounds::Above(0);
+  static constexpr Bounds kToleranceBounds = Bounds::Above(0);
+
+  void Validate() const;  // throws std::invalid_argument naming the field
 };
 
 struct SolverSettings {
   SolverKind kind = SolverKind::kNative;  // which backend MakeSolver builds
   IpoptSettings ipopt;                    // used when kind == kIpopt
   NativeSettings native;                  // used when kind == kNative
+
+  void Validate() const;  // both backends' settings; throws std::invalid_argument
 };
 
 // Builds a backend. Ipopt 3.11.9 + MUMPS is not thread-safe: its backend serialises

@@ -375,5 +375,31 @@ TEST(MpcProblemFlat, PackUnpackRoundTrip) {
   }
 }
 
+// The steering bound is physical: tan φ in the dynamics is finite for |φ| < π/2 only.
+// A refused field is reported with its address, which the CLI maps to its option.
+TEST(MpcSettings, RangesAreTheFieldsOwn) {
+  MpcSettings s;
+  EXPECT_NO_THROW(s.Validate());
+  s.steer_max = 1.57;
+  EXPECT_NO_THROW(s.Validate());
+  for (double bad : {0.0, M_PI / 2, 2.0, std::nan("")}) {
+    s.steer_max = bad;
+    try {
+      s.Validate();
+      ADD_FAILURE() << "steer_max " << bad << " accepted";
+    } catch (const InvalidSetting& e) {
+      EXPECT_EQ(e.field(), &s.steer_max) << e.what();
+    }
+  }
+  s = MpcSettings();
+  s.accel_min = 0;
+  try {
+    s.Validate();
+    ADD_FAILURE() << "accel_min 0 accepted";
+  } catch (const InvalidSetting& e) {
+    EXPECT_EQ(e.field(), &s.accel_min) << e.what();
+  }
+}
+
 }  // namespace
 }  // namespace endocp

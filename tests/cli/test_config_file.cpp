@@ -144,6 +144,10 @@ TEST(ConfigFile, C1ErrorsNameFileLineKeyAndWhatWasExpected) {
   const Case cases[] = {
       {head + "agnets = 3\n", {"line 4", "agnets", "unknown key", "agents"}},
       {head + "horizon = 0\n", {"line 4", "horizon = 0", "from 1 to"}},
+      // Checks of several fields (the settings' Validate) and of the radii (BuildRadii)
+      // name the key that is refused.
+      {head + "min-separation = 13\n", {"line 4", "min-separation = 13", "cannot be met"}},
+      {head + "q = [0.1, 0.2]\n", {"line 4", "q = [0.1, 0.2]", "1 or H = 10"}},
       {head + "episodes = 2.5\n", {"line 4", "episodes = 2.5", "expected an integer", "float"}},
       {head + "solver = 3\n", {"line 4", "solver = 3", "expected a \"string\"", "integer"}},
       {head + "solver = \"cplex\"\n", {"line 4", "solver", "cplex", "native"}},
@@ -346,7 +350,7 @@ TEST(ConfigFile, C7NonFiniteNumbersAreRefusedReadably) {
                           {"--goal-radius 0", "> 0"},
                           {"--episodes 0", "> 0"},
                           {"--collision-distance -1", ">= 0"},
-                          {"--steer-max 2", "0.01 to 1.4"}};
+                          {"--steer-max 2", "(0, 1.5707963267948966)"}};  // tan φ is finite
   for (const Range& c : ranges) {
     SCOPED_TRACE(c.args);
     const CommandResult r = Endocp("simulate " + c.args + " --print-config");

@@ -9,10 +9,11 @@
 // handlers and, for `calibrate` and `bench`, which have no --print-config, run the
 // command. No command runs here:
 //   simulate, train, reproduce:  parse `--config F <cmd> --print-config` and call the
-//       command, which only prints the effective configuration;
+//       command, which only validates the settings and prints the effective configuration;
 //   calibrate, bench:            parse only.
 // Input: first byte (mod 5) = the command, the rest = the file.
-// Oracle: parsing may fail only with CLI::ParseError (main() maps it to exit status 2; any
+// Oracle: parsing (and the settings' validation) may fail only with CLI::ParseError (main()
+// maps it to exit status 2; any
 // other exception would reach main()'s "failed" branch, exit 1), and its message must name
 // the config file byte for byte, unless it is the RequiredError of an option the file did
 // not set (train's --data, calibrate's --in: the command line here gives none); and the

@@ -16,13 +16,14 @@
 namespace endocp::cli {
 namespace {
 
+// The episodes every measurement runs (--agents and --seed bind to them), and what to
+// measure.
 struct BenchOptions {
-  int agents = 2;
-  int64_t episodes = 100;
-  int64_t ipopt_episodes = 4;
+  EpisodeSettings episode;
+  int64_t episodes = 100;      // per measurement
+  int64_t ipopt_episodes = 4;  // per measurement with ipopt
   std::vector<std::string> solvers{"native", "ipopt"};
   std::vector<double> threads{1, 2};
-  uint64_t seed = 1;
   bool write = false;
   std::string scratch = "/tmp";
 };
@@ -44,26 +45,25 @@ std::function<int()> RegisterBench(CLI::App& app) {
       "thread count, on the same seeded episodes, and print the speed-ups and the solver\n"
       "throughput ratio. Example: endocp bench --solvers native ipopt --threads 1 2");
   auto reg = std::make_shared<ConfigRegistry>(sub);
-  reg->Add("agents", o.agents, "Agents per episode")->check(Between(2, kMaxAgents));
+  reg->Add("agents", o.episode.scenario.num_agents, ScenarioSettings::kNumAgentsBounds,
+           "Agents per episode");
   reg->Add("episodes", o.episodes, "Episodes per measurement (solvers other than ipopt)")
-      ->check(Positive());
+      ->check(Within(Bounds::Above(0)));
   reg->Add("ipopt-episodes", o.ipopt_episodes, "Episodes per measurement with ipopt (slow)")
-      ->check(Positive());
+      ->check(Within(Bounds::Above(0)));
   reg->Add("solvers", o.solvers, "Solvers to measure, in order");
-  reg->Add("threads", o.threads, "Thread counts to measure")->check(Between(1, 256));
-  reg->Add("seed", o.seed, "Run seed (every measurement runs the same episodes)");
+  reg->Add("threads", o.threads, "Thread counts to measure")->check(Within(Bounds::Closed(1, 256)));
+  reg->Add("seed", o.episode.seed, "Run seed (every measurement runs the same episodes)");
   reg->AddFlag("write", o.write, "Also stream every episode to an HDF5 file in --scratch");
   reg->Add("scratch", o.scratch, "Directory for --write output (deleted afterwards)");
 
-  return [opts]() -> int {
+  return [opts, reg]() -> int {
     BenchOptions& o = *opts;
-    EpisodeSettings es;
-    es.scenario.num_agents = o.agents;
-    es.scenario.circle_diameter = o.agents == 2 ? 10.0 : 15.0;
-    es.q.assign(static_cast<size_t>(o.agents) * es.mpc.horizon, 0.0);
-    es.others_use_q = o.agents > 2;
-    es.seed = o.seed;
-    es.Validate();
+    EpisodeSettings& es = o.episode;
+    reg->Validate(es.scenario);  // N first: q is sized by it
+    es.q.assign(static_cast<size_t>(es.num_agents()) * es.horizon(), 0.0);
+    es.others_use_q = es.num_agents() > 2;
+    reg->Validate(es);
     PredictorSettings predictor;
 
     std::vector<Row> rows;
@@ -79,10 +79,10 @@ std::function<int()> RegisterBench(CLI::App& app) {
         if (o.write) {
           out = H5Output::Create(o.scratch + "/endocp-bench.h5", H5Settings{});
           EpisodeSetInfo info;
-          info.num_agents = o.agents;
+          info.num_agents = es.num_agents();
           info.horizon = es.horizon();
           info.q = es.q;
-          info.uses_cp.assign(o.agents, 1);
+          info.uses_cp.assign(es.num_agents(), 1);
           writer = out->BeginSet("/", info);
         }
         fmt::print(stderr, "bench: {} at {} thread(s), {} episodes ...\n", name, b.threads,

@@ -7,7 +7,6 @@
 #include "engine/calibration_reduce.h"
 #include "tools/endocp/commands.h"
 #include "tools/endocp/config_registry.h"
-#include "tools/endocp/validators.h"
 
 namespace endocp::cli {
 namespace {
@@ -15,9 +14,8 @@ namespace {
 struct CalibrateOptions {
   std::string in;
   std::string group = "/";
-  double eps = 0.15;
-  double delta = 0.01;
-  std::string score = "per-agent";
+  ConformalSettings conformal;
+  ScoreMode score = ScoreMode::kPerAgent;
   bool json = false;
 };
 
@@ -38,17 +36,18 @@ std::function<int()> RegisterCalibrate(CLI::App& app) {
   auto reg = std::make_shared<ConfigRegistry>(sub);
   reg->Add("in", o.in, "HDF5 file written by endocp simulate")->required()->check(CLI::ExistingFile);
   reg->Add("group", o.group, "Episode-set group in the file ('/' for simulate output)");
-  reg->Add("eps", o.eps, "Target misdetection probability epsilon")->check(Between(1e-9, 1 - 1e-9));
-  reg->Add("delta", o.delta, "Probability delta that the calibration set is unlucky")
-      ->check(Between(1e-9, 1 - 1e-9));
-  reg->Add("score", o.score, "per-agent (q per predicted agent) or joint (max over agents)")
-      ->check(CLI::IsMember({"per-agent", "joint"}));
+  reg->Add("eps", o.conformal.epsilon, ConformalSettings::kProbabilityBounds,
+           "Target misdetection probability epsilon");
+  reg->Add("delta", o.conformal.delta, ConformalSettings::kProbabilityBounds,
+           "Probability delta that the calibration set is unlucky");
+  reg->AddChoice("score", o.score, {ScoreMode::kPerAgent, ScoreMode::kJoint},
+                 "per-agent (q per predicted agent) or joint (max over agents)");
   reg->AddFlag("json", o.json, "Print {K, v, p, eps_effective, q} as JSON (infinite q as null)");
 
-  return [opts]() -> int {
+  return [opts, reg]() -> int {
     CalibrateOptions& o = *opts;
-    const CalibrationResult r =
-        CalibrateFromFile(o.in, o.group, {o.eps, o.delta}, ParseScoreMode(o.score));
+    reg->Validate(o.conformal);
+    const CalibrationResult r = CalibrateFromFile(o.in, o.group, o.conformal, o.score);
     const int n = r.num_agents, h = r.horizon;
     if (o.json) {
       std::string q = "[";
@@ -65,7 +64,7 @@ std::function<int()> RegisterCalibrate(CLI::App& app) {
       return 0;
     }
     fmt::print("endocp calibrate: {} ({} episodes, {} agents, H = {}), eps = {}, delta = {}, {}\n",
-               o.in, r.rank.k, n, h, o.eps, o.delta, o.score);
+               o.in, r.rank.k, n, h, o.conformal.epsilon, o.conformal.delta, ToString(o.score));
     fmt::print("  K = {}, v = {}, p = {}, effective eps' = {:.4f}\n", r.rank.k, r.rank.v,
                r.rank.p, r.rank.epsilon_effective);
     if (r.rank.too_small())

@@ -78,6 +78,16 @@ void ConfigFileReader::DeclareIn(CLI::App* sub, const std::string& key, CLI::Opt
     reader->Declare(sub, key, option, type, empty_default);
 }
 
+std::string ConfigFileReader::Origin(const CLI::Option* option) const {
+  const auto found = origins_.find(option);
+  return found == origins_.end() ? "" : found->second;
+}
+
+std::string ConfigFileReader::OriginIn(const CLI::App* sub, const CLI::Option* option) {
+  const auto reader = std::dynamic_pointer_cast<ConfigFileReader>(sub->get_config_formatter());
+  return reader ? reader->Origin(option) : "";
+}
+
 // CLI11 opens the --config files itself (Config::from_file is not virtual) and reads them
 // last to first; --config takes one file, so this is the one given.
 std::string ConfigFileReader::NextPath() const {
@@ -234,6 +244,7 @@ void ConfigFileReader::Apply(const std::string& path, const TomlLine& l) const {
   } catch (const CLI::ParseError& e) {
     fail(fmt::format("{}: {}", written, WithoutOptionName(e.what(), option->get_name())));
   }
+  origins_[option] = fmt::format("config file '{}', line {}: {}", path, l.line, written);
 }
 
 }  // namespace endocp::cli

@@ -41,6 +41,12 @@ class ConfigFileReader : public CLI::Config {
   static void DeclareIn(CLI::App* sub, const std::string& key, CLI::Option* option,
                         ConfigType type, bool empty_default);
 
+  // Where `option`'s value came from if this reader set it, for messages about the value:
+  // "config file '<path>', line <n>: [<section>] <key> = <value as written>"; else "".
+  std::string Origin(const CLI::Option* option) const;
+  // The same through `sub`'s reader; "" if `sub` has none (AddConfigOption).
+  static std::string OriginIn(const CLI::App* sub, const CLI::Option* option);
+
   // Reads the --config file CLI11 has opened, checks it and applies every value to its
   // option (see the top of this file), then returns no items for CLI11 to apply: the values
   // are applied here so that an error in any of them can name the file, line and key.
@@ -66,6 +72,7 @@ class ConfigFileReader : public CLI::Config {
   CLI::App* app_;
   std::map<std::string, Section> sections_;  // by subcommand name
   mutable size_t files_read_ = 0;
+  mutable std::map<const CLI::Option*, std::string> origins_;  // of the values applied
 };
 
 }  // namespace endocp::cli

@@ -1,9 +1,9 @@
 #include "tools/endocp/config_registry.h"
 
+#include <stdexcept>
+
 #include <fmt/format.h>
 
-#include "tools/endocp/config_file.h"
-#include "tools/endocp/toml_reader.h"
 #include "tools/endocp/validators.h"
 
 namespace endocp::cli {
@@ -57,29 +57,49 @@ bool EmptyList(const std::vector<T>& v) { return v.empty(); }
 }  // namespace
 
 template <class T>
-CLI::Option* ConfigRegistry::AddImpl(const std::string& name, T& v, const std::string& help,
-                                     bool provenance) {
+CLI::Option* ConfigRegistry::Add(const std::string& name, T& v, const std::string& help,
+                                 bool provenance) {
   CLI::Option* opt = app_->add_option("--" + name, v, help)->capture_default_str();
   AddTypeCheck(opt, v);  // before the option's own checks, which then see a valid number
   ConfigFileReader::DeclareIn(app_, name, opt, TypeOf(v), EmptyList(v));
-  entries_.push_back({name, [&v] { return Toml(v); }, provenance});
+  entries_.push_back({name, [&v] { return Toml(v); }, provenance, &v, opt});
   return opt;
 }
 
-CLI::Option* ConfigRegistry::Add(const std::string& n, int& v, const std::string& h, bool p) { return AddImpl(n, v, h, p); }
-CLI::Option* ConfigRegistry::Add(const std::string& n, int64_t& v, const std::string& h, bool p) { return AddImpl(n, v, h, p); }
-CLI::Option* ConfigRegistry::Add(const std::string& n, uint64_t& v, const std::string& h, bool p) { return AddImpl(n, v, h, p); }
-CLI::Option* ConfigRegistry::Add(const std::string& n, double& v, const std::string& h, bool p) { return AddImpl(n, v, h, p); }
-CLI::Option* ConfigRegistry::Add(const std::string& n, std::string& v, const std::string& h, bool p) { return AddImpl(n, v, h, p); }
-CLI::Option* ConfigRegistry::Add(const std::string& n, std::vector<double>& v, const std::string& h, bool p) { return AddImpl(n, v, h, p); }
-CLI::Option* ConfigRegistry::Add(const std::string& n, std::vector<std::string>& v, const std::string& h, bool p) { return AddImpl(n, v, h, p); }
+template CLI::Option* ConfigRegistry::Add(const std::string&, int&, const std::string&, bool);
+template CLI::Option* ConfigRegistry::Add(const std::string&, int64_t&, const std::string&, bool);
+template CLI::Option* ConfigRegistry::Add(const std::string&, uint64_t&, const std::string&, bool);
+template CLI::Option* ConfigRegistry::Add(const std::string&, double&, const std::string&, bool);
+template CLI::Option* ConfigRegistry::Add(const std::string&, std::string&, const std::string&, bool);
+template CLI::Option* ConfigRegistry::Add(const std::string&, std::vector<double>&,
+                                          const std::string&, bool);
+template CLI::Option* ConfigRegistry::Add(const std::string&, std::vector<std::string>&,
+                                          const std::string&, bool);
 
 CLI::Option* ConfigRegistry::AddFlag(const std::string& name, bool& v, const std::string& help,
                                      bool provenance) {
   CLI::Option* opt = app_->add_flag("--" + name, v, help);
   ConfigFileReader::DeclareIn(app_, name, opt, ConfigType::kBool, false);
-  entries_.push_back({name, [&v] { return Toml(v); }, provenance});
+  entries_.push_back({name, [&v] { return Toml(v); }, provenance, &v, opt});
   return opt;
+}
+
+const ConfigRegistry::Entry* ConfigRegistry::Find(const void* field) const {
+  for (const Entry& e : entries_)
+    if (e.field == field) return &e;
+  return nullptr;
+}
+
+void ConfigRegistry::Refuse(const void* v, const std::string& problem) const {
+  const Entry* entry = Find(v);
+  if (entry == nullptr) throw std::logic_error("ConfigRegistry::Refuse: no option is bound there");
+  Refuse(*entry, problem);
+}
+
+void ConfigRegistry::Refuse(const Entry& entry, const std::string& problem) const {
+  const std::string origin = ConfigFileReader::OriginIn(app_, entry.option);
+  if (!origin.empty()) throw CLI::ConfigError(origin + ": " + problem);
+  throw CLI::ValidationError("--" + entry.name, problem);
 }
 
 std::string ConfigRegistry::ToToml(const std::string& section, bool provenance_only) const {

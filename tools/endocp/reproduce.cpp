@@ -4,6 +4,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cmath>
 #include <memory>
 
@@ -18,53 +19,44 @@
 #include "tools/endocp/paper_tables.h"
 #include "tools/endocp/progress.h"
 #include "tools/endocp/shared_options.h"
-#include "tools/endocp/validators.h"
 
 extern char** environ;
 
 namespace endocp::cli {
 namespace {
 
+// The protocol's methods, in the order they run, and the flag that selects each.
+struct Method {
+  const char* name;
+  bool ProtocolSettings::*run;
+};
+constexpr Method kMethods[] = {{"ncp", &ProtocolSettings::run_ncp},
+                               {"bcp", &ProtocolSettings::run_bcp},
+                               {"icp", &ProtocolSettings::run_icp},
+                               {"iscp", &ProtocolSettings::run_iscp}};
+
+// The names of the methods `s` selects; all of them with `selected_only` = false.
+std::vector<std::string> MethodNames(const ProtocolSettings& s, bool selected_only = true) {
+  std::vector<std::string> names;
+  for (const Method& m : kMethods)
+    if (!selected_only || s.*m.run) names.push_back(m.name);
+  return names;
+}
+
+// What `reproduce` runs: the protocol's settings, which most options bind to, and the
+// inputs that only the command line has.
 struct ReproduceOptions {
-  WorldOptions world;
-  LstmOptions lstm;
-  bool others_use_q = false;
-  double eps = 0.15;
-  double delta = 0.01;
-  std::string score = "per-agent";
-  int64_t tune_episodes = 1000;
-  int64_t cal_episodes = 1000;
-  int64_t iteration_cal = 250;
-  int64_t iteration_tune = 250;
-  int64_t test_episodes = 200;
-  double gamma_icp = 0.8;
-  double gamma_iscp = 0.9;
-  double phi = 0.1;
-  int max_iterations = 8;
-  int extra_iterations = 0;
-  double radius_cap = 10.0;
-  std::vector<std::string> methods{"ncp", "bcp", "icp", "iscp"};
-  int threads = 0;
+  // All but the run_* flags (from --methods), episode.q (zeros: the protocol sets q per set)
+  // and train.horizon (the episode's H).
+  ProtocolSettings protocol;
+  std::vector<std::string> methods = MethodNames(ProtocolSettings{});
   std::string out = "reproduce.h5";
-  int deflate = 4;
   std::string report_dir;  // empty = <out stem>_report
   bool no_report = false;
   bool no_progress = false;
   bool resume = false;
   bool print_config = false;
 };
-
-// The defaults of the protocol's predictor: smaller and shorter than `endocp train`'s, so
-// that the five trainings of a run fit in about two minutes (docs/protocol.md).
-LstmOptions ProtocolLstmDefaults() {
-  LstmOptions l;
-  l.hidden = 32;
-  l.epochs = 12;
-  l.patience = 4;
-  l.lr = 5e-3;
-  l.lr_decay = 0.85;
-  return l;
-}
 
 std::string Cell(double v, int precision) {
   if (std::isnan(v)) return "-";
@@ -117,7 +109,7 @@ void PrintTables(const ProtocolResult& r, const ReproduceOptions& o) {
   const std::string unit = r.num_agents > 2 ? "collision and misdetection per (episode, agent)"
                                             : "every rate per test episode";
   fmt::print("\nPerformance metrics comparison for {} agents ({} test episodes; {}){}\n",
-             r.num_agents, o.test_episodes, unit, have ? "; ours | paper" : "");
+             r.num_agents, o.protocol.test_episodes, unit, have ? "; ours | paper" : "");
   MetricsHeader("Method", have);
   for (const MethodResult& m : r.methods) {
     const PaperMetrics* p = nullptr;
@@ -233,7 +225,8 @@ std::string CodeVersion() { return fmt::format("endocp {} ({})", ENDOCP_VERSION,
 std::function<int()> RegisterReproduce(CLI::App& app) {
   auto opts = std::make_shared<ReproduceOptions>();
   ReproduceOptions& o = *opts;
-  o.lstm = ProtocolLstmDefaults();
+  ProtocolSettings& ps = o.protocol;
+  using Protocol = ProtocolSettings;
   CLI::App* sub = app.add_subcommand(
       "reproduce",
       "Run the paper's whole protocol and print its tables beside the published ones:\n"
@@ -246,42 +239,47 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
       "  endocp reproduce --config configs/paper-3agent.toml\n"
       "Protocol and every choice the paper leaves open: docs/protocol.md.");
   auto reg = std::make_shared<ConfigRegistry>(sub);
-  RegisterWorldOptions(*reg, o.world);
-  reg->AddFlag("others-use-q", o.others_use_q,
+  RegisterWorldOptions(*reg, ps.episode, ps.solver);
+  reg->AddFlag("others-use-q", ps.episode.others_use_q,
                "Agents 1..N-1 also plan with conformal radii (the paper's 3-agent setup); "
                "default: only the ego does");
-  reg->Add("eps", o.eps, "Target misdetection probability epsilon")->check(Between(1e-6, 0.999999));
-  reg->Add("delta", o.delta, "Probability delta that a calibration set is unlucky (Beta "
-           "adjustment)")->check(Between(1e-9, 0.999999));
-  reg->Add("score", o.score, "Radii per predicted agent (per-agent) or one set for all (joint)")
-      ->check(CLI::IsMember({"per-agent", "joint"}));
-  reg->Add("tune-episodes", o.tune_episodes, "|D_tune^BCP|: episodes the BCP/ICP predictor is "
-           "trained on")->check(Positive());
-  reg->Add("cal-episodes", o.cal_episodes, "|D_cal^BCP|: BCP's calibration episodes")
-      ->check(Positive());
-  reg->Add("iteration-cal", o.iteration_cal, "K: calibration episodes per ICP/ISCP iteration")
-      ->check(Positive());
-  reg->Add("iteration-tune", o.iteration_tune, "K_tune: training episodes added per ISCP "
-           "iteration")->check(Positive());
-  reg->Add("test-episodes", o.test_episodes, "Test episodes of every evaluation (the same "
-           "scenarios for every method and iteration)")->check(Positive());
-  reg->Add("gamma-icp", o.gamma_icp, "Smoothing gamma of ICP")->check(Between(1e-6, 1.0));
-  reg->Add("gamma-iscp", o.gamma_iscp, "Smoothing gamma of ISCP")->check(Between(1e-6, 1.0));
-  reg->Add("phi", o.phi, "Stop when dq <= phi [m]")->check(NonNegative());
-  reg->Add("max-iterations", o.max_iterations, "Iteration cap of ICP and ISCP when dq never "
-           "reaches phi")->check(Between(1, 100));
-  reg->Add("extra-iterations", o.extra_iterations, "Iterations to run past the stop (the "
-           "paper's gamma study); the tables still report the stop")->check(Between(0, 100));
-  reg->Add("radius-cap", o.radius_cap, "Deployed radius when a calibration set is too small "
-           "for (eps, delta) and q_hat = inf [m]")->check(Positive());
+  reg->Add("eps", ps.conformal.epsilon, ConformalSettings::kProbabilityBounds,
+           "Target misdetection probability epsilon");
+  reg->Add("delta", ps.conformal.delta, ConformalSettings::kProbabilityBounds,
+           "Probability delta that a calibration set is unlucky (Beta adjustment)");
+  reg->AddChoice("score", ps.score_mode, {ScoreMode::kPerAgent, ScoreMode::kJoint},
+                 "Radii per predicted agent (per-agent) or one set for all (joint)");
+  reg->Add("tune-episodes", ps.tune_episodes, Protocol::kEpisodeCountBounds,
+           "|D_tune^BCP|: episodes the BCP/ICP predictor is trained on");
+  reg->Add("cal-episodes", ps.cal_episodes, Protocol::kEpisodeCountBounds,
+           "|D_cal^BCP|: BCP's calibration episodes");
+  reg->Add("iteration-cal", ps.iteration_cal, Protocol::kEpisodeCountBounds,
+           "K: calibration episodes per ICP/ISCP iteration");
+  reg->Add("iteration-tune", ps.iteration_tune, Protocol::kEpisodeCountBounds,
+           "K_tune: training episodes added per ISCP iteration");
+  reg->Add("test-episodes", ps.test_episodes, Protocol::kEpisodeCountBounds,
+           "Test episodes of every evaluation (the same scenarios for every method and "
+           "iteration)");
+  reg->Add("gamma-icp", ps.gamma_icp, Protocol::kGammaBounds, "Smoothing gamma of ICP");
+  reg->Add("gamma-iscp", ps.gamma_iscp, Protocol::kGammaBounds, "Smoothing gamma of ISCP");
+  reg->Add("phi", ps.phi, Protocol::kPhiBounds, "Stop when dq <= phi [m]");
+  reg->Add("max-iterations", ps.max_iterations, Protocol::kMaxIterationsBounds,
+           "Iteration cap of ICP and ISCP when dq never reaches phi");
+  reg->Add("extra-iterations", ps.extra_iterations, Protocol::kExtraIterationsBounds,
+           "Iterations to run past the stop (the paper's gamma study); the tables still "
+           "report the stop");
+  reg->Add("radius-cap", ps.radius_cap, Protocol::kRadiusCapBounds,
+           "Deployed radius when a calibration set is too small for (eps, delta) and q_hat = "
+           "inf [m]");
   reg->Add("methods", o.methods, "Methods to run, any of ncp bcp icp iscp")
-      ->check(CLI::IsMember({"ncp", "bcp", "icp", "iscp"}));
-  RegisterLstmOptions(*reg, o.lstm, "train-");
-  reg->Add("threads", o.threads, "Worker threads; 0 = all cores (results do not depend on it)",
-           false)->check(NonNegative());
+      ->check(CLI::IsMember(MethodNames(ps, false)));
+  RegisterLstmOptions(*reg, ps.train, "train-");
+  reg->Add("threads", ps.threads, Protocol::kThreadsBounds,
+           "Worker threads; 0 = all cores (results do not depend on it)", false);
   reg->Add("out", o.out, "Run file (HDF5); written to a temporary name, renamed when complete",
            false);
-  reg->Add("deflate", o.deflate, "HDF5 gzip level 0..9", true)->check(Between(0, 9));
+  reg->Add("deflate", ps.storage.deflate_level, H5Settings::kDeflateLevelBounds,
+           "HDF5 gzip level 0..9", true);
   reg->Add("report-dir", o.report_dir, "Directory for the figures; empty = <out without .h5>_report",
            false);
   reg->AddFlag("no-report", o.no_report, "Do not draw the figures", false);
@@ -294,51 +292,30 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
 
   return [opts, reg]() -> int {
     ReproduceOptions& o = *opts;
+    ProtocolSettings& ps = o.protocol;
+    reg->Validate(ps.episode.scenario);  // N and H first: q is sized by them
+    reg->Validate(ps.episode.mpc);
+    ps.episode.q.assign(static_cast<size_t>(ps.episode.num_agents()) * ps.episode.horizon(), 0.0);
+    ps.train.horizon = ps.episode.horizon();
+    for (const Method& m : kMethods)
+      ps.*m.run = std::find(o.methods.begin(), o.methods.end(), m.name) != o.methods.end();
+    reg->Validate(ps);
     if (o.print_config) {
       fmt::print("{}", reg->ToToml("reproduce", false));
       return 0;
     }
-    ProtocolSettings ps;
-    ps.episode = MakeEpisodeSettings(o.world);
-    ps.episode.others_use_q = o.others_use_q;
-    ps.solver = MakeSolverSettings(o.world);
-    ps.train = MakeLstmTrainSettings(o.lstm);
-    ps.train.horizon = o.world.horizon;
-    ps.conformal.epsilon = o.eps;
-    ps.conformal.delta = o.delta;
-    ps.score_mode = ParseScoreMode(o.score);
-    ps.tune_episodes = o.tune_episodes;
-    ps.cal_episodes = o.cal_episodes;
-    ps.iteration_cal = o.iteration_cal;
-    ps.iteration_tune = o.iteration_tune;
-    ps.test_episodes = o.test_episodes;
-    ps.gamma_icp = o.gamma_icp;
-    ps.gamma_iscp = o.gamma_iscp;
-    ps.phi = o.phi;
-    ps.max_iterations = o.max_iterations;
-    ps.extra_iterations = o.extra_iterations;
-    ps.radius_cap = o.radius_cap;
-    ps.run_ncp = ps.run_bcp = ps.run_icp = ps.run_iscp = false;
-    for (const std::string& m : o.methods) {
-      ps.run_ncp |= m == "ncp";
-      ps.run_bcp |= m == "bcp";
-      ps.run_icp |= m == "icp";
-      ps.run_iscp |= m == "iscp";
-    }
-    ps.threads = o.threads;
-    ps.storage.deflate_level = o.deflate;
-    ps.Validate();  // std::invalid_argument → exit 2 with the message
 
     const std::string config = reg->ToToml("reproduce", true);
     std::unique_ptr<RunJournal> journal =
         OpenJournal(o.out, config, o.resume);
-    std::unique_ptr<H5Output> output = CreateOutput(o.out, ps.storage, config, o.world.seed);
+    std::unique_ptr<H5Output> output = CreateOutput(o.out, ps.storage, config, ps.episode.seed);
     if (journal->resumed()) fmt::print("resuming the interrupted run in {}\n", journal->directory());
 
     fmt::print("endocp reproduce: {} agents ({}), eps = {}, delta = {}, phi = {}, methods {}, "
                "output {}\n",
-               o.world.agents, o.others_use_q ? "every agent uses CP" : "only the ego uses CP",
-               o.eps, o.delta, o.phi, fmt::join(o.methods, " "), o.out);
+               ps.episode.num_agents(),
+               ps.episode.others_use_q ? "every agent uses CP" : "only the ego uses CP",
+               ps.conformal.epsilon, ps.conformal.delta, ps.phi, fmt::join(o.methods, " "), o.out);
     std::fflush(stdout);
     const Stopwatch clock;
     std::unique_ptr<Progress> progress;

@@ -21,53 +21,49 @@
 namespace endocp::cli {
 namespace {
 
+// What `simulate` runs: the library's settings, which most options bind to, and the inputs
+// that only the command line has.
 struct SimulateOptions {
-  WorldOptions world;
-  int64_t episodes = 1000;
-  int threads = 0;
-  uint64_t set_id = 0;
-  std::string predictor = "cv";
-  std::string model;  // LSTM model file (--predictor lstm)
-  std::vector<double> q{0.0};
-  std::vector<std::string> q_agent;
-  bool others_use_q = false;
-  bool ignore_others = false;
-  FaultSettings faults;  // fault injection, for testing fault isolation
-  std::string out = "simulate.h5";
-  // Output and display.
-  int chunk_rows = 1024;
-  int deflate = 4;
-  int64_t checkpoint_episodes = 500;
+  EpisodeSettings episode;      // all but q, which BuildRadii makes from --q and --q-agent
+  SolverSettings solver;
+  PredictorSettings predictor;
+  BatchSettings batch;
+  H5Settings h5;
+  std::vector<double> q{0.0};          // --q: 1 or H radii of every predicted agent [m]
+  std::vector<std::string> q_agent;    // --q-agent: "J=R" or "J=R1,...,RH" for agent J
+  std::string out = "simulate.h5";     // output file
+  int64_t checkpoint_episodes = 500;   // episodes per crash-safe checkpoint
   bool no_progress = false;
   bool resume = false;
   bool print_config = false;
 };
 
-// Expands --q (1 or H values) and --q-agent "J=R[,R...]" into q (N, H).
-std::vector<double> BuildRadii(const SimulateOptions& o) {
-  const int n = o.world.agents, h = o.world.horizon;
-  auto expand = [&](const std::vector<double>& v, const std::string& what) {
+// Expands --q (1 or H values) and --q-agent "J=R[,R...]" into q (N, H); N and H must be
+// valid.
+std::vector<double> BuildRadii(const SimulateOptions& o, const ConfigRegistry& reg) {
+  const int n = o.episode.num_agents(), h = o.episode.horizon();
+  auto expand = [&](const std::vector<double>& v, const void* option, const std::string& what) {
     if (v.size() != 1 && v.size() != static_cast<size_t>(h))
-      throw UsageError(fmt::format("{} takes 1 or H = {} radii, got {}", what, h, v.size()));
+      reg.Refuse(option, fmt::format("{}takes 1 or H = {} radii, got {}", what, h, v.size()));
     std::vector<double> row(h);
     for (int k = 0; k < h; ++k) {
       row[k] = v.size() == 1 ? v[0] : v[k];
       if (!(std::isfinite(row[k]) && row[k] >= 0))
-        throw UsageError(fmt::format("{}: radius {} must be finite and >= 0", what, row[k]));
+        reg.Refuse(option, fmt::format("{}radius {} must be finite and >= 0", what, row[k]));
     }
     return row;
   };
-  const std::vector<double> base = expand(o.q, "--q");
+  const std::vector<double> base = expand(o.q, &o.q, "");
   std::vector<double> q(static_cast<size_t>(n) * h);
   for (int j = 0; j < n; ++j) std::copy(base.begin(), base.end(), q.begin() + j * h);
   for (const std::string& spec : o.q_agent) {
     const size_t eq = spec.find('=');
     if (eq == std::string::npos || eq == 0)
-      throw UsageError("--q-agent expects J=R or J=R1,...,RH, got '" + spec + "'");
+      reg.Refuse(&o.q_agent, "expects J=R or J=R1,...,RH, got '" + spec + "'");
     char* end = nullptr;
     const long j = std::strtol(spec.c_str(), &end, 10);
     if (end != spec.c_str() + eq || j < 0 || j >= n)
-      throw UsageError(fmt::format("--q-agent '{}': agent index must be in [0, {}]", spec, n - 1));
+      reg.Refuse(&o.q_agent, fmt::format("'{}': agent index must be in [0, {}]", spec, n - 1));
     std::vector<double> vals;
     std::stringstream ss(spec.substr(eq + 1));
     std::string item;
@@ -75,10 +71,10 @@ std::vector<double> BuildRadii(const SimulateOptions& o) {
       char* e2 = nullptr;
       const double r = std::strtod(item.c_str(), &e2);
       if (item.empty() || *e2 != '\0')
-        throw UsageError("--q-agent '" + spec + "': '" + item + "' is not a number");
+        reg.Refuse(&o.q_agent, "'" + spec + "': '" + item + "' is not a number");
       vals.push_back(r);
     }
-    const std::vector<double> row = expand(vals, "--q-agent " + std::to_string(j));
+    const std::vector<double> row = expand(vals, &o.q_agent, fmt::format("'{}': ", spec));
     std::copy(row.begin(), row.end(), q.begin() + j * h);
   }
   return q;
@@ -93,7 +89,8 @@ void PrintSummary(const SimulateOptions& o, const BatchResult& r, const std::str
              m.episodes != r.episodes_done
                  ? fmt::format(" ({} simulated now, the rest resumed)", r.episodes_done)
                  : "",
-             o.world.agents, o.world.solver, o.predictor, r.threads);
+             o.episode.num_agents(), ToString(o.solver.kind), ToString(o.predictor.kind),
+             r.threads);
   fmt::print("  {:<28}{:>10.2f} %   ({} of {} episodes)\n", "collision", 100 * m.CollisionRate(),
              m.collisions, m.episodes);
   fmt::print("  {:<28}{:>10.2f} %   ({} of {} agent-episodes)\n", "collision (per agent)",
@@ -173,43 +170,49 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
       "radii q, the others use q only with --others-use-q (the paper's 3-agent setup).\n"
       "Example: endocp simulate --agents 2 --episodes 1000 --q 0.4 --out run.h5");
   auto reg = std::make_shared<ConfigRegistry>(sub);
+  EpisodeSettings& episode = o.episode;
+  FaultSettings& faults = o.episode.faults;
 
-  RegisterWorldOptions(*reg, o.world);
-  reg->Add("episodes", o.episodes, "Number of episodes E to simulate")
-      ->check(Positive());
-  reg->Add("threads", o.threads, "Worker threads; 0 = all cores (results do not depend on it)",
-           false)->check(NonNegative());
-  reg->Add("set-id", o.set_id, "Episode-set id, part of every episode's seed");
-  reg->Add("predictor", o.predictor, "Trajectory predictor: cv (constant velocity) or lstm "
-           "(needs --model)")->check(CLI::IsMember({"cv", "lstm"}));
-  reg->Add("model", o.model, "LSTM model file from 'endocp train' (with --predictor lstm)");
+  RegisterWorldOptions(*reg, episode, o.solver);
+  reg->Add("episodes", o.batch.num_episodes, BatchSettings::kNumEpisodesBounds,
+           "Number of episodes E to simulate");
+  reg->Add("threads", o.batch.threads, BatchSettings::kThreadsBounds,
+           "Worker threads; 0 = all cores (results do not depend on it)", false);
+  reg->Add("set-id", episode.set_id, "Episode-set id, part of every episode's seed");
+  reg->AddChoice("predictor", o.predictor.kind,
+                 {PredictorKind::kConstantVelocity, PredictorKind::kLstm},
+                 "Trajectory predictor: cv (constant velocity) or lstm (needs --model)");
+  reg->Add("model", o.predictor.model_path,
+           "LSTM model file from 'endocp train' (with --predictor lstm)");
   reg->Add("q", o.q, "Conformal radii [m]: one value, or H values (step 1..H), used for every "
            "predicted agent");
   reg->Add("q-agent", o.q_agent, "Per-agent radii 'J=R' or 'J=R1,...,RH' overriding --q for "
            "predicted agent J; repeatable");
-  reg->AddFlag("others-use-q", o.others_use_q,
+  reg->AddFlag("others-use-q", episode.others_use_q,
                "Agents 1..N-1 also tighten with q (default: they plan with q = 0)");
-  reg->AddFlag("ignore-others", o.ignore_others,
+  reg->AddFlag("ignore-others", episode.ignore_others,
                "Agents plan without collision constraints (ISCP iteration 0)");
-  reg->Add("fault-solve-fail", o.faults.solve_fail_fraction,
+  reg->Add("fault-solve-fail", faults.solve_fail_fraction, FaultSettings::kFractionBounds,
            "For testing fault isolation: fraction of MPC solves made to fail (the agent "
-           "applies the fallback plan)")->check(Between(0.0, 1.0));
-  reg->Add("fault-solve-nan", o.faults.solve_nan_fraction,
+           "applies the fallback plan)");
+  reg->Add("fault-solve-nan", faults.solve_nan_fraction, FaultSettings::kFractionBounds,
            "For testing fault isolation: fraction of MPC solves made to return a NaN plan "
-           "(detected, counted as failures, fallback applied)")->check(Between(0.0, 1.0));
-  reg->Add("fault-predictor-nan", o.faults.predictor_nan_fraction,
+           "(detected, counted as failures, fallback applied)");
+  reg->Add("fault-predictor-nan", faults.predictor_nan_fraction, FaultSettings::kFractionBounds,
            "For testing fault isolation: fraction of (step, agent) predictions replaced by NaN "
-           "(replaced by 'stays where it is')")->check(Between(0.0, 1.0));
-  reg->Add("fault-seed", o.faults.seed,
+           "(replaced by 'stays where it is')");
+  reg->Add("fault-seed", faults.seed,
            "For testing fault isolation: seed of the injected faults (independent of --seed)");
   reg->Add("out", o.out, "Output HDF5 file; written to a temporary name, renamed when complete",
            false);
-  reg->Add("chunk-rows", o.chunk_rows, "HDF5 chunk length of per-step datasets [rows]")
-      ->check(Between(1, 65536));
-  reg->Add("deflate", o.deflate, "HDF5 gzip level 0..9", true)->check(Between(0, 9));
+  reg->Add("chunk-rows", o.h5.chunk_rows, H5Settings::kChunkRowsBounds,
+           "HDF5 chunk length of per-step datasets [rows]");
+  reg->Add("deflate", o.h5.deflate_level, H5Settings::kDeflateLevelBounds,
+           "HDF5 gzip level 0..9", true);
   reg->AddFlag("no-progress", o.no_progress, "Do not print progress", false);
   reg->Add("checkpoint-episodes", o.checkpoint_episodes, "Episodes per crash-safe checkpoint in "
-           "<out>.parts/ (a kill loses at most this many)", false)->check(Positive());
+           "<out>.parts/ (a kill loses at most this many)", false)
+      ->check(Within(Bounds::Above(0)));
   reg->AddFlag("resume", o.resume, "Continue an interrupted run with this --out from its last "
                "checkpoint (same options required); the file is identical to an uninterrupted "
                "run's", false);
@@ -218,59 +221,51 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
 
   return [opts, reg]() -> int {
     SimulateOptions& o = *opts;
+    EpisodeSettings& es = o.episode;
+    reg->Validate(es.scenario);  // N and H first: BuildRadii sizes q by them
+    reg->Validate(es.mpc);
+    es.q = BuildRadii(o, *reg);
+    reg->Validate(es);
+    reg->Validate(o.solver);
+    reg->Validate(o.batch);
+    reg->Validate(o.h5);
     if (o.print_config) {
       fmt::print("{}", reg->ToToml("simulate", false));
       return 0;
     }
-    EpisodeSettings es = MakeEpisodeSettings(o.world);
-    es.others_use_q = o.others_use_q;
-    es.ignore_others = o.ignore_others;
-    es.q = BuildRadii(o);
-    es.set_id = o.set_id;
-    es.faults = o.faults;
-    es.Validate();  // std::invalid_argument → exit 2 with the message
 
-    const SolverSettings solver = MakeSolverSettings(o.world);
-    PredictorSettings predictor;
-    predictor.kind = ParsePredictorKind(o.predictor);
-    predictor.model_path = o.model;
     try {
-      LoadPredictorModel(predictor);  // once; every worker shares the weights
+      LoadPredictorModel(o.predictor);  // once; every worker shares the weights
     } catch (const std::exception& e) {
       throw UsageError(std::string("--model: ") + e.what());  // a bad input file, exit 2
     }
-    BatchSettings batch;
-    batch.num_episodes = o.episodes;
-    batch.threads = o.threads;
-
-    H5Settings h5;
-    h5.chunk_rows = o.chunk_rows;
-    h5.deflate_level = o.deflate;
     const std::string config = reg->ToToml("simulate", true);
     std::unique_ptr<RunJournal> journal = OpenJournal(o.out, config, o.resume);
-    std::unique_ptr<H5Output> output = CreateOutput(o.out, h5, config, o.world.seed);
+    std::unique_ptr<H5Output> output = CreateOutput(o.out, o.h5, config, es.seed);
     EpisodeSetInfo info;
-    info.num_agents = o.world.agents;
-    info.horizon = o.world.horizon;
+    info.num_agents = es.num_agents();
+    info.horizon = es.horizon();
     info.dt = es.mpc.model.dt;
     info.q = es.q;
-    for (int i = 0; i < o.world.agents; ++i) info.uses_cp.push_back(es.UsesCp(i) ? 1 : 0);
+    for (int i = 0; i < es.num_agents(); ++i) info.uses_cp.push_back(es.UsesCp(i) ? 1 : 0);
     info.description = "endocp simulate";
     std::unique_ptr<EpisodeSetWriter> writer = output->BeginSet("/", info);
 
     // Completed checkpoints of an interrupted run go into the output first, unchanged.
     AggregateMetrics totals;
-    batch.first_episode = ReplayCheckpoints(*journal, info, o.episodes, *writer, totals);
+    BatchSettings& batch = o.batch;
+    const int64_t episodes = batch.num_episodes;
+    batch.first_episode = ReplayCheckpoints(*journal, info, episodes, *writer, totals);
     if (journal->resumed())
       fmt::print("resuming: {} of {} episodes read back from {}\n", batch.first_episode,
-                 o.episodes, journal->directory());
+                 episodes, journal->directory());
     CheckpointedSetWriter checkpointed(*writer, *journal, info, o.checkpoint_episodes,
                                        batch.first_episode, &totals);
     BatchResult result;
-    if (batch.first_episode < o.episodes) {
-      Progress progress("episodes", o.episodes, !o.no_progress);
+    if (batch.first_episode < episodes) {
+      Progress progress("episodes", episodes, !o.no_progress);
       result = RunBatch(
-          es, solver, predictor, batch, &checkpointed,
+          es, o.solver, o.predictor, batch, &checkpointed,
           [&](int64_t done, int64_t, const AggregateMetrics&) {
             progress.Update(done, fmt::format("collision {:.1f}%  success {:.1f}%",
                                               100 * totals.CollisionRate(),
@@ -284,7 +279,7 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
                  "endocp simulate: interrupted after {} of {} episodes; nothing written to {}; "
                  "the completed checkpoints are kept in {}: add --resume to the same command "
                  "to continue\n",
-                 batch.first_episode + result.episodes_done, o.episodes, o.out,
+                 batch.first_episode + result.episodes_done, episodes, o.out,
                  journal->directory());
       return 130;  // `output` is destroyed uncommitted: its temporary file is removed
     }

@@ -20,17 +20,16 @@
 namespace endocp::cli {
 namespace {
 
+// What `train` runs: the library's settings, which most options bind to, and the inputs
+// that only the command line has.
 struct TrainOptions {
-  std::string data;
-  std::vector<std::string> groups{"/"};
-  std::string episodes;       // "A:B", empty = all
-  std::string test_episodes;  // "A:B", empty = none
+  TrainingDataSettings data;   // all but the episode range and cache_bytes (from below)
+  LstmTrainSettings train;     // all but model.neighbours (from --neighbours and the data)
+  std::string episodes;        // "A:B", empty = all
+  std::string test_episodes;   // "A:B", empty = none
   std::string out = "lstm_model.h5";
-  LstmOptions lstm;
-  int neighbours = -1;  // -1 = N − 1 of the data
-  int horizon = 10;
-  int threads = 0;
-  int64_t cache_mb = 512;
+  int neighbours = -1;         // -1 = N − 1 of the data
+  int64_t cache_mb = TrainingDataSettings{}.cache_bytes >> 20;  // data.cache_bytes [MiB]
   bool no_progress = false;
   bool resume = false;
   bool print_config = false;
@@ -107,22 +106,23 @@ std::function<int()> RegisterTrain(CLI::App& app) {
       "Ends with an ADE/FDE table against constant velocity (docs/predictor.md).\n"
       "Example: endocp train --data run.h5 --episodes 0:1000 --test-episodes 1000: --out lstm.h5");
   auto reg = std::make_shared<ConfigRegistry>(sub);
-  reg->Add("data", o.data, "HDF5 file written by endocp simulate")->required();
-  reg->Add("group", o.groups, "Episode sets (groups) in --data to train on; repeatable");
+  LstmTrainSettings& train = o.train;
+  reg->Add("data", o.data.path, "HDF5 file written by endocp simulate")->required();
+  reg->Add("group", o.data.groups, "Episode sets (groups) in --data to train on; repeatable");
   reg->Add("episodes", o.episodes, "Episode range A:B of every group for training and validation "
            "(empty = all)");
   reg->Add("test-episodes", o.test_episodes, "Held-out range A:B (or A:) of every group, only "
            "for the final ADE/FDE table; must not overlap --episodes");
   reg->Add("out", o.out, "Output model file (HDF5, written atomically)", false);
-  RegisterLstmOptions(*reg, o.lstm, "");
+  RegisterLstmOptions(*reg, train, "");
   reg->Add("neighbours", o.neighbours, "Nearest other agents in the features; -1 = N-1 of the "
-           "data")->check(Between(-1, kLstmMaxNeighbours));
-  reg->Add("horizon", o.horizon, "Prediction horizon H of the roll-out loss and the table [steps]")
-      ->check(Between(1, kMaxPredictionHorizon));
-  reg->Add("threads", o.threads, "Threads; 0 = all cores (the weights do not depend on it)", false)
-      ->check(NonNegative());
+           "data")->check(Within(Bounds::Closed(-1, kLstmMaxNeighbours)));
+  reg->Add("horizon", train.horizon, LstmTrainSettings::kHorizonBounds,
+           "Prediction horizon H of the roll-out loss and the table [steps]");
+  reg->Add("threads", train.threads, LstmTrainSettings::kThreadsBounds,
+           "Threads; 0 = all cores (the weights do not depend on it)", false);
   reg->Add("cache-mb", o.cache_mb, "Memory for episodes kept after their first read [MiB]", false)
-      ->check(NonNegative());
+      ->check(Within(Bounds::AtLeast(0)));
   reg->AddFlag("no-progress", o.no_progress, "Do not print the progress line", false);
   reg->AddFlag("resume", o.resume, "Continue an interrupted training with this --out from its "
                "last completed epoch (same options and data required); the model file is "
@@ -132,13 +132,13 @@ std::function<int()> RegisterTrain(CLI::App& app) {
 
   return [opts, reg]() -> int {
     TrainOptions& o = *opts;
+    LstmTrainSettings& s = o.train;
+    reg->Validate(s);
     if (o.print_config) {
       fmt::print("{}", reg->ToToml("train", false));
       return 0;
     }
-    TrainingDataSettings data;
-    data.path = o.data;
-    data.groups = o.groups;
+    TrainingDataSettings& data = o.data;
     data.cache_bytes = o.cache_mb << 20;
     ParseRange(o.episodes, "--episodes", data.episode_begin, data.episode_end);
     TrainingDataSettings test = data;
@@ -153,18 +153,15 @@ std::function<int()> RegisterTrain(CLI::App& app) {
     }
     H5TrajectorySource source(data);
 
-    LstmTrainSettings s = MakeLstmTrainSettings(o.lstm);
     int max_others = 0;
     for (int64_t i = 0; i < source.size(); ++i) max_others = std::max(max_others, source.num_agents(i) - 1);
     s.model.neighbours = o.neighbours >= 0 ? o.neighbours : std::min(max_others, kLstmMaxNeighbours);
-    s.horizon = o.horizon;
-    s.threads = o.threads;
     s.Validate();
 
     fmt::print("endocp train: {} episodes from {} ({} group{}), dt {} s, {} layer(s) x {} hidden, "
                "{} neighbour(s), H = {}\n",
-               source.size(), o.data, o.groups.size(), o.groups.size() == 1 ? "" : "s",
-               source.dt(), o.lstm.layers, o.lstm.hidden, s.model.neighbours, o.horizon);
+               source.size(), data.path, data.groups.size(), data.groups.size() == 1 ? "" : "s",
+               source.dt(), s.model.num_layers, s.model.hidden, s.model.neighbours, s.horizon);
     std::unique_ptr<Progress> progress;
     int epoch_now = 1;
     auto on_batch = [&](int64_t done, int64_t total) {
@@ -177,7 +174,7 @@ std::function<int()> RegisterTrain(CLI::App& app) {
       progress.reset();
       epoch_now = r.epoch + 1;
       fmt::print("epoch {:>3}/{}  train {:.6f} m^2  val {:.6f} m^2  {:>6.1f} s  {:>8.0f} windows/s{}\n",
-                 r.epoch, o.lstm.epochs, r.train_loss, r.validation_loss, r.seconds,
+                 r.epoch, s.epochs, r.train_loss, r.validation_loss, r.seconds,
                  r.windows_per_second, r.improved ? "  *best" : "");
       std::fflush(stdout);
     };
@@ -219,14 +216,14 @@ std::function<int()> RegisterTrain(CLI::App& app) {
     const std::shared_ptr<const LstmModel> model = result.model;
     if (!result.validation_episodes.empty()) {
       PrintTable(fmt::format("Validation split: {} episodes", result.validation_episodes.size()),
-                 Compare(model, source, result.validation_episodes, o.horizon, o.threads), o.horizon);
+                 Compare(model, source, result.validation_episodes, s.horizon, s.threads), s.horizon);
     }
     if (has_test) {
       H5TrajectorySource held_out(test);
       std::vector<int64_t> all(held_out.size());
       for (int64_t i = 0; i < held_out.size(); ++i) all[i] = i;
       PrintTable(fmt::format("Held-out episodes {}: {} episodes", o.test_episodes, all.size()),
-                 Compare(model, held_out, all, o.horizon, o.threads), o.horizon);
+                 Compare(model, held_out, all, s.horizon, s.threads), s.horizon);
     }
     return 0;
   };

@@ -64,17 +64,9 @@ template CLI::Validator IntegerOf<int>();
 template CLI::Validator IntegerOf<int64_t>();
 template CLI::Validator IntegerOf<uint64_t>();
 
-CLI::Validator Between(double lo, double hi) {
-  return NumberCheck(fmt::format("in [{}, {}]", lo, hi), fmt::format("a value from {} to {}", lo, hi),
-                     [lo, hi](double v) { return v >= lo && v <= hi; });
-}
-
-CLI::Validator Positive() {
-  return NumberCheck("> 0", "a value > 0", [](double v) { return v > 0; });
-}
-
-CLI::Validator NonNegative() {
-  return NumberCheck(">= 0", "a value >= 0", [](double v) { return v >= 0; });
+CLI::Validator Within(const Bounds& bounds) {
+  return NumberCheck(bounds.Describe(), bounds.Expected(),
+                     [bounds](double v) { return bounds.Contains(v); });
 }
 
 }  // namespace endocp::cli

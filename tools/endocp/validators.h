@@ -3,10 +3,13 @@
 // NonNegativeNumber (whose bounds print as 0.000000 and a 310-digit DBL_MAX, and which
 // let NaN through). They see each value's text, from the command line or a config file,
 // before CLI11 converts it. ConfigRegistry adds FiniteNumber and IntegerOf<T> to every
-// option of those types; the range checks are added where an option needs one.
+// option of those types. Ranges of settings fields are checked by the settings' Validate
+// (ConfigRegistry::Validate); Within checks the few options that fill no settings field.
 #pragma once
 
 #include <CLI/CLI.hpp>
+
+#include "common/bounds.h"
 
 namespace endocp::cli {
 
@@ -20,11 +23,7 @@ CLI::Validator FiniteNumber();
 template <class T>
 CLI::Validator IntegerOf();
 
-// lo <= value <= hi.
-CLI::Validator Between(double lo, double hi);
-// value > 0.
-CLI::Validator Positive();
-// value >= 0.
-CLI::Validator NonNegative();
+// A value inside `bounds`; --help shows the bounds.
+CLI::Validator Within(const Bounds& bounds);
 
 }  // namespace endocp::cli

@@ -10,6 +10,7 @@
 #include "predictors/lstm_model.h"
 #include "predictors/lstm_predictor.h"
 #include "predictors/lstm_trainer.h"
+#include "predictors/trajectory_source.h"
 
 namespace endocp {
 namespace {

@@ -15,6 +15,7 @@
 
 #include "engine/episode_record.h"
 #include "predictors/lstm_trainer.h"
+#include "predictors/trajectory_source.h"
 
 namespace endocp {
 

@@ -1,7 +1,10 @@
 # predictors: trajectory predictors (TrajPred): constant velocity and the LSTM (inference,
-# HDF5 model files, training). Depends only on endocp_common.
+# HDF5 model files, training), and their offline ADE/FDE evaluation. Depends only on
+# endocp_common.
 add_library(endocp_predictors
   predictor.cpp
+  trajectory_source.cpp
+  evaluate.cpp
   lstm_model.cpp
   lstm_predictor.cpp
   lstm_trainer.cpp

@@ -23,8 +23,6 @@ namespace {
 
 // Windows of one sequence are rolled out this many at a time (bounds the workspace).
 constexpr int kWindowBlock = 64;
-// Episodes loaded per parallel evaluation block.
-constexpr int kEvalBlock = 64;
 
 template <class T>
 void Shuffle(std::vector<T>& v, SplitMix64& rng) {
@@ -80,15 +78,6 @@ void GateGradient(const Eigen::MatrixBase<G>& gates, const Eigen::MatrixBase<DC>
 
 // ---------------------------------------------------------------------------------------
 // Data
-
-InMemoryTrajectorySource::InMemoryTrajectorySource(std::vector<Trajectory> episodes, double dt)
-    : episodes_(std::move(episodes)), dt_(dt) {
-  for (const Trajectory& t : episodes_) {
-    if (t.num_agents < 1 || t.num_agents > kMaxPredictedAgents || t.num_rows < 1 ||
-        t.state.size() != static_cast<size_t>(t.num_rows) * t.num_agents * 4)
-      throw std::invalid_argument("InMemoryTrajectorySource: trajectory with inconsistent shape");
-  }
-}
 
 void MakeAgentSequence(const Trajectory& tr, int agent, double dt, AgentSequence& out) {
   const int n = tr.num_agents, rows = tr.num_rows;
@@ -755,104 +744,6 @@ LstmTrainResult TrainLstm(TrajectorySource& source, const LstmTrainSettings& set
   result.best_validation_loss = state.best_loss;
   result.seconds = total.Seconds();
   return result;
-}
-
-// ---------------------------------------------------------------------------------------
-// Evaluation
-
-void KinematicVelocityPredictor::Reset(int num_agents, int horizon) {
-  if (num_agents < 1 || num_agents > kMaxPredictedAgents || horizon < 1 ||
-      horizon > kMaxPredictionHorizon)
-    throw std::invalid_argument("KinematicVelocityPredictor: num_agents or horizon out of range");
-  num_agents_ = num_agents;
-  horizon_ = horizon;
-  last_.setZero(num_agents, 4);
-}
-
-void KinematicVelocityPredictor::Observe(const JointState& joint) { last_ = joint; }
-
-bool KinematicVelocityPredictor::Predict(int agent, PredictedTrack& out) {
-  const double vx = dt_ * last_(agent, 3) * std::cos(last_(agent, 2));
-  const double vy = dt_ * last_(agent, 3) * std::sin(last_(agent, 2));
-  for (int k = 0; k < horizon_; ++k) {
-    out(0, k) = last_(agent, 0) + (k + 1) * vx;
-    out(1, k) = last_(agent, 1) + (k + 1) * vy;
-  }
-  return out.leftCols(horizon_).allFinite();
-}
-
-DisplacementErrors EvaluatePredictor(
-    const std::function<std::unique_ptr<TrajectoryPredictor>()>& make, TrajectorySource& source,
-    const std::vector<int64_t>& episodes, int horizon, int threads) {
-  struct Sums {
-    double ade = 0, fde = 0;
-    int64_t windows = 0, failed = 0;
-  };
-  tbb::task_arena arena(threads > 0 ? threads : tbb::task_arena::automatic);
-  tbb::enumerable_thread_specific<std::unique_ptr<TrajectoryPredictor>> predictors(
-      [&] { return make(); });
-  std::vector<Trajectory> block(kEvalBlock);
-  std::vector<Sums> sums(kEvalBlock);
-  Sums total;
-  const int64_t n = static_cast<int64_t>(episodes.size());
-  for (int64_t b0 = 0; b0 < n; b0 += kEvalBlock) {
-    const int count = static_cast<int>(std::min<int64_t>(kEvalBlock, n - b0));
-    for (int i = 0; i < count; ++i) source.Load(episodes[b0 + i], block[i]);
-    [[maybe_unused]] int loop_start = 0, loop_done = 0;
-    ENDOCP_HAND_OFF(&loop_start);
-    arena.execute([&] {
-      tbb::parallel_for(tbb::blocked_range<int>(0, count, 1), TbbBody([&](const tbb::blocked_range<int>& r) {
-        ENDOCP_RECEIVE(&loop_start);
-        TrajectoryPredictor& p = *predictors.local();
-        PredictedTrack track;
-        for (int i = r.begin(); i < r.end(); ++i) {
-          const Trajectory& tr = block[i];
-          Sums s;
-          const int na = tr.num_agents;
-          JointState joint(na, 4);
-          p.Reset(na, horizon);
-          for (int t = 0; t + horizon <= tr.num_rows - 1; ++t) {
-            for (int a = 0; a < na; ++a)
-              for (int c = 0; c < 4; ++c)
-                joint(a, c) = tr.state[(static_cast<size_t>(t) * na + a) * 4 + c];
-            p.Observe(joint);
-            for (int a = 0; a < na; ++a) {
-              if (!p.Predict(a, track)) {
-                ++s.failed;
-                continue;
-              }
-              double sum = 0.0, last = 0.0;
-              for (int k = 1; k <= horizon; ++k) {
-                const double* q = tr.state.data() + (static_cast<size_t>(t + k) * na + a) * 4;
-                last = std::hypot(track(0, k - 1) - q[0], track(1, k - 1) - q[1]);
-                sum += last;
-              }
-              s.ade += sum / horizon;
-              s.fde += last;
-              ++s.windows;
-            }
-          }
-          sums[i] = s;
-        }
-        ENDOCP_HAND_OFF(&loop_done);
-      }));
-    });
-    ENDOCP_RECEIVE(&loop_done);
-    for (int i = 0; i < count; ++i) {
-      total.ade += sums[i].ade;
-      total.fde += sums[i].fde;
-      total.windows += sums[i].windows;
-      total.failed += sums[i].failed;
-    }
-  }
-  DisplacementErrors out;
-  out.windows = total.windows;
-  out.failed = total.failed;
-  if (total.windows > 0) {
-    out.ade = total.ade / total.windows;
-    out.fde = total.fde / total.windows;
-  }
-  return out;
 }
 
 }  // namespace endocp

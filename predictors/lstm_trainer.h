@@ -20,41 +20,9 @@
 #include "predictors/lstm_features.h"
 #include "predictors/lstm_model.h"
 #include "predictors/predictor.h"
+#include "predictors/trajectory_source.h"
 
 namespace endocp {
-
-// One episode: every agent's state per row.
-struct Trajectory {
-  int num_agents = 0;         // N
-  int num_rows = 0;           // rows (steps + 1)
-  std::vector<double> state;  // (rows, N, 4): x, y, θ, v
-};
-
-class TrajectorySource {
- public:
-  virtual ~TrajectorySource() = default;
-  virtual int64_t size() const = 0;  // episodes
-  virtual double dt() const = 0;     // Δ [s], the same for every episode
-  virtual int num_agents(int64_t i) const = 0;
-  virtual int num_rows(int64_t i) const = 0;
-  // Fills `out` with episode i (reusing its capacity). Called by one thread at a time.
-  virtual void Load(int64_t i, Trajectory& out) = 0;
-};
-
-// Episodes held in memory (tests, benchmarks, small sets).
-class InMemoryTrajectorySource final : public TrajectorySource {
- public:
-  InMemoryTrajectorySource(std::vector<Trajectory> episodes, double dt);
-  int64_t size() const override { return static_cast<int64_t>(episodes_.size()); }
-  double dt() const override { return dt_; }
-  int num_agents(int64_t i) const override { return episodes_.at(i).num_agents; }
-  int num_rows(int64_t i) const override { return episodes_.at(i).num_rows; }
-  void Load(int64_t i, Trajectory& out) override { out = episodes_.at(i); }
-
- private:
-  std::vector<Trajectory> episodes_;
-  double dt_;
-};
 
 // One agent of one episode in that agent's frame (lstm_features.h).
 struct AgentSequence {
@@ -204,35 +172,5 @@ LstmTrainResult TrainLstm(TrajectorySource& source, const LstmTrainSettings& set
                           const std::atomic<bool>* cancel = nullptr,
                           const LstmTrainCheckpoint* resume_from = nullptr,
                           const std::function<void(const LstmTrainCheckpoint&)>& on_checkpoint = {});
-
-// Constant velocity from the state's speed and heading, Ŷ_{t+k} = p_t + k Δ v_t (cos θ_t,
-// sin θ_t): the kinematic first step of the LSTM, without anything learned. A baseline.
-class KinematicVelocityPredictor final : public TrajectoryPredictor {
- public:
-  explicit KinematicVelocityPredictor(double dt) : dt_(dt) {}
-  void Reset(int num_agents, int horizon) override;
-  void Observe(const JointState& joint) override;
-  bool Predict(int agent, PredictedTrack& out) override;
-  std::string Name() const override { return "cv-kinematic"; }
-
- private:
-  double dt_;
-  int num_agents_ = 0, horizon_ = 0;
-  JointState last_;
-};
-
-struct DisplacementErrors {
-  double ade = 0.0;     // mean over windows and agents of (1/H) Σ_k ‖Ŷ_{t+k|t} − p_{t+k}‖ [m]
-  double fde = 0.0;     // mean of ‖Ŷ_{t+H|t} − p_{t+H}‖ [m]
-  int64_t windows = 0;  // (episode, agent, t) with t + H ≤ last row
-  int64_t failed = 0;   // Predict returned false (excluded)
-};
-
-// Drives predictors exactly as the engine does (Reset, Observe per row, Predict every
-// agent) over the episodes and averages the displacement errors. `make` builds one
-// predictor per thread; the result does not depend on the thread count.
-DisplacementErrors EvaluatePredictor(
-    const std::function<std::unique_ptr<TrajectoryPredictor>()>& make, TrajectorySource& source,
-    const std::vector<int64_t>& episodes, int horizon, int threads);
 
 }  // namespace endocp

@@ -1,5 +1,6 @@
 #include "predictors/predictor.h"
 
+#include <cmath>
 #include <stdexcept>
 
 #include "predictors/lstm_model.h"
@@ -36,6 +37,27 @@ bool ConstantVelocityPredictor::Predict(int agent, PredictedTrack& out) {
   for (int k = 0; k < horizon_; ++k) {
     y += step;  // recursive roll-out: Ŷ_{t+k+1} = Ŷ_{t+k} + (p_t − p_{t−1})
     out.col(k) = y;
+  }
+  return out.leftCols(horizon_).allFinite();
+}
+
+void KinematicVelocityPredictor::Reset(int num_agents, int horizon) {
+  if (num_agents < 1 || num_agents > kMaxPredictedAgents || horizon < 1 ||
+      horizon > kMaxPredictionHorizon)
+    throw std::invalid_argument("KinematicVelocityPredictor: num_agents or horizon out of range");
+  num_agents_ = num_agents;
+  horizon_ = horizon;
+  last_.setZero(num_agents, 4);
+}
+
+void KinematicVelocityPredictor::Observe(const JointState& joint) { last_ = joint; }
+
+bool KinematicVelocityPredictor::Predict(int agent, PredictedTrack& out) {
+  const double vx = dt_ * last_(agent, 3) * std::cos(last_(agent, 2));
+  const double vy = dt_ * last_(agent, 3) * std::sin(last_(agent, 2));
+  for (int k = 0; k < horizon_; ++k) {
+    out(0, k) = last_(agent, 0) + (k + 1) * vx;
+    out(1, k) = last_(agent, 1) + (k + 1) * vy;
   }
   return out.leftCols(horizon_).allFinite();
 }

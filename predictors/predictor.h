@@ -50,6 +50,22 @@ class ConstantVelocityPredictor final : public TrajectoryPredictor {
   Eigen::Matrix<double, 2, kMaxPredictedAgents> previous_;  // (2, N) p_{t−1}
 };
 
+// Constant velocity from the state's speed and heading, Ŷ_{t+k} = p_t + k Δ v_t (cos θ_t,
+// sin θ_t): the kinematic first step of the LSTM, without anything learned. A baseline.
+class KinematicVelocityPredictor final : public TrajectoryPredictor {
+ public:
+  explicit KinematicVelocityPredictor(double dt) : dt_(dt) {}
+  void Reset(int num_agents, int horizon) override;
+  void Observe(const JointState& joint) override;
+  bool Predict(int agent, PredictedTrack& out) override;
+  std::string Name() const override { return "cv-kinematic"; }
+
+ private:
+  double dt_;
+  int num_agents_ = 0, horizon_ = 0;
+  JointState last_;
+};
+
 enum class PredictorKind { kConstantVelocity, kLstm };
 const char* ToString(PredictorKind k);
 PredictorKind ParsePredictorKind(const std::string& name);  // throws std::invalid_argument

@@ -15,6 +15,7 @@
 
 #include "engine/h5_output.h"
 #include "predictors/lstm_trainer.h"
+#include "predictors/trajectory_source.h"
 
 namespace endocp {
 namespace {

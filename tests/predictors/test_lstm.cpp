@@ -14,10 +14,12 @@
 #include <gtest/gtest.h>
 #include <hdf5.h>
 
+#include "predictors/evaluate.h"
 #include "predictors/lstm_model.h"
 #include "predictors/lstm_predictor.h"
 #include "predictors/lstm_trainer.h"
 #include "predictors/predictor.h"
+#include "predictors/trajectory_source.h"
 
 namespace endocp {
 namespace {

@@ -8,6 +8,7 @@
 
 #include "engine/journal.h"
 #include "engine/training_data.h"
+#include "predictors/evaluate.h"
 #include "predictors/lstm_model.h"
 #include "predictors/lstm_trainer.h"
 #include "predictors/predictor.h"

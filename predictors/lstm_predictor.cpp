@@ -6,6 +6,8 @@
 #include <stdexcept>
 #include <utility>
 
+#include "predictors/lstm_cell.h"
+
 namespace endocp {
 
 void LstmState::Reset(int layers, int hidden) {
@@ -23,14 +25,7 @@ void LstmCellStep(const LstmModel& model, int layer, const double* x, LstmHidden
   gates.noalias() = model.W(layer) * xin;
   gates.noalias() += model.U(layer) * h;
   gates += model.B(layer);
-  // σ of all four blocks in one pass; the g block is scaled by 2 so 2σ(2z) − 1 = tanh z.
-  gates.segment(2 * n, n) *= 2.0;
-  gates.array() = (1.0 + (-gates.array()).exp()).inverse();
-  gates.segment(2 * n, n).array() = 2.0 * gates.segment(2 * n, n).array() - 1.0;
-  c.array() = gates.segment(n, n).array() * c.array() +
-              gates.segment(0, n).array() * gates.segment(2 * n, n).array();
-  h.array() = gates.segment(3 * n, n).array() *
-              (2.0 / (1.0 + (-2.0 * c.array()).exp()) - 1.0);
+  LstmCellGates(gates, c, c, h, h);  // c in place; h holds tanh c until o ⊙ tanh c
 }
 
 void LstmForwardStep(const LstmModel& model, const double* x_normalised, LstmState& state,

@@ -29,8 +29,8 @@ struct LstmState {
 // One cell step of layer l with input x (in_l):
 //   z = W_l x + U_l h + b_l;  i, f, o = σ(z_i, z_f, z_o), g = tanh(z_g)
 //   c ← f ⊙ c + i ⊙ g;  h ← o ⊙ tanh(c).
-// `gates` is scratch (4H). tanh(a) is evaluated as 2σ(2a) − 1 so one vectorised exp covers
-// all four gates.
+// `gates` is scratch (4H). The gate arithmetic is LstmCellGates (lstm_cell.h), the same
+// code training runs.
 void LstmCellStep(const LstmModel& model, int layer, const double* x, LstmHiddenVector& h,
                   LstmHiddenVector& c, LstmGateVector& gates);
 

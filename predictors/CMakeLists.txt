@@ -7,6 +7,7 @@ add_library(endocp_predictors
   evaluate.cpp
   lstm_model.cpp
   lstm_predictor.cpp
+  lstm_sequence_graph.cpp
   lstm_trainer.cpp
 )
 target_include_directories(endocp_predictors PUBLIC ${PROJECT_SOURCE_DIR})

@@ -1,8 +1,8 @@
-// Training of the LSTM predictor: BPTT through the recursive roll-out, Adam, mini-batches,
-// gradient-norm clipping, a seeded train/validation split and early stopping. The batch
-// gradient is computed data-parallel with TBB over a fixed partition of the batch, and the
-// partial gradients are summed in partition order, so a seed gives bit-identical weights
-// whatever the thread count. Algorithm and determinism scheme: docs/predictor.md.
+// Training of the LSTM predictor: BPTT through the recursive roll-out (lstm_sequence_graph.h),
+// Adam, mini-batches, gradient-norm clipping, a seeded train/validation split and early
+// stopping. The batch gradient is computed data-parallel with TBB over a fixed partition of
+// the batch, and the partial gradients are summed in partition order, so a seed gives
+// bit-identical weights whatever the thread count. Algorithm and determinism scheme: docs/predictor.md.
 //
 // The data come through TrajectorySource, one episode at a time, so memory is bounded by
 // one mini-batch; engine/training_data.h reads them from `endocp simulate` files.
@@ -23,52 +23,6 @@
 #include "predictors/trajectory_source.h"
 
 namespace endocp {
-
-// One agent of one episode in that agent's frame (lstm_features.h).
-struct AgentSequence {
-  int rows = 0;
-  int num_others = 0;
-  std::vector<FramePoint> self;    // (rows)
-  std::vector<FramePoint> others;  // (rows, num_others), the other agents in index order
-};
-void MakeAgentSequence(const Trajectory& trajectory, int agent, double dt, AgentSequence& out);
-
-// Prediction times of a sequence: t = 0, s, 2s, … with t + H ≤ rows − 1.
-int NumWindows(int rows, int horizon, int stride);
-
-// Forward (and optionally backward) pass over every window of one agent-episode: the
-// teacher-forced prefix t = 0 … t_last (the state the hot loop carries), then from each
-// window's t the roll-out of lstm_predictor.h. Per-thread workspace, reused across calls.
-class LstmSequenceGraph {
- public:
-  // Returns Σ_windows (1/H) Σ_{k=1..H} ‖Ŷ_{t+k|t} − p_{t+k}‖² [m²]. If `grad` is not null,
-  // adds scale · ∂(that sum)/∂θ into it (num_params values). history > 0 truncates BPTT:
-  // no gradient flows from a step t with t % history == 0 into t − 1.
-  double Run(const LstmModel& model, const AgentSequence& sequence, int horizon, int history,
-             int stride, double scale, double* grad);
-
- private:
-  struct Layer {
-    Eigen::MatrixXd gates;  // (4H, cols) activated i, f, g, o
-    Eigen::MatrixXd c;      // (H, cols)
-    Eigen::MatrixXd tc;     // (H, cols) tanh c
-    Eigen::MatrixXd h;      // (H, cols)
-  };
-  void ForwardPrefix(const LstmModel& m, const AgentSequence& s, int steps);
-  double Block(const LstmModel& m, const AgentSequence& s, const int* times, int count,
-               int horizon, double scale, double* grad);
-  void BackwardPrefix(const LstmModel& m, int steps, int history, double* grad);
-
-  Eigen::MatrixXd prefix_x_;           // (F, Tp) normalised inputs
-  std::vector<Layer> prefix_;          // [layer]
-  std::vector<Eigen::MatrixXd> root_dh_, root_dc_;  // [layer] (H, Tp) from the roll-outs
-  Eigen::MatrixXd root_dy_;            // (2, Tp) gradient on the prefix output ỹ_t
-  std::vector<Eigen::MatrixXd> branch_x_;  // [k] (F, M)
-  std::vector<Layer> branch_;          // [k · layers + l], k = 0 (prefix state) … H − 2
-  std::vector<std::vector<int8_t>> present_;  // [k] (K, M) neighbour slot in use
-  std::vector<Eigen::Matrix2Xd> y_, d_;  // [k] (2, M): Ŷ_k (k = 1..H), d̂_k (k = 0..H−1)
-  Eigen::MatrixXd dz_, dh_ext_, tmp_;
-};
 
 struct LstmTrainSettings {
   LstmConfig model;                  // architecture; dt is replaced by the data's Δ

@@ -17,6 +17,7 @@
 #include "predictors/evaluate.h"
 #include "predictors/lstm_model.h"
 #include "predictors/lstm_predictor.h"
+#include "predictors/lstm_sequence_graph.h"
 #include "predictors/lstm_trainer.h"
 #include "predictors/predictor.h"
 #include "predictors/trajectory_source.h"

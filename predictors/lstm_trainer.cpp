@@ -27,6 +27,162 @@ void Shuffle(std::vector<T>& v, SplitMix64& rng) {
   for (size_t i = v.size(); i > 1; --i) std::swap(v[i - 1], v[rng.Below(i)]);
 }
 
+// One agent of one episode, the unit of a mini-batch, and its number of windows.
+struct AgentEpisode {
+  int64_t episode;
+  int agent;
+  int windows;
+};
+
+struct EpisodeSplit {
+  std::vector<int64_t> train, validation;  // episode indices, ascending
+};
+
+// The episode loaded last, kept so that consecutive items of one episode load it once.
+class EpisodeCache {
+ public:
+  explicit EpisodeCache(TrajectorySource& source) : source_(source) {}
+  // Loads episode e unless it is already there.
+  const Trajectory& Get(int64_t e) {
+    if (loaded_ != e) {
+      source_.Load(e, trajectory_);
+      loaded_ = e;
+    }
+    return trajectory_;
+  }
+
+ private:
+  TrajectorySource& source_;
+  Trajectory trajectory_;
+  int64_t loaded_ = -1;
+};
+
+// Adam's moment estimates and step count.
+struct AdamState {
+  Eigen::VectorXd m, v;  // (num_params) first and second moments
+  int64_t step = 0;
+};
+
+// Seeded split by episode, so the two agents of one episode never sit on both sides.
+EpisodeSplit SplitEpisodes(int64_t episodes, double validation_fraction, uint64_t seed) {
+  std::vector<int64_t> order(episodes);
+  for (int64_t e = 0; e < episodes; ++e) order[e] = e;
+  SplitMix64 split_rng(seed ^ 0x5EED5EED5EED5EEDULL);
+  Shuffle(order, split_rng);
+  int64_t n_val = static_cast<int64_t>(std::llround(validation_fraction * episodes));
+  if (validation_fraction > 0 && episodes >= 2) n_val = std::clamp<int64_t>(n_val, 1, episodes - 1);
+  if (episodes < 2) n_val = 0;
+  EpisodeSplit split;
+  split.validation.assign(order.begin(), order.begin() + n_val);
+  split.train.assign(order.begin() + n_val, order.end());
+  std::sort(split.validation.begin(), split.validation.end());
+  std::sort(split.train.begin(), split.train.end());
+  return split;
+}
+
+// Normalisation from every row of every agent of the `train` episodes (Welford, in
+// episode order): the raw features, and the change of the increment d_{t+1} − d_t.
+LstmNormalization FitNormalization(EpisodeCache& episodes, const std::vector<int64_t>& train,
+                                   const LstmConfig& config) {
+  const int f = config.num_features();
+  Eigen::VectorXd mean_x = Eigen::VectorXd::Zero(f), m2_x = Eigen::VectorXd::Zero(f);
+  Eigen::Vector2d mean_y = Eigen::Vector2d::Zero(), m2_y = Eigen::Vector2d::Zero();
+  int64_t count_x = 0, count_y = 0;
+  std::vector<double> x(f);
+  int slots[kLstmMaxNeighbours];
+  AgentSequence seq;
+  for (int64_t e : train) {
+    const Trajectory& tr = episodes.Get(e);
+    for (int a = 0; a < tr.num_agents; ++a) {
+      MakeAgentSequence(tr, a, config.dt, seq);
+      for (int t = 0; t < seq.rows; ++t) {
+        const FramePoint& p = seq.self[t];
+        BuildLstmFeatures(p.px, p.py, p.dx, p.dy, seq.others.data() + static_cast<size_t>(t) * seq.num_others,
+                          seq.num_others, config.neighbours, x.data(), slots);
+        ++count_x;
+        for (int i = 0; i < f; ++i) {
+          const double delta = x[i] - mean_x[i];
+          mean_x[i] += delta / count_x;
+          m2_x[i] += delta * (x[i] - mean_x[i]);
+        }
+        if (t + 1 < seq.rows) {
+          const Eigen::Vector2d y(seq.self[t + 1].dx - p.dx, seq.self[t + 1].dy - p.dy);
+          ++count_y;
+          const Eigen::Vector2d delta = y - mean_y;
+          mean_y += delta / static_cast<double>(count_y);
+          m2_y += (delta.array() * (y - mean_y).array()).matrix();
+        }
+      }
+    }
+  }
+  // A feature that never varies (e.g. the neighbour flag with two agents) keeps std 1.
+  LstmNormalization nz;
+  nz.input_mean.resize(f);
+  nz.input_std.resize(f);
+  nz.output_mean.resize(kLstmOutputs);
+  nz.output_std.resize(kLstmOutputs);
+  for (int i = 0; i < f; ++i) {
+    const double sd = count_x > 1 ? std::sqrt(m2_x[i] / (count_x - 1)) : 0.0;
+    nz.input_mean[i] = mean_x[i];
+    nz.input_std[i] = sd > 1e-9 ? sd : 1.0;
+  }
+  for (int i = 0; i < kLstmOutputs; ++i) {
+    const double sd = count_y > 1 ? std::sqrt(m2_y[i] / (count_y - 1)) : 0.0;
+    nz.output_mean[i] = mean_y[i];
+    nz.output_std[i] = sd > 1e-12 ? sd : 1.0;
+  }
+  return nz;
+}
+
+// Every agent of the episodes that has a window (prediction times every `stride` steps),
+// in episode then agent order.
+std::vector<AgentEpisode> ListAgentEpisodes(const TrajectorySource& source,
+                                            const std::vector<int64_t>& episodes, int horizon,
+                                            int stride) {
+  std::vector<AgentEpisode> items;
+  for (int64_t e : episodes) {
+    for (int a = 0; a < source.num_agents(e); ++a) {
+      const int w = NumWindows(source.num_rows(e), horizon, stride);
+      if (w > 0) items.push_back({e, a, w});
+    }
+  }
+  return items;
+}
+
+// θ for a model of `shape`: U(−1/√H, 1/√H) for the LSTM weights, forget-gate bias 1, a
+// small output layer so the untrained model starts near "increment + mean change".
+Eigen::VectorXd InitialParameters(const LstmModel& shape, uint64_t seed) {
+  SplitMix64 init_rng(seed);
+  const LstmModel& m = shape;
+  const int n = m.hidden();
+  const double a = 1.0 / std::sqrt(static_cast<double>(n));
+  Eigen::VectorXd params = Eigen::VectorXd::Zero(m.num_params());
+  double* p = params.data();
+  for (int l = 0; l < m.num_layers(); ++l) {
+    for (int64_t i = m.w_offset(l); i < m.b_offset(l); ++i) p[i] = a * (2.0 * init_rng.Uniform() - 1.0);
+    for (int i = 0; i < 4 * n; ++i) p[m.b_offset(l) + i] = (i >= n && i < 2 * n) ? 1.0 : 0.0;
+  }
+  for (int64_t i = m.out_w_offset(); i < m.out_b_offset(); ++i)
+    p[i] = 0.1 * a * (2.0 * init_rng.Uniform() - 1.0);
+  p[m.out_b_offset()] = p[m.out_b_offset() + 1] = 0.0;
+  return params;
+}
+
+// Global-norm clipping of `grad`, then one Adam step of `params` with step size lr. A
+// non-finite gradient is skipped, never applied.
+void ClipAndAdamStep(const LstmTrainSettings& s, double lr, Eigen::VectorXd& grad,
+                     AdamState& adam, Eigen::VectorXd& params) {
+  const double norm = grad.norm();
+  if (!std::isfinite(norm)) return;
+  if (s.clip_norm > 0 && norm > s.clip_norm) grad *= s.clip_norm / norm;
+  ++adam.step;
+  adam.m = s.beta1 * adam.m + (1.0 - s.beta1) * grad;
+  adam.v = s.beta2 * adam.v + (1.0 - s.beta2) * grad.cwiseAbs2();
+  const double c1 = 1.0 - std::pow(s.beta1, static_cast<double>(adam.step));
+  const double c2 = 1.0 - std::pow(s.beta2, static_cast<double>(adam.step));
+  params.array() -= lr * (adam.m.array() / c1) / ((adam.v.array() / c2).sqrt() + s.adam_epsilon);
+}
+
 }  // namespace
 
 // ---------------------------------------------------------------------------------------
@@ -59,39 +215,95 @@ void LstmTrainSettings::Validate() const {
 }
 
 struct LstmTrainer::Impl {
-  struct Item {
-    int64_t episode;
-    int agent;
-    int windows;
-  };
+  Impl(TrajectorySource& source, const LstmTrainSettings& st)
+      : s(st), arena(st.threads > 0 ? st.threads : tbb::task_arena::automatic), episodes(source) {}
 
-  Impl(TrajectorySource& src, const LstmTrainSettings& st)
-      : source(src),
-        s(st),
-        arena(st.threads > 0 ? st.threads : tbb::task_arena::automatic) {}
-
-  // Loads episode e into `trajectory` unless it is already there.
-  const Trajectory& Episode(int64_t e) {
-    if (loaded != e) {
-      source.Load(e, trajectory);
-      loaded = e;
-    }
-    return trajectory;
+  // Sizes Adam's moments (zero) and the batch-gradient buffers for num_params values.
+  void InitOptimizer(int64_t num_params) {
+    adam.m = Eigen::VectorXd::Zero(num_params);
+    adam.v = Eigen::VectorXd::Zero(num_params);
+    adam.step = 0;
+    grad = Eigen::VectorXd::Zero(num_params);
+    const int chunks = std::min(s.gradient_chunks, s.batch_size);
+    chunk_grad.assign(chunks, Eigen::VectorXd::Zero(num_params));
+    chunk_loss.assign(chunks, 0.0);
+    sequences.resize(s.batch_size);
   }
 
-  TrajectorySource& source;
+  // The sequences of items [b0, b0 + count) into sequences[0, count); returns their windows.
+  int64_t LoadSequences(const std::vector<AgentEpisode>& items, int64_t b0, int count, double dt) {
+    int64_t windows = 0;
+    for (int i = 0; i < count; ++i) {
+      const AgentEpisode& it = items[b0 + i];
+      MakeAgentSequence(episodes.Get(it.episode), it.agent, dt, sequences[i]);
+      windows += it.windows;
+    }
+    return windows;
+  }
+
+  // Runs body(graph, i) for every i in [0, n) in the arena, with the running thread's graph.
+  template <class Body>
+  void ParallelFor(int n, const Body& body) {
+    [[maybe_unused]] int loop_start = 0, loop_done = 0;
+    ENDOCP_HAND_OFF(&loop_start);
+    arena.execute([&] {
+      tbb::parallel_for(
+          tbb::blocked_range<int>(0, n, 1),
+          TbbBody([&](const tbb::blocked_range<int>& r) {
+            ENDOCP_RECEIVE(&loop_start);
+            LstmSequenceGraph& graph = graphs.local();
+            for (int i = r.begin(); i < r.end(); ++i) body(graph, i);
+            ENDOCP_HAND_OFF(&loop_done);
+          }),
+          tbb::simple_partitioner());
+    });
+    ENDOCP_RECEIVE(&loop_done);
+  }
+
+  // scale · ∂(loss)/∂θ of sequences[0, count) into `out`, and returns their loss. A fixed
+  // partition of the batch by position: chunk c holds items [c·count/C, (c+1)·count/C), is
+  // computed into its own buffer, and the buffers are summed in chunk order.
+  double BatchGradient(const LstmModel& m, int count, double scale, Eigen::VectorXd& out) {
+    const int chunks = std::min<int>(static_cast<int>(chunk_grad.size()), count);
+    ParallelFor(chunks, [&](LstmSequenceGraph& graph, int c) {
+      chunk_grad[c].setZero();
+      double l = 0.0;
+      const int begin = c * count / chunks, end = (c + 1) * count / chunks;
+      for (int i = begin; i < end; ++i)
+        l += graph.Run(m, sequences[i], s.horizon, s.history, s.window_stride, scale,
+                       chunk_grad[c].data());
+      chunk_loss[c] = l;
+    });
+    out.setZero();
+    double batch_loss = 0.0;
+    for (int c = 0; c < chunks; ++c) {
+      out += chunk_grad[c];
+      batch_loss += chunk_loss[c];
+    }
+    return batch_loss;
+  }
+
+  // The loss of each of sequences[0, count) (all windows, stride 1), computed in parallel;
+  // returns item_loss, of which [0, count) hold them.
+  const std::vector<double>& SequenceLosses(const LstmModel& m, int count) {
+    item_loss.resize(sequences.size());
+    ParallelFor(count, [&](LstmSequenceGraph& graph, int i) {
+      item_loss[i] = graph.Run(m, sequences[i], s.horizon, 0, 1, 1.0, nullptr);
+    });
+    return item_loss;
+  }
+
   LstmTrainSettings s;
   tbb::task_arena arena;
+  EpisodeCache episodes;
   tbb::enumerable_thread_specific<LstmSequenceGraph> graphs;
-  std::vector<Item> train_items, validation_items;
+  std::vector<AgentEpisode> train_items, validation_items;
   std::vector<AgentSequence> sequences;      // one mini-batch
   std::vector<Eigen::VectorXd> chunk_grad;  // [chunk] (num_params)
-  std::vector<double> chunk_loss;
-  std::vector<double> item_loss;
-  Eigen::VectorXd grad, adam_m, adam_v;
-  int64_t adam_step = 0;
-  Trajectory trajectory;
-  int64_t loaded = -1;
+  std::vector<double> chunk_loss;           // [chunk]
+  std::vector<double> item_loss;            // [sequence]
+  Eigen::VectorXd grad;                     // (num_params) the batch gradient
+  AdamState adam;
 };
 
 LstmTrainer::LstmTrainer(TrajectorySource& source, const LstmTrainSettings& settings)
@@ -99,106 +311,24 @@ LstmTrainer::LstmTrainer(TrajectorySource& source, const LstmTrainSettings& sett
   Impl& im = *impl_;
   const int64_t episodes = source.size();
   if (episodes < 1) throw std::invalid_argument("LSTM training: no episodes");
-
-  // Split by episode, so the two agents of one episode never sit on both sides.
-  std::vector<int64_t> order(episodes);
-  for (int64_t e = 0; e < episodes; ++e) order[e] = e;
-  SplitMix64 split_rng(settings.seed ^ 0x5EED5EED5EED5EEDULL);
-  Shuffle(order, split_rng);
-  int64_t n_val = static_cast<int64_t>(std::llround(settings.validation_fraction * episodes));
-  if (settings.validation_fraction > 0 && episodes >= 2) n_val = std::clamp<int64_t>(n_val, 1, episodes - 1);
-  if (episodes < 2) n_val = 0;
-  validation_.assign(order.begin(), order.begin() + n_val);
-  train_.assign(order.begin() + n_val, order.end());
-  std::sort(validation_.begin(), validation_.end());
-  std::sort(train_.begin(), train_.end());
+  EpisodeSplit split = SplitEpisodes(episodes, settings.validation_fraction, settings.seed);
+  train_ = std::move(split.train);
+  validation_ = std::move(split.validation);
 
   LstmConfig config = settings.model;
   config.dt = source.dt();
   model_ = std::make_shared<LstmModel>(config);
-  const int f = config.num_features(), H = settings.horizon;
-
-  // Normalisation from the training split (Welford, in episode order) and the items.
-  Eigen::VectorXd mean_x = Eigen::VectorXd::Zero(f), m2_x = Eigen::VectorXd::Zero(f);
-  Eigen::Vector2d mean_y = Eigen::Vector2d::Zero(), m2_y = Eigen::Vector2d::Zero();
-  int64_t count_x = 0, count_y = 0;
-  std::vector<double> x(f);
-  int slots[kLstmMaxNeighbours];
-  AgentSequence seq;
-  for (int64_t e : train_) {
-    const Trajectory& tr = im.Episode(e);
-    for (int a = 0; a < tr.num_agents; ++a) {
-      MakeAgentSequence(tr, a, config.dt, seq);
-      for (int t = 0; t < seq.rows; ++t) {
-        const FramePoint& p = seq.self[t];
-        BuildLstmFeatures(p.px, p.py, p.dx, p.dy, seq.others.data() + static_cast<size_t>(t) * seq.num_others,
-                          seq.num_others, config.neighbours, x.data(), slots);
-        ++count_x;
-        for (int i = 0; i < f; ++i) {
-          const double delta = x[i] - mean_x[i];
-          mean_x[i] += delta / count_x;
-          m2_x[i] += delta * (x[i] - mean_x[i]);
-        }
-        if (t + 1 < seq.rows) {
-          const Eigen::Vector2d y(seq.self[t + 1].dx - p.dx, seq.self[t + 1].dy - p.dy);
-          ++count_y;
-          const Eigen::Vector2d delta = y - mean_y;
-          mean_y += delta / static_cast<double>(count_y);
-          m2_y += (delta.array() * (y - mean_y).array()).matrix();
-        }
-      }
-      const int w = NumWindows(seq.rows, H, settings.window_stride);
-      if (w > 0) {
-        im.train_items.push_back({e, a, w});
-        train_windows_ += w;
-      }
-    }
-  }
-  for (int64_t e : validation_) {
-    for (int a = 0; a < source.num_agents(e); ++a) {
-      const int w = NumWindows(source.num_rows(e), H, 1);
-      if (w > 0) im.validation_items.push_back({e, a, w});
-    }
-  }
+  LstmNormalization normalization = FitNormalization(im.episodes, train_, config);
+  const int H = settings.horizon;
+  im.train_items = ListAgentEpisodes(source, train_, H, settings.window_stride);
+  im.validation_items = ListAgentEpisodes(source, validation_, H, 1);
   if (im.train_items.empty())
     throw std::invalid_argument(fmt::format(
         "LSTM training: no training window (every episode is shorter than H + 1 = {} rows)", H + 1));
-  // A feature that never varies (e.g. the neighbour flag with two agents) keeps std 1.
-  LstmNormalization& nz = model_->normalization;
-  for (int i = 0; i < f; ++i) {
-    const double sd = count_x > 1 ? std::sqrt(m2_x[i] / (count_x - 1)) : 0.0;
-    nz.input_mean[i] = mean_x[i];
-    nz.input_std[i] = sd > 1e-9 ? sd : 1.0;
-  }
-  for (int i = 0; i < kLstmOutputs; ++i) {
-    const double sd = count_y > 1 ? std::sqrt(m2_y[i] / (count_y - 1)) : 0.0;
-    nz.output_mean[i] = mean_y[i];
-    nz.output_std[i] = sd > 1e-12 ? sd : 1.0;
-  }
-
-  // Initialisation: U(−1/√H, 1/√H) for the LSTM weights, forget-gate bias 1, a small
-  // output layer so the untrained model starts near "increment + mean change".
-  SplitMix64 init_rng(settings.seed);
-  LstmModel& m = *model_;
-  const int n = config.hidden;
-  const double a = 1.0 / std::sqrt(static_cast<double>(n));
-  double* p = m.params().data();
-  for (int l = 0; l < m.num_layers(); ++l) {
-    for (int64_t i = m.w_offset(l); i < m.b_offset(l); ++i) p[i] = a * (2.0 * init_rng.Uniform() - 1.0);
-    for (int i = 0; i < 4 * n; ++i) p[m.b_offset(l) + i] = (i >= n && i < 2 * n) ? 1.0 : 0.0;
-  }
-  for (int64_t i = m.out_w_offset(); i < m.out_b_offset(); ++i)
-    p[i] = 0.1 * a * (2.0 * init_rng.Uniform() - 1.0);
-  p[m.out_b_offset()] = p[m.out_b_offset() + 1] = 0.0;
-
-  const int64_t np = m.num_params();
-  im.grad = Eigen::VectorXd::Zero(np);
-  im.adam_m = Eigen::VectorXd::Zero(np);
-  im.adam_v = Eigen::VectorXd::Zero(np);
-  const int chunks = std::min(settings.gradient_chunks, settings.batch_size);
-  im.chunk_grad.assign(chunks, Eigen::VectorXd::Zero(np));
-  im.chunk_loss.assign(chunks, 0.0);
-  im.sequences.resize(settings.batch_size);
+  for (const AgentEpisode& it : im.train_items) train_windows_ += it.windows;
+  model_->normalization = std::move(normalization);
+  model_->params() = InitialParameters(*model_, settings.seed);
+  im.InitOptimizer(model_->num_params());
 }
 
 LstmTrainer::~LstmTrainer() = default;
@@ -209,7 +339,7 @@ double LstmTrainer::TrainEpoch(const std::function<void(int64_t, int64_t)>& prog
   const LstmTrainSettings& s = im.s;
   LstmModel& m = *model_;
   ++epoch_;
-  std::vector<Impl::Item> items = im.train_items;
+  std::vector<AgentEpisode> items = im.train_items;
   SplitMix64 rng(s.seed + 0x9E3779B97F4A7C15ULL * static_cast<uint64_t>(epoch_));
   Shuffle(items, rng);
 
@@ -220,65 +350,17 @@ double LstmTrainer::TrainEpoch(const std::function<void(int64_t, int64_t)>& prog
   for (int64_t b0 = 0; b0 < total; b0 += s.batch_size) {
     if (cancel != nullptr && cancel->load()) break;
     const int count = static_cast<int>(std::min<int64_t>(s.batch_size, total - b0));
-    int64_t windows = 0;
-    for (int i = 0; i < count; ++i) {
-      const Impl::Item& it = items[b0 + i];
-      MakeAgentSequence(im.Episode(it.episode), it.agent, m.config().dt, im.sequences[i]);
-      windows += it.windows;
-    }
-    // Fixed partition of the batch by position: chunk c holds items [c·count/C, (c+1)·count/C).
-    const int chunks = std::min<int>(static_cast<int>(im.chunk_grad.size()), count);
-    const double scale = 1.0 / static_cast<double>(windows);
-    [[maybe_unused]] int loop_start = 0, loop_done = 0;
-    ENDOCP_HAND_OFF(&loop_start);
-    im.arena.execute([&] {
-      tbb::parallel_for(
-          tbb::blocked_range<int>(0, chunks, 1),
-          TbbBody([&](const tbb::blocked_range<int>& r) {
-            ENDOCP_RECEIVE(&loop_start);
-            LstmSequenceGraph& graph = im.graphs.local();
-            for (int c = r.begin(); c < r.end(); ++c) {
-              im.chunk_grad[c].setZero();
-              double l = 0.0;
-              const int begin = c * count / chunks, end = (c + 1) * count / chunks;
-              for (int i = begin; i < end; ++i)
-                l += graph.Run(m, im.sequences[i], s.horizon, s.history, s.window_stride, scale,
-                               im.chunk_grad[c].data());
-              im.chunk_loss[c] = l;
-            }
-            ENDOCP_HAND_OFF(&loop_done);
-          }),
-          tbb::simple_partitioner());
-    });
-    ENDOCP_RECEIVE(&loop_done);
-    im.grad.setZero();
-    double batch_loss = 0.0;
-    for (int c = 0; c < chunks; ++c) {
-      im.grad += im.chunk_grad[c];
-      batch_loss += im.chunk_loss[c];
-    }
-    loss_sum += batch_loss;
+    const int64_t windows = im.LoadSequences(items, b0, count, m.config().dt);
+    loss_sum += im.BatchGradient(m, count, 1.0 / static_cast<double>(windows), im.grad);
     windows_sum += windows;
-
-    // Global-norm clipping, then Adam. A non-finite batch gradient is skipped, never applied.
-    const double norm = im.grad.norm();
-    if (std::isfinite(norm)) {
-      if (s.clip_norm > 0 && norm > s.clip_norm) im.grad *= s.clip_norm / norm;
-      ++im.adam_step;
-      im.adam_m = s.beta1 * im.adam_m + (1.0 - s.beta1) * im.grad;
-      im.adam_v = s.beta2 * im.adam_v + (1.0 - s.beta2) * im.grad.cwiseAbs2();
-      const double c1 = 1.0 - std::pow(s.beta1, static_cast<double>(im.adam_step));
-      const double c2 = 1.0 - std::pow(s.beta2, static_cast<double>(im.adam_step));
-      m.params().array() -= lr * (im.adam_m.array() / c1) /
-                            ((im.adam_v.array() / c2).sqrt() + s.adam_epsilon);
-    }
+    ClipAndAdamStep(s, lr, im.grad, im.adam, m.params());
     if (progress) progress(b0 + count, total);
   }
   return windows_sum > 0 ? loss_sum / windows_sum : 0.0;
 }
 
 LstmTrainer::OptimizerState LstmTrainer::SaveState() const {
-  return {epoch_, model_->params(), impl_->adam_m, impl_->adam_v, impl_->adam_step};
+  return {epoch_, model_->params(), impl_->adam.m, impl_->adam.v, impl_->adam.step};
 }
 
 void LstmTrainer::RestoreState(const OptimizerState& st) {
@@ -291,9 +373,9 @@ void LstmTrainer::RestoreState(const OptimizerState& st) {
   }
   epoch_ = st.epoch;
   model_->params() = st.params;
-  impl_->adam_m = st.adam_m;
-  impl_->adam_v = st.adam_v;
-  impl_->adam_step = st.adam_step;
+  impl_->adam.m = st.adam_m;
+  impl_->adam.v = st.adam_v;
+  impl_->adam.step = st.adam_step;
 }
 
 double LstmTrainer::ValidationLoss() {
@@ -304,30 +386,11 @@ double LstmTrainer::ValidationLoss() {
   double loss = 0.0;
   int64_t windows = 0;
   const int block = static_cast<int>(im.sequences.size());
-  im.item_loss.resize(block);
   for (int64_t b0 = 0; b0 < total; b0 += block) {
     const int count = static_cast<int>(std::min<int64_t>(block, total - b0));
-    for (int i = 0; i < count; ++i) {
-      const Impl::Item& it = im.validation_items[b0 + i];
-      MakeAgentSequence(im.Episode(it.episode), it.agent, m.config().dt, im.sequences[i]);
-      windows += it.windows;
-    }
-    [[maybe_unused]] int loop_start = 0, loop_done = 0;
-    ENDOCP_HAND_OFF(&loop_start);
-    im.arena.execute([&] {
-      tbb::parallel_for(
-          tbb::blocked_range<int>(0, count, 1),
-          TbbBody([&](const tbb::blocked_range<int>& r) {
-            ENDOCP_RECEIVE(&loop_start);
-            LstmSequenceGraph& graph = im.graphs.local();
-            for (int i = r.begin(); i < r.end(); ++i)
-              im.item_loss[i] = graph.Run(m, im.sequences[i], im.s.horizon, 0, 1, 1.0, nullptr);
-            ENDOCP_HAND_OFF(&loop_done);
-          }),
-          tbb::simple_partitioner());
-    });
-    ENDOCP_RECEIVE(&loop_done);
-    for (int i = 0; i < count; ++i) loss += im.item_loss[i];
+    windows += im.LoadSequences(im.validation_items, b0, count, m.config().dt);
+    const std::vector<double>& item_loss = im.SequenceLosses(m, count);
+    for (int i = 0; i < count; ++i) loss += item_loss[i];
   }
   return windows > 0 ? loss / windows : std::numeric_limits<double>::quiet_NaN();
 }

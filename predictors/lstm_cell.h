@@ -13,16 +13,18 @@ namespace endocp {
 // Stands for c_prev at the first step of a sequence, where the cell state is zero:
 // c = i ⊙ g, without the f ⊙ c_prev term.
 struct LstmZeroCell {};
+// Stands for tanh_c when the caller keeps no tanh c (inference): h = o ⊙ tanh c directly.
+struct LstmNoTanhC {};
 
 // From the pre-activations z = W x + U h_prev + b (4H, cols), gate rows i, f, g, o:
 //   z ← (σ(z_i), σ(z_f), tanh(z_g), σ(z_o))   the activated gates, in place
-//   c = f ⊙ c_prev + i ⊙ g,  tanh_c = tanh c,  h = o ⊙ tanh_c      (H, cols) each
+//   c = f ⊙ c_prev + i ⊙ g,  tanh_c = tanh c,  h = o ⊙ tanh c      (H, cols) each
 // tanh(a) is evaluated as 2σ(2a) − 1, so one vectorised exp covers all four gates.
-// `c_prev` is an (H, cols) expression or LstmZeroCell{}; it may be `c` itself (c updated in
-// place). `tanh_c` may be `h` itself when the caller keeps no tanh c.
+// `c_prev` is an (H, cols) expression or LstmZeroCell{}, and may be `c` itself (c updated
+// in place); `tanh_c` is an (H, cols) expression or LstmNoTanhC{}.
 template <class Z, class CPrev, class C, class TanhC, class Hidden>
 void LstmCellGates(Eigen::MatrixBase<Z>& z, const CPrev& c_prev, Eigen::MatrixBase<C>& c,
-                   Eigen::MatrixBase<TanhC>& tanh_c, Eigen::MatrixBase<Hidden>& h) {
+                   TanhC&& tanh_c, Eigen::MatrixBase<Hidden>& h) {
   const Eigen::Index n = z.rows() / 4;
   // σ of all four blocks in one pass; the g block is scaled by 2 so 2σ(2z) − 1 = tanh z.
   z.middleRows(2 * n, n) *= 2.0;
@@ -34,8 +36,13 @@ void LstmCellGates(Eigen::MatrixBase<Z>& z, const CPrev& c_prev, Eigen::MatrixBa
     c.array() = z.middleRows(n, n).array() * c_prev.array() +
                 z.middleRows(0, n).array() * z.middleRows(2 * n, n).array();
   }
-  tanh_c.array() = 2.0 / (1.0 + (-2.0 * c.array()).exp()) - 1.0;
-  h.array() = z.middleRows(3 * n, n).array() * tanh_c.array();
+  const auto tanh_of_c = 2.0 / (1.0 + (-2.0 * c.array()).exp()) - 1.0;  // lazy: 2σ(2c) − 1
+  if constexpr (std::is_same_v<std::decay_t<TanhC>, LstmNoTanhC>) {
+    h.array() = z.middleRows(3 * n, n).array() * tanh_of_c;
+  } else {
+    tanh_c.array() = tanh_of_c;
+    h.array() = z.middleRows(3 * n, n).array() * tanh_c.array();
+  }
 }
 
 }  // namespace endocp

@@ -25,7 +25,7 @@ void LstmCellStep(const LstmModel& model, int layer, const double* x, LstmHidden
   gates.noalias() = model.W(layer) * xin;
   gates.noalias() += model.U(layer) * h;
   gates += model.B(layer);
-  LstmCellGates(gates, c, c, h, h);  // c in place; h holds tanh c until o ⊙ tanh c
+  LstmCellGates(gates, c, c, LstmNoTanhC{}, h);  // c in place
 }
 
 void LstmForwardStep(const LstmModel& model, const double* x_normalised, LstmState& state,

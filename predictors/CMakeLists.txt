@@ -1,9 +1,13 @@
 # predictors: trajectory predictors (TrajPred): constant velocity and the LSTM (inference,
-# HDF5 model files, training). Depends only on endocp_common.
+# HDF5 model files, training), and their offline ADE/FDE evaluation. Depends only on
+# endocp_common.
 add_library(endocp_predictors
   predictor.cpp
+  trajectory_source.cpp
+  evaluate.cpp
   lstm_model.cpp
   lstm_predictor.cpp
+  lstm_sequence_graph.cpp
   lstm_trainer.cpp
 )
 target_include_directories(endocp_predictors PUBLIC ${PROJECT_SOURCE_DIR})

@@ -2,7 +2,7 @@
 
 #include <exception>
 #include <memory>
-#include <mutex>
+#include <stdexcept>
 #include <thread>
 #include <vector>
 
@@ -17,124 +17,258 @@
 #include "engine/h5_output.h"
 
 namespace endocp {
+namespace {
 
-BatchResult RunBatch(const EpisodeSettings& episode, const SolverSettings& solver,
-                     const PredictorSettings& predictor, const BatchSettings& batch,
-                     EpisodeSetWriter* writer, const ProgressCallback& progress,
-                     const std::atomic<bool>* cancel) {
+// Every record is in the pipeline (< live), in the write queue (≤ its capacity) or with
+// the writer (≤ 1), so a pool of live + capacity + 1 always has a free one when the first
+// stage asks. Take and Return mark the hand-off that the uninstrumented queue makes.
+class RecordPool {
+ public:
+  RecordPool(const EpisodeSettings& episode, int size) : records_(static_cast<size_t>(size)) {
+    for (EpisodeRecord& r : records_) {
+      EpisodeWorker::AllocateRecord(episode, r);
+      free_.push(&r);
+    }
+  }
+  EpisodeRecord* Take() {  // blocks until a record is free
+    EpisodeRecord* rec = nullptr;
+    free_.pop(rec);
+    ENDOCP_RECEIVE(rec);
+    return rec;
+  }
+  void Return(EpisodeRecord* rec) {
+    ENDOCP_HAND_OFF(rec);
+    free_.push(rec);
+  }
+
+ private:
+  std::vector<EpisodeRecord> records_;
+  tbb::concurrent_bounded_queue<EpisodeRecord*> free_;
+};
+
+// The single writer: one thread, fed in index order through a bounded queue, makes every
+// HDF5 call and accumulates the metrics. After the first exception it only returns
+// records to the pool; the exception is rethrown by RethrowError once the thread stopped.
+class WriterThread {
+ public:
+  WriterThread(EpisodeSetWriter* sink, const ProgressCallback& progress,
+               const BatchSettings& batch, int queue_capacity, RecordPool& pool)
+      : sink_(sink), progress_(progress), first_(batch.first_episode),
+        total_(batch.num_episodes), pool_(pool) {
+    queue_.set_capacity(queue_capacity);
+    thread_ = std::thread([this] { Loop(); });
+  }
+  ~WriterThread() { Stop(); }
+
+  void Push(EpisodeRecord* rec) {  // blocks while the queue is full
+    ENDOCP_HAND_OFF(rec);
+    queue_.push(rec);
+  }
+  bool failed() const { return failed_.load(); }
+  // Lets the thread write what is queued, and waits for it.
+  void Stop() {
+    if (!thread_.joinable()) return;
+    queue_.push(nullptr);
+    thread_.join();
+  }
+  // After Stop.
+  void RethrowError() const {
+    if (error_) std::rethrow_exception(error_);
+  }
+  const AggregateMetrics& metrics() const { return metrics_; }
+  int64_t written() const { return written_; }
+
+ private:
+  void Loop() {
+    for (;;) {
+      EpisodeRecord* rec = nullptr;
+      queue_.pop(rec);
+      if (rec == nullptr) break;
+      ENDOCP_RECEIVE(rec);
+      if (!failed_.load()) {
+        try {
+          Write(*rec);
+        } catch (...) {
+          error_ = std::current_exception();
+          failed_.store(true);
+        }
+      }
+      pool_.Return(rec);
+    }
+  }
+  void Write(const EpisodeRecord& rec) {
+    if (sink_ != nullptr) sink_->Append(rec);
+    metrics_.Add(rec);
+    ++written_;
+    if (progress_) progress_(first_ + written_, total_, metrics_);
+  }
+
+  EpisodeSetWriter* const sink_;
+  const ProgressCallback& progress_;
+  const int64_t first_, total_;
+  RecordPool& pool_;
+  tbb::concurrent_bounded_queue<EpisodeRecord*> queue_;
+  std::atomic<bool> failed_{false};
+  std::exception_ptr error_;
+  AggregateMetrics metrics_;
+  int64_t written_ = 0;
+  std::thread thread_;  // last: starts once everything it uses exists
+};
+
+// TSan hand-off addresses of one pipeline run: `setup` publishes the state built before it
+// starts, `done` everything the stages did before parallel_pipeline returns (the workers
+// are destroyed on the calling thread).
+struct PipelineMarks {
+  int setup = 0;
+  int done = 0;
+};
+
+using Workers = tbb::enumerable_thread_specific<std::unique_ptr<EpisodeWorker>>;
+
+// The stages are filter bodies, which TBB copies: each holds only references to state that
+// lives outside it (the next index, the pool, the workers, the writer).
+
+// Serial, in order: the next episode index on a free record, or the end of the input once
+// every episode is issued, the writer has failed or `cancel` is set.
+class IssueEpisode {
+ public:
+  IssueEpisode(int64_t& next, int64_t end, const std::atomic<bool>* cancel,
+               const WriterThread& writer, RecordPool& pool, PipelineMarks& marks)
+      : next_(next), end_(end), cancel_(cancel), writer_(writer), pool_(pool), marks_(marks) {}
+
+  EpisodeRecord* operator()(tbb::flow_control& fc) const {
+    ENDOCP_RECEIVE(&marks_.setup);
+    ENDOCP_RECEIVE(&next_);  // serial stage: the previous run may have been on another thread
+    if (next_ >= end_ || writer_.failed() || (cancel_ != nullptr && cancel_->load())) {
+      fc.stop();
+      ENDOCP_HAND_OFF(&next_);
+      ENDOCP_HAND_OFF(&marks_.done);
+      return nullptr;
+    }
+    EpisodeRecord* rec = pool_.Take();
+    rec->episode_index = next_++;
+    ENDOCP_HAND_OFF(&next_);
+    ENDOCP_HAND_OFF(rec);
+    ENDOCP_HAND_OFF(&marks_.done);
+    return rec;
+  }
+
+ private:
+  int64_t& next_;
+  const int64_t end_;
+  const std::atomic<bool>* const cancel_;
+  const WriterThread& writer_;
+  RecordPool& pool_;
+  PipelineMarks& marks_;
+};
+
+// Parallel: runs the episode on this thread's worker, built on the thread's first episode.
+class RunEpisode {
+ public:
+  RunEpisode(const EpisodeSettings& episode, const SolverSettings& solver,
+             const PredictorSettings& predictor, Workers& workers, PipelineMarks& marks)
+      : episode_(episode), solver_(solver), predictor_(predictor), workers_(workers),
+        marks_(marks) {}
+
+  EpisodeRecord* operator()(EpisodeRecord* rec) const {
+    ENDOCP_RECEIVE(&marks_.setup);
+    ENDOCP_RECEIVE(rec);
+    std::unique_ptr<EpisodeWorker>& w = workers_.local();
+    if (!w) w = std::make_unique<EpisodeWorker>(episode_, solver_, predictor_);
+    w->Run(rec->episode_index, *rec);
+    ENDOCP_HAND_OFF(rec);
+    ENDOCP_HAND_OFF(&marks_.done);
+    return rec;
+  }
+
+ private:
+  const EpisodeSettings& episode_;
+  const SolverSettings& solver_;
+  const PredictorSettings& predictor_;
+  Workers& workers_;
+  PipelineMarks& marks_;
+};
+
+// Serial, in order: hands the finished record to the writer, so records arrive there in
+// index order.
+class QueueForWriter {
+ public:
+  QueueForWriter(WriterThread& writer, PipelineMarks& marks) : writer_(writer), marks_(marks) {}
+
+  void operator()(EpisodeRecord* rec) const {
+    ENDOCP_RECEIVE(rec);
+    writer_.Push(rec);
+    ENDOCP_HAND_OFF(&marks_.done);
+  }
+
+ private:
+  WriterThread& writer_;
+  PipelineMarks& marks_;
+};
+
+// Episodes first … E − 1 through issue → run → queue, on `threads` threads with at most
+// `live` in flight. Rethrows the first exception of a stage.
+void RunPipeline(const EpisodeSettings& episode, const SolverSettings& solver,
+                 const PredictorSettings& predictor, const BatchSettings& batch, int threads,
+                 int live, const std::atomic<bool>* cancel, RecordPool& pool,
+                 WriterThread& writer) {
+  Workers workers;
+  int64_t next = batch.first_episode;
+  tbb::task_arena arena(threads);
+  PipelineMarks marks;
+  const IssueEpisode issue(next, batch.num_episodes, cancel, writer, pool, marks);
+  const RunEpisode run(episode, solver, predictor, workers, marks);
+  const QueueForWriter queue(writer, marks);
+  ENDOCP_HAND_OFF(&marks.setup);
+  arena.execute([&] {
+    tbb::parallel_pipeline(
+        static_cast<size_t>(live),
+        tbb::make_filter<void, EpisodeRecord*>(tbb::filter_mode::serial_in_order, TbbBody(issue)) &
+            tbb::make_filter<EpisodeRecord*, EpisodeRecord*>(tbb::filter_mode::parallel,
+                                                             TbbBody(run)) &
+            tbb::make_filter<EpisodeRecord*, void>(tbb::filter_mode::serial_in_order,
+                                                   TbbBody(queue)));
+  });
+  ENDOCP_RECEIVE(&marks.done);
+}
+
+void CheckBatch(const EpisodeSettings& episode, const BatchSettings& batch) {
   episode.Validate();
   if (batch.num_episodes < 1) throw std::invalid_argument("episodes must be >= 1");
   if (batch.first_episode < 0 || batch.first_episode >= batch.num_episodes)
     throw std::invalid_argument("first episode must be in [0, episodes)");
   if (batch.threads < 0) throw std::invalid_argument("threads must be >= 0");
+}
+
+}  // namespace
+
+BatchResult RunBatch(const EpisodeSettings& episode, const SolverSettings& solver,
+                     const PredictorSettings& predictor, const BatchSettings& batch,
+                     EpisodeSetWriter* writer, const ProgressCallback& progress,
+                     const std::atomic<bool>* cancel) {
+  CheckBatch(episode, batch);
   const int threads = batch.threads > 0 ? batch.threads : tbb::info::default_concurrency();
   const int live = batch.live_episodes > 0 ? batch.live_episodes : 2 * threads;
   const int queue_cap = batch.write_queue > 0 ? batch.write_queue : 2 * threads;
 
-  // Record pool: every record is in the pipeline (< live), in the write queue (≤ queue_cap)
-  // or with the writer (≤ 1), so a free one always exists when the input stage asks.
-  std::vector<EpisodeRecord> pool(static_cast<size_t>(live + queue_cap + 1));
-  tbb::concurrent_bounded_queue<EpisodeRecord*> free_records;
-  for (EpisodeRecord& r : pool) {
-    EpisodeWorker::AllocateRecord(episode, r);
-    free_records.push(&r);
-  }
-  tbb::concurrent_bounded_queue<EpisodeRecord*> to_write;
-  to_write.set_capacity(queue_cap);
-
-  BatchResult result;
-  result.threads = threads;
-  std::atomic<bool> writer_failed{false};
-  std::exception_ptr writer_error;
-
-  // The single writer: HDF5 calls and metric accumulation happen only here, in index order.
-  std::thread writer_thread([&] {
-    for (;;) {
-      EpisodeRecord* rec = nullptr;
-      to_write.pop(rec);
-      if (rec == nullptr) break;
-      ENDOCP_RECEIVE(rec);
-      if (!writer_failed.load()) {
-        try {
-          if (writer != nullptr) writer->Append(*rec);
-          result.metrics.Add(*rec);
-          ++result.episodes_done;
-          if (progress)
-            progress(batch.first_episode + result.episodes_done, batch.num_episodes, result.metrics);
-        } catch (...) {
-          writer_error = std::current_exception();
-          writer_failed.store(true);
-        }
-      }
-      ENDOCP_HAND_OFF(rec);
-      free_records.push(rec);
-    }
-  });
-
+  RecordPool pool(episode, live + queue_cap + 1);
+  WriterThread writer_thread(writer, progress, batch, queue_cap, pool);
   const Stopwatch clock;
   std::exception_ptr pipeline_error;
   try {
-    tbb::enumerable_thread_specific<std::unique_ptr<EpisodeWorker>> workers;
-    int64_t next = batch.first_episode;
-    tbb::task_arena arena(threads);
-    // Annotation addresses: state built before the pipeline starts, and everything the
-    // stages did before parallel_pipeline returns (workers are destroyed on this thread).
-    [[maybe_unused]] int pipeline_setup = 0, pipeline_done = 0;
-    ENDOCP_HAND_OFF(&pipeline_setup);
-    arena.execute([&] {
-      tbb::parallel_pipeline(
-          static_cast<size_t>(live),
-          tbb::make_filter<void, EpisodeRecord*>(
-              tbb::filter_mode::serial_in_order,
-              TbbBody([&](tbb::flow_control& fc) -> EpisodeRecord* {
-                ENDOCP_RECEIVE(&pipeline_setup);
-                ENDOCP_RECEIVE(&next);  // serial stage: the previous run may be elsewhere
-                if (next >= batch.num_episodes || writer_failed.load() ||
-                    (cancel != nullptr && cancel->load())) {
-                  fc.stop();
-                  ENDOCP_HAND_OFF(&next);
-                  ENDOCP_HAND_OFF(&pipeline_done);
-                  return nullptr;
-                }
-                EpisodeRecord* rec = nullptr;
-                free_records.pop(rec);
-                ENDOCP_RECEIVE(rec);
-                rec->episode_index = next++;
-                ENDOCP_HAND_OFF(&next);
-                ENDOCP_HAND_OFF(rec);
-                ENDOCP_HAND_OFF(&pipeline_done);
-                return rec;
-              })) &
-              tbb::make_filter<EpisodeRecord*, EpisodeRecord*>(
-                  tbb::filter_mode::parallel,
-                  TbbBody([&](EpisodeRecord* rec) {
-                    ENDOCP_RECEIVE(&pipeline_setup);
-                    ENDOCP_RECEIVE(rec);
-                    std::unique_ptr<EpisodeWorker>& w = workers.local();
-                    if (!w) w = std::make_unique<EpisodeWorker>(episode, solver, predictor);
-                    w->Run(rec->episode_index, *rec);
-                    ENDOCP_HAND_OFF(rec);
-                    ENDOCP_HAND_OFF(&pipeline_done);
-                    return rec;
-                  })) &
-              tbb::make_filter<EpisodeRecord*, void>(
-                  tbb::filter_mode::serial_in_order,
-                  TbbBody([&](EpisodeRecord* rec) {
-                    ENDOCP_RECEIVE(rec);
-                    ENDOCP_HAND_OFF(rec);
-                    to_write.push(rec);
-                    ENDOCP_HAND_OFF(&pipeline_done);
-                  })));
-    });
-    ENDOCP_RECEIVE(&pipeline_done);
+    RunPipeline(episode, solver, predictor, batch, threads, live, cancel, pool, writer_thread);
   } catch (...) {
     pipeline_error = std::current_exception();
   }
-  to_write.push(nullptr);
-  writer_thread.join();
+  writer_thread.Stop();
+
+  BatchResult result;
+  result.threads = threads;
   result.wall_time_s = clock.Seconds();
   if (pipeline_error) std::rethrow_exception(pipeline_error);
-  if (writer_error) std::rethrow_exception(writer_error);
+  writer_thread.RethrowError();
+  result.metrics = writer_thread.metrics();
+  result.episodes_done = writer_thread.written();
   result.cancelled = batch.first_episode + result.episodes_done < batch.num_episodes;
   return result;
 }

@@ -218,9 +218,8 @@ void EpisodeWorker::Decide(int t, EpisodeRecord& rec) {
         static_cast<int16_t>(std::min(info.iterations, static_cast<int>(INT16_MAX)));
     SolveStatus status = info.status;
     // A plan with any non-finite entry is a failure, whatever the solver reported.
-    const bool plan_finite = plan.u.leftCols(h).allFinite() && plan.x.leftCols(h).allFinite() &&
-                             plan.slack.topLeftCorner(params_.num_obstacles, h).allFinite();
-    if (IsUsable(status) && !plan_finite) status = SolveStatus::kNumericalFailure;
+    if (IsUsable(status) && !problem_.PlanFinite(plan, params_.num_obstacles))
+      status = SolveStatus::kNumericalFailure;
     rec.solve_status[cell] = static_cast<int8_t>(status);
     if (!IsUsable(status)) {
       // Documented fallback: apply the warm start (the previous plan shifted by one step,

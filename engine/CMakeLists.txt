@@ -7,6 +7,7 @@ add_library(endocp_engine
   fault_injection.cpp
   episode.cpp
   metrics.cpp
+  episode_sets.cpp
   batch.cpp
   calibration_reduce.cpp
   training_data.cpp

@@ -3,6 +3,8 @@
 #include <cmath>
 #include <limits>
 
+#include <fmt/format.h>
+
 namespace endocp {
 
 void AggregateMetrics::Add(const EpisodeRecord& rec) {
@@ -41,6 +43,11 @@ double AggregateMetrics::MeanEgoDeviation() const {
 }
 double AggregateMetrics::MeanOtherDeviation() const {
   return other_count > 0 ? other_deviation_sum / other_count : 0.0;
+}
+
+std::string ProgressDetail(const AggregateMetrics& m) {
+  return fmt::format("collision {:.1f}%  success {:.1f}%", 100 * m.CollisionRate(),
+                     100 * m.SuccessRate());
 }
 
 }  // namespace endocp

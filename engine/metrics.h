@@ -4,6 +4,7 @@
 
 #include <array>
 #include <cstdint>
+#include <string>
 
 #include "engine/episode_record.h"
 #include "solvers/mpc_solver.h"
@@ -41,5 +42,8 @@ struct AggregateMetrics {
  private:
   static double Ratio(int64_t a, int64_t b) { return b > 0 ? static_cast<double>(a) / b : 0.0; }
 };
+
+// The detail of a progress line over `m`: "collision 12.5%  success 80.0%".
+std::string ProgressDetail(const AggregateMetrics& m);
 
 }  // namespace endocp

@@ -11,6 +11,7 @@
 #include "calibration/wasserstein.h"
 #include "common/stopwatch.h"
 #include "engine/batch.h"
+#include "engine/episode_sets.h"
 #include "engine/h5_output.h"
 #include "engine/journal.h"
 #include "predictors/lstm_model.h"
@@ -58,50 +59,23 @@ struct Cancelled {};
 // would compare rounding noise with rounding noise (docs/protocol.md).
 constexpr double kMisdetectionTolerance = 1e-9;  // [m]
 
-// A stable episode-set id from the set's name (FNV-1a), so every set draws its own
-// scenarios whatever other sets a run contains. Test sets share one name: every method
-// and iteration is tested on the same scenarios.
-uint64_t SetId(const std::string& name) {
-  uint64_t h = 1469598103934665603ull;
-  for (unsigned char c : name) h = (h ^ c) * 1099511628211ull;
-  return h;
-}
+// The SetId name of every test set: every method and iteration is tested on the same
+// scenarios.
 constexpr char kTestScenarios[] = "test";
 
-// Forwards every episode to the HDF5 set and keeps what the protocol needs in memory:
-// the per-episode summary (a few hundred bytes) and, for training sets, the states.
-class CollectingWriter final : public EpisodeSetWriter {
- public:
-  CollectingWriter(EpisodeSetWriter& inner, bool keep_states) : inner_(inner), keep_(keep_states) {}
-  void Append(const EpisodeRecord& r) override {
-    inner_.Append(r);
-    const size_t n = static_cast<size_t>(r.num_agents), nh = n * r.horizon;
-    EpisodeSummary s;
-    s.status = static_cast<int8_t>(r.status);
-    s.success = r.success;
-    s.collided.assign(r.collided.begin(), r.collided.begin() + n);
-    s.reached_goal.assign(r.reached_goal.begin(), r.reached_goal.begin() + n);
-    s.nav_time.assign(r.nav_time.begin(), r.nav_time.begin() + n);
-    s.deviation.assign(r.deviation.begin(), r.deviation.begin() + n);
-    s.scores.assign(r.scores.begin(), r.scores.begin() + nh);
-    summaries.push_back(std::move(s));
-    if (keep_) {
-      Trajectory t;
-      t.num_agents = r.num_agents;
-      t.num_rows = r.num_rows;
-      t.state.assign(r.state.begin(), r.state.begin() + static_cast<size_t>(r.num_rows) * n * 4);
-      trajectories.push_back(std::move(t));
-    }
-  }
-  void Finish() override { inner_.Finish(); }
-  int64_t num_episodes() const override { return inner_.num_episodes(); }
+// A training set keeps its states for a predictor; a test set draws the shared test
+// scenarios; training and calibration sets draw their own (SetId of their name).
+enum class SetRole { kTraining, kCalibration, kTest };
 
-  std::vector<EpisodeSummary> summaries;
-  std::vector<Trajectory> trajectories;
-
- private:
-  EpisodeSetWriter& inner_;
-  bool keep_;
+// One episode set: `episodes` episodes of the policy π(q) with `predictor`.
+struct SetSpec {
+  std::string name;  // "icp/iter_2/cal": run-file group /sets/<name>, journal unit set.<name>
+  SetRole role = SetRole::kCalibration;
+  int64_t episodes = 0;
+  std::vector<double> q;         // (N, H) radii [m]
+  PredictorSettings predictor;
+  std::string description;       // the set's HDF5 description
+  bool ignore_others = false;    // agents plan without collision constraints (ISCP iteration 0)
 };
 
 struct SetData {
@@ -114,6 +88,125 @@ struct Calibration {
   std::vector<double> q_hat;  // (N, H); 0 for agents nobody calibrates against
   ConformalRankChoice rank;
 };
+
+// W₁ between two calibration score sets of one method.
+struct ScoreDistance {
+  std::vector<double> w1;  // (N, H); NaN for agents nobody calibrates against
+  double norm = 0;         // max_j ‖w1_j‖₂
+};
+
+// A journal unit name: the set's path with '.' for '/'.
+std::string UnitName(std::string name) {
+  for (char& c : name)
+    if (c == '/') c = '.';
+  return name;
+}
+
+// `data` with what `tee` collected moved into it.
+SetData Collected(SetData data, CollectingWriter& tee) {
+  data.episodes = std::move(tee.summaries);
+  data.trajectories = std::move(tee.trajectories);
+  return data;
+}
+
+// W₁ per (calibrated agent, step) between score sets a and b, (K, N, H) each.
+ScoreDistance Wasserstein(const std::vector<double>& a_scores,
+                          const std::vector<double>& b_scores, int n, int h,
+                          const std::vector<int>& calibrated) {
+  const size_t nh = static_cast<size_t>(n) * h;
+  ScoreDistance d;
+  d.w1.assign(nh, kNaN);
+  const size_t ka = a_scores.size() / nh, kb = b_scores.size() / nh;
+  std::vector<double> a(ka), b(kb);
+  for (int j : calibrated) {
+    double sq = 0.0;
+    for (int s = 0; s < h; ++s) {
+      const size_t cell = static_cast<size_t>(j) * h + s;
+      for (size_t e = 0; e < ka; ++e) a[e] = a_scores[e * nh + cell];
+      for (size_t e = 0; e < kb; ++e) b[e] = b_scores[e * nh + cell];
+      const double w = EmpiricalWasserstein1(a, b);
+      d.w1[cell] = w;
+      sq += w * w;
+    }
+    d.norm = std::max(d.norm, std::sqrt(sq));
+  }
+  return d;
+}
+
+// One row per iteration: radii, estimates, Δq, W₁, the rank choice and the test set.
+void WriteIterations(H5Output& out, const std::string& g,
+                     const std::vector<IterationResult>& iterations, int64_t n, int64_t h) {
+  const int64_t rows = static_cast<int64_t>(iterations.size());
+  std::vector<double> q, q_hat, w1, dq, w1n, contraction, eps;
+  std::vector<int64_t> rk, rv, rp;
+  std::vector<std::string> test;
+  for (const IterationResult& r : iterations) {
+    q.insert(q.end(), r.q.begin(), r.q.end());
+    q_hat.insert(q_hat.end(), r.q_hat.begin(), r.q_hat.end());
+    w1.insert(w1.end(), r.w1.begin(), r.w1.end());
+    dq.push_back(r.delta_q);
+    w1n.push_back(r.w1_norm);
+    contraction.push_back(r.contraction);
+    rk.push_back(r.rank.k);
+    rv.push_back(r.rank.v);
+    rp.push_back(r.rank.p);
+    eps.push_back(r.rank.epsilon_effective);
+    test.push_back(r.test_set);
+  }
+  out.WriteDoubles(g + "/q", {rows, n, h}, q);
+  out.WriteDoubles(g + "/q_hat", {rows, n, h}, q_hat);
+  out.WriteDoubles(g + "/w1", {rows, n, h}, w1);
+  out.WriteDoubles(g + "/delta_q", {rows}, dq);
+  out.WriteDoubles(g + "/w1_norm", {rows}, w1n);
+  out.WriteDoubles(g + "/contraction", {rows}, contraction);
+  out.WriteInts(g + "/rank_k", {rows}, rk);
+  out.WriteInts(g + "/rank_v", {rows}, rv);
+  out.WriteInts(g + "/rank_p", {rows}, rp);
+  out.WriteDoubles(g + "/eps_effective", {rows}, eps);
+  out.WriteStrings(g + "/test_set", test);
+}
+
+// One row per iteration: the test set's evaluation metrics.
+void WriteMetrics(H5Output& out, const std::string& mg,
+                  const std::vector<IterationResult>& iterations, int64_t h) {
+  const int64_t rows = static_cast<int64_t>(iterations.size());
+  std::vector<double> coll, coll_ep, succ, nav, dev_e, dev_o, mis, mis_step;
+  std::vector<int64_t> episodes, status;
+  for (const IterationResult& r : iterations) {
+    const EvaluationMetrics& e = r.metrics;
+    coll.push_back(e.collision);
+    coll_ep.push_back(e.collision_episode);
+    succ.push_back(e.success);
+    nav.push_back(e.nav_time);
+    dev_e.push_back(e.ego_deviation);
+    dev_o.push_back(e.other_deviation);
+    mis.push_back(e.misdetection);
+    mis_step.insert(mis_step.end(), e.misdetection_step.begin(), e.misdetection_step.end());
+    episodes.push_back(e.episodes);
+    status.insert(status.end(), e.status_count.begin(), e.status_count.end());
+  }
+  out.WriteDoubles(mg + "/collision", {rows}, coll);
+  out.WriteDoubles(mg + "/collision_episode", {rows}, coll_ep);
+  out.WriteDoubles(mg + "/success", {rows}, succ);
+  out.WriteDoubles(mg + "/nav_time", {rows}, nav);
+  out.WriteDoubles(mg + "/ego_deviation", {rows}, dev_e);
+  out.WriteDoubles(mg + "/other_deviation", {rows}, dev_o);
+  out.WriteDoubles(mg + "/misdetection", {rows}, mis);
+  out.WriteDoubles(mg + "/misdetection_step", {rows, h}, mis_step);
+  out.WriteInts(mg + "/episodes", {rows}, episodes);
+  out.WriteInts(mg + "/status_count", {rows, kNumEpisodeStatus}, status);
+}
+
+// /methods/<name>: its attributes, then the iteration and the metric columns.
+void WriteMethod(H5Output& out, const MethodResult& m, int n, int h) {
+  const std::string g = "/methods/" + m.name;
+  out.SetDoubleAttr(g, "gamma", m.gamma);
+  out.SetIntAttr(g, "iterations", static_cast<int64_t>(m.rows.size()) - 1);
+  out.SetIntAttr(g, "stop_iteration", m.stop_iteration);
+  out.SetIntAttr(g, "final_iteration", m.final_iteration);
+  WriteIterations(out, g, m.rows, n, h);
+  WriteMetrics(out, g + "/metrics", m.rows, h);
+}
 
 class Runner {
  public:
@@ -139,18 +232,8 @@ class Runner {
     result_.horizon = h_;
     result_.calibrated_agents = calibrated_;
     try {
-      const std::vector<double> zero(static_cast<size_t>(n_) * h_, 0.0);
       PredictorSettings cv;  // constant velocity: the predictor before anything is learned
-      if (s_.run_ncp || s_.run_bcp || s_.run_icp) {
-        SetData tune = RunSet("bcp/tune", zero, false, cv, s_.tune_episodes, false, true,
-                              "D_tune^BCP: pi(0), constant-velocity predictions");
-        const PredictorSettings bcp = Train("bcp", {&tune});
-        IterationResult row0 = Row0(zero, RunSet("ncp/test", zero, false, bcp, s_.test_episodes,
-                                                 true, false, "test: pi(0), BCP predictor"));
-        if (s_.run_ncp) Finish(MethodResult{"ncp", 1.0, {row0}, -1, 0});
-        if (s_.run_bcp) RunBcp(row0, bcp);
-        if (s_.run_icp) RunIcp(row0, bcp);
-      }
+      if (s_.run_ncp || s_.run_bcp || s_.run_icp) RunWithBcpPredictor(cv);
       if (s_.run_iscp) RunIscp(cv);
       Assemble();
     } catch (const Cancelled&) {
@@ -163,55 +246,75 @@ class Runner {
  private:
   // ------------------------------------------------------------------ methods
 
+  std::vector<double> Zero() const { return std::vector<double>(static_cast<size_t>(n_) * h_, 0.0); }
+
+  // NCP, BCP and ICP share D_tune^BCP, the BCP predictor trained on it and row 0, the
+  // test of π(0) with that predictor.
+  void RunWithBcpPredictor(const PredictorSettings& cv) {
+    const std::vector<double> zero = Zero();
+    SetData tune = RunSet({"bcp/tune", SetRole::kTraining, s_.tune_episodes, zero, cv,
+                           "D_tune^BCP: pi(0), constant-velocity predictions"});
+    const PredictorSettings bcp = Train("bcp", {&tune});
+    IterationResult row0 = Row0(zero, RunSet({"ncp/test", SetRole::kTest, s_.test_episodes, zero,
+                                              bcp, "test: pi(0), BCP predictor"}));
+    if (s_.run_ncp) Finish(MethodResult{"ncp", 1.0, {row0}, -1, 0});
+    if (s_.run_bcp) RunBcp(row0, bcp);
+    if (s_.run_icp) RunIcp(row0, bcp);
+  }
+
   void RunBcp(const IterationResult& row0, const PredictorSettings& bcp) {
     MethodResult m{"bcp", 1.0, {row0}, -1, 1};
-    SetData cal = RunSet("bcp/cal", row0.q, false, bcp, s_.cal_episodes, false, false,
-                         "D_cal^BCP: pi(0), BCP predictor");
+    SetData cal = RunSet({"bcp/cal", SetRole::kCalibration, s_.cal_episodes, row0.q, bcp,
+                          "D_cal^BCP: pi(0), BCP predictor"});
     const Calibration c = Calibrate(cal);
     IterationResult row = Smoothed(m.rows.back(), c, 1.0, {}, {});
     row.iteration = 1;
     row.test_set = "";
-    Test("bcp/test", bcp, false, row);
+    Test("bcp/test", bcp, row);
     m.rows.push_back(std::move(row));
     Finish(std::move(m));
   }
 
   void RunIcp(const IterationResult& row0, const PredictorSettings& bcp) {
     Iterate("icp", s_.gamma_icp, row0, [&](int r, const IterationResult& prev) {
-      SetData cal = RunSet(fmt::format("icp/iter_{}/cal", r), prev.q, false, bcp,
-                           s_.iteration_cal, false, false,
-                           fmt::format("ICP D_cal^({}): pi(q^({})), BCP predictor", r, r - 1));
+      SetData cal = RunSet({fmt::format("icp/iter_{}/cal", r), SetRole::kCalibration,
+                            s_.iteration_cal, prev.q, bcp,
+                            fmt::format("ICP D_cal^({}): pi(q^({})), BCP predictor", r, r - 1)});
       return std::make_pair(std::move(cal), bcp);
     });
   }
 
   void RunIscp(const PredictorSettings& cv) {
-    const std::vector<double> zero(static_cast<size_t>(n_) * h_, 0.0);
+    const std::vector<double> zero = Zero();
     // Iteration 0: the agents ignore each other (no collision constraints at all).
+    SetSpec tune0{"iscp/iter_0/tune", SetRole::kTraining, s_.iteration_tune, zero, cv,
+                  "ISCP training data, iteration 0: agents ignore each other"};
+    tune0.ignore_others = true;
     std::vector<SetData> tune;
-    tune.push_back(RunSet("iscp/iter_0/tune", zero, true, cv, s_.iteration_tune, false, true,
-                          "ISCP training data, iteration 0: agents ignore each other"));
-    IterationResult row0 = Row0(zero, RunSet("iscp/iter_0/test", zero, true, cv, s_.test_episodes,
-                                             true, false, "test: agents ignore each other"));
+    tune.push_back(RunSet(tune0));
+    SetSpec test0{"iscp/iter_0/test", SetRole::kTest, s_.test_episodes, zero, cv,
+                  "test: agents ignore each other"};
+    test0.ignore_others = true;
+    IterationResult row0 = Row0(zero, RunSet(test0));
     PredictorSettings current = cv;
     Iterate("iscp", s_.gamma_iscp, row0, [&](int r, const IterationResult& prev) {
       if (r >= 2) {
         // Training data of this iteration: the policy deployed at row r − 1.
-        tune.push_back(RunSet(fmt::format("iscp/iter_{}/tune", r - 1), prev.q, false, current,
-                              s_.iteration_tune, false, true,
-                              fmt::format("ISCP training data: pi(q^({})), predictor {}", r - 1,
-                                          r - 1)));
+        tune.push_back(RunSet({fmt::format("iscp/iter_{}/tune", r - 1), SetRole::kTraining,
+                               s_.iteration_tune, prev.q, current,
+                               fmt::format("ISCP training data: pi(q^({})), predictor {}", r - 1,
+                                           r - 1)}));
       }
       std::vector<const SetData*> data;
       for (const SetData& d : tune) data.push_back(&d);
       current = Train(fmt::format("iscp_{}", r), data);
-      SetData cal = RunSet(fmt::format("iscp/iter_{}/cal", r), prev.q, r == 1, current,
-                           s_.iteration_cal, false, false,
-                           fmt::format("ISCP D_cal^({}): {}, predictor {}", r,
-                                       r == 1 ? "agents ignore each other"
-                                              : fmt::format("pi(q^({}))", r - 1),
-                                       r));
-      return std::make_pair(std::move(cal), current);
+      SetSpec cal{fmt::format("iscp/iter_{}/cal", r), SetRole::kCalibration, s_.iteration_cal,
+                  prev.q, current,
+                  fmt::format("ISCP D_cal^({}): {}, predictor {}", r,
+                              r == 1 ? "agents ignore each other" : fmt::format("pi(q^({}))", r - 1),
+                              r)};
+      cal.ignore_others = r == 1;
+      return std::make_pair(RunSet(cal), current);
     });
   }
 
@@ -229,7 +332,7 @@ class Runner {
       IterationResult row = Smoothed(m.rows.back(), c, gamma, prev_scores, scores);
       row.iteration = r;
       if (r >= 2 && m.rows.back().delta_q > 0) row.contraction = row.delta_q / m.rows.back().delta_q;
-      Test(fmt::format("{}/iter_{}/test", name, r), predictor, false, row);
+      Test(fmt::format("{}/iter_{}/test", name, r), predictor, row);
       if (m.stop_iteration < 0 && row.delta_q <= s_.phi) m.stop_iteration = r;
       m.rows.push_back(std::move(row));
       prev_scores = std::move(scores);
@@ -275,22 +378,9 @@ class Runner {
     row.w1_norm = kNaN;
     row.contraction = kNaN;
     if (!prev_scores.empty() && !scores.empty()) {
-      row.w1_norm = 0.0;
-      const size_t nh = static_cast<size_t>(n_) * h_;
-      const size_t ka = prev_scores.size() / nh, kb = scores.size() / nh;
-      std::vector<double> a(ka), b(kb);
-      for (int j : calibrated_) {
-        double sq = 0.0;
-        for (int s = 0; s < h_; ++s) {
-          const size_t cell = static_cast<size_t>(j) * h_ + s;
-          for (size_t e = 0; e < ka; ++e) a[e] = prev_scores[e * nh + cell];
-          for (size_t e = 0; e < kb; ++e) b[e] = scores[e * nh + cell];
-          const double w = EmpiricalWasserstein1(a, b);
-          row.w1[cell] = w;
-          sq += w * w;
-        }
-        row.w1_norm = std::max(row.w1_norm, std::sqrt(sq));
-      }
+      ScoreDistance d = Wasserstein(prev_scores, scores, n_, h_, calibrated_);
+      row.w1 = std::move(d.w1);
+      row.w1_norm = d.norm;
     }
     return row;
   }
@@ -331,10 +421,9 @@ class Runner {
     return c;
   }
 
-  void Test(const std::string& name, const PredictorSettings& predictor, bool ignore_others,
-            IterationResult& row) {
-    const SetData test = RunSet(name, row.q, ignore_others, predictor, s_.test_episodes, true,
-                                false, fmt::format("test: pi(q^({}))", row.iteration));
+  void Test(const std::string& name, const PredictorSettings& predictor, IterationResult& row) {
+    const SetData test = RunSet({name, SetRole::kTest, s_.test_episodes, row.q, predictor,
+                                 fmt::format("test: pi(q^({}))", row.iteration)});
     row.test_set = test.path;
     row.metrics = EvaluateSet(test, row.q);
   }
@@ -343,39 +432,38 @@ class Runner {
     return Evaluate(set.episodes, n_, h_, q, calibrated_, cp_agents_, n_ > 2);
   }
 
-  SetData RunSet(const std::string& name, const std::vector<double>& q, bool ignore_others,
-                 const PredictorSettings& predictor, int64_t count, bool test, bool keep_states,
-                 const std::string& description) {
-    EpisodeSettings es = s_.episode;
-    es.q = q;
-    es.ignore_others = ignore_others;
-    es.set_id = SetId(test ? kTestScenarios : name);
-    EpisodeSetInfo info;
-    info.num_agents = n_;
-    info.horizon = h_;
-    info.dt = es.mpc.model.dt;
-    info.q = q;
-    for (int i = 0; i < n_; ++i) info.uses_cp.push_back(es.UsesCp(i) ? 1 : 0);
-    info.description = description;
+  // ------------------------------------------------------------------ units
+
+  // The set from the journal if it holds it, else simulated and committed to the journal.
+  SetData RunSet(const SetSpec& spec) {
     SetData data;
-    data.path = "/sets/" + name;
-    const std::string unit = "set." + UnitName(name);
+    data.path = "/sets/" + spec.name;
+    const std::string unit = "set." + UnitName(spec.name);
     const std::string file = journal_.UnitPath(unit);
     copies_.push_back({file, "/set", data.path});
+    const bool keep_states = spec.role == SetRole::kTraining;
     if (journal_.Has(unit)) return ReadSet(file, std::move(data), keep_states);
+    return SimulateSet(spec, file, std::move(data), keep_states);
+  }
+
+  SetData SimulateSet(const SetSpec& spec, const std::string& file, SetData data,
+                      bool keep_states) {
+    EpisodeSettings es = s_.episode;
+    es.q = spec.q;
+    es.ignore_others = spec.ignore_others;
+    es.set_id = SetId(spec.role == SetRole::kTest ? kTestScenarios : spec.name);
     std::unique_ptr<H5Output> part = H5Output::Create(file, s_.storage);
-    std::unique_ptr<EpisodeSetWriter> writer = part->BeginSet("/set", info);
+    std::unique_ptr<EpisodeSetWriter> writer =
+        part->BeginSet("/set", MakeSetInfo(es, spec.description));
     CollectingWriter tee(*writer, keep_states);
     BatchSettings batch;
-    batch.num_episodes = count;
+    batch.num_episodes = spec.episodes;
     batch.threads = s_.threads;
-    if (obs_.begin) obs_.begin(name, count);
+    if (obs_.begin) obs_.begin(spec.name, spec.episodes);
     const BatchResult r = RunBatch(
-        es, s_.solver, predictor, batch, &tee,
+        es, s_.solver, spec.predictor, batch, &tee,
         [&](int64_t done, int64_t total, const AggregateMetrics& m) {
-          if (obs_.progress)
-            obs_.progress(done, total, fmt::format("collision {:.1f}%  success {:.1f}%",
-                                                   100 * m.CollisionRate(), 100 * m.SuccessRate()));
+          if (obs_.progress) obs_.progress(done, total, ProgressDetail(m));
         },
         cancel_);
     if (obs_.end) obs_.end();
@@ -383,38 +471,27 @@ class Runner {
     tee.Finish();
     part->Commit();
     result_.episodes_simulated += r.episodes_done;
-    data.episodes = std::move(tee.summaries);
-    data.trajectories = std::move(tee.trajectories);
-    return data;
+    return Collected(std::move(data), tee);
   }
 
   // A set the journal already holds, read back episode by episode.
   SetData ReadSet(const std::string& file, SetData data, bool keep_states) {
     std::unique_ptr<EpisodeSetReader> reader = EpisodeSetReader::Open(file, "/set");
     EpisodeRecord rec;
-    struct Null final : EpisodeSetWriter {
-      void Append(const EpisodeRecord&) override {}
-      void Finish() override {}
-      int64_t num_episodes() const override { return 0; }
-    } null;
+    NullSetWriter null;
     CollectingWriter tee(null, keep_states);
     for (int64_t e = 0; e < reader->summary().num_episodes; ++e) {
       reader->ReadEpisode(e, rec);
       tee.Append(rec);
     }
-    data.episodes = std::move(tee.summaries);
-    data.trajectories = std::move(tee.trajectories);
+    data = Collected(std::move(data), tee);
     ++result_.units_resumed;
     Log(fmt::format("  {}: {} episodes read back from the journal", data.path, data.episodes.size()));
     return data;
   }
 
-  static std::string UnitName(std::string name) {
-    for (char& c : name)
-      if (c == '/') c = '.';
-    return name;
-  }
-
+  // Predictor `name` from the journal if it holds it, else trained on the states of `sets`
+  // and committed to the journal.
   PredictorSettings Train(const std::string& name, const std::vector<const SetData*>& sets) {
     const std::string unit = "predictor." + name;
     const std::string file = journal_.UnitPath(unit);
@@ -428,6 +505,12 @@ class Runner {
       Log(fmt::format("  predictor {}: read back from the journal", name));
       return p;
     }
+    p.lstm_model = TrainPredictor(name, file, sets);
+    return p;
+  }
+
+  std::shared_ptr<LstmModel> TrainPredictor(const std::string& name, const std::string& file,
+                                            const std::vector<const SetData*>& sets) {
     std::vector<Trajectory> episodes;
     for (const SetData* s : sets)
       episodes.insert(episodes.end(), s->trajectories.begin(), s->trajectories.end());
@@ -462,8 +545,7 @@ class Runner {
     Log(fmt::format("  predictor {}: {} episodes, {} epochs (best {}), validation loss {:.5f} m^2, "
                     "{:.1f} s",
                     name, count, r.epochs.size(), r.best_epoch, r.best_validation_loss, secs));
-    p.lstm_model = r.model;
-    return p;
+    return r.model;
   }
 
   // ------------------------------------------------------------------ output
@@ -477,7 +559,7 @@ class Runner {
   void Assemble() {
     WriteRootAttributes();
     for (const Copy& c : copies_) out_.CopyGroup(c.file, c.src, c.dst);
-    for (const MethodResult& m : result_.methods) WriteMethod(m);
+    for (const MethodResult& m : result_.methods) WriteMethod(out_, m, n_, h_);
   }
 
   void WriteRootAttributes() {
@@ -514,66 +596,6 @@ class Runner {
                       e.ego_deviation, e.other_deviation, e.nav_time));
     }
     result_.methods.push_back(std::move(m));
-  }
-
-  void WriteMethod(const MethodResult& m) {
-    const std::string g = "/methods/" + m.name;
-    const int64_t rows = static_cast<int64_t>(m.rows.size()), n = n_, h = h_;
-    std::vector<double> q, q_hat, w1, dq, w1n, contraction, eps;
-    std::vector<int64_t> rk, rv, rp;
-    std::vector<std::string> test;
-    std::vector<double> coll, coll_ep, succ, nav, dev_e, dev_o, mis, mis_step;
-    std::vector<int64_t> episodes, status;
-    for (const IterationResult& r : m.rows) {
-      q.insert(q.end(), r.q.begin(), r.q.end());
-      q_hat.insert(q_hat.end(), r.q_hat.begin(), r.q_hat.end());
-      w1.insert(w1.end(), r.w1.begin(), r.w1.end());
-      dq.push_back(r.delta_q);
-      w1n.push_back(r.w1_norm);
-      contraction.push_back(r.contraction);
-      rk.push_back(r.rank.k);
-      rv.push_back(r.rank.v);
-      rp.push_back(r.rank.p);
-      eps.push_back(r.rank.epsilon_effective);
-      test.push_back(r.test_set);
-      const EvaluationMetrics& e = r.metrics;
-      coll.push_back(e.collision);
-      coll_ep.push_back(e.collision_episode);
-      succ.push_back(e.success);
-      nav.push_back(e.nav_time);
-      dev_e.push_back(e.ego_deviation);
-      dev_o.push_back(e.other_deviation);
-      mis.push_back(e.misdetection);
-      mis_step.insert(mis_step.end(), e.misdetection_step.begin(), e.misdetection_step.end());
-      episodes.push_back(e.episodes);
-      status.insert(status.end(), e.status_count.begin(), e.status_count.end());
-    }
-    out_.SetDoubleAttr(g, "gamma", m.gamma);
-    out_.SetIntAttr(g, "iterations", rows - 1);
-    out_.SetIntAttr(g, "stop_iteration", m.stop_iteration);
-    out_.SetIntAttr(g, "final_iteration", m.final_iteration);
-    out_.WriteDoubles(g + "/q", {rows, n, h}, q);
-    out_.WriteDoubles(g + "/q_hat", {rows, n, h}, q_hat);
-    out_.WriteDoubles(g + "/w1", {rows, n, h}, w1);
-    out_.WriteDoubles(g + "/delta_q", {rows}, dq);
-    out_.WriteDoubles(g + "/w1_norm", {rows}, w1n);
-    out_.WriteDoubles(g + "/contraction", {rows}, contraction);
-    out_.WriteInts(g + "/rank_k", {rows}, rk);
-    out_.WriteInts(g + "/rank_v", {rows}, rv);
-    out_.WriteInts(g + "/rank_p", {rows}, rp);
-    out_.WriteDoubles(g + "/eps_effective", {rows}, eps);
-    out_.WriteStrings(g + "/test_set", test);
-    const std::string mg = g + "/metrics";
-    out_.WriteDoubles(mg + "/collision", {rows}, coll);
-    out_.WriteDoubles(mg + "/collision_episode", {rows}, coll_ep);
-    out_.WriteDoubles(mg + "/success", {rows}, succ);
-    out_.WriteDoubles(mg + "/nav_time", {rows}, nav);
-    out_.WriteDoubles(mg + "/ego_deviation", {rows}, dev_e);
-    out_.WriteDoubles(mg + "/other_deviation", {rows}, dev_o);
-    out_.WriteDoubles(mg + "/misdetection", {rows}, mis);
-    out_.WriteDoubles(mg + "/misdetection_step", {rows, h}, mis_step);
-    out_.WriteInts(mg + "/episodes", {rows}, episodes);
-    out_.WriteInts(mg + "/status_count", {rows, kNumEpisodeStatus}, status);
   }
 
   struct Copy {

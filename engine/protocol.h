@@ -14,6 +14,7 @@
 #include "calibration/conformal.h"
 #include "engine/calibration_reduce.h"
 #include "engine/episode.h"
+#include "engine/episode_sets.h"
 #include "engine/h5_output.h"
 #include "predictors/lstm_trainer.h"
 
@@ -114,15 +115,6 @@ ProtocolResult RunProtocol(const ProtocolSettings& settings, RunJournal& journal
                            const std::atomic<bool>* cancel);
 
 // Evaluation metrics of one set from its per-episode records' summaries; exposed for tests.
-struct EpisodeSummary {
-  int8_t status = 0;
-  int8_t success = 0;
-  std::vector<int8_t> collided;   // (N)
-  std::vector<int8_t> reached_goal;
-  std::vector<double> nav_time;   // (N)
-  std::vector<double> deviation;  // (N)
-  std::vector<double> scores;     // (N, H)
-};
 EvaluationMetrics Evaluate(const std::vector<EpisodeSummary>& episodes, int num_agents,
                            int horizon, const std::vector<double>& q,
                            const std::vector<int>& calibrated_agents,

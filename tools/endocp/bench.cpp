@@ -8,6 +8,7 @@
 #include <fmt/format.h>
 
 #include "engine/batch.h"
+#include "engine/episode_sets.h"
 #include "engine/h5_output.h"
 #include "tools/endocp/commands.h"
 #include "tools/endocp/config_registry.h"
@@ -78,12 +79,7 @@ std::function<int()> RegisterBench(CLI::App& app) {
         std::unique_ptr<EpisodeSetWriter> writer;
         if (o.write) {
           out = H5Output::Create(o.scratch + "/endocp-bench.h5", H5Settings{});
-          EpisodeSetInfo info;
-          info.num_agents = o.agents;
-          info.horizon = es.horizon();
-          info.q = es.q;
-          info.uses_cp.assign(o.agents, 1);
-          writer = out->BeginSet("/", info);
+          writer = out->BeginSet("/", MakeSetInfo(es, "endocp bench"));
         }
         fmt::print(stderr, "bench: {} at {} thread(s), {} episodes ...\n", name, b.threads,
                    b.num_episodes);

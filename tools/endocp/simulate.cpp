@@ -10,6 +10,7 @@
 
 #include "engine/batch.h"
 #include "engine/checkpoint_writer.h"
+#include "engine/episode_sets.h"
 #include "engine/journal.h"
 #include "engine/h5_output.h"
 #include "tools/endocp/commands.h"
@@ -249,13 +250,7 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
     const std::string config = reg->ToToml("simulate", true);
     std::unique_ptr<RunJournal> journal = OpenJournal(o.out, config, o.resume);
     std::unique_ptr<H5Output> output = CreateOutput(o.out, h5, config, o.world.seed);
-    EpisodeSetInfo info;
-    info.num_agents = o.world.agents;
-    info.horizon = o.world.horizon;
-    info.dt = es.mpc.model.dt;
-    info.q = es.q;
-    for (int i = 0; i < o.world.agents; ++i) info.uses_cp.push_back(es.UsesCp(i) ? 1 : 0);
-    info.description = "endocp simulate";
+    const EpisodeSetInfo info = MakeSetInfo(es, "endocp simulate");
     std::unique_ptr<EpisodeSetWriter> writer = output->BeginSet("/", info);
 
     // Completed checkpoints of an interrupted run go into the output first, unchanged.
@@ -272,9 +267,7 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
       result = RunBatch(
           es, solver, predictor, batch, &checkpointed,
           [&](int64_t done, int64_t, const AggregateMetrics&) {
-            progress.Update(done, fmt::format("collision {:.1f}%  success {:.1f}%",
-                                              100 * totals.CollisionRate(),
-                                              100 * totals.SuccessRate()));
+            progress.Update(done, ProgressDetail(totals));
           },
           &g_cancel);
       progress.Finish();

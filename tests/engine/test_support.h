@@ -18,7 +18,8 @@ namespace endocp::test {
 inline std::atomic<bool> g_counting{false};
 inline std::atomic<long> g_allocations{0};
 
-// Keeps a copy of every record it is given, and checks the order.
+// Keeps a copy of every record it is given, and checks the order (the engine's
+// CollectingWriter, engine/episode_sets.h, keeps only what the protocol evaluates).
 class CollectingWriter : public EpisodeSetWriter {
  public:
   void Append(const EpisodeRecord& r) override {

@@ -1,10 +1,26 @@
 # solvers: the MPC problem (dynamics, cost, constraints, derivatives) and its backends.
 # Depends on no other endocp target. Ipopt headers appear only in ipopt_solver.cpp.
+
+# The native core, one file per role (solvers/native_core.h). tests/CMakeLists.txt
+# compiles the same files a second time under Eigen's malloc guard.
+set(native_core_sources
+  native_eval.cpp
+  native_kkt.cpp
+  native_riccati.cpp
+  native_line_search.cpp
+  native_start.cpp
+  native_dual_cache.cpp
+  native_solve.cpp
+)
+list(TRANSFORM native_core_sources PREPEND ${CMAKE_CURRENT_SOURCE_DIR}/)
+set(ENDOCP_NATIVE_CORE_SOURCES ${native_core_sources} PARENT_SCOPE)
+
 add_library(endocp_solvers
   mpc_problem.cpp
   mpc_solver.cpp
   ipopt_solver.cpp
   native_solver.cpp
+  ${native_core_sources}
 )
 target_include_directories(endocp_solvers PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(endocp_solvers PUBLIC Eigen3::Eigen PRIVATE PkgConfig::IPOPT)

@@ -1,4 +1,5 @@
-// NativeSolver: the MpcSolver face of the header-only core in solvers/native_core.h.
+// NativeSolver: the MpcSolver face of the core in solvers/native_core.h, and the validation
+// of NativeSettings.
 
 #include "solvers/native_solver.h"
 

@@ -59,7 +59,7 @@ class NativeSolver final : public MpcSolver {
                        FlatMultipliers& out) const;
 
  private:
-  struct Impl;  // the header-only core of solvers/native_core.h
+  struct Impl;  // the core of solvers/native_core.h
   std::unique_ptr<Impl> impl_;
 };
 

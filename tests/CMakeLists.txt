@@ -25,6 +25,18 @@ endfunction()
 endocp_add_tests(calibration endocp_calibration)
 endocp_add_tests(predictors endocp_predictors)
 endocp_add_tests(solvers endocp_solvers)
+
+# The native core compiled a second time under Eigen's malloc guard, for the no-allocation
+# test in test_native_solver.cpp (docs/native_solver.md, "No heap allocation"). The guard
+# header is force-included, so these files see the same EIGEN_RUNTIME_NO_MALLOC and
+# eigen_assert as the test, and native_core.h puts them in their own inline namespace.
+add_library(endocp_native_nomalloc STATIC
+  ${ENDOCP_NATIVE_CORE_SOURCES}
+  ${CMAKE_CURRENT_SOURCE_DIR}/solvers/eigen_malloc_guard.cpp)
+target_compile_options(endocp_native_nomalloc PRIVATE
+  -include ${CMAKE_CURRENT_SOURCE_DIR}/solvers/eigen_malloc_guard.h)
+target_link_libraries(endocp_native_nomalloc PUBLIC endocp_solvers)
+target_link_libraries(test_native_solver PRIVATE endocp_native_nomalloc)
 endocp_add_tests(engine endocp_engine)
 endocp_add_tests(cli endocp_engine)
 

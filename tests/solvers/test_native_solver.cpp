@@ -5,21 +5,15 @@
 //
 // The no-allocation test needs Eigen's malloc guard inside the code that solves. The
 // guard only exists in translation units compiled with EIGEN_RUNTIME_NO_MALLOC, so this
-// file defines it before any Eigen header and includes the header-only solver core
-// (solvers/native_core.h): the whole solve is compiled here, with the guard, in its own
-// inline namespace (no ODR clash with the copy in endocp_solvers). eigen_assert is
-// redefined to count failures because Release builds compile the default one away.
-// Independently of Eigen, global operator new is replaced below to count every C++ heap
-// allocation in the process, which covers the library's NativeSolver as well.
+// file includes eigen_malloc_guard.h before any Eigen header, and links
+// endocp_native_nomalloc: the native core's files compiled again with that same header
+// (tests/CMakeLists.txt). native_core.h then names that guarded copy, in its own inline
+// namespace (no ODR clash with the copy in endocp_solvers). The header redefines
+// eigen_assert to count the guard's failures because Release builds compile the default
+// one away. Independently of Eigen, global operator new is replaced below to count every
+// C++ heap allocation in the process, which covers the library's NativeSolver as well.
 
-#define EIGEN_RUNTIME_NO_MALLOC
-namespace endocp_test {
-void EigenAssertFailed(const char* what);
-}  // namespace endocp_test
-#define eigen_assert(x)                                           \
-  do {                                                            \
-    if (!(x)) ::endocp_test::EigenAssertFailed(#x);               \
-  } while (false)
+#include "tests/solvers/eigen_malloc_guard.h"
 
 #include <algorithm>
 #include <atomic>
@@ -50,18 +44,7 @@ void EigenAssertFailed(const char* what);
 #pragma GCC diagnostic ignored "-Wmismatched-new-delete"
 
 namespace endocp_test {
-std::atomic<long> g_eigen_assert_failures{0};
 std::atomic<long> g_new_calls{0};
-std::atomic<const char*> g_last_eigen_assert{""};
-// Counts the malloc guard's assertion; any other Eigen assertion is a real bug: abort.
-void EigenAssertFailed(const char* what) {
-  if (std::strstr(what, "heap allocation is forbidden") == nullptr) {
-    std::fprintf(stderr, "eigen_assert failed: %s\n", what);
-    std::abort();
-  }
-  ++g_eigen_assert_failures;
-  g_last_eigen_assert = what;
-}
 }  // namespace endocp_test
 
 void* operator new(std::size_t n) {
@@ -485,6 +468,13 @@ TEST(NativeSolver, SolveNeverAllocates) {
     Eigen::internal::set_is_malloc_allowed(true);
     EXPECT_EQ(probe.sum(), 64.0);
     EXPECT_EQ(g_eigen_assert_failures - before, 1) << "EIGEN_RUNTIME_NO_MALLOC not effective";
+    // And in the guarded copy of the native core's library.
+    const long library_before = g_eigen_assert_failures;
+    Eigen::internal::set_is_malloc_allowed(false);
+    endocp_test::AllocateInGuardedLibrary();
+    Eigen::internal::set_is_malloc_allowed(true);
+    EXPECT_EQ(g_eigen_assert_failures - library_before, 1)
+        << "guard not effective in endocp_native_nomalloc";
     const long new_before = g_new_calls;
     double* volatile probe_new = new double[4];  // volatile: the pair cannot be elided
     delete[] probe_new;

@@ -7,7 +7,7 @@
 //   native_line_search.cpp  filter line search, second-order correction, fraction to boundary
 //   native_start.cpp        objective scaling and the starting point
 //   native_dual_cache.cpp   the per-plan dual cache of the warm start
-//   native_solve.cpp        the solve loop, the returned plan and multipliers
+//   native_solve.cpp        Solve as a list of phases, the returned plan and multipliers
 //
 // endocp_solvers compiles these files once; the no-allocation test compiles them again
 // with EIGEN_RUNTIME_NO_MALLOC (endocp_native_nomalloc, tests/CMakeLists.txt), so that
@@ -22,8 +22,10 @@
 //   row 4,5: v − v_min, v_max − v     row 6+2j: s_j      row 7+2j: c_j(p) + s_j
 #pragma once
 
-#include <cmath>
+#include <algorithm>
+#include <limits>
 #include <memory>
+#include <optional>
 
 #include <Eigen/Core>
 
@@ -59,28 +61,44 @@ using Mat24 = Eigen::Matrix<double, 2, 4>;
 using IneqVec = Eigen::Matrix<double, kMaxIneq, 1>;
 using ObsVec = Eigen::Matrix<double, kMaxObstacles, 1>;
 
-// Everything the solver keeps about block k (u_k, x_{k+1}, s_{·,k+1}).
-struct Block {
-  // ---- Iterate
+// One point of block k in primal-dual space. Entries past M (s) and past 6 + 2M (t, z)
+// are not read.
+struct Iterate {
   Vec2 u;
   Vec4 x;
   ObsVec s;    // s_{j,k+1} [m²]
   IneqVec t;   // slacks of d(w) − t = 0, > 0
   IneqVec z;   // their duals, > 0
   Vec4 pi;     // costate π_{k+1} = −λ_{k+1} of x_{k+1} = f(x_k, u_k)
+};
+
+// Residuals of block k at a point.
+struct Residuals {
+  Vec4 defect;  // f(x_k, u_k) − x_{k+1} = −h_k
+  IneqVec d;    // d_k(w)
+  IneqVec rd;   // d_k(w) − t_k
+};
+
+// Everything the solver keeps about block k (u_k, x_{k+1}, s_{·,k+1}).
+struct Block {
+  // ---- Points
+  Iterate cur;    // the iterate
+  Iterate trial;  // the line search's last trial point (its z, π set on acceptance)
+  Iterate best;   // smallest E_0 so far, returned unless the solve converged
+  Iterate step;   // Newton step (Δu, Δx, Δs, Δt, Δz); its pi is π⁺, not an increment
   // ---- Obstacle data of step k+1
   double ox[kMaxObstacles], oy[kMaxObstacles];  // Ŷ_{j,k+1} [m]
   double rr[kMaxObstacles];                     // r_{j,k+1}² [m²]
-  // ---- Evaluation at the iterate
+  // ---- Evaluation
+  Residuals res;        // at cur
+  Residuals res_trial;  // at trial
   Mat4 a;           // ∂f/∂x at (x_k, u_k)
   Mat42 b;          // ∂f/∂u at (x_k, u_k)
-  Vec4 defect;      // f(x_k, u_k) − x_{k+1} = −h_k
-  IneqVec d;        // d_k(w)
   double cgx[kMaxObstacles], cgy[kMaxObstacles];  // ∇_p c_j = 2 (p − Ŷ)
   double cos_th = 0, sin_th = 0, tan_phi = 0, sec2_phi = 0, v_prev = 0;  // at (x_k, u_k)
-  // ---- Newton system (right-hand side built from rd and bvec)
-  IneqVec rd;       // constraint residual d − t used in the right-hand side
-  Vec4 bvec;        // dynamics residual −h used in the right-hand side
+  // ---- Newton system
+  IneqVec rd;       // right-hand side on the rows d − t (res.rd, or the SOC's)
+  Vec4 bvec;        // right-hand side on the dynamics (res.defect, or the SOC's)
   IneqVec sigma;    // Σ = z / t
   IneqVec zeta;     // μ/t − Σ rd
   Mat2 huu;         // ∇²_{u_k} of the condensed Lagrangian
@@ -97,25 +115,6 @@ struct Block {
   Vec2 kff;         // feedforward k = −Quu⁻¹ qu
   Mat4 P;           // cost-to-go Hessian at x_{k+1}
   Vec4 p;           // cost-to-go gradient at x_{k+1}
-  // ---- Step
-  Vec2 du;
-  Vec4 dx;
-  ObsVec ds;
-  IneqVec dt, dz;
-  Vec4 pi_new;      // π_{k+1} of the Newton step (full, not an increment)
-  // ---- Trial point of the line search
-  Vec2 u_tr;
-  Vec4 x_tr;
-  ObsVec s_tr;
-  IneqVec t_tr;
-  Vec4 defect_tr;
-  IneqVec rd_tr;
-  // ---- Best iterate so far (returned when the iteration cap hits)
-  Vec2 u_best;
-  Vec4 x_best;
-  ObsVec s_best;
-  IneqVec z_best;
-  Vec4 pi_best;
 };
 
 // Duals of one returned plan, shifted one step as ShiftPlan shifts the primal. Keyed by
@@ -158,75 +157,59 @@ struct PointValues {
   double infeasibility = 0.0;  // ‖h‖₁ + ‖d − t‖₁
 };
 
-// x⁺ = f(x, u), with the expressions of BicycleStep.
-inline void Step(const BicycleParams& p, const Vec4& x, const Vec2& u, Vec4& next) {
-  const double theta = x(2), v = x(3);
-  next(0) = x(0) + p.dt * v * std::cos(theta);
-  next(1) = x(1) + p.dt * v * std::sin(theta);
-  next(2) = theta + p.dt * v * std::tan(u(0)) / p.wheelbase;
-  next(3) = v + p.dt * u(1);
-}
+// Parts of the scaled KKT error E_0 at the iterate.
+struct KktError {
+  double stationarity = 0.0;     // ‖∇L‖∞ / s_d
+  double feasibility = 0.0;      // max(‖h‖∞, ‖d − t‖∞)
+  double complementarity = 0.0;  // ‖t∘z‖∞ / s_c
+  double compl_scale = 1.0;      // s_c
+  double Overall() const {  // E_0, the largest of the three
+    return std::max(std::max(stationarity, feasibility), complementarity);
+  }
+};
 
-// f, A = ∂f/∂x, B = ∂f/∂u in one pass; keeps the trigonometric values in `bk` for the
-// curvature (BicycleSecondOrder without re-evaluating them).
-inline void StepJacobians(const BicycleParams& p, const Vec4& x, const Vec2& u, Vec4& next,
-                          Mat4& a, Mat42& b, Block& bk) {
-  const double theta = x(2), v = x(3);
-  const double c = std::cos(theta), s = std::sin(theta), tn = std::tan(u(0));
-  const double cphi = std::cos(u(0));
-  const double sec2 = 1.0 / (cphi * cphi);
-  bk.cos_th = c;
-  bk.sin_th = s;
-  bk.tan_phi = tn;
-  bk.sec2_phi = sec2;
-  bk.v_prev = v;
-  next(0) = x(0) + p.dt * v * c;
-  next(1) = x(1) + p.dt * v * s;
-  next(2) = theta + p.dt * v * tn / p.wheelbase;
-  next(3) = v + p.dt * u(1);
-  a.setIdentity();
-  a(0, 2) = -p.dt * v * s;
-  a(0, 3) = p.dt * c;
-  a(1, 2) = p.dt * v * c;
-  a(1, 3) = p.dt * s;
-  a(2, 3) = p.dt * tn / p.wheelbase;
-  b.setZero();
-  b(2, 0) = p.dt * v * sec2 / p.wheelbase;
-  b(3, 1) = p.dt;
-}
+// What one solve carries from iteration to iteration besides the iterate.
+struct Progress {
+  double mu = 0.0;          // barrier parameter μ
+  double best_error = std::numeric_limits<double>::infinity();  // E_0 of Block::best
+  double delta_last = 0.0;  // δ of the last regularised factorisation (0: none yet)
+  double theta_max = 0.0;   // filter envelope: trial points with θ > θ_max are rejected
+  double theta_min = 0.0;   // switching condition applies below θ_min
+  int forced_steps = 0;     // filter-rejected steps taken
+  int dual_slot = -1;       // dual-cache slot the warm start matched (−1: cold)
+};
+
+// What InitializeIterate returns: the loop's state at the start and the values there.
+struct Start {
+  Progress progress;
+  PointValues values;
+};
+
+// A Newton step left in Block::step: the δ of its factorisation and the directional
+// derivative of the barrier objective along it (NaN when the step is not finite).
+struct Direction {
+  double delta = 0.0;
+  double slope = 0.0;
+};
+
+// Step lengths of a trial point: α_p on (u, x, s, t) and π, α_d on z.
+struct StepLengths {
+  double primal = 1.0;
+  double dual = 1.0;
+  bool forced = false;  // taken although the filter rejected it
+};
+
+// d_k(w) of block k at `pt`; also ∇_p c_j when cgx, cgy are given.
+void Inequalities(const Context& c, const Block& bk, const Iterate& pt, IneqVec& d,
+                  double* cgx, double* cgy);
 
 // Pareto filter of (θ, φ) pairs for the line search, fixed capacity.
 class Filter {
  public:
   void Reset() { size_ = 0; }
-  // True when some entry (θ_j, φ_j) has θ ≥ θ_j and φ ≥ φ_j (the trial is not acceptable).
-  bool Dominates(double theta, double phi) const {
-    for (int i = 0; i < size_; ++i) {
-      if (theta >= theta_[i] && phi >= phi_[i]) return true;
-    }
-    return false;
-  }
-  void Add(double theta, double phi) {
-    int n = 0;  // drop the entries the new one dominates
-    for (int i = 0; i < size_; ++i) {
-      if (!(theta_[i] >= theta && phi_[i] >= phi)) {
-        theta_[n] = theta_[i];
-        phi_[n] = phi_[i];
-        ++n;
-      }
-    }
-    size_ = n;
-    if (size_ == kCapacity) {  // full: forget the oldest entry
-      for (int i = 1; i < size_; ++i) {
-        theta_[i - 1] = theta_[i];
-        phi_[i - 1] = phi_[i];
-      }
-      --size_;
-    }
-    theta_[size_] = theta;
-    phi_[size_] = phi;
-    ++size_;
-  }
+  // True when some entry (θ_j, φ_j) has θ ≥ θ_j and φ ≥ φ_j (the trial is unacceptable).
+  bool Dominates(double theta, double phi) const;
+  void Add(double theta, double phi);
 
  private:
   static constexpr int kCapacity = 64;
@@ -235,14 +218,9 @@ class Filter {
   int size_ = 0;
 };
 
-enum class LineSearchResult { kAccepted, kForced, kRejected };
-
 class NativeCore {
  public:
-  explicit NativeCore(const NativeSettings& settings)
-      : settings_(settings), ws_(std::make_unique<Workspace>()) {
-    settings_.Validate();
-  }
+  explicit NativeCore(const NativeSettings& settings);  // validates
 
   const NativeSettings& settings() const { return settings_; }
   const NativeReport& report() const { return report_; }
@@ -252,54 +230,55 @@ class NativeCore {
   void Multipliers(const MpcProblem& problem, int num_obstacles, FlatMultipliers& out) const;
 
  private:
-  // ---- Phases of one iteration
+  // Solve runs Setup, ScaleObjective and InitializeIterate, then per iteration
+  // ComputeKktError, CheckConvergence, UpdateBarrierParameter, ComputeSearchDirection,
+  // ComputeAcceptableTrialPoint and AcceptTrialPoint, and ends with Finish.
+
+  // ---- native_solve.cpp
   void Setup(const MpcProblem& problem, const MpcParameters& params);
-  bool InitializeDuals(const MpcPlan& plan);
-  void InitializePrimal(const MpcPlan& plan, double push);
+  std::optional<SolveStatus> CheckConvergence(const KktError& error,
+                                              const PointValues& values, int iter,
+                                              Progress& progress);
+  double UpdateBarrierParameter(double mu, const KktError& error);
+  SolveInfo Finish(const MpcProblem& problem, const MpcParameters& params, SolveStatus status,
+                   int iterations, const Progress& progress, MpcPlan& plan);
+  // ---- native_start.cpp
   void ScaleObjective(const MpcPlan& plan);
-  void CentreSlackPairs(Block& bk, double mu);
-  void InitializeCostates();
-  void Evaluate(PointValues& values);
-  double KktError();
-  double BarrierError(double mu) const;
-  void BuildHessian();
-  void BuildGradient(double mu);
+  Start InitializeIterate(const MpcPlan& plan);
+  // ---- native_dual_cache.cpp
+  int WarmStartDuals(const MpcPlan& plan);
+  void StoreDuals(const MpcPlan& plan, int slot);
+  // ---- native_eval.cpp
+  PointValues EvaluateIterate();
+  std::optional<PointValues> EvaluateTrialPoint(double alpha);  // nullopt: not finite
+  // ---- native_kkt.cpp
+  KktError ComputeKktError() const;
+  double BarrierError(double mu, const KktError& error) const;
+  // ---- native_riccati.cpp
+  std::optional<Direction> ComputeSearchDirection(Progress& progress);
+  std::optional<Direction> ComputeFallbackDirection(double delta, double mu);
+  double NewtonStep(double mu);
+  double SecondOrderCorrection(double mu, double alpha);
   bool Factor(double delta);
-  void SolveVector();
-  double Recover(double mu);
-  void StepToBoundary(double tau, double& alpha_p, double& alpha_d) const;
-  bool Trial(double alpha, PointValues& values);
-  void Accept(double alpha_p, double alpha_d, double mu);
-  bool FactorWithRegularization(double& delta);
-  void ResetRightHandSide();
-  LineSearchResult LineSearch(double mu, double tau, double theta_max,
-                              double theta_min, const PointValues& cur, PointValues& trial,
-                              bool force);
-  void SaveBest();
-  void Output(bool use_best, MpcPlan& plan);
-  void StoreDuals(const MpcPlan& plan);
+  std::optional<double> FactorWithRegularization(double& delta_last);
+  // ---- native_line_search.cpp
+  std::optional<StepLengths> ComputeAcceptableTrialPoint(Direction direction,
+                                                         const PointValues& values,
+                                                         Progress& progress);
+  std::optional<StepLengths> LineSearch(double mu, double tau, double slope,
+                                        const PointValues& cur, const Progress& progress,
+                                        bool force);
+  PointValues AcceptTrialPoint(const StepLengths& step, double mu);
 
   NativeSettings settings_;
   std::unique_ptr<Workspace> ws_;  // (kMaxHorizon blocks) sized once, reused by every solve
   Context ctx_;
   Filter filter_;
   NativeReport report_;
-  double delta_last_ = 0.0;        // δ of the previous successful factorisation
-  double scaled_stat_feas_ = 0.0;  // max(‖∇L‖∞/s_d, feasibility) of the last KktError
-  double compl_scale_ = 1.0;       // s_c of the last KktError
-  int last_slot_ = -1;             // dual slot matched by this solve's warm start
   bool have_solution_ = false;     // a solve has left multipliers behind
   int last_h_ = 0, last_m_ = 0;
   double last_scale_ = 1.0;
 };
-
-// Inequality values of block k at (u, x, s); also ∇_p c_j when cgx is given.
-void Inequalities(const Context& c, const Block& bk, const Vec2& u, const Vec4& x,
-                  const ObsVec& s, IneqVec& d, double* cgx, double* cgy);
-// Stage cost of block k (the terms MpcProblem::Objective sums for step k+1).
-double StageCost(const Context& c, int k, const Vec2& u, const Vec4& x, const ObsVec& s);
-// Σ log t_i over the first n slacks.
-double LogSum(const IneqVec& t, int n);
 
 }  // namespace ENDOCP_NATIVE_CORE_NS
 }  // namespace native_detail

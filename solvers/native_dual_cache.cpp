@@ -10,11 +10,12 @@ namespace endocp {
 namespace native_detail {
 inline namespace ENDOCP_NATIVE_CORE_NS {
 
-// Looks up duals stored for this plan; returns true and fills z, π (shifted) on a hit.
-bool NativeCore::InitializeDuals(const MpcPlan& plan) {
+// Looks up duals stored for this plan; on a hit loads z, π (shifted, rescaled to this σ_f)
+// into the iterate and returns the slot, else −1.
+int NativeCore::WarmStartDuals(const MpcPlan& plan) {
   const Context& c = ctx_;
-  last_slot_ = -1;
-  if (!settings_.warm_start_duals) return false;
+  if (!settings_.warm_start_duals) return -1;
+  int match = -1;
   long best_stamp = -1;
   for (int i = 0; i < kDualSlots; ++i) {
     const DualSlot& sl = ws_->slot[i];
@@ -27,24 +28,26 @@ bool NativeCore::InitializeDuals(const MpcPlan& plan) {
     }
     if (diff <= settings_.warm_key_tolerance && sl.stamp > best_stamp) {
       best_stamp = sl.stamp;
-      last_slot_ = i;
+      match = i;
     }
   }
-  if (last_slot_ < 0) return false;
-  const DualSlot& sl = ws_->slot[last_slot_];
+  if (match < 0) return -1;
+  const DualSlot& sl = ws_->slot[match];
   const double rescale = c.scale / sl.scale;
   for (int k = 0; k < c.h; ++k) {
-    Block& bk = ws_->blk[k];
-    bk.z.head(c.nineq) = rescale * sl.z.col(k).head(c.nineq);
-    bk.pi = rescale * sl.pi.col(k);
+    Iterate& pt = ws_->blk[k].cur;
+    pt.z.head(c.nineq) = rescale * sl.z.col(k).head(c.nineq);
+    pt.pi = rescale * sl.pi.col(k);
   }
-  return true;
+  return match;
 }
 
-void NativeCore::StoreDuals(const MpcPlan& plan) {
+// Stores the duals of the best iterate for the warm start that will shift `plan`, in
+// `slot` (the one this solve's warm start matched) or else the least recently used one.
+void NativeCore::StoreDuals(const MpcPlan& plan, int slot) {
   const Context& c = ctx_;
   Workspace& w = *ws_;
-  int target = last_slot_;
+  int target = slot;
   if (target < 0) {
     long oldest = std::numeric_limits<long>::max();
     for (int i = 0; i < kDualSlots; ++i) {
@@ -68,13 +71,13 @@ void NativeCore::StoreDuals(const MpcPlan& plan) {
   sl.scale = c.scale;
   for (int k = 0; k < c.h; ++k) {
     const int src = std::min(k + 1, c.h - 1);
-    const Block& bs = w.blk[src];
+    const Iterate& best = w.blk[src].best;
     Vec2 u = plan.u.col(src);
     u(0) = std::clamp(u(0), -c.steer_max, c.steer_max);
     u(1) = std::clamp(u(1), c.accel_min, c.accel_max);
     sl.key.col(k) = u;
-    sl.z.col(k).head(c.nineq) = bs.z_best.head(c.nineq);
-    sl.pi.col(k) = bs.pi_best;
+    sl.z.col(k).head(c.nineq) = best.z.head(c.nineq);
+    sl.pi.col(k) = best.pi;
   }
 }
 

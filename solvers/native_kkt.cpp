@@ -9,25 +9,26 @@ namespace endocp {
 namespace native_detail {
 inline namespace ENDOCP_NATIVE_CORE_NS {
 
-// Scaled KKT error E_0 at the iterate (after Evaluate), Ipopt's definition:
+// Ipopt's definition, at the iterate as EvaluateIterate left it:
 //   E_0 = max(‖∇L‖∞ / s_d, max(‖h‖∞, ‖d − t‖∞), ‖t∘z‖∞ / s_c),
 //   s_d = max(s_max, (‖π‖₁ + ‖z‖₁)/(n_eq + n_ineq)) / s_max, s_c = max(s_max, ‖z‖₁/n_ineq) / s_max.
-double NativeCore::KktError() {
+KktError NativeCore::ComputeKktError() const {
   const Context& c = ctx_;
-  Workspace& w = *ws_;
+  const Workspace& w = *ws_;
   double stat = 0.0, feas = 0.0, comp0 = 0.0, sum_pi = 0.0, sum_z = 0.0;
   for (int k = 0; k < c.h; ++k) {
     const Block& bk = w.blk[k];
+    const Iterate& pt = bk.cur;
     const Vec4& wq = k == c.h - 1 ? c.qt2 : c.q2;
-    const IneqVec& z = bk.z;
+    const IneqVec& z = pt.z;
     // ∂L/∂u_k = 2R u + Bᵀπ_{k+1} − Σ z ∇_u d
-    Vec2 ru = c.r2.cwiseProduct(bk.u) + bk.b.transpose() * bk.pi;
+    Vec2 ru = c.r2.cwiseProduct(pt.u) + bk.b.transpose() * pt.pi;
     ru(0) -= z(kSteerLo) - z(kSteerHi);
     ru(1) -= z(kAccelLo) - z(kAccelHi);
     // ∂L/∂x_{k+1} = ∇J − π_{k+1} + A_{k+1}ᵀ π_{k+2} − Σ z ∇_x d
-    Vec4 rx = wq.cwiseProduct(bk.x - c.goal) - bk.pi;
+    Vec4 rx = wq.cwiseProduct(pt.x - c.goal) - pt.pi;
     rx(3) += c.wv - (z(kSpeedLo) - z(kSpeedHi));
-    if (k + 1 < c.h) rx.noalias() += w.blk[k + 1].a.transpose() * w.blk[k + 1].pi;
+    if (k + 1 < c.h) rx.noalias() += w.blk[k + 1].a.transpose() * w.blk[k + 1].cur.pi;
     double rs = 0.0;
     for (int j = 0; j < c.m; ++j) {
       const double zc = z(CollisionRow(j));
@@ -36,32 +37,32 @@ double NativeCore::KktError() {
       rs = std::max(rs, std::abs(c.rho - z(SlackRow(j)) - zc));
     }
     stat = std::max({stat, ru.cwiseAbs().maxCoeff(), rx.cwiseAbs().maxCoeff(), rs});
-    feas = std::max({feas, bk.defect.cwiseAbs().maxCoeff(),
-                     bk.rd.head(c.nineq).cwiseAbs().maxCoeff()});
-    for (int i = 0; i < c.nineq; ++i) comp0 = std::max(comp0, std::abs(bk.t(i) * bk.z(i)));
-    sum_pi += bk.pi.cwiseAbs().sum();
-    sum_z += bk.z.head(c.nineq).cwiseAbs().sum();
+    feas = std::max({feas, bk.res.defect.cwiseAbs().maxCoeff(),
+                     bk.res.rd.head(c.nineq).cwiseAbs().maxCoeff()});
+    for (int i = 0; i < c.nineq; ++i) comp0 = std::max(comp0, std::abs(pt.t(i) * pt.z(i)));
+    sum_pi += pt.pi.cwiseAbs().sum();
+    sum_z += pt.z.head(c.nineq).cwiseAbs().sum();
   }
   const double n_ineq = static_cast<double>(c.h * c.nineq);
   const double s_d = std::max(kScaleMax, (sum_pi + sum_z) / (n_ineq + kNx * c.h)) / kScaleMax;
   const double s_c = std::max(kScaleMax, sum_z / n_ineq) / kScaleMax;
-  report_.stationarity = stat / s_d;
-  report_.feasibility = feas;
-  report_.complementarity = comp0 / s_c;
-  scaled_stat_feas_ = std::max(stat / s_d, feas);
-  compl_scale_ = s_c;
-  return std::max(scaled_stat_feas_, comp0 / s_c);
+  KktError e;
+  e.stationarity = stat / s_d;
+  e.feasibility = feas;
+  e.complementarity = comp0 / s_c;
+  e.compl_scale = s_c;
+  return e;
 }
 
-// Barrier error E_μ: E_0 with ‖t∘z − μ‖∞ in place of ‖t∘z‖∞ (after KktError).
-double NativeCore::BarrierError(double mu) const {
+// E_μ: E_0 with ‖t∘z − μ‖∞ in place of ‖t∘z‖∞.
+double NativeCore::BarrierError(double mu, const KktError& error) const {
   const Context& c = ctx_;
   double comp = 0.0;
   for (int k = 0; k < c.h; ++k) {
-    const Block& bk = ws_->blk[k];
-    for (int i = 0; i < c.nineq; ++i) comp = std::max(comp, std::abs(bk.t(i) * bk.z(i) - mu));
+    const Iterate& pt = ws_->blk[k].cur;
+    for (int i = 0; i < c.nineq; ++i) comp = std::max(comp, std::abs(pt.t(i) * pt.z(i) - mu));
   }
-  return std::max(scaled_stat_feas_, comp / compl_scale_);
+  return std::max(std::max(error.stationarity, error.feasibility), comp / error.compl_scale);
 }
 
 }  // namespace ENDOCP_NATIVE_CORE_NS

@@ -1,67 +1,100 @@
 // Native core: the filter line search of Wächter & Biegler (2006) with one second-order
-// correction, the fraction-to-boundary rule and the acceptance of a trial point.
+// correction, the fraction-to-boundary rule, the fallbacks when no step is acceptable,
+// and the acceptance of a trial point.
 
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <optional>
 
 #include "solvers/native_core.h"
 
 namespace endocp {
 namespace native_detail {
 inline namespace ENDOCP_NATIVE_CORE_NS {
+namespace {
 
-void NativeCore::StepToBoundary(double tau, double& alpha_p, double& alpha_d) const {
-  const Context& c = ctx_;
-  const Workspace& w = *ws_;
-  alpha_p = 1.0;
-  alpha_d = 1.0;
+// Largest step lengths in (0, 1] that keep t + αΔt ≥ (1 − τ) t and z + αΔz ≥ (1 − τ) z.
+StepLengths StepToBoundary(const Context& c, double tau, const Workspace& w) {
+  StepLengths max_step;
   for (int k = 0; k < c.h; ++k) {
-    const Block& bk = w.blk[k];
+    const Iterate& pt = w.blk[k].cur;
+    const Iterate& st = w.blk[k].step;
     for (int i = 0; i < c.nineq; ++i) {
-      if (bk.dt(i) < 0.0 && -tau * bk.t(i) / bk.dt(i) < alpha_p) {
-        alpha_p = -tau * bk.t(i) / bk.dt(i);
+      if (st.t(i) < 0.0 && -tau * pt.t(i) / st.t(i) < max_step.primal) {
+        max_step.primal = -tau * pt.t(i) / st.t(i);
       }
-      if (bk.dz(i) < 0.0) alpha_d = std::min(alpha_d, -tau * bk.z(i) / bk.dz(i));
+      if (st.z(i) < 0.0) max_step.dual = std::min(max_step.dual, -tau * pt.z(i) / st.z(i));
     }
   }
+  return max_step;
 }
 
-// Moves the iterate to the trial point; duals by α_d (z) and α_p (π), then the κ_Σ
-// safeguard keeps z_i within [μ/(κ_Σ t_i), κ_Σ μ/t_i].
-void NativeCore::Accept(double alpha_p, double alpha_d, double mu) {
-  const Context& c = ctx_;
-  Workspace& w = *ws_;
-  const double ks = settings_.dual_safeguard;
-  for (int k = 0; k < c.h; ++k) {
-    Block& bk = w.blk[k];
-    bk.u = bk.u_tr;
-    bk.x = bk.x_tr;
-    bk.s.head(c.m) = bk.s_tr.head(c.m);
-    bk.t.head(c.nineq) = bk.t_tr.head(c.nineq);
-    for (int i = 0; i < c.nineq; ++i) {
-      const double z = bk.z(i) + alpha_d * bk.dz(i);
-      bk.z(i) = std::clamp(z, mu / (ks * bk.t(i)), ks * mu / bk.t(i));
-    }
-    bk.pi += alpha_p * (bk.pi_new - bk.pi);
+}  // namespace
+
+bool Filter::Dominates(double theta, double phi) const {
+  for (int i = 0; i < size_; ++i) {
+    if (theta >= theta_[i] && phi >= phi_[i]) return true;
   }
+  return false;
 }
 
-// Filter line search of Wächter & Biegler (2006) on (θ, φ) = (‖h‖₁ + ‖d − t‖₁,
-// J − μ Σ log t), with one second-order correction. With `force` a step the filter
-// rejects is taken anyway at the fraction-to-boundary length (after a reset of the
-// filter), the last resort before a line-search failure.
-LineSearchResult NativeCore::LineSearch(double mu, double tau, double theta_max,
-                                        double theta_min,
-                                        const PointValues& cur, PointValues& trial,
-                                        bool force) {
+void Filter::Add(double theta, double phi) {
+  int n = 0;  // drop the entries the new one dominates
+  for (int i = 0; i < size_; ++i) {
+    if (!(theta_[i] >= theta && phi_[i] >= phi)) {
+      theta_[n] = theta_[i];
+      phi_[n] = phi_[i];
+      ++n;
+    }
+  }
+  size_ = n;
+  if (size_ == kCapacity) {  // full: forget the oldest entry
+    for (int i = 1; i < size_; ++i) {
+      theta_[i - 1] = theta_[i];
+      phi_[i - 1] = phi_[i];
+    }
+    --size_;
+  }
+  theta_[size_] = theta;
+  phi_[size_] = phi;
+  ++size_;
+}
+
+// Line search along `direction`; when it fails, up to two retries with a larger δ, the
+// last of which may take a step the filter rejects (at most max_forced_steps per solve).
+// Leaves the accepted point in Block::trial.
+std::optional<StepLengths> NativeCore::ComputeAcceptableTrialPoint(Direction direction,
+                                                                   const PointValues& values,
+                                                                   Progress& progress) {
   const NativeSettings& s = settings_;
-  const Context& c = ctx_;
-  Workspace& w = *ws_;
-  double dbar = Recover(mu);
-  if (!std::isfinite(dbar)) return LineSearchResult::kRejected;
-  double alpha_p = 1.0, alpha_d = 1.0;
-  StepToBoundary(tau, alpha_p, alpha_d);
+  const double tau = std::max(s.tau_min, 1.0 - progress.mu);
+  for (int attempt = 0;; ++attempt) {
+    const bool force = attempt == 2 && progress.forced_steps < s.max_forced_steps;
+    const std::optional<StepLengths> step =
+        LineSearch(progress.mu, tau, direction.slope, values, progress, force);
+    if (step) {
+      if (step->forced) ++progress.forced_steps;
+      return step;
+    }
+    if (attempt == 2) return std::nullopt;
+    const std::optional<Direction> retry = ComputeFallbackDirection(direction.delta, progress.mu);
+    if (!retry) return std::nullopt;
+    direction = *retry;
+  }
+}
+
+// Filter line search on (θ, φ) = (‖h‖₁ + ‖d − t‖₁, J − μ Σ log t) from the point with
+// values `cur`, along the step in the workspace with directional derivative `slope`. With
+// `force` a step the filter rejects is taken anyway at the fraction-to-boundary length
+// (after a reset of the filter), the last resort before a line-search failure.
+std::optional<StepLengths> NativeCore::LineSearch(double mu, double tau, double slope,
+                                                  const PointValues& cur,
+                                                  const Progress& progress, bool force) {
+  const NativeSettings& s = settings_;
+  double dbar = slope;
+  if (!std::isfinite(dbar)) return std::nullopt;
+  const StepLengths max_step = StepToBoundary(ctx_, tau, *ws_);
   const double theta0 = cur.infeasibility;
   const double phi0 = cur.objective - mu * cur.barrier;
   const double round = 10.0 * std::numeric_limits<double>::epsilon() * std::abs(phi0);
@@ -76,68 +109,70 @@ LineSearchResult NativeCore::LineSearch(double mu, double tau, double theta_max,
   auto acceptable = [&](const PointValues& v, double alpha, bool& f_type) {
     const double theta = v.infeasibility, phi = v.objective - mu * v.barrier;
     f_type = false;
-    if (!(theta <= theta_max) || !std::isfinite(phi)) return false;
+    if (!(theta <= progress.theta_max) || !std::isfinite(phi)) return false;
     if (filter_.Dominates(theta, phi)) return false;
     const bool switching = dbar < 0.0 && alpha * std::pow(-dbar, s.filter_s_phi) >
                                               s.filter_delta * std::pow(theta0, s.filter_s_theta);
-    if (theta0 <= theta_min && switching) {
+    if (theta0 <= progress.theta_min && switching) {
       f_type = true;
       return phi - phi0 <= s.filter_eta_phi * alpha * dbar + round;
     }
     return theta <= (1.0 - s.filter_gamma_theta) * theta0 ||
            phi - phi0 <= -s.filter_gamma_phi * theta0 + round;
   };
-  auto accept = [&](double ap, double ad, bool f_type) {
+  auto accept = [&](const StepLengths& step, bool f_type) {
     if (!f_type) {
       filter_.Add((1.0 - s.filter_gamma_theta) * theta0, phi0 - s.filter_gamma_phi * theta0);
     }
-    Accept(ap, ad, mu);
+    return step;
   };
-  double alpha = alpha_p;
+  double alpha = max_step.primal;
   for (int bt = 0; alpha >= alpha_min; ++bt) {
     bool f_type = false;
-    const bool ok = Trial(alpha, trial);
-    if (ok && acceptable(trial, alpha, f_type)) {
-      accept(alpha, alpha_d, f_type);
-      return LineSearchResult::kAccepted;
+    const std::optional<PointValues> trial = EvaluateTrialPoint(alpha);
+    if (trial && acceptable(*trial, alpha, f_type)) {
+      return accept(StepLengths{alpha, max_step.dual}, f_type);
     }
-    // Second-order correction of the full step when the infeasibility grew:
-    // rhs c_soc = α c(w) + c(w + αΔ), same matrix.
-    if (bt == 0 && s.second_order_correction && ok && trial.infeasibility >= theta0) {
-      for (int k = 0; k < c.h; ++k) {
-        Block& bk = w.blk[k];
-        bk.rd.head(c.nineq) =
-            alpha * (bk.d.head(c.nineq) - bk.t.head(c.nineq)) + bk.rd_tr.head(c.nineq);
-        bk.bvec = alpha * bk.defect + bk.defect_tr;
-      }
-      BuildGradient(mu);
-      SolveVector();
-      if (std::isfinite(Recover(mu))) {
-        double ap_soc = 1.0, ad_soc = 1.0;
-        StepToBoundary(tau, ap_soc, ad_soc);
-        PointValues soc;
+    // Second-order correction of the full step when the infeasibility grew.
+    if (bt == 0 && s.second_order_correction && trial && trial->infeasibility >= theta0) {
+      if (std::isfinite(SecondOrderCorrection(mu, alpha))) {
+        const StepLengths soc_step = StepToBoundary(ctx_, tau, *ws_);
         bool f_soc = false;
-        if (Trial(ap_soc, soc) && acceptable(soc, alpha, f_soc)) {
-          accept(ap_soc, ad_soc, f_soc);
+        const std::optional<PointValues> soc = EvaluateTrialPoint(soc_step.primal);
+        if (soc && acceptable(*soc, alpha, f_soc)) {
           ++report_.soc_accepted;
-          return LineSearchResult::kAccepted;
+          return accept(soc_step, f_soc);
         }
       }
-      // Back to the original step for the backtracking that follows.
-      ResetRightHandSide();
-      BuildGradient(mu);
-      SolveVector();
-      dbar = Recover(mu);
+      dbar = NewtonStep(mu);  // back to the original step for the backtracking that follows
     }
     ++report_.backtracks;
     alpha *= s.backtrack;
   }
-  if (force && Trial(alpha_p, trial)) {
+  if (force && EvaluateTrialPoint(max_step.primal)) {
     filter_.Reset();
-    Accept(alpha_p, alpha_d, mu);
-    return LineSearchResult::kForced;
+    return StepLengths{max_step.primal, max_step.dual, true};
   }
-  return LineSearchResult::kRejected;
+  return std::nullopt;
+}
+
+// Moves the iterate to the trial point; duals by α_d (z) and α_p (π), then the κ_Σ
+// safeguard keeps z_i within [μ/(κ_Σ t_i), κ_Σ μ/t_i]. Returns the values at the new
+// iterate.
+PointValues NativeCore::AcceptTrialPoint(const StepLengths& step, double mu) {
+  const Context& c = ctx_;
+  const double ks = settings_.dual_safeguard;
+  for (int k = 0; k < c.h; ++k) {
+    Block& bk = ws_->blk[k];
+    Iterate& tr = bk.trial;
+    for (int i = 0; i < c.nineq; ++i) {
+      const double z = bk.cur.z(i) + step.dual * bk.step.z(i);
+      tr.z(i) = std::clamp(z, mu / (ks * tr.t(i)), ks * mu / tr.t(i));
+    }
+    tr.pi = bk.cur.pi + step.primal * (bk.step.pi - bk.cur.pi);
+    bk.cur = tr;
+  }
+  return EvaluateIterate();
 }
 
 }  // namespace ENDOCP_NATIVE_CORE_NS

@@ -4,14 +4,56 @@
 
 #include <algorithm>
 #include <cmath>
+#include <optional>
 
+#include "solvers/bicycle.h"
 #include "solvers/native_core.h"
 
 namespace endocp {
 namespace native_detail {
 inline namespace ENDOCP_NATIVE_CORE_NS {
-
 namespace {
+
+// Hessian of the Lagrangian condensed over t, z and the slacks s (independent of μ).
+void BuildHessian(const Context& c, Workspace& w) {
+  for (int k = 0; k < c.h; ++k) {
+    Block& bk = w.blk[k];
+    const Iterate& pt = bk.cur;
+    for (int i = 0; i < c.nineq; ++i) bk.sigma(i) = pt.z(i) / pt.t(i);
+    bk.huu.setZero();
+    bk.huu(0, 0) = c.r2(0) + bk.sigma(kSteerLo) + bk.sigma(kSteerHi);
+    bk.huu(1, 1) = c.r2(1) + bk.sigma(kAccelLo) + bk.sigma(kAccelHi);
+    const Vec4& wq = k == c.h - 1 ? c.qt2 : c.q2;
+    bk.hxx = wq.asDiagonal();
+    bk.hxx(3, 3) += bk.sigma(kSpeedLo) + bk.sigma(kSpeedHi);
+    bk.hux.setZero();
+    for (int j = 0; j < c.m; ++j) {
+      const double curv = 2.0 * pt.z(CollisionRow(j));  // −z_c ∇²c = −2 z_c I
+      bk.hxx(0, 0) -= curv;
+      bk.hxx(1, 1) -= curv;
+    }
+  }
+  // Curvature of πᵀf of each dynamics step (u_k block, and x_k block for k ≥ 1).
+  for (int k = 0; k < c.h; ++k) {
+    Block& bk = w.blk[k];
+    const Vec4& pi = bk.cur.pi;
+    // BicycleSecondOrder(model, x_k, u_k, π_{k+1}) from the values EvaluateIterate kept.
+    const double dt = c.model.dt, l = c.model.wheelbase;
+    BicycleCurvature cu;
+    cu.theta_theta = -dt * bk.v_prev * (pi(0) * bk.cos_th + pi(1) * bk.sin_th);
+    cu.theta_v = dt * (-pi(0) * bk.sin_th + pi(1) * bk.cos_th);
+    cu.v_phi = pi(2) * dt * bk.sec2_phi / l;
+    cu.phi_phi = pi(2) * 2.0 * dt * bk.v_prev * bk.sec2_phi * bk.tan_phi / l;
+    bk.huu(0, 0) += cu.phi_phi;
+    if (k > 0) {
+      Block& prev = w.blk[k - 1];
+      prev.hxx(2, 2) += cu.theta_theta;
+      prev.hxx(2, 3) += cu.theta_v;
+      prev.hxx(3, 2) += cu.theta_v;
+      bk.hux(0, 3) += cu.v_phi;
+    }
+  }
+}
 
 // Eliminates the slacks s_j of block k from the (p, s) Hessian with W + δI: the slack
 // pivot is σ_s + δ + σ̃_c, σ̃_c = σ_c + δ (δ also on Ipopt's slack of the collision row),
@@ -32,66 +74,22 @@ void CondenseSlacks(const Context& c, double delta, Block& bk, Mat4& hxx) {
   }
 }
 
-}  // namespace
-
-// Hessian of the Lagrangian condensed over t, z and the slacks s (independent of μ).
-void NativeCore::BuildHessian() {
-  const Context& c = ctx_;
-  Workspace& w = *ws_;
+// Condensed gradient ĝ = ∇J − ∇dᵀζ, ζ = μ/t − Σ rd, on the right-hand side in Block::rd.
+void BuildGradient(const Context& c, double mu, Workspace& w) {
   for (int k = 0; k < c.h; ++k) {
     Block& bk = w.blk[k];
-    for (int i = 0; i < c.nineq; ++i) bk.sigma(i) = bk.z(i) / bk.t(i);
-    bk.huu.setZero();
-    bk.huu(0, 0) = c.r2(0) + bk.sigma(kSteerLo) + bk.sigma(kSteerHi);
-    bk.huu(1, 1) = c.r2(1) + bk.sigma(kAccelLo) + bk.sigma(kAccelHi);
-    const Vec4& wq = k == c.h - 1 ? c.qt2 : c.q2;
-    bk.hxx = wq.asDiagonal();
-    bk.hxx(3, 3) += bk.sigma(kSpeedLo) + bk.sigma(kSpeedHi);
-    bk.hux.setZero();
-    for (int j = 0; j < c.m; ++j) {
-      const double curv = 2.0 * bk.z(CollisionRow(j));  // −z_c ∇²c = −2 z_c I
-      bk.hxx(0, 0) -= curv;
-      bk.hxx(1, 1) -= curv;
-    }
-  }
-  // Curvature of πᵀf of each dynamics step (u_k block, and x_k block for k ≥ 1).
-  for (int k = 0; k < c.h; ++k) {
-    Block& bk = w.blk[k];
-    // BicycleSecondOrder(model, x_k, u_k, π_{k+1}) from the values Evaluate kept.
-    const double dt = c.model.dt, l = c.model.wheelbase;
-    BicycleCurvature cu;
-    cu.theta_theta = -dt * bk.v_prev * (bk.pi(0) * bk.cos_th + bk.pi(1) * bk.sin_th);
-    cu.theta_v = dt * (-bk.pi(0) * bk.sin_th + bk.pi(1) * bk.cos_th);
-    cu.v_phi = bk.pi(2) * dt * bk.sec2_phi / l;
-    cu.phi_phi = bk.pi(2) * 2.0 * dt * bk.v_prev * bk.sec2_phi * bk.tan_phi / l;
-    bk.huu(0, 0) += cu.phi_phi;
-    if (k > 0) {
-      Block& prev = w.blk[k - 1];
-      prev.hxx(2, 2) += cu.theta_theta;
-      prev.hxx(2, 3) += cu.theta_v;
-      prev.hxx(3, 2) += cu.theta_v;
-      bk.hux(0, 3) += cu.v_phi;
-    }
-  }
-}
-
-// Condensed gradient ĝ = ∇J − ∇dᵀζ, ζ = μ/t − Σ rd, using bk.rd (set by the caller).
-void NativeCore::BuildGradient(double mu) {
-  const Context& c = ctx_;
-  Workspace& w = *ws_;
-  for (int k = 0; k < c.h; ++k) {
-    Block& bk = w.blk[k];
+    const Iterate& pt = bk.cur;
     for (int i = 0; i < c.nineq; ++i) {
-      bk.zeta(i) = mu / bk.t(i) - bk.sigma(i) * bk.rd(i);
+      bk.zeta(i) = mu / pt.t(i) - bk.sigma(i) * bk.rd(i);
     }
     for (int j = 0; j < c.m; ++j) {
-      bk.zeta(CollisionRow(j)) = mu / bk.t(CollisionRow(j)) - bk.sc_reg(j) * bk.rd(CollisionRow(j));
+      bk.zeta(CollisionRow(j)) = mu / pt.t(CollisionRow(j)) - bk.sc_reg(j) * bk.rd(CollisionRow(j));
     }
-    bk.gu = c.r2.cwiseProduct(bk.u);
+    bk.gu = c.r2.cwiseProduct(pt.u);
     bk.gu(0) -= bk.zeta(kSteerLo) - bk.zeta(kSteerHi);
     bk.gu(1) -= bk.zeta(kAccelLo) - bk.zeta(kAccelHi);
     const Vec4& wq = k == c.h - 1 ? c.qt2 : c.q2;
-    bk.gx = wq.cwiseProduct(bk.x - c.goal);
+    bk.gx = wq.cwiseProduct(pt.x - c.goal);
     bk.gx(3) += c.wv - (bk.zeta(kSpeedLo) - bk.zeta(kSpeedHi));
     for (int j = 0; j < c.m; ++j) {
       const double gs = c.rho - bk.zeta(SlackRow(j)) - bk.zeta(CollisionRow(j));
@@ -102,6 +100,68 @@ void NativeCore::BuildGradient(double mu) {
     }
   }
 }
+
+// Vector part of the Riccati recursion and the forward rollout of (Δu, Δx, π⁺).
+void SolveVector(const Context& c, Workspace& w) {
+  w.blk[c.h - 1].p = w.blk[c.h - 1].gx;
+  for (int i = c.h - 1; i >= 0; --i) {
+    Block& bk = w.blk[i];
+    const Vec4 pb = bk.p + bk.P * bk.bvec;
+    const Vec2 qu = bk.gu + bk.b.transpose() * pb;
+    bk.kff = -bk.quu_inv * qu;
+    if (i == 0) break;
+    w.blk[i - 1].p = w.blk[i - 1].gx + bk.a.transpose() * pb + bk.qux.transpose() * bk.kff;
+  }
+  Vec4 dxprev = Vec4::Zero();
+  for (int i = 0; i < c.h; ++i) {
+    Block& bk = w.blk[i];
+    Iterate& st = bk.step;
+    st.u = bk.kff;
+    if (i > 0) st.u.noalias() += bk.kfb * dxprev;
+    st.x = bk.a * dxprev + bk.b * st.u + bk.bvec;
+    st.pi = bk.P * st.x + bk.p;
+    dxprev = st.x;
+  }
+}
+
+// Slack, t and z steps from (Δu, Δx), and the directional derivative of the barrier
+// objective along the step, ∇(σ_f J)ᵀ Δw − μ Σ Δt/t (NaN when the step is not finite).
+double Recover(const Context& c, double mu, Workspace& w) {
+  double dbar = 0.0;
+  for (int k = 0; k < c.h; ++k) {
+    Block& bk = w.blk[k];
+    const Iterate& pt = bk.cur;
+    Iterate& st = bk.step;
+    const Vec4& wq = k == c.h - 1 ? c.qt2 : c.q2;
+    const Vec2& du = st.u;
+    const Vec4& dx = st.x;
+    st.t(kSteerLo) = bk.rd(kSteerLo) + du(0);
+    st.t(kSteerHi) = bk.rd(kSteerHi) - du(0);
+    st.t(kAccelLo) = bk.rd(kAccelLo) + du(1);
+    st.t(kAccelHi) = bk.rd(kAccelHi) - du(1);
+    st.t(kSpeedLo) = bk.rd(kSpeedLo) + dx(3);
+    st.t(kSpeedHi) = bk.rd(kSpeedHi) - dx(3);
+    double grad_s = 0.0;
+    for (int j = 0; j < c.m; ++j) {
+      const double gdp = bk.cgx[j] * dx(0) + bk.cgy[j] * dx(1);
+      st.s(j) = -(bk.gs(j) + bk.sc_reg(j) * gdp) / bk.hss(j);
+      st.t(SlackRow(j)) = bk.rd(SlackRow(j)) + st.s(j);
+      st.t(CollisionRow(j)) = bk.rd(CollisionRow(j)) + gdp + st.s(j);
+      grad_s += c.rho * st.s(j);
+    }
+    double barrier_dir = 0.0;
+    for (int i = 0; i < c.nineq; ++i) {
+      st.z(i) = mu / pt.t(i) - pt.z(i) - bk.sigma(i) * st.t(i);  // z Δt + t Δz = μ − t z
+      barrier_dir += st.t(i) / pt.t(i);
+    }
+    Vec4 gradx = wq.cwiseProduct(pt.x - c.goal);
+    gradx(3) += c.wv;
+    dbar += c.r2.cwiseProduct(pt.u).dot(du) + gradx.dot(dx) + grad_s - mu * barrier_dir;
+  }
+  return dbar;
+}
+
+}  // namespace
 
 // Riccati factorisation of the condensed KKT matrix with W + δI. False when a pivot
 // Quu is not positive definite (the reduced Hessian is not), or not finite.
@@ -137,91 +197,69 @@ bool NativeCore::Factor(double delta) {
   return true;
 }
 
-// Vector part of the Riccati recursion and the forward rollout of the Newton step.
-void NativeCore::SolveVector() {
-  const Context& c = ctx_;
-  Workspace& w = *ws_;
-  w.blk[c.h - 1].p = w.blk[c.h - 1].gx;
-  for (int i = c.h - 1; i >= 0; --i) {
-    Block& bk = w.blk[i];
-    const Vec4 pb = bk.p + bk.P * bk.bvec;
-    const Vec2 qu = bk.gu + bk.b.transpose() * pb;
-    bk.kff = -bk.quu_inv * qu;
-    if (i == 0) break;
-    w.blk[i - 1].p = w.blk[i - 1].gx + bk.a.transpose() * pb + bk.qux.transpose() * bk.kff;
-  }
-  Vec4 dxprev = Vec4::Zero();
-  for (int i = 0; i < c.h; ++i) {
-    Block& bk = w.blk[i];
-    bk.du = bk.kff;
-    if (i > 0) bk.du.noalias() += bk.kfb * dxprev;
-    bk.dx = bk.a * dxprev + bk.b * bk.du + bk.bvec;
-    bk.pi_new = bk.P * bk.dx + bk.p;
-    dxprev = bk.dx;
-  }
-}
-
-// Slack, t and z steps from (Δu, Δx), and the directional derivative of the barrier
-// objective along the step, ∇(σ_f J)ᵀ Δw − μ Σ Δt/t (NaN when the step is not finite).
-double NativeCore::Recover(double mu) {
-  const Context& c = ctx_;
-  Workspace& w = *ws_;
-  double dbar = 0.0;
-  for (int k = 0; k < c.h; ++k) {
-    Block& bk = w.blk[k];
-    const Vec4& wq = k == c.h - 1 ? c.qt2 : c.q2;
-    const Vec2& du = bk.du;
-    const Vec4& dx = bk.dx;
-    bk.dt(kSteerLo) = bk.rd(kSteerLo) + du(0);
-    bk.dt(kSteerHi) = bk.rd(kSteerHi) - du(0);
-    bk.dt(kAccelLo) = bk.rd(kAccelLo) + du(1);
-    bk.dt(kAccelHi) = bk.rd(kAccelHi) - du(1);
-    bk.dt(kSpeedLo) = bk.rd(kSpeedLo) + dx(3);
-    bk.dt(kSpeedHi) = bk.rd(kSpeedHi) - dx(3);
-    double grad_s = 0.0;
-    for (int j = 0; j < c.m; ++j) {
-      const double gdp = bk.cgx[j] * dx(0) + bk.cgy[j] * dx(1);
-      bk.ds(j) = -(bk.gs(j) + bk.sc_reg(j) * gdp) / bk.hss(j);
-      bk.dt(SlackRow(j)) = bk.rd(SlackRow(j)) + bk.ds(j);
-      bk.dt(CollisionRow(j)) = bk.rd(CollisionRow(j)) + gdp + bk.ds(j);
-      grad_s += c.rho * bk.ds(j);
-    }
-    double barrier_dir = 0.0;
-    for (int i = 0; i < c.nineq; ++i) {
-      bk.dz(i) = mu / bk.t(i) - bk.z(i) - bk.sigma(i) * bk.dt(i);  // z Δt + t Δz = μ − t z
-      barrier_dir += bk.dt(i) / bk.t(i);
-    }
-    Vec4 gradx = wq.cwiseProduct(bk.x - c.goal);
-    gradx(3) += c.wv;
-    dbar += c.r2.cwiseProduct(bk.u).dot(du) + gradx.dot(dx) + grad_s - mu * barrier_dir;
-  }
-  return dbar;
-}
-
 // Ipopt's inertia correction, with "inertia correct" ⇔ every Riccati pivot Quu ≻ 0.
-bool NativeCore::FactorWithRegularization(double& delta) {
+// Returns the δ that factored (nullopt beyond reg_max); δ_last is the memory between
+// iterations of a solve.
+std::optional<double> NativeCore::FactorWithRegularization(double& delta_last) {
   const NativeSettings& s = settings_;
-  delta = 0.0;
-  if (Factor(0.0)) return true;
-  delta = delta_last_ == 0.0 ? s.reg_first : std::max(s.reg_min, s.reg_decrease * delta_last_);
+  if (Factor(0.0)) return 0.0;
+  double delta = delta_last == 0.0 ? s.reg_first : std::max(s.reg_min, s.reg_decrease * delta_last);
   while (delta <= s.reg_max) {
     if (Factor(delta)) {
-      delta_last_ = delta;
+      delta_last = delta;
       report_.max_regularization = std::max(report_.max_regularization, delta);
-      return true;
+      return delta;
     }
-    delta *= delta_last_ == 0.0 ? s.reg_first_growth : s.reg_growth;
+    delta *= delta_last == 0.0 ? s.reg_first_growth : s.reg_growth;
   }
-  return false;
+  return std::nullopt;
 }
 
-void NativeCore::ResetRightHandSide() {
+// The Newton step of the iterate, factored with the smallest δ that works.
+std::optional<Direction> NativeCore::ComputeSearchDirection(Progress& progress) {
+  BuildHessian(ctx_, *ws_);
+  const std::optional<double> delta = FactorWithRegularization(progress.delta_last);
+  if (!delta) return std::nullopt;
+  return Direction{*delta, NewtonStep(progress.mu)};
+}
+
+// After a failed line search: the step refactored with a larger δ than `delta` (a
+// shorter, more gradient-like step); nullopt beyond reg_max.
+std::optional<Direction> NativeCore::ComputeFallbackDirection(double delta, double mu) {
+  const NativeSettings& s = settings_;
+  delta = std::max(10.0 * delta, 100.0 * s.reg_first);
+  while (delta <= s.reg_max && !Factor(delta)) delta *= s.reg_growth;
+  if (delta > s.reg_max) return std::nullopt;
+  report_.max_regularization = std::max(report_.max_regularization, delta);
+  return Direction{delta, NewtonStep(mu)};
+}
+
+// Solves for the step with the residuals of the iterate on the right-hand side; returns
+// its directional derivative (see Recover).
+double NativeCore::NewtonStep(double mu) {
   const Context& c = ctx_;
   for (int k = 0; k < c.h; ++k) {
     Block& bk = ws_->blk[k];
-    bk.rd.head(c.nineq) = bk.d.head(c.nineq) - bk.t.head(c.nineq);
-    bk.bvec = bk.defect;
+    bk.rd.head(c.nineq) = bk.res.rd.head(c.nineq);
+    bk.bvec = bk.res.defect;
   }
+  BuildGradient(c, mu, *ws_);
+  SolveVector(c, *ws_);
+  return Recover(c, mu, *ws_);
+}
+
+// Second-order correction of the trial point at α (the last EvaluateTrialPoint), same
+// matrix: right-hand side c_soc = α c(w) + c(w + αΔ).
+double NativeCore::SecondOrderCorrection(double mu, double alpha) {
+  const Context& c = ctx_;
+  for (int k = 0; k < c.h; ++k) {
+    Block& bk = ws_->blk[k];
+    bk.rd.head(c.nineq) = alpha * bk.res.rd.head(c.nineq) + bk.res_trial.rd.head(c.nineq);
+    bk.bvec = alpha * bk.res.defect + bk.res_trial.defect;
+  }
+  BuildGradient(c, mu, *ws_);
+  SolveVector(c, *ws_);
+  return Recover(c, mu, *ws_);
 }
 
 }  // namespace ENDOCP_NATIVE_CORE_NS

@@ -1,24 +1,71 @@
-// Native core: the solve loop, the returned plan and the multipliers in the flat layout.
+// Native core: Solve as a list of phases (after Ipopt's IpoptAlgorithm::Optimize), the
+// returned plan and the multipliers in the flat layout.
 
 #include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <iterator>
-#include <limits>
+#include <optional>
 
 #include "solvers/native_core.h"
 
 namespace endocp {
 namespace native_detail {
 inline namespace ENDOCP_NATIVE_CORE_NS {
-
 namespace {
 
-bool PlanUsable(const MpcProblem& problem, const MpcPlan& plan, int m) {
-  return plan.valid && problem.PlanFinite(plan, m);
+double SecondsSince(std::chrono::steady_clock::time_point start) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
 }
 
 }  // namespace
+
+NativeCore::NativeCore(const NativeSettings& settings)
+    : settings_(settings), ws_(std::make_unique<Workspace>()) {
+  settings_.Validate();
+}
+
+SolveInfo NativeCore::Solve(const MpcProblem& problem, const MpcParameters& params,
+                            MpcPlan& plan) {
+  const auto start_time = std::chrono::steady_clock::now();
+  report_ = NativeReport{};
+  if (!problem.ParametersFinite(params)) {
+    SolveInfo info;
+    info.status = SolveStatus::kInvalidInput;
+    info.solve_time_s = SecondsSince(start_time);
+    return info;
+  }
+  Setup(problem, params);
+  if (!(plan.valid && problem.PlanFinite(plan, ctx_.m))) problem.InitialGuess(params, plan);
+  ScaleObjective(plan);
+
+  auto [progress, values] = InitializeIterate(plan);
+  SolveStatus status = SolveStatus::kMaxIterations;
+  int iter = 0;
+  for (;; ++iter) {
+    const KktError error = ComputeKktError();
+    if (const std::optional<SolveStatus> done = CheckConvergence(error, values, iter, progress)) {
+      status = *done;
+      break;
+    }
+    progress.mu = UpdateBarrierParameter(progress.mu, error);
+    const std::optional<Direction> direction = ComputeSearchDirection(progress);
+    const std::optional<StepLengths> step =
+        direction ? ComputeAcceptableTrialPoint(*direction, values, progress) : std::nullopt;
+    if (!step) {
+      status = progress.best_error <= settings_.acceptable_tolerance
+                   ? SolveStatus::kAcceptable
+                   : SolveStatus::kNumericalFailure;
+      break;
+    }
+    values = AcceptTrialPoint(*step, progress.mu);
+  }
+  report_.mu = progress.mu;
+
+  SolveInfo info = Finish(problem, params, status, iter, progress, plan);
+  info.solve_time_s = SecondsSince(start_time);
+  return info;
+}
 
 void NativeCore::Setup(const MpcProblem& problem, const MpcParameters& params) {
   const MpcSettings& s = problem.settings();
@@ -39,7 +86,7 @@ void NativeCore::Setup(const MpcProblem& problem, const MpcParameters& params) {
   c.accel_max = s.accel_max;
   c.speed_min = s.speed_min;
   c.speed_max = s.speed_max;
-  const int h = c.h, m = c.m;
+  const int h = c.h, m = c.m;  // locals: Margin could change ctx_ for all the compiler knows
   for (int k = 0; k < h; ++k) {
     Block& bk = ws_->blk[k];
     for (int j = 0; j < m; ++j) {
@@ -51,161 +98,71 @@ void NativeCore::Setup(const MpcProblem& problem, const MpcParameters& params) {
   }
 }
 
-void NativeCore::SaveBest() {
-  const Context& c = ctx_;
-  for (int k = 0; k < c.h; ++k) {
-    Block& bk = ws_->blk[k];
-    bk.u_best = bk.u;
-    bk.x_best = bk.x;
-    bk.s_best.head(c.m) = bk.s.head(c.m);
-    bk.z_best.head(c.nineq) = bk.z.head(c.nineq);
-    bk.pi_best = bk.pi;
-  }
-}
-
-void NativeCore::Output(bool use_best, MpcPlan& plan) {
-  const Context& c = ctx_;
-  if (!use_best) SaveBest();  // the final point becomes "best": multipliers read it
-  for (int k = 0; k < c.h; ++k) {
-    const Block& bk = ws_->blk[k];
-    plan.u.col(k) = bk.u_best;
-    plan.x.col(k) = bk.x_best;
-    for (int j = 0; j < kMaxObstacles; ++j) plan.slack(j, k) = j < c.m ? bk.s_best(j) : 0.0;
-  }
-  plan.valid = true;
-}
-
-SolveInfo NativeCore::Solve(const MpcProblem& problem, const MpcParameters& params,
-                            MpcPlan& plan) {
-  const auto start_time = std::chrono::steady_clock::now();
+// Records E_0's parts in the report and keeps Block::best up to date; returns the status
+// when the solve ends at this iterate.
+std::optional<SolveStatus> NativeCore::CheckConvergence(const KktError& error,
+                                                        const PointValues& values, int iter,
+                                                        Progress& progress) {
   const NativeSettings& s = settings_;
-  SolveInfo info;
-  report_ = NativeReport{};
-  if (!problem.ParametersFinite(params)) {
-    info.status = SolveStatus::kInvalidInput;
-    info.solve_time_s =
-        std::chrono::duration<double>(std::chrono::steady_clock::now() - start_time).count();
-    return info;
+  report_.stationarity = error.stationarity;
+  report_.feasibility = error.feasibility;
+  report_.complementarity = error.complementarity;
+  const double e0 = error.Overall();
+  if (!std::isfinite(e0) || !std::isfinite(values.objective)) {
+    return SolveStatus::kNumericalFailure;
   }
-  Setup(problem, params);
-  delta_last_ = 0.0;  // nothing carries over between solves except the keyed duals
+  if (e0 < progress.best_error) {
+    progress.best_error = e0;
+    for (int k = 0; k < ctx_.h; ++k) ws_->blk[k].best = ws_->blk[k].cur;
+  }
+  if (e0 <= s.tolerance) return SolveStatus::kConverged;
+  if (iter >= s.max_iterations) return SolveStatus::kMaxIterations;
+  return std::nullopt;
+}
+
+// Monotone barrier update (possibly several decreases at once); each new barrier problem
+// starts with an empty filter.
+double NativeCore::UpdateBarrierParameter(double mu, const KktError& error) {
+  const NativeSettings& s = settings_;
+  const double mu_min = s.tolerance / 10.0;
+  while (mu > mu_min && BarrierError(mu, error) <= s.barrier_tolerance_factor * mu) {
+    mu = std::max(mu_min, std::min(s.mu_linear_decrease * mu,
+                                   std::pow(mu, s.mu_superlinear_power)));
+    filter_.Reset();
+  }
+  return mu;
+}
+
+// Writes the plan (the converged iterate, else the best one), caches its duals and fills
+// SolveInfo but for the time.
+SolveInfo NativeCore::Finish(const MpcProblem& problem, const MpcParameters& params,
+                             SolveStatus status, int iterations, const Progress& progress,
+                             MpcPlan& plan) {
   const Context& c = ctx_;
   Workspace& w = *ws_;
-  if (!PlanUsable(problem, plan, c.m)) problem.InitialGuess(params, plan);
-  ScaleObjective(plan);
-
-  // ---- Starting point
-  const bool warm = InitializeDuals(plan);
-  report_.warm_duals = warm;
-  double mu = warm ? s.mu_init_warm : s.mu_init;
-  InitializePrimal(plan, warm ? s.bound_push_warm : s.bound_push);
-  for (int k = 0; k < c.h; ++k) {
-    Block& bk = w.blk[k];
-    for (int i = 0; i < c.nineq; ++i) {
-      const double centred = mu / bk.t(i);
-      bk.z(i) = warm ? std::max(bk.z(i), 1e-2 * centred) : centred;
-    }
-    if (!warm) {
-      bk.pi.setZero();
-      CentreSlackPairs(bk, mu);
-    }
-  }
-  bool need_costates = !warm && s.adjoint_init;
-
-  const double mu_min = s.tolerance / 10.0;
-  double best_error = std::numeric_limits<double>::infinity();
-  SolveStatus status = SolveStatus::kMaxIterations;
-  PointValues cur, trial;
-  int iter = 0;
-  int forced_steps = 0;
-  double theta_max = 0.0, theta_min = 0.0;
-  for (;; ++iter) {
-    Evaluate(cur);
-    if (need_costates) {
-      InitializeCostates();
-      need_costates = false;
-    }
-    if (iter == 0) {
-      theta_max = s.filter_theta_max_factor * std::max(1.0, cur.infeasibility);
-      theta_min = s.filter_theta_min_factor * std::max(1.0, cur.infeasibility);
-      filter_.Reset();
-    }
-    const double e0 = KktError();
-    if (!std::isfinite(e0) || !std::isfinite(cur.objective)) {
-      status = SolveStatus::kNumericalFailure;
-      break;
-    }
-    if (e0 < best_error) {
-      best_error = e0;
-      SaveBest();
-    }
-    if (e0 <= s.tolerance) {
-      status = SolveStatus::kConverged;
-      break;
-    }
-    if (iter >= s.max_iterations) {
-      status = SolveStatus::kMaxIterations;
-      break;
-    }
-    // Monotone barrier update (possibly several decreases at once); each new barrier
-    // problem starts with an empty filter.
-    while (mu > mu_min && BarrierError(mu) <= s.barrier_tolerance_factor * mu) {
-      mu = std::max(mu_min, std::min(s.mu_linear_decrease * mu,
-                                     std::pow(mu, s.mu_superlinear_power)));
-      filter_.Reset();
-    }
-    const double tau = std::max(s.tau_min, 1.0 - mu);
-
-    // ---- Newton step: condense, factor (regularising if needed), solve.
-    BuildHessian();
-    ResetRightHandSide();
-    double delta = 0.0;
-    LineSearchResult ls = LineSearchResult::kRejected;
-    for (int attempt = 0; attempt < 3 && ls == LineSearchResult::kRejected; ++attempt) {
-      if (attempt == 0) {
-        if (!FactorWithRegularization(delta)) break;
-        BuildGradient(mu);
-      } else {
-        // The line search failed: retry with a larger δ (a shorter, more gradient-like
-        // step); on the last attempt a filter-rejected step is taken anyway.
-        delta = std::max(10.0 * delta, 100.0 * s.reg_first);
-        while (delta <= s.reg_max && !Factor(delta)) delta *= s.reg_growth;
-        if (delta > s.reg_max) break;
-        report_.max_regularization = std::max(report_.max_regularization, delta);
-        ResetRightHandSide();
-        BuildGradient(mu);
-      }
-      SolveVector();
-      const bool force = attempt == 2 && forced_steps < s.max_forced_steps;
-      ls = LineSearch(mu, tau, theta_max, theta_min, cur, trial, force);
-      if (ls == LineSearchResult::kForced) ++forced_steps;
-    }
-    if (ls == LineSearchResult::kRejected) {
-      status = best_error <= s.acceptable_tolerance ? SolveStatus::kAcceptable
-                                                    : SolveStatus::kNumericalFailure;
-      break;
-    }
-  }
-  report_.mu = mu;
-
-  const bool use_best = status != SolveStatus::kConverged;
-  if (use_best && !std::isfinite(best_error)) {
+  SolveInfo info;
+  if (status != SolveStatus::kConverged && !std::isfinite(progress.best_error)) {
     // Nothing finite was ever evaluated: fall back to the (finite) starting plan.
     info.status = SolveStatus::kNumericalFailure;
   } else {
-    Output(use_best, plan);
+    for (int k = 0; k < c.h; ++k) {
+      Block& bk = w.blk[k];
+      if (status == SolveStatus::kConverged) bk.best = bk.cur;  // multipliers read best
+      plan.u.col(k) = bk.best.u;
+      plan.x.col(k) = bk.best.x;
+      for (int j = 0; j < kMaxObstacles; ++j) plan.slack(j, k) = j < c.m ? bk.best.s(j) : 0.0;
+    }
+    plan.valid = true;
     info.status = status;
     have_solution_ = true;
     last_h_ = c.h;
     last_m_ = c.m;
     last_scale_ = c.scale;
-    if (IsUsable(status) && s.warm_start_duals) StoreDuals(plan);
+    if (IsUsable(status) && settings_.warm_start_duals) StoreDuals(plan, progress.dual_slot);
   }
-  info.iterations = iter;
+  info.iterations = iterations;
   info.objective = problem.Objective(params, plan);
   info.constraint_violation = problem.ConstraintViolation(params, plan);
-  info.solve_time_s =
-      std::chrono::duration<double>(std::chrono::steady_clock::now() - start_time).count();
   return info;
 }
 
@@ -219,9 +176,9 @@ void NativeCore::Multipliers(const MpcProblem& problem, int num_obstacles,
   if (!have_solution_ || h != last_h_ || m != last_m_) return;
   const double inv = 1.0 / last_scale_;
   for (int k = 0; k < h; ++k) {
-    const Block& bk = ws_->blk[k];
-    const Vec4 pi_best = inv * bk.pi_best;
-    const IneqVec z_best = inv * bk.z_best;
+    const Iterate& best = ws_->blk[k].best;
+    const Vec4 pi_best = inv * best.pi;
+    const IneqVec z_best = inv * best.z;
     for (int i = 0; i < kNx; ++i) out.constraint[k * nc + i] = -pi_best(i);
     for (int j = 0; j < m; ++j) out.constraint[k * nc + kNx + j] = -z_best(CollisionRow(j));
     double* lo = out.lower + k * nb;

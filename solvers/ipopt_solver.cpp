@@ -26,12 +26,12 @@ namespace {
 
 // Ipopt 3.11.9 drives MUMPS 5.5.1 (libdmumps_seq), which keeps a process-global table
 // of solver instances with no lock; Ipopt itself only gained a lock around MUMPS in
-// 3.14. Two threads inside Ipopt at once abort ("PB allocation in DMUMPS_LOAD_INIT") or
-// segfault within seconds (/work/shared/FACTS.md). MUMPS instances are created when an
-// application is built/initialised and on every OptimizeTNLP, and released when the
-// algorithm or the application is destroyed, so all of these run under this one
-// process-wide mutex. The price is that solves never overlap: the backend does not scale
-// across threads (see docs/solvers.md).
+// 3.14. Measured on this machine: two threads, each with its own IpoptApplication,
+// abort ("PB allocation in DMUMPS_LOAD_INIT") or segfault within seconds in MUMPS.
+// MUMPS instances are created when an application is built/initialised and on every
+// OptimizeTNLP, and released when the algorithm or the application is destroyed, so all
+// of these run under this one process-wide mutex. The price is that solves never
+// overlap: the backend does not scale across threads (see docs/solvers.md).
 std::mutex& IpoptMutex() {
   static std::mutex mutex;
   return mutex;

@@ -75,7 +75,6 @@ struct Iterate {
 // Residuals of block k at a point.
 struct Residuals {
   Vec4 defect;  // f(x_k, u_k) − x_{k+1} = −h_k
-  IneqVec d;    // d_k(w)
   IneqVec rd;   // d_k(w) − t_k
 };
 
@@ -91,16 +90,13 @@ struct Block {
   double rr[kMaxObstacles];                     // r_{j,k+1}² [m²]
   // ---- Evaluation
   Residuals res;        // at cur
-  Residuals res_trial;  // at trial
+  Residuals res_trial;  // at trial; a second-order correction writes its right-hand side here
   Mat4 a;           // ∂f/∂x at (x_k, u_k)
   Mat42 b;          // ∂f/∂u at (x_k, u_k)
   double cgx[kMaxObstacles], cgy[kMaxObstacles];  // ∇_p c_j = 2 (p − Ŷ)
   double cos_th = 0, sin_th = 0, tan_phi = 0, sec2_phi = 0, v_prev = 0;  // at (x_k, u_k)
   // ---- Newton system
-  IneqVec rd;       // right-hand side on the rows d − t (res.rd, or the SOC's)
-  Vec4 bvec;        // right-hand side on the dynamics (res.defect, or the SOC's)
   IneqVec sigma;    // Σ = z / t
-  IneqVec zeta;     // μ/t − Σ rd
   Mat2 huu;         // ∇²_{u_k} of the condensed Lagrangian
   Mat4 hxx;         // ∇²_{x_{k+1}}
   Mat24 hux;        // ∇²_{u_k x_k} (zero for k = 0)

@@ -70,12 +70,12 @@ double LogSum(const IneqVec& t, int n) {
   return sum;
 }
 
-// Residuals of block k at `pt` from next = f(x_k, u_k) and r.d, and the block's terms of
-// the point's values.
-void AddBlock(const Context& c, int k, const Iterate& pt, const Vec4& next, Residuals& r,
-              PointValues& v) {
+// Residuals of block k at `pt` from next = f(x_k, u_k) and d = d_k(w), and the block's
+// terms of the point's values.
+void AddBlock(const Context& c, int k, const Iterate& pt, const Vec4& next, const IneqVec& d,
+              Residuals& r, PointValues& v) {
   r.defect = next - pt.x;
-  r.rd.head(c.nineq) = r.d.head(c.nineq) - pt.t.head(c.nineq);
+  r.rd.head(c.nineq) = d.head(c.nineq) - pt.t.head(c.nineq);
   v.objective += StageCost(c, k, pt);
   v.barrier += LogSum(pt.t, c.nineq);
   v.infeasibility += r.defect.cwiseAbs().sum() + r.rd.head(c.nineq).cwiseAbs().sum();
@@ -112,8 +112,9 @@ PointValues NativeCore::EvaluateIterate() {
     const Vec4& xprev = k == 0 ? c.x0 : w.blk[k - 1].cur.x;
     Vec4 next;
     StepJacobians(c.model, xprev, bk.cur.u, next, bk);
-    Inequalities(c, bk, bk.cur, bk.res.d, bk.cgx, bk.cgy);
-    AddBlock(c, k, bk.cur, next, bk.res, v);
+    IneqVec d;
+    Inequalities(c, bk, bk.cur, d, bk.cgx, bk.cgy);
+    AddBlock(c, k, bk.cur, next, d, bk.res, v);
   }
   return v;
 }
@@ -133,8 +134,9 @@ std::optional<PointValues> NativeCore::EvaluateTrialPoint(double alpha) {
     const Vec4& xprev = k == 0 ? c.x0 : w.blk[k - 1].trial.x;
     Vec4 next;
     Step(c.model, xprev, tr.u, next);
-    Inequalities(c, bk, tr, bk.res_trial.d, nullptr, nullptr);
-    AddBlock(c, k, tr, next, bk.res_trial, v);
+    IneqVec d;
+    Inequalities(c, bk, tr, d, nullptr, nullptr);
+    AddBlock(c, k, tr, next, d, bk.res_trial, v);
   }
   if (!std::isfinite(v.objective) || !std::isfinite(v.barrier) ||
       !std::isfinite(v.infeasibility)) {

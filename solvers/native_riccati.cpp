@@ -14,6 +14,14 @@ namespace native_detail {
 inline namespace ENDOCP_NATIVE_CORE_NS {
 namespace {
 
+// Where the right-hand side (r_d, b) of the Newton system is: the residuals of the iterate
+// (the Newton step), or those a second-order correction wrote over Block::res_trial.
+enum class Rhs { kIterate, kSecondOrder };
+
+const Residuals& RightHandSide(const Block& bk, Rhs rhs) {
+  return rhs == Rhs::kIterate ? bk.res : bk.res_trial;
+}
+
 // Hessian of the Lagrangian condensed over t, z and the slacks s (independent of μ).
 void BuildHessian(const Context& c, Workspace& w) {
   for (int k = 0; k < c.h; ++k) {
@@ -74,26 +82,26 @@ void CondenseSlacks(const Context& c, double delta, Block& bk, Mat4& hxx) {
   }
 }
 
-// Condensed gradient ĝ = ∇J − ∇dᵀζ, ζ = μ/t − Σ rd, on the right-hand side in Block::rd.
-void BuildGradient(const Context& c, double mu, Workspace& w) {
+// Condensed gradient ĝ = ∇J − ∇dᵀζ, ζ = μ/t − Σ r_d.
+void BuildGradient(const Context& c, double mu, Rhs rhs, Workspace& w) {
   for (int k = 0; k < c.h; ++k) {
     Block& bk = w.blk[k];
     const Iterate& pt = bk.cur;
-    for (int i = 0; i < c.nineq; ++i) {
-      bk.zeta(i) = mu / pt.t(i) - bk.sigma(i) * bk.rd(i);
-    }
+    const IneqVec& rd = RightHandSide(bk, rhs).rd;
+    IneqVec zeta;
+    for (int i = 0; i < c.nineq; ++i) zeta(i) = mu / pt.t(i) - bk.sigma(i) * rd(i);
     for (int j = 0; j < c.m; ++j) {
-      bk.zeta(CollisionRow(j)) = mu / pt.t(CollisionRow(j)) - bk.sc_reg(j) * bk.rd(CollisionRow(j));
+      zeta(CollisionRow(j)) = mu / pt.t(CollisionRow(j)) - bk.sc_reg(j) * rd(CollisionRow(j));
     }
     bk.gu = c.r2.cwiseProduct(pt.u);
-    bk.gu(0) -= bk.zeta(kSteerLo) - bk.zeta(kSteerHi);
-    bk.gu(1) -= bk.zeta(kAccelLo) - bk.zeta(kAccelHi);
+    bk.gu(0) -= zeta(kSteerLo) - zeta(kSteerHi);
+    bk.gu(1) -= zeta(kAccelLo) - zeta(kAccelHi);
     const Vec4& wq = k == c.h - 1 ? c.qt2 : c.q2;
     bk.gx = wq.cwiseProduct(pt.x - c.goal);
-    bk.gx(3) += c.wv - (bk.zeta(kSpeedLo) - bk.zeta(kSpeedHi));
+    bk.gx(3) += c.wv - (zeta(kSpeedLo) - zeta(kSpeedHi));
     for (int j = 0; j < c.m; ++j) {
-      const double gs = c.rho - bk.zeta(SlackRow(j)) - bk.zeta(CollisionRow(j));
-      const double coef = -bk.zeta(CollisionRow(j)) - bk.sc_reg(j) * gs / bk.hss(j);
+      const double gs = c.rho - zeta(SlackRow(j)) - zeta(CollisionRow(j));
+      const double coef = -zeta(CollisionRow(j)) - bk.sc_reg(j) * gs / bk.hss(j);
       bk.gx(0) += coef * bk.cgx[j];
       bk.gx(1) += coef * bk.cgy[j];
       bk.gs(j) = gs;
@@ -102,11 +110,11 @@ void BuildGradient(const Context& c, double mu, Workspace& w) {
 }
 
 // Vector part of the Riccati recursion and the forward rollout of (Δu, Δx, π⁺).
-void SolveVector(const Context& c, Workspace& w) {
+void SolveVector(const Context& c, Rhs rhs, Workspace& w) {
   w.blk[c.h - 1].p = w.blk[c.h - 1].gx;
   for (int i = c.h - 1; i >= 0; --i) {
     Block& bk = w.blk[i];
-    const Vec4 pb = bk.p + bk.P * bk.bvec;
+    const Vec4 pb = bk.p + bk.P * RightHandSide(bk, rhs).defect;
     const Vec2 qu = bk.gu + bk.b.transpose() * pb;
     bk.kff = -bk.quu_inv * qu;
     if (i == 0) break;
@@ -118,7 +126,7 @@ void SolveVector(const Context& c, Workspace& w) {
     Iterate& st = bk.step;
     st.u = bk.kff;
     if (i > 0) st.u.noalias() += bk.kfb * dxprev;
-    st.x = bk.a * dxprev + bk.b * st.u + bk.bvec;
+    st.x = bk.a * dxprev + bk.b * st.u + RightHandSide(bk, rhs).defect;
     st.pi = bk.P * st.x + bk.p;
     dxprev = st.x;
   }
@@ -126,27 +134,28 @@ void SolveVector(const Context& c, Workspace& w) {
 
 // Slack, t and z steps from (Δu, Δx), and the directional derivative of the barrier
 // objective along the step, ∇(σ_f J)ᵀ Δw − μ Σ Δt/t (NaN when the step is not finite).
-double Recover(const Context& c, double mu, Workspace& w) {
+double Recover(const Context& c, double mu, Rhs rhs, Workspace& w) {
   double dbar = 0.0;
   for (int k = 0; k < c.h; ++k) {
     Block& bk = w.blk[k];
     const Iterate& pt = bk.cur;
+    const IneqVec& rd = RightHandSide(bk, rhs).rd;
     Iterate& st = bk.step;
     const Vec4& wq = k == c.h - 1 ? c.qt2 : c.q2;
     const Vec2& du = st.u;
     const Vec4& dx = st.x;
-    st.t(kSteerLo) = bk.rd(kSteerLo) + du(0);
-    st.t(kSteerHi) = bk.rd(kSteerHi) - du(0);
-    st.t(kAccelLo) = bk.rd(kAccelLo) + du(1);
-    st.t(kAccelHi) = bk.rd(kAccelHi) - du(1);
-    st.t(kSpeedLo) = bk.rd(kSpeedLo) + dx(3);
-    st.t(kSpeedHi) = bk.rd(kSpeedHi) - dx(3);
+    st.t(kSteerLo) = rd(kSteerLo) + du(0);
+    st.t(kSteerHi) = rd(kSteerHi) - du(0);
+    st.t(kAccelLo) = rd(kAccelLo) + du(1);
+    st.t(kAccelHi) = rd(kAccelHi) - du(1);
+    st.t(kSpeedLo) = rd(kSpeedLo) + dx(3);
+    st.t(kSpeedHi) = rd(kSpeedHi) - dx(3);
     double grad_s = 0.0;
     for (int j = 0; j < c.m; ++j) {
       const double gdp = bk.cgx[j] * dx(0) + bk.cgy[j] * dx(1);
       st.s(j) = -(bk.gs(j) + bk.sc_reg(j) * gdp) / bk.hss(j);
-      st.t(SlackRow(j)) = bk.rd(SlackRow(j)) + st.s(j);
-      st.t(CollisionRow(j)) = bk.rd(CollisionRow(j)) + gdp + st.s(j);
+      st.t(SlackRow(j)) = rd(SlackRow(j)) + st.s(j);
+      st.t(CollisionRow(j)) = rd(CollisionRow(j)) + gdp + st.s(j);
       grad_s += c.rho * st.s(j);
     }
     double barrier_dir = 0.0;
@@ -159,6 +168,14 @@ double Recover(const Context& c, double mu, Workspace& w) {
     dbar += c.r2.cwiseProduct(pt.u).dot(du) + gradx.dot(dx) + grad_s - mu * barrier_dir;
   }
   return dbar;
+}
+
+// The step for the right-hand side `rhs`, with the matrix of the last Factor; returns its
+// directional derivative (see Recover).
+double SolveNewtonSystem(const Context& c, double mu, Rhs rhs, Workspace& w) {
+  BuildGradient(c, mu, rhs, w);
+  SolveVector(c, rhs, w);
+  return Recover(c, mu, rhs, w);
 }
 
 }  // namespace
@@ -234,32 +251,22 @@ std::optional<Direction> NativeCore::ComputeFallbackDirection(double delta, doub
   return Direction{delta, NewtonStep(mu)};
 }
 
-// Solves for the step with the residuals of the iterate on the right-hand side; returns
-// its directional derivative (see Recover).
+// The step for the residuals of the iterate; returns its directional derivative.
 double NativeCore::NewtonStep(double mu) {
-  const Context& c = ctx_;
-  for (int k = 0; k < c.h; ++k) {
-    Block& bk = ws_->blk[k];
-    bk.rd.head(c.nineq) = bk.res.rd.head(c.nineq);
-    bk.bvec = bk.res.defect;
-  }
-  BuildGradient(c, mu, *ws_);
-  SolveVector(c, *ws_);
-  return Recover(c, mu, *ws_);
+  return SolveNewtonSystem(ctx_, mu, Rhs::kIterate, *ws_);
 }
 
 // Second-order correction of the trial point at α (the last EvaluateTrialPoint), same
-// matrix: right-hand side c_soc = α c(w) + c(w + αΔ).
+// matrix: right-hand side c_soc = α c(w) + c(w + αΔ), written over Block::res_trial.
 double NativeCore::SecondOrderCorrection(double mu, double alpha) {
   const Context& c = ctx_;
   for (int k = 0; k < c.h; ++k) {
     Block& bk = ws_->blk[k];
-    bk.rd.head(c.nineq) = alpha * bk.res.rd.head(c.nineq) + bk.res_trial.rd.head(c.nineq);
-    bk.bvec = alpha * bk.res.defect + bk.res_trial.defect;
+    Residuals& soc = bk.res_trial;
+    soc.rd.head(c.nineq) = alpha * bk.res.rd.head(c.nineq) + soc.rd.head(c.nineq);
+    soc.defect = alpha * bk.res.defect + soc.defect;
   }
-  BuildGradient(c, mu, *ws_);
-  SolveVector(c, *ws_);
-  return Recover(c, mu, *ws_);
+  return SolveNewtonSystem(c, mu, Rhs::kSecondOrder, *ws_);
 }
 
 }  // namespace ENDOCP_NATIVE_CORE_NS

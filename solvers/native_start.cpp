@@ -12,7 +12,7 @@ inline namespace ENDOCP_NATIVE_CORE_NS {
 namespace {
 
 // u, x, s, t from the plan: u strictly inside its box (bounds are linear, so d − t = 0
-// then holds exactly), s ≥ push, t = max(d, push). Leaves d in Block::res.
+// then holds exactly), s ≥ push, t = max(d, push).
 void InitializePrimal(const Context& c, const MpcPlan& plan, double push, Workspace& w) {
   const double push_phi = std::min(push * std::max(1.0, c.steer_max), 0.25 * c.steer_max);
   const double accel_room = 0.25 * (c.accel_max - c.accel_min);
@@ -26,7 +26,7 @@ void InitializePrimal(const Context& c, const MpcPlan& plan, double push, Worksp
     pt.u(1) = std::clamp(pt.u(1), c.accel_min + push_alo, c.accel_max - push_ahi);
     pt.x = plan.x.col(k);
     for (int j = 0; j < c.m; ++j) pt.s(j) = std::max(plan.slack(j, k), push);
-    IneqVec& d = bk.res.d;
+    IneqVec d;
     Inequalities(c, bk, pt, d, nullptr, nullptr);
     for (int i = 0; i < c.nineq; ++i) pt.t(i) = std::max(d(i), push);
     // Linear rows whose variable was pushed keep t = d exactly.
@@ -40,7 +40,8 @@ void InitializePrimal(const Context& c, const MpcPlan& plan, double push, Worksp
 // with z_s = μ/s, z_c = μ/(c + s) (c ≥ 0 gives s ≈ μ/ρ, c < 0 gives s ≈ −c + μ/ρ).
 void CentreSlackPairs(const Context& c, double mu, Block& bk) {
   Iterate& pt = bk.cur;
-  IneqVec& d = bk.res.d;
+  IneqVec d;
+  Inequalities(c, bk, pt, d, nullptr, nullptr);
   for (int j = 0; j < c.m; ++j) {
     const double cv = d(CollisionRow(j)) - pt.s(j);  // c_j(p)
     const double root = std::sqrt(c.rho * c.rho * cv * cv + 4.0 * mu * mu);
@@ -48,8 +49,6 @@ void CentreSlackPairs(const Context& c, double mu, Block& bk) {
     const double sj = cv > 0.0 ? (2.0 * mu + 4.0 * mu * mu / (c.rho * cv + root)) / (2.0 * c.rho)
                                : (2.0 * mu - c.rho * cv + root) / (2.0 * c.rho);
     pt.s(j) = sj;
-    d(SlackRow(j)) = sj;
-    d(CollisionRow(j)) = cv + sj;
     pt.t(SlackRow(j)) = sj;
     pt.t(CollisionRow(j)) = cv + sj;
     pt.z(SlackRow(j)) = mu / sj;

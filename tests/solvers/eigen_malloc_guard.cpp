@@ -5,7 +5,6 @@
 
 #include <cstdio>
 #include <cstdlib>
-#include <cstring>
 
 #include <Eigen/Core>
 
@@ -14,13 +13,14 @@ namespace endocp_test {
 std::atomic<long> g_eigen_assert_failures{0};
 std::atomic<const char*> g_last_eigen_assert{""};
 
-void EigenAssertFailed(const char* what) {
-  if (std::strstr(what, "heap allocation is forbidden") == nullptr) {
-    std::fprintf(stderr, "eigen_assert failed: %s\n", what);
-    std::abort();
-  }
+void CountMallocGuardFailure(const char* what) {
   ++g_eigen_assert_failures;
   g_last_eigen_assert = what;
+}
+
+void AbortOnEigenAssert(const char* what) {
+  std::fprintf(stderr, "eigen_assert failed: %s\n", what);
+  std::abort();
 }
 
 void AllocateInGuardedLibrary() {

@@ -2,24 +2,16 @@
 // returned plan and the multipliers in the flat layout.
 
 #include <algorithm>
-#include <chrono>
 #include <cmath>
 #include <iterator>
 #include <optional>
 
+#include "common/stopwatch.h"
 #include "solvers/native_core.h"
 
 namespace endocp {
 namespace native_detail {
 inline namespace ENDOCP_NATIVE_CORE_NS {
-namespace {
-
-double SecondsSince(std::chrono::steady_clock::time_point start) {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-}
-
-}  // namespace
-
 NativeCore::NativeCore(const NativeSettings& settings)
     : settings_(settings), ws_(std::make_unique<Workspace>()) {
   settings_.Validate();
@@ -27,12 +19,12 @@ NativeCore::NativeCore(const NativeSettings& settings)
 
 SolveInfo NativeCore::Solve(const MpcProblem& problem, const MpcParameters& params,
                             MpcPlan& plan) {
-  const auto start_time = std::chrono::steady_clock::now();
+  const Stopwatch clock;
   report_ = NativeReport{};
   if (!problem.ParametersFinite(params)) {
     SolveInfo info;
     info.status = SolveStatus::kInvalidInput;
-    info.solve_time_s = SecondsSince(start_time);
+    info.solve_time_s = clock.Seconds();
     return info;
   }
   Setup(problem, params);
@@ -63,7 +55,7 @@ SolveInfo NativeCore::Solve(const MpcProblem& problem, const MpcParameters& para
   report_.mu = progress.mu;
 
   SolveInfo info = Finish(problem, params, status, iter, progress, plan);
-  info.solve_time_s = SecondsSince(start_time);
+  info.solve_time_s = clock.Seconds();
   return info;
 }
 

@@ -10,7 +10,6 @@
 
 #include <algorithm>
 #include <cerrno>
-#include <chrono>
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
@@ -20,6 +19,8 @@
 #include <vector>
 
 #include <gtest/gtest.h>
+
+#include "common/stopwatch.h"
 
 // Sanitizer allocators keep freed memory in quarantine and add shadow memory, so RSS
 // says nothing about the program there. -fsanitize=address / thread define these.
@@ -52,7 +53,7 @@ ChildRun RunEndocp(const std::vector<std::string>& args, const std::string& log)
   argv.push_back(nullptr);
 
   ChildRun r;
-  const auto t0 = std::chrono::steady_clock::now();
+  const endocp::Stopwatch clock;
   const pid_t pid = fork();
   if (pid < 0) {
     ADD_FAILURE() << "fork: " << std::strerror(errno);
@@ -74,7 +75,7 @@ ChildRun RunEndocp(const std::vector<std::string>& args, const std::string& log)
   do {
     got = wait4(pid, &status, 0, &usage);
   } while (got < 0 && errno == EINTR);
-  r.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  r.wall_s = clock.Seconds();
   if (got != pid) {
     ADD_FAILURE() << "wait4: " << std::strerror(errno);
     return r;

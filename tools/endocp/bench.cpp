@@ -38,14 +38,12 @@ struct Row {
 }  // namespace
 
 std::function<int()> RegisterBench(CLI::App& app) {
-  auto opts = std::make_shared<BenchOptions>();
-  BenchOptions& o = *opts;
-  CLI::App* sub = app.add_subcommand(
-      "bench",
+  auto [opts, sub, reg] = AddSubcommand<BenchOptions>(
+      app, "bench",
       "Measure end-to-end engine throughput (episodes/s, solves/s) for each solver at each\n"
       "thread count, on the same seeded episodes, and print the speed-ups and the solver\n"
       "throughput ratio. Example: endocp bench --solvers native ipopt --threads 1 2");
-  auto reg = std::make_shared<ConfigRegistry>(sub);
+  BenchOptions& o = *opts;
   reg->Add("agents", o.episode.scenario.num_agents, ScenarioSettings::kNumAgentsBounds,
            "Agents per episode");
   reg->Add("episodes", o.episodes, "Episodes per measurement (solvers other than ipopt)")
@@ -58,7 +56,7 @@ std::function<int()> RegisterBench(CLI::App& app) {
   reg->AddFlag("write", o.write, "Also stream every episode to an HDF5 file in --scratch");
   reg->Add("scratch", o.scratch, "Directory for --write output (deleted afterwards)");
 
-  return [opts, reg]() -> int {
+  return [opts = opts, reg = reg]() -> int {
     BenchOptions& o = *opts;
     EpisodeSettings& es = o.episode;
     reg->Validate(es.scenario);  // N first: q is sized by it

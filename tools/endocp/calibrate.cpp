@@ -24,16 +24,14 @@ std::string Number(double x) { return std::isfinite(x) ? fmt::format("{}", x) : 
 }  // namespace
 
 std::function<int()> RegisterCalibrate(CLI::App& app) {
-  auto opts = std::make_shared<CalibrateOptions>();
-  CalibrateOptions& o = *opts;
-  CLI::App* sub = app.add_subcommand(
-      "calibrate",
+  auto [opts, sub, reg] = AddSubcommand<CalibrateOptions>(
+      app, "calibrate",
       "Compute conformal radii q[j,k] from an episode set: for every episode, predicted agent\n"
       "j and step k the score U = max_t |Y_{t+k,j} - Yhat_{t+k|t,j}|, then the order statistic\n"
       "p = K + 1 - v with v the largest integer such that Beta^-1_{K+1-v,v}(delta) >= 1 - eps\n"
       "(the dataset-conditional guarantee). q is infinite when K is too small for (eps, delta).\n"
       "Example: endocp calibrate --in run.h5 --eps 0.15 --delta 0.01 --json");
-  auto reg = std::make_shared<ConfigRegistry>(sub);
+  CalibrateOptions& o = *opts;
   reg->Add("in", o.in, "HDF5 file written by endocp simulate")->required()->check(CLI::ExistingFile);
   reg->Add("group", o.group, "Episode-set group in the file ('/' for simulate output)");
   reg->Add("eps", o.conformal.epsilon, ConformalSettings::kProbabilityBounds,
@@ -44,7 +42,7 @@ std::function<int()> RegisterCalibrate(CLI::App& app) {
                  "per-agent (q per predicted agent) or joint (max over agents)");
   reg->AddFlag("json", o.json, "Print {K, v, p, eps_effective, q} as JSON (infinite q as null)");
 
-  return [opts, reg]() -> int {
+  return [opts = opts, reg = reg]() -> int {
     CalibrateOptions& o = *opts;
     reg->Validate(o.conformal);
     const CalibrationResult r = CalibrateFromFile(o.in, o.group, o.conformal, o.score);

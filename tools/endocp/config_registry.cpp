@@ -114,4 +114,9 @@ std::string ConfigRegistry::ToToml(const std::string& section, bool provenance_o
   return out;
 }
 
+void AddPrintConfigFlag(CLI::App* app, bool& flag) {
+  app->add_flag("--print-config", flag,
+                "Print the effective configuration as TOML (readable by --config) and exit");
+}
+
 }  // namespace endocp::cli

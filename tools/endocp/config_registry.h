@@ -13,6 +13,7 @@
 
 #include <cstdint>
 #include <functional>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -23,6 +24,23 @@
 #include "tools/endocp/toml_reader.h"
 
 namespace endocp::cli {
+
+class ConfigRegistry;
+
+// One subcommand as each Register* function builds it: its options object (shared with the
+// callback that runs the command), its CLI11 app and the registry its options bind to.
+template <class Options>
+struct Subcommand {
+  std::shared_ptr<Options> options;
+  CLI::App* app;
+  std::shared_ptr<ConfigRegistry> registry;
+};
+template <class Options>
+Subcommand<Options> AddSubcommand(CLI::App& parent, const std::string& name,
+                                  const std::string& help);
+
+// --print-config: print the effective configuration as TOML and exit.
+void AddPrintConfigFlag(CLI::App* app, bool& flag);
 
 class ConfigRegistry {
  public:
@@ -99,6 +117,13 @@ CLI::Option* ConfigRegistry::AddChoice(const std::string& name, E& v,
   ConfigFileReader::DeclareIn(app_, name, opt, ConfigType::kString, false);
   entries_.push_back({name, [&v] { return TomlQuote(ToString(v)); }, true, &v, opt});
   return opt;
+}
+
+template <class Options>
+Subcommand<Options> AddSubcommand(CLI::App& parent, const std::string& name,
+                                  const std::string& help) {
+  CLI::App* app = parent.add_subcommand(name, help);
+  return {std::make_shared<Options>(), app, std::make_shared<ConfigRegistry>(app)};
 }
 
 }  // namespace endocp::cli

@@ -223,12 +223,8 @@ void RunReport(const std::string& run, const std::string& dir) {
 std::string CodeVersion() { return fmt::format("endocp {} ({})", ENDOCP_VERSION, ENDOCP_GIT_COMMIT); }
 
 std::function<int()> RegisterReproduce(CLI::App& app) {
-  auto opts = std::make_shared<ReproduceOptions>();
-  ReproduceOptions& o = *opts;
-  ProtocolSettings& ps = o.protocol;
-  using Protocol = ProtocolSettings;
-  CLI::App* sub = app.add_subcommand(
-      "reproduce",
+  auto [opts, sub, reg] = AddSubcommand<ReproduceOptions>(
+      app, "reproduce",
       "Run the paper's whole protocol and print its tables beside the published ones:\n"
       "collect D_tune with pi(0) and train the LSTM; NCP = pi(0); BCP = one calibration on\n"
       "D_cal; ICP = Algorithm 1 from q = 0 with K episodes per iteration; ISCP = Algorithm 1\n"
@@ -238,7 +234,9 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
       "With no options: the 2-agent setup. The 3-agent setup:\n"
       "  endocp reproduce --config configs/paper-3agent.toml\n"
       "Protocol and every choice the paper leaves open: docs/protocol.md.");
-  auto reg = std::make_shared<ConfigRegistry>(sub);
+  ReproduceOptions& o = *opts;
+  ProtocolSettings& ps = o.protocol;
+  using Protocol = ProtocolSettings;
   RegisterWorldOptions(*reg, ps.episode, ps.solver);
   reg->AddFlag("others-use-q", ps.episode.others_use_q,
                "Agents 1..N-1 also plan with conformal radii (the paper's 3-agent setup); "
@@ -287,10 +285,9 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
   reg->AddFlag("resume", o.resume, "Continue an interrupted run with this --out from its last "
                "completed episode set or predictor (same options required); the result is "
                "identical to an uninterrupted run", false);
-  sub->add_flag("--print-config", o.print_config,
-                "Print the effective configuration as TOML (readable by --config) and exit");
+  AddPrintConfigFlag(sub, o.print_config);
 
-  return [opts, reg]() -> int {
+  return [opts = opts, reg = reg]() -> int {
     ReproduceOptions& o = *opts;
     ProtocolSettings& ps = o.protocol;
     reg->Validate(ps.episode.scenario);  // N and H first: q is sized by them

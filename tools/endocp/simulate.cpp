@@ -160,17 +160,15 @@ std::unique_ptr<RunJournal> OpenJournal(const std::string& out, const std::strin
 }
 
 std::function<int()> RegisterSimulate(CLI::App& app) {
-  auto opts = std::make_shared<SimulateOptions>();
-  SimulateOptions& o = *opts;
-  CLI::App* sub = app.add_subcommand(
-      "simulate",
+  auto [opts, sub, reg] = AddSubcommand<SimulateOptions>(
+      app, "simulate",
       "Run E independent episodes of N interacting agents in parallel and write every\n"
       "trajectory, prediction and per-episode metric to one HDF5 file (docs/file_format.md).\n"
       "Agent 0 is the ego agent. Each agent runs an MPC (horizon H) that keeps its distance to\n"
       "every other agent's predicted position >= d_safe + q[j,k]; the ego always uses the\n"
       "radii q, the others use q only with --others-use-q (the paper's 3-agent setup).\n"
       "Example: endocp simulate --agents 2 --episodes 1000 --q 0.4 --out run.h5");
-  auto reg = std::make_shared<ConfigRegistry>(sub);
+  SimulateOptions& o = *opts;
   EpisodeSettings& episode = o.episode;
   FaultSettings& faults = o.episode.faults;
 
@@ -217,10 +215,9 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
   reg->AddFlag("resume", o.resume, "Continue an interrupted run with this --out from its last "
                "checkpoint (same options required); the file is identical to an uninterrupted "
                "run's", false);
-  sub->add_flag("--print-config", o.print_config,
-                "Print the effective configuration as TOML (readable by --config) and exit");
+  AddPrintConfigFlag(sub, o.print_config);
 
-  return [opts, reg]() -> int {
+  return [opts = opts, reg = reg]() -> int {
     SimulateOptions& o = *opts;
     EpisodeSettings& es = o.episode;
     reg->Validate(es.scenario);  // N and H first: BuildRadii sizes q by them

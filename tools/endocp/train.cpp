@@ -97,16 +97,14 @@ std::vector<Row> Compare(const std::shared_ptr<const LstmModel>& model, Trajecto
 }  // namespace
 
 std::function<int()> RegisterTrain(CLI::App& app) {
-  auto opts = std::make_shared<TrainOptions>();
-  TrainOptions& o = *opts;
-  CLI::App* sub = app.add_subcommand(
-      "train",
+  auto [opts, sub, reg] = AddSubcommand<TrainOptions>(
+      app, "train",
       "Train the LSTM trajectory predictor on episodes written by 'endocp simulate' (BPTT\n"
       "through the recursive H-step roll-out, Adam, early stopping on a seeded validation\n"
       "split) and write the model to an HDF5 file for 'endocp simulate --predictor lstm'.\n"
       "Ends with an ADE/FDE table against constant velocity (docs/predictor.md).\n"
       "Example: endocp train --data run.h5 --episodes 0:1000 --test-episodes 1000: --out lstm.h5");
-  auto reg = std::make_shared<ConfigRegistry>(sub);
+  TrainOptions& o = *opts;
   LstmTrainSettings& train = o.train;
   reg->Add("data", o.data.path, "HDF5 file written by endocp simulate")->required();
   reg->Add("group", o.data.groups, "Episode sets (groups) in --data to train on; repeatable");
@@ -128,10 +126,9 @@ std::function<int()> RegisterTrain(CLI::App& app) {
   reg->AddFlag("resume", o.resume, "Continue an interrupted training with this --out from its "
                "last completed epoch (same options and data required); the model file is "
                "identical to an uninterrupted run's", false);
-  sub->add_flag("--print-config", o.print_config,
-                "Print the effective configuration as TOML (readable by --config) and exit");
+  AddPrintConfigFlag(sub, o.print_config);
 
-  return [opts, reg]() -> int {
+  return [opts = opts, reg = reg]() -> int {
     TrainOptions& o = *opts;
     LstmTrainSettings& s = o.train;
     reg->Validate(s);

@@ -6,22 +6,18 @@
 #include <stdexcept>
 
 #include "calibration/scores.h"
+#include "common/enum_names.h"
 #include "engine/episode_set_reader.h"
 
 namespace endocp {
 
-const char* ToString(ScoreMode m) {
-  switch (m) {
-    case ScoreMode::kPerAgent: return "per-agent";
-    case ScoreMode::kJoint: return "joint";
-  }
-  return "unknown";
-}
+constexpr EnumName<ScoreMode> kScoreModeNames[] = {{ScoreMode::kPerAgent, "per-agent"},
+                                                    {ScoreMode::kJoint, "joint"}};
+
+const char* ToString(ScoreMode m) { return NameOf(m, kScoreModeNames); }
 
 ScoreMode ParseScoreMode(const std::string& name) {
-  if (name == "per-agent") return ScoreMode::kPerAgent;
-  if (name == "joint") return ScoreMode::kJoint;
-  throw std::invalid_argument("unknown score mode '" + name + "' (per-agent, joint)");
+  return ValueNamed(name, kScoreModeNames, "score mode");
 }
 
 CalibrationResult CalibrateScores(std::vector<double> scores, int n, int h,

@@ -4,6 +4,7 @@
 #include <cmath>
 #include <limits>
 #include <stdexcept>
+#include <type_traits>
 #include <utility>
 
 #include <fmt/format.h>
@@ -127,68 +128,72 @@ ScoreDistance Wasserstein(const std::vector<double>& a_scores,
   return d;
 }
 
+template <class T>
+void Append(std::vector<T>& column, T value) {
+  column.push_back(value);
+}
+template <class T, class U>
+void Append(std::vector<T>& column, const std::vector<U>& values) {
+  column.insert(column.end(), values.begin(), values.end());
+}
+
+// The dataset `path` of shape `dims` (leading dimension = one row per iteration), holding
+// field(r) of every iteration r in order.
+template <class T, class Field>
+void WriteColumn(H5Output& out, const std::string& path, const std::vector<int64_t>& dims,
+                 const std::vector<IterationResult>& iterations, Field field) {
+  std::vector<T> column;
+  for (const IterationResult& r : iterations) Append(column, field(r));
+  if constexpr (std::is_same_v<T, double>) {
+    out.WriteDoubles(path, dims, column);
+  } else {
+    out.WriteInts(path, dims, column);
+  }
+}
+
 // One row per iteration: radii, estimates, Δq, W₁, the rank choice and the test set.
 void WriteIterations(H5Output& out, const std::string& g,
-                     const std::vector<IterationResult>& iterations, int64_t n, int64_t h) {
-  const int64_t rows = static_cast<int64_t>(iterations.size());
-  std::vector<double> q, q_hat, w1, dq, w1n, contraction, eps;
-  std::vector<int64_t> rk, rv, rp;
+                     const std::vector<IterationResult>& its, int64_t n, int64_t h) {
+  const int64_t rows = static_cast<int64_t>(its.size());
+  using R = const IterationResult&;
+  WriteColumn<double>(out, g + "/q", {rows, n, h}, its, [](R r) { return r.q; });
+  WriteColumn<double>(out, g + "/q_hat", {rows, n, h}, its, [](R r) { return r.q_hat; });
+  WriteColumn<double>(out, g + "/w1", {rows, n, h}, its, [](R r) { return r.w1; });
+  WriteColumn<double>(out, g + "/delta_q", {rows}, its, [](R r) { return r.delta_q; });
+  WriteColumn<double>(out, g + "/w1_norm", {rows}, its, [](R r) { return r.w1_norm; });
+  WriteColumn<double>(out, g + "/contraction", {rows}, its, [](R r) { return r.contraction; });
+  WriteColumn<int64_t>(out, g + "/rank_k", {rows}, its, [](R r) { return r.rank.k; });
+  WriteColumn<int64_t>(out, g + "/rank_v", {rows}, its, [](R r) { return r.rank.v; });
+  WriteColumn<int64_t>(out, g + "/rank_p", {rows}, its, [](R r) { return r.rank.p; });
+  WriteColumn<double>(out, g + "/eps_effective", {rows}, its,
+                      [](R r) { return r.rank.epsilon_effective; });
   std::vector<std::string> test;
-  for (const IterationResult& r : iterations) {
-    q.insert(q.end(), r.q.begin(), r.q.end());
-    q_hat.insert(q_hat.end(), r.q_hat.begin(), r.q_hat.end());
-    w1.insert(w1.end(), r.w1.begin(), r.w1.end());
-    dq.push_back(r.delta_q);
-    w1n.push_back(r.w1_norm);
-    contraction.push_back(r.contraction);
-    rk.push_back(r.rank.k);
-    rv.push_back(r.rank.v);
-    rp.push_back(r.rank.p);
-    eps.push_back(r.rank.epsilon_effective);
-    test.push_back(r.test_set);
-  }
-  out.WriteDoubles(g + "/q", {rows, n, h}, q);
-  out.WriteDoubles(g + "/q_hat", {rows, n, h}, q_hat);
-  out.WriteDoubles(g + "/w1", {rows, n, h}, w1);
-  out.WriteDoubles(g + "/delta_q", {rows}, dq);
-  out.WriteDoubles(g + "/w1_norm", {rows}, w1n);
-  out.WriteDoubles(g + "/contraction", {rows}, contraction);
-  out.WriteInts(g + "/rank_k", {rows}, rk);
-  out.WriteInts(g + "/rank_v", {rows}, rv);
-  out.WriteInts(g + "/rank_p", {rows}, rp);
-  out.WriteDoubles(g + "/eps_effective", {rows}, eps);
+  for (R r : its) test.push_back(r.test_set);
   out.WriteStrings(g + "/test_set", test);
 }
 
 // One row per iteration: the test set's evaluation metrics.
-void WriteMetrics(H5Output& out, const std::string& mg,
-                  const std::vector<IterationResult>& iterations, int64_t h) {
-  const int64_t rows = static_cast<int64_t>(iterations.size());
-  std::vector<double> coll, coll_ep, succ, nav, dev_e, dev_o, mis, mis_step;
-  std::vector<int64_t> episodes, status;
-  for (const IterationResult& r : iterations) {
-    const EvaluationMetrics& e = r.metrics;
-    coll.push_back(e.collision);
-    coll_ep.push_back(e.collision_episode);
-    succ.push_back(e.success);
-    nav.push_back(e.nav_time);
-    dev_e.push_back(e.ego_deviation);
-    dev_o.push_back(e.other_deviation);
-    mis.push_back(e.misdetection);
-    mis_step.insert(mis_step.end(), e.misdetection_step.begin(), e.misdetection_step.end());
-    episodes.push_back(e.episodes);
-    status.insert(status.end(), e.status_count.begin(), e.status_count.end());
-  }
-  out.WriteDoubles(mg + "/collision", {rows}, coll);
-  out.WriteDoubles(mg + "/collision_episode", {rows}, coll_ep);
-  out.WriteDoubles(mg + "/success", {rows}, succ);
-  out.WriteDoubles(mg + "/nav_time", {rows}, nav);
-  out.WriteDoubles(mg + "/ego_deviation", {rows}, dev_e);
-  out.WriteDoubles(mg + "/other_deviation", {rows}, dev_o);
-  out.WriteDoubles(mg + "/misdetection", {rows}, mis);
-  out.WriteDoubles(mg + "/misdetection_step", {rows, h}, mis_step);
-  out.WriteInts(mg + "/episodes", {rows}, episodes);
-  out.WriteInts(mg + "/status_count", {rows, kNumEpisodeStatus}, status);
+void WriteMetrics(H5Output& out, const std::string& mg, const std::vector<IterationResult>& its,
+                  int64_t h) {
+  const int64_t rows = static_cast<int64_t>(its.size());
+  using R = const IterationResult&;
+  WriteColumn<double>(out, mg + "/collision", {rows}, its, [](R r) { return r.metrics.collision; });
+  WriteColumn<double>(out, mg + "/collision_episode", {rows}, its,
+                      [](R r) { return r.metrics.collision_episode; });
+  WriteColumn<double>(out, mg + "/success", {rows}, its, [](R r) { return r.metrics.success; });
+  WriteColumn<double>(out, mg + "/nav_time", {rows}, its, [](R r) { return r.metrics.nav_time; });
+  WriteColumn<double>(out, mg + "/ego_deviation", {rows}, its,
+                      [](R r) { return r.metrics.ego_deviation; });
+  WriteColumn<double>(out, mg + "/other_deviation", {rows}, its,
+                      [](R r) { return r.metrics.other_deviation; });
+  WriteColumn<double>(out, mg + "/misdetection", {rows}, its,
+                      [](R r) { return r.metrics.misdetection; });
+  WriteColumn<double>(out, mg + "/misdetection_step", {rows, h}, its,
+                      [](R r) { return r.metrics.misdetection_step; });
+  WriteColumn<int64_t>(out, mg + "/episodes", {rows}, its,
+                       [](R r) { return static_cast<int64_t>(r.metrics.episodes); });
+  WriteColumn<int64_t>(out, mg + "/status_count", {rows, kNumEpisodeStatus}, its,
+                       [](R r) { return r.metrics.status_count; });
 }
 
 // /methods/<name>: its attributes, then the iteration and the metric columns.

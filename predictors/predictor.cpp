@@ -3,6 +3,7 @@
 #include <cmath>
 #include <stdexcept>
 
+#include "common/enum_names.h"
 #include "predictors/lstm_model.h"
 #include "predictors/lstm_predictor.h"
 
@@ -62,18 +63,13 @@ bool KinematicVelocityPredictor::Predict(int agent, PredictedTrack& out) {
   return out.leftCols(horizon_).allFinite();
 }
 
-const char* ToString(PredictorKind k) {
-  switch (k) {
-    case PredictorKind::kConstantVelocity: return "cv";
-    case PredictorKind::kLstm: return "lstm";
-  }
-  return "unknown";
-}
+constexpr EnumName<PredictorKind> kPredictorNames[] = {{PredictorKind::kConstantVelocity, "cv"},
+                                                        {PredictorKind::kLstm, "lstm"}};
+
+const char* ToString(PredictorKind k) { return NameOf(k, kPredictorNames); }
 
 PredictorKind ParsePredictorKind(const std::string& name) {
-  if (name == "cv") return PredictorKind::kConstantVelocity;
-  if (name == "lstm") return PredictorKind::kLstm;
-  throw std::invalid_argument("unknown predictor '" + name + "' (available: cv, lstm)");
+  return ValueNamed(name, kPredictorNames, "predictor");
 }
 
 void LoadPredictorModel(PredictorSettings& settings) {

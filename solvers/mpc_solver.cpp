@@ -1,5 +1,6 @@
 #include "solvers/mpc_solver.h"
 
+#include "common/enum_names.h"
 #include "solvers/native_solver.h"
 
 #include <stdexcept>
@@ -18,18 +19,13 @@ const char* ToString(SolveStatus s) {
   return "unknown";
 }
 
-const char* ToString(SolverKind k) {
-  switch (k) {
-    case SolverKind::kNative: return "native";
-    case SolverKind::kIpopt: return "ipopt";
-  }
-  return "unknown";
-}
+constexpr EnumName<SolverKind> kSolverNames[] = {{SolverKind::kNative, "native"},
+                                                  {SolverKind::kIpopt, "ipopt"}};
+
+const char* ToString(SolverKind k) { return NameOf(k, kSolverNames); }
 
 SolverKind ParseSolverKind(const std::string& name) {
-  if (name == "native") return SolverKind::kNative;
-  if (name == "ipopt") return SolverKind::kIpopt;
-  throw std::invalid_argument("unknown solver '" + name + "' (available: native, ipopt)");
+  return ValueNamed(name, kSolverNames, "solver");
 }
 
 void IpoptSettings::Validate() const {

@@ -29,11 +29,9 @@
 
 namespace {
 
-namespace fs = std::filesystem;
+using namespace endocp::test;  // CommandResult, Endocp, ReadFile, ScratchDirTest
 using ::testing::HasSubstr;
-using endocp::test::CommandResult;
-using endocp::test::Endocp;
-using endocp::test::ReadFile;
+namespace fs = std::filesystem;
 
 // Longest wait for a run to reach a state (generous: a stuck run fails, a slow one waits).
 constexpr auto kPatience = std::chrono::seconds(300);
@@ -147,7 +145,7 @@ bool WaitForUnits(Child& child, const std::string& out, int changes) {
   return child.running();
 }
 
-class CrashSafety : public endocp::test::ScratchDirTest {
+class CrashSafety : public ScratchDirTest {
  protected:
   void ExpectNoTemporaryFiles() const {
     for (const auto& e : fs::recursive_directory_iterator(dir_))

@@ -52,14 +52,7 @@ TEST(EpisodeAllocation, SteadyStateEpisodeAllocatesNothing) {
                     std::make_unique<ConstantVelocityPredictor>());
     EpisodeRecord rec;
     EpisodeWorker::AllocateRecord(s, rec);
-    w.Run(0, rec);  // warm-up
-    g_allocations = 0;
-    g_counting = true;
-    w.Run(1, rec);
-    w.Run(2, rec);
-    g_counting = false;
-    EXPECT_EQ(g_allocations.load(), 0) << n << " agents";
-    EXPECT_GT(rec.num_rows, 10);  // the episodes really ran
+    EXPECT_EQ(test::SteadyStateAllocations(w, rec), 0) << n << " agents";
   }
 }
 

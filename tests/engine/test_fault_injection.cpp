@@ -367,14 +367,7 @@ TEST(FaultInjection, InjectedFaultsAllocateNothing) {
   EpisodeWorker w(s, SolverSettings{}, PredictorSettings{});
   EpisodeRecord rec;
   EpisodeWorker::AllocateRecord(s, rec);
-  w.Run(0, rec);  // warm-up
-  g_allocations = 0;
-  g_counting = true;
-  w.Run(1, rec);
-  w.Run(2, rec);
-  g_counting = false;
-  EXPECT_EQ(g_allocations.load(), 0);
-  EXPECT_GT(rec.num_rows, 10);  // the episode really ran
+  EXPECT_EQ(test::SteadyStateAllocations(w, rec), 0);
   EXPECT_GT(rec.solver_failures[0] + rec.solver_failures[1], 0);
   EXPECT_GT(rec.predictor_failures[0] + rec.predictor_failures[1], 0);
 }

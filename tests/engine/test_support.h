@@ -10,6 +10,7 @@
 
 #include <gtest/gtest.h>
 
+#include "engine/episode.h"
 #include "engine/h5_output.h"
 
 namespace endocp::test {
@@ -30,6 +31,21 @@ class CollectingWriter : public EpisodeSetWriter {
   int64_t num_episodes() const override { return static_cast<int64_t>(records.size()); }
   std::vector<EpisodeRecord> records;
 };
+
+#ifdef ENDOCP_TEST_COUNT_ALLOCATIONS
+// Operator-new calls of episodes 1 and 2 run by `worker` after a warm-up episode 0 (the
+// steady state); expects that they really ran.
+inline long SteadyStateAllocations(EpisodeWorker& worker, EpisodeRecord& rec) {
+  worker.Run(0, rec);  // warm-up
+  g_allocations = 0;
+  g_counting = true;
+  worker.Run(1, rec);
+  worker.Run(2, rec);
+  g_counting = false;
+  EXPECT_GT(rec.num_rows, 10);  // the episodes really ran
+  return g_allocations.load();
+}
+#endif
 
 }  // namespace endocp::test
 

@@ -10,6 +10,16 @@
 
 namespace endocp {
 
+std::string DescribeWriteErrno(int err) {
+  switch (err) {
+    case ENOSPC: return "the disk is full (no space left on device)";
+    case EDQUOT: return "the disk quota is exhausted";
+    case EFBIG: return "the file is too large (a filesystem or 'ulimit -f' file-size limit)";
+    case EIO: return "an I/O error on the device";
+    default: return "";
+  }
+}
+
 std::string TemporaryPathFor(const std::string& final_path) {
   return final_path + kTemporaryMarker + std::to_string(getpid());
 }

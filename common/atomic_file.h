@@ -5,9 +5,21 @@
 // units and manifest) commits through CommitAtomically.
 #pragma once
 
+#include <stdexcept>
 #include <string>
 
 namespace endocp {
+
+// A write that the system refused for lack of room or a failing device (disk full, quota,
+// file-size limit, I/O error): the run can continue with --resume once that is fixed.
+class WriteFailure : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+// Plain words for the errno of a failed write, or "" when it is not one WriteFailure
+// covers: ENOSPC "the disk is full", EDQUOT, EFBIG, EIO.
+std::string DescribeWriteErrno(int err);
 
 // What every temporary name contains: "<final>.tmp-<pid>". A resume deletes such names.
 inline constexpr char kTemporaryMarker[] = ".tmp-";

@@ -269,6 +269,8 @@ std::unique_ptr<H5Output> H5Output::Create(const std::string& final_path,
   return h5_detail::CreateOutput(final_path, settings);
 }
 
+void DisableHdf5CloseAtExit() { H5dont_atexit(); }
+
 std::string Hdf5Version() {
   unsigned major = 0, minor = 0, release = 0;
   H5get_libversion(&major, &minor, &release);

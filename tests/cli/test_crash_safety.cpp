@@ -338,6 +338,32 @@ TEST_F(CrashSafety, TwoRunsStartedTogetherGiveOneWriter) {
   ExpectNoTemporaryFiles();
 }
 
+// A file-size limit (RLIMIT_FSIZE with SIGXFSZ ignored, as a full disk also fails writes)
+// that hits the first unit, and one that hits the final file after units are committed:
+// one clear message and exit 1, no signal, no temporary file; then --resume without the
+// limit completes to the bytes of a clean run.
+TEST_F(CrashSafety, AWriteLimitFailsCleanlyAndResumeCompletes) {
+  const std::string args =
+      "simulate --episodes 2000 --seed 16 --checkpoint-episodes 500 --threads 2 --no-progress "
+      "--out " + Path("x.h5");
+  const CommandResult clean = Endocp(args.substr(0, args.size() - Path("x.h5").size()) +
+                                     Path("clean.h5"));
+  ASSERT_EQ(clean.code, 0) << clean.output;
+  for (int blocks : {4000, 12000}) {  // 1 KiB blocks: the first unit; the final file
+    const CommandResult limited = endocp::test::Run(
+        "trap '' XFSZ; ulimit -f " + std::to_string(blocks) + "; exec " +
+        std::string(ENDOCP_BINARY) + " " + args);
+    EXPECT_EQ(limited.code, 1) << blocks << ": " << limited.output;
+    EXPECT_THAT(limited.output, HasSubstr("the file is too large")) << blocks;
+    EXPECT_THAT(limited.output, HasSubstr("--resume")) << blocks;
+    ExpectNoTemporaryFiles();
+    const CommandResult resumed = Endocp(args + " --resume");
+    ASSERT_EQ(resumed.code, 0) << resumed.output;
+    EXPECT_TRUE(ReadFile(Path("clean.h5")) == ReadFile(Path("x.h5"))) << blocks;
+    fs::remove(Path("x.h5"));
+  }
+}
+
 TEST_F(CrashSafety, AnExistingOutputSurvivesAnInterruptedRun) {
   const std::string first = "simulate --episodes 50 --seed 1 --no-progress --out " + Path("x.h5");
   ASSERT_EQ(Endocp(first).code, 0);

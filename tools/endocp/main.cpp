@@ -9,6 +9,8 @@
 
 #include <fmt/format.h>
 
+#include "common/atomic_file.h"
+#include "engine/h5_output.h"
 #include "tools/endocp/commands.h"
 #include "tools/endocp/config_file.h"
 
@@ -47,6 +49,7 @@ std::vector<std::string> HoistConfig(int argc, char** argv) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  endocp::DisableHdf5CloseAtExit();
   CLI::App app{
       "endocp: safe multi-agent planning under endogenous distribution shift.\n"
       "Runs batches of interactive bicycle-agent episodes (each agent an MPC that keeps clear\n"
@@ -92,6 +95,13 @@ int main(int argc, char** argv) {
   } catch (const std::invalid_argument& e) {
     fmt::print(stderr, "{}: error: {}\n", command, e.what());
     return 2;
+  } catch (const endocp::WriteFailure& e) {
+    fmt::print(stderr, "{}: failed: {}\n", command, e.what());
+    if (command != "endocp calibrate" && command != "endocp bench") {
+      fmt::print(stderr, "{}: the completed work is kept in <out>.parts/; once there is room, "
+                         "run the same command again with --resume to continue\n", command);
+    }
+    return 1;
   } catch (const std::exception& e) {
     fmt::print(stderr, "{}: failed: {}\n", command, e.what());
     return 1;

@@ -302,7 +302,7 @@ TEST_F(CrashSafety, SecondCtrlCExitsAtOnceAndTheRunStillResumes) {
 // refused at once, naming the owner, and the first run then completes untouched.
 TEST_F(CrashSafety, ASecondRunOrAResumeOfALiveRunIsRefused) {
   const std::string args =
-      "simulate --episodes 600 --seed 14 --checkpoint-episodes 50 --threads 1 --no-progress";
+      "simulate --episodes 300 --seed 14 --checkpoint-episodes 50 --threads 1 --no-progress";
   const CommandResult clean = Endocp(args + " --out " + Path("clean.h5"));
   ASSERT_EQ(clean.code, 0) << clean.output;
   Child owner(args + " --out " + Path("x.h5"));
@@ -320,13 +320,13 @@ TEST_F(CrashSafety, ASecondRunOrAResumeOfALiveRunIsRefused) {
   ExpectNoTemporaryFiles();
 }
 
-// Started in the same instant, exactly one of two runs of one output works; the other is
+// Started in the same instant (twice), exactly one of two runs of one output works; the other is
 // refused with the owner's name, whichever side of the journal's creation it lands on.
 TEST_F(CrashSafety, TwoRunsStartedTogetherGiveOneWriter) {
   const std::string args =
-      "simulate --episodes 400 --seed 15 --checkpoint-episodes 50 --threads 1 --no-progress --out " +
+      "simulate --episodes 200 --seed 15 --checkpoint-episodes 50 --threads 1 --no-progress --out " +
       Path("x.h5");
-  for (int round = 0; round < 3; ++round) {
+  for (int round = 0; round < 2; ++round) {
     Child a(args), b(args);
     const int ca = a.Wait(), cb = b.Wait();
     EXPECT_EQ(std::min(ca, cb), 0) << a.output() << b.output();

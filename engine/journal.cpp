@@ -15,6 +15,7 @@
 #include <fmt/format.h>
 
 #include "common/atomic_file.h"
+#include "common/random.h"
 
 namespace endocp {
 namespace {
@@ -25,9 +26,20 @@ constexpr char kManifest[] = "manifest.txt";
 constexpr char kOwner[] = "owner.txt";
 constexpr char kMagic[] = "endocp-journal 1";
 
+constexpr char kInputsHeader[] = "--- input files ---\n";
+
+// One line per input file: "<option> <digest> <path>".
+std::string InputsText(const RunJournal::Identity& id) {
+  std::string text = kInputsHeader;
+  for (const RunJournal::InputFile& f : id.inputs)
+    text += fmt::format("{} {:016x} {}\n", f.option, RunJournal::FileDigest(f.path), f.path);
+  return text;
+}
+
 std::string ManifestText(const RunJournal::Identity& id) {
-  return fmt::format("{}\nversion = {}\n--- configuration ---\n{}", kMagic, id.version,
-                     id.config_text);
+  // The inputs after the configuration: a changed path shows as its option's line first.
+  return fmt::format("{}\nversion = {}\n--- configuration ---\n{}{}", kMagic, id.version,
+                     id.config_text, InputsText(id));
 }
 
 // Writes `text` to `path` atomically (common/atomic_file.h).
@@ -79,7 +91,8 @@ int TryLockDirectory(const std::string& dir) {
   return fd;
 }
 
-// The first line that differs, for the refusal message.
+// The first line that differs between two manifests, for the refusal message: a
+// configuration line names its key; an input line says which file has other content.
 std::string FirstDifference(const std::string& a, const std::string& b) {
   std::istringstream sa(a), sb(b);
   std::string la, lb;
@@ -89,11 +102,40 @@ std::string FirstDifference(const std::string& a, const std::string& b) {
     if (!ga && !gb) return "";
     if (!ga) la = "(nothing)";
     if (!gb) lb = "(nothing)";
-    if (la != lb) return fmt::format("the interrupted run has '{}', this one '{}'", la, lb);
+    if (la == lb) continue;
+    const size_t sp = lb.find(' ');
+    if (lb.rfind("--", 0) == 0 && sp != std::string::npos && la.rfind(lb.substr(0, sp + 1), 0) == 0) {
+      return fmt::format("the input file of {} ('{}') has other content: digest {}, the "
+                         "interrupted run's {}",
+                         lb.substr(0, sp), lb.substr(sp + 18), lb.substr(sp + 1, 16),
+                         la.substr(sp + 1, 16));
+    }
+    return fmt::format("the interrupted run has '{}', this one '{}'", la, lb);
   }
 }
 
 }  // namespace
+
+uint64_t RunJournal::FileDigest(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::error_code ec;
+  const uintmax_t size = fs::file_size(path, ec);
+  if (!in || ec) throw std::runtime_error(fmt::format("{}: cannot read the file", path));
+  uint64_t h = HashChain(size);
+  std::vector<char> block(1 << 16);  // a multiple of 8 bytes
+  while (in) {
+    in.read(block.data(), static_cast<std::streamsize>(block.size()));
+    const size_t got = static_cast<size_t>(in.gcount());
+    for (size_t i = 0; i < got; i += 8) {
+      uint64_t word = 0;
+      for (size_t b = 0; b < 8 && i + b < got; ++b)
+        word |= static_cast<uint64_t>(static_cast<unsigned char>(block[i + b])) << (8 * b);
+      h = HashChain(h, word);
+    }
+  }
+  if (in.bad()) throw std::runtime_error(fmt::format("{}: cannot read the file", path));
+  return h;
+}
 
 std::unique_ptr<RunJournal> RunJournal::Open(const std::string& output_path,
                                              const Identity& identity, bool resume) {
@@ -120,8 +162,15 @@ std::unique_ptr<RunJournal> RunJournal::Open(const std::string& output_path,
     const std::string temp_dir = TemporaryPathFor(j->dir_);
     fs::remove_all(temp_dir, ec);
     if (!fs::create_directory(temp_dir, ec) || ec) {
-      throw std::runtime_error(fmt::format("{}: cannot create the journal directory: {}", temp_dir,
-                                           ec ? ec.message() : "it appeared meanwhile"));
+      // Refused by the directory itself, whoever runs (root too: /proc, /sys, a read-only
+      // mount), so this names the output rather than the journal it was making.
+      const fs::path parent = fs::absolute(output_path).parent_path();
+      std::error_code exists_ec;
+      const bool missing = !fs::is_directory(parent, exists_ec);
+      throw std::runtime_error(fmt::format(
+          "'{}' cannot be written: directory '{}' {} (creating '{}': {})", output_path,
+          parent.string(), missing ? "does not exist" : "is not writable", temp_dir,
+          ec ? ec.message() : "it appeared meanwhile"));
     }
     const int fd = TryLockDirectory(temp_dir);
     if (fd < 0) {
@@ -170,10 +219,14 @@ void RunJournal::Reopen(const Identity& identity, const std::string& output_path
     const std::string old = text.str();
     const bool same_version =
         old.rfind(fmt::format("{}\nversion = {}\n", kMagic, identity.version), 0) == 0;
+    const std::string difference = FirstDifference(old, want);
+    const char* what = !same_version                                   ? "endocp version"
+                       : difference.rfind("the input file", 0) == 0 ? "input"
+                                                                      : "configuration";
     throw std::invalid_argument(fmt::format(
         "--resume refused: the {} differs from the interrupted run's ({}); resume with the "
-        "same options and the same endocp, or delete '{}' to start again",
-        same_version ? "configuration" : "endocp version", FirstDifference(old, want), dir_));
+        "same options, input files and endocp, or delete '{}' to start again",
+        what, difference, dir_));
   }
   resumed_ = true;
   // Under the lock, temporary files of writers that were killed are incomplete by

@@ -16,24 +16,42 @@
 // a dead run never blocks a resume. Stale temporary files are deleted only under the lock.
 #pragma once
 
+#include <cstdint>
 #include <memory>
 #include <string>
+#include <utility>
+#include <vector>
 
 namespace endocp {
 
 class RunJournal {
  public:
-  // What must match for a resume: the code version and the effective configuration.
+  // An input file the run reads, which must hold the same bytes on resume (the same path
+  // with other content is another run).
+  struct InputFile {
+    std::string option;  // the option that names it, e.g. "--model"
+    std::string path;
+  };
+  // What must match for a resume: the code version, the effective configuration and the
+  // content of every input file (by FileDigest).
   struct Identity {
+    Identity(std::string v, std::string config, std::vector<InputFile> files = {})
+        : version(std::move(v)), config_text(std::move(config)), inputs(std::move(files)) {}
     std::string version;      // endocp version and commit
     std::string config_text;  // provenance TOML (no thread count, no output path)
+    std::vector<InputFile> inputs;
   };
+
+  // 64-bit digest of a file's bytes: HashChain (common/random.h) seeded with the size, over
+  // its little-endian 8-byte words (the last one zero-padded). Not cryptographic: it tells
+  // an edited or replaced file from the original. std::runtime_error when it cannot be read.
+  static uint64_t FileDigest(const std::string& path);
 
   // Creates the journal of `output_path` and locks it. A journal another live process
   // holds is an error (std::invalid_argument naming its pid and host). Without `resume`,
   // a journal left by an earlier run is an error (std::invalid_argument: "rerun with
   // --resume or delete …"). With `resume`, an existing journal must have the same identity
-  // (std::invalid_argument saying what differs); a missing one is created (nothing to
+  // (std::invalid_argument naming the first option, or the input file, that differs); a missing one is created (nothing to
   // skip). Stale temporary files of killed writers are removed. std::runtime_error for
   // I/O failures.
   static std::unique_ptr<RunJournal> Open(const std::string& output_path,

@@ -13,6 +13,7 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include "common/random.h"
 #include "tests/scratch.h"
 
 namespace endocp {
@@ -77,6 +78,33 @@ TEST_F(Journal, ResumeRefusesAnotherIdentityAndSaysWhatDiffers) {
   EXPECT_THAT(why, HasSubstr("configuration differs"));
   EXPECT_THAT(why, HasSubstr("seed = 2"));
   EXPECT_THAT(Refusal(out, {"endocp other", id_.config_text}, true), HasSubstr("endocp version"));
+}
+
+// The digest spelled out for 9 bytes: the size, one whole little-endian word, then the
+// ninth byte zero-padded.
+TEST_F(Journal, FileDigestIsTheHashChainOfTheSizeAndTheLittleEndianWords) {
+  const std::string path = Path("nine.bin");
+  std::ofstream(path, std::ios::binary) << "\x01\x02\x03\x04\x05\x06\x07\x08\xff";
+  const uint64_t want = HashChain(HashChain(HashChain(9), 0x0807060504030201ULL), 0xffULL);
+  EXPECT_EQ(RunJournal::FileDigest(path), want);
+  std::ofstream(Path("empty.bin"), std::ios::binary);
+  EXPECT_EQ(RunJournal::FileDigest(Path("empty.bin")), HashChain(0));
+  EXPECT_THROW(RunJournal::FileDigest(Path("missing.bin")), std::runtime_error);
+}
+
+TEST_F(Journal, ResumeRefusesAnInputFileWithOtherBytesAndNamesItsOption) {
+  const std::string out = Path("run.h5");
+  const std::string model = Path("model.h5");
+  std::ofstream(model, std::ios::binary) << "first";
+  RunJournal::Identity id = id_;
+  id.inputs = {{"--model", model}};
+  { auto first = RunJournal::Open(out, id, false); }
+  std::ofstream(model, std::ios::binary) << "other";  // same size, other bytes
+  const std::string why = Refusal(out, id, true);
+  EXPECT_THAT(why, HasSubstr("the input differs"));
+  EXPECT_THAT(why, HasSubstr("the input file of --model ('" + model + "') has other content"));
+  std::ofstream(model, std::ios::binary) << "first";
+  EXPECT_TRUE(RunJournal::Open(out, id, true)->resumed());
 }
 
 TEST_F(Journal, RemoveDeletesTheDirectoryAndANewRunStartsAfresh) {

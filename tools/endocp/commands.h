@@ -34,9 +34,11 @@ std::string LibraryVersions();
 std::string CodeVersion();
 
 // The crash-safety journal of `out` (engine/journal.h) for a command whose effective
-// configuration is `config_toml`; a journal that cannot be created is a UsageError (exit 2).
+// configuration is `config_toml` and which reads `inputs` (each must hold the same bytes on
+// resume); a journal that cannot be created is a UsageError (exit 2).
 std::unique_ptr<RunJournal> OpenJournal(const std::string& out, const std::string& config_toml,
-                                        bool resume);
+                                        bool resume,
+                                        const std::vector<RunJournal::InputFile>& inputs = {});
 
 // Creates the output file (an unwritable path is a UsageError: exit 2) and writes the run
 // provenance: version, commit, the effective configuration, library versions and seed.

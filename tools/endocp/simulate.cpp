@@ -151,9 +151,10 @@ std::unique_ptr<H5Output> CreateOutput(const std::string& path, const H5Settings
 }
 
 std::unique_ptr<RunJournal> OpenJournal(const std::string& out, const std::string& config_toml,
-                                        bool resume) {
+                                        bool resume,
+                                        const std::vector<RunJournal::InputFile>& inputs) {
   try {
-    return RunJournal::Open(out, {CodeVersion(), config_toml}, resume);
+    return RunJournal::Open(out, {CodeVersion(), config_toml, inputs}, resume);
   } catch (const std::runtime_error& e) {
     throw UsageError(std::string("--out: ") + e.what());  // e.g. a missing directory, exit 2
   }
@@ -238,7 +239,9 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
       throw UsageError(std::string("--model: ") + e.what());  // a bad input file, exit 2
     }
     const std::string config = reg->ToToml("simulate", true);
-    std::unique_ptr<RunJournal> journal = OpenJournal(o.out, config, o.resume);
+    std::vector<RunJournal::InputFile> inputs;
+    if (o.predictor.kind == PredictorKind::kLstm) inputs.push_back({"--model", o.predictor.model_path});
+    std::unique_ptr<RunJournal> journal = OpenJournal(o.out, config, o.resume, inputs);
     std::unique_ptr<H5Output> output = CreateOutput(o.out, o.h5, config, es.seed);
     const EpisodeSetInfo info = MakeSetInfo(es, "endocp simulate");
     std::unique_ptr<EpisodeSetWriter> writer = output->BeginSet("/", info);

@@ -179,7 +179,8 @@ std::function<int()> RegisterTrain(CLI::App& app) {
     // Every completed epoch is checkpointed in <out>.parts/ (atomically), so a killed run
     // loses at most the epoch in flight and --resume continues it.
     const std::string config = reg->ToToml("train", true);
-    std::unique_ptr<RunJournal> journal = OpenJournal(o.out, config, o.resume);
+    std::unique_ptr<RunJournal> journal =
+        OpenJournal(o.out, config, o.resume, {{"--data", data.path}});
     const std::string checkpoint_path = journal->UnitPath("checkpoint");
     std::unique_ptr<LstmTrainCheckpoint> resume_from;
     if (journal->Has("checkpoint")) {

@@ -27,6 +27,7 @@ struct BenchOptions {
   std::vector<double> threads{1, 2};
   bool write = false;
   std::string scratch = "/tmp";
+  bool print_config = false;
 };
 
 struct Row {
@@ -55,6 +56,7 @@ std::function<int()> RegisterBench(CLI::App& app) {
   reg->Add("seed", o.episode.seed, "Run seed (every measurement runs the same episodes)");
   reg->AddFlag("write", o.write, "Also stream every episode to an HDF5 file in --scratch");
   reg->Add("scratch", o.scratch, "Directory for --write output (deleted afterwards)");
+  AddPrintConfigFlag(sub, o.print_config);
 
   return [opts = opts, reg = reg]() -> int {
     BenchOptions& o = *opts;
@@ -63,6 +65,10 @@ std::function<int()> RegisterBench(CLI::App& app) {
     es.q.assign(static_cast<size_t>(es.num_agents()) * es.horizon(), 0.0);
     es.others_use_q = es.num_agents() > 2;
     reg->Validate(es);
+    if (o.print_config) {
+      fmt::print("{}", reg->ToToml("bench", false));
+      return 0;
+    }
     PredictorSettings predictor;
 
     std::vector<Row> rows;

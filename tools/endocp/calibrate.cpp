@@ -17,6 +17,7 @@ struct CalibrateOptions {
   ConformalSettings conformal;
   ScoreMode score = ScoreMode::kPerAgent;
   bool json = false;
+  bool print_config = false;
 };
 
 std::string Number(double x) { return std::isfinite(x) ? fmt::format("{}", x) : "null"; }
@@ -41,10 +42,15 @@ std::function<int()> RegisterCalibrate(CLI::App& app) {
   reg->AddChoice("score", o.score, {ScoreMode::kPerAgent, ScoreMode::kJoint},
                  "per-agent (q per predicted agent) or joint (max over agents)");
   reg->AddFlag("json", o.json, "Print {K, v, p, eps_effective, q} as JSON (infinite q as null)");
+  AddPrintConfigFlag(sub, o.print_config);
 
   return [opts = opts, reg = reg]() -> int {
     CalibrateOptions& o = *opts;
     reg->Validate(o.conformal);
+    if (o.print_config) {
+      fmt::print("{}", reg->ToToml("calibrate", false));
+      return 0;
+    }
     const CalibrationResult r = CalibrateFromFile(o.in, o.group, o.conformal, o.score);
     const int n = r.num_agents, h = r.horizon;
     if (o.json) {

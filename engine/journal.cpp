@@ -103,12 +103,15 @@ std::string FirstDifference(const std::string& a, const std::string& b) {
     if (!ga) la = "(nothing)";
     if (!gb) lb = "(nothing)";
     if (la == lb) continue;
+    // An input line "<option> <16 hex digits> <path>" of the same option: other bytes.
     const size_t sp = lb.find(' ');
-    if (lb.rfind("--", 0) == 0 && sp != std::string::npos && la.rfind(lb.substr(0, sp + 1), 0) == 0) {
+    constexpr size_t kDigits = 16;
+    if (lb.rfind("--", 0) == 0 && sp != std::string::npos && lb.size() > sp + kDigits + 2 &&
+        la.size() > sp + kDigits && la.rfind(lb.substr(0, sp + 1), 0) == 0) {
       return fmt::format("the input file of {} ('{}') has other content: digest {}, the "
                          "interrupted run's {}",
-                         lb.substr(0, sp), lb.substr(sp + 18), lb.substr(sp + 1, 16),
-                         la.substr(sp + 1, 16));
+                         lb.substr(0, sp), lb.substr(sp + kDigits + 2), lb.substr(sp + 1, kDigits),
+                         la.substr(sp + 1, kDigits));
     }
     return fmt::format("the interrupted run has '{}', this one '{}'", la, lb);
   }
@@ -161,7 +164,11 @@ std::unique_ptr<RunJournal> RunJournal::Open(const std::string& output_path,
     // and a kill can never leave a journal without a manifest.
     const std::string temp_dir = TemporaryPathFor(j->dir_);
     fs::remove_all(temp_dir, ec);
-    if (!fs::create_directory(temp_dir, ec) || ec) {
+    if (!fs::create_directory(temp_dir, ec) && !ec) {
+      throw std::runtime_error(fmt::format("{}: cannot create the journal directory: it "
+                                           "appeared meanwhile", temp_dir));
+    }
+    if (ec) {
       // Refused by the directory itself, whoever runs (root too: /proc, /sys, a read-only
       // mount), so this names the output rather than the journal it was making.
       const fs::path parent = fs::absolute(output_path).parent_path();
@@ -170,7 +177,7 @@ std::unique_ptr<RunJournal> RunJournal::Open(const std::string& output_path,
       throw std::runtime_error(fmt::format(
           "'{}' cannot be written: directory '{}' {} (creating '{}': {})", output_path,
           parent.string(), missing ? "does not exist" : "is not writable", temp_dir,
-          ec ? ec.message() : "it appeared meanwhile"));
+          ec.message()));
     }
     const int fd = TryLockDirectory(temp_dir);
     if (fd < 0) {

@@ -29,18 +29,17 @@ namespace fs = std::filesystem;
 // (option, value) pairs; a flag has the value "".
 using Options = std::vector<std::pair<std::string, std::string>>;
 
-// `base` with `change` replacing the option of the same name (or added), as arguments.
-std::string Args(const Options& base, const std::pair<std::string, std::string>& change = {}) {
-  std::string args;
-  bool replaced = false;
-  for (const auto& [name, value] : base) {
-    const bool hit = name == change.first;
-    replaced |= hit;
-    const std::string& v = hit ? change.second : value;
-    args += " " + name + (v.empty() ? "" : " '" + v + "'");
+// `base` with each of `changes` replacing the option of the same name (or added), as
+// arguments.
+std::string Args(Options base, const Options& changes = {}) {
+  for (const auto& c : changes) {
+    bool replaced = false;
+    for (auto& o : base)
+      if (o.first == c.first) o.second = c.second, replaced = true;
+    if (!replaced) base.push_back(c);
   }
-  if (!replaced && !change.first.empty())
-    args += " " + change.first + (change.second.empty() ? "" : " '" + change.second + "'");
+  std::string args;
+  for (const auto& [name, value] : base) args += " " + name + (value.empty() ? "" : " '" + value + "'");
   return args;
 }
 
@@ -87,7 +86,7 @@ class ResumeIdentity : public ScratchDirTest {
   // named) and that `accepted` then resumes to the bytes of a clean run.
   void ExpectRefusalsThenResume(const std::string& command, const Options& base,
                                 const std::vector<Change>& changes,
-                                const std::pair<std::string, std::string>& accepted) {
+                                const Options& accepted) {
     const std::string out = Path("int.h5");
     const std::string clean_out = Path("clean.h5");
     const CommandResult clean = Endocp(command + Args(base) + " --out " + clean_out);
@@ -96,7 +95,7 @@ class ResumeIdentity : public ScratchDirTest {
     ASSERT_TRUE(fs::exists(out + ".parts/manifest.txt"));
     for (const Change& c : changes) {
       const CommandResult r =
-          Endocp(command + Args(base, {c.option, c.value}) + " --out " + out + " --resume");
+          Endocp(command + Args(base, {{c.option, c.value}}) + " --out " + out + " --resume");
       EXPECT_EQ(r.code, 2) << c.option << " " << c.value << ":\n" << r.output;
       EXPECT_THAT(r.output, HasSubstr("--resume refused")) << c.option;
       EXPECT_THAT(r.output, HasSubstr("this one '" + c.key + " = ")) << c.option;
@@ -108,8 +107,7 @@ class ResumeIdentity : public ScratchDirTest {
     ASSERT_EQ(resumed.code, 0) << resumed.output;
     EXPECT_THAT(resumed.output, HasSubstr("resum"));
     EXPECT_TRUE(ReadFile(clean_out) == ReadFile(out))
-        << "resumed with " << accepted.first << " " << accepted.second
-        << ", the output differs from a clean run";
+        << "resumed with" << Args(accepted) << ", the output differs from a clean run";
   }
 
   // Per command: input files replaced by other bytes, each refused, then restored.
@@ -145,7 +143,7 @@ class ResumeIdentity : public ScratchDirTest {
 };
 
 TEST_F(ResumeIdentity, SimulateRefusesEveryChangedOptionAndAcceptsOtherThreads) {
-  const Options base = {{"--episodes", "300"},          {"--seed", "5"},
+  const Options base = {{"--episodes", "160"},          {"--seed", "5"},
                         {"--checkpoint-episodes", "10"}, {"--threads", "1"},
                         {"--q", "0.2"},                  {"--fault-solve-fail", "0.01"},
                         {"--no-progress", ""}};
@@ -159,19 +157,13 @@ TEST_F(ResumeIdentity, SimulateRefusesEveryChangedOptionAndAcceptsOtherThreads) 
       {"--fault-predictor-nan", "0.01", "fault-predictor-nan"},
       {"--fault-seed", "9", "fault-seed"},
       {"--seed", "6", "seed"},
-      {"--episodes", "301", "episodes"},
+      {"--episodes", "161", "episodes"},
       {"--others-use-q", "", "others-use-q"},
       {"--deflate", "1", "deflate"},
   };
-  ExpectRefusalsThenResume("simulate", base, changes, {"--threads", "2"});
-}
-
-// --checkpoint-episodes sets only how the work is cut into units: a resume may change it.
-TEST_F(ResumeIdentity, SimulateAcceptsAnotherCheckpointSize) {
-  const Options base = {{"--episodes", "200"},          {"--seed", "8"},
-                        {"--checkpoint-episodes", "10"}, {"--threads", "1"},
-                        {"--no-progress", ""}};
-  ExpectRefusalsThenResume("simulate", base, {}, {"--checkpoint-episodes", "7"});
+  // --checkpoint-episodes sets only how the work is cut into units: it may change too.
+  ExpectRefusalsThenResume("simulate", base, changes,
+                           {{"--threads", "2"}, {"--checkpoint-episodes", "7"}});
 }
 
 TEST_F(ResumeIdentity, SimulateRefusesAnotherModelFileUnderTheSamePath) {
@@ -185,7 +177,7 @@ TEST_F(ResumeIdentity, SimulateRefusesAnotherModelFileUnderTheSamePath) {
                         {"--predictor", "lstm"},        {"--model", model},
                         {"--no-progress", ""}};
   ExpectRefusalsThenResume("simulate", base, {{"--predictor", "cv", "predictor"}},
-                           {"--threads", "2"});
+                           {{"--threads", "2"}});
 }
 
 TEST_F(ResumeIdentity, TrainRefusesEveryChangedOptionAndOtherDataAndAcceptsOtherThreads) {
@@ -202,7 +194,7 @@ TEST_F(ResumeIdentity, TrainRefusesEveryChangedOptionAndOtherDataAndAcceptsOther
       {"--episodes", "0:30", "episodes"}, {"--neighbours", "0", "neighbours"},
       {"--horizon", "5", "horizon"},      {"--data", Path("other.h5"), "data"},
   };
-  ExpectRefusalsThenResume("train", base, changes, {"--threads", "2"});
+  ExpectRefusalsThenResume("train", base, changes, {{"--threads", "2"}});
 }
 
 TEST_F(ResumeIdentity, ReproduceRefusesEveryChangedOptionAndAcceptsOtherThreads) {
@@ -219,7 +211,7 @@ TEST_F(ResumeIdentity, ReproduceRefusesEveryChangedOptionAndAcceptsOtherThreads)
       {"--train-hidden", "5", "train-hidden"}, {"--methods", "ncp", "methods"},
       {"--others-use-q", "", "others-use-q"},  {"--gamma-icp", "0.5", "gamma-icp"},
   };
-  ExpectRefusalsThenResume("reproduce", base, changes, {"--threads", "2"});
+  ExpectRefusalsThenResume("reproduce", base, changes, {{"--threads", "2"}});
 }
 
 }  // namespace

@@ -57,12 +57,21 @@ void CheckpointedSetWriter::Finish() {
 
 int64_t ReplayCheckpoints(const RunJournal& journal, const EpisodeSetInfo& info,
                           int64_t max_episodes, EpisodeSetWriter& writer,
-                          AggregateMetrics& metrics) {
+                          AggregateMetrics& metrics, std::string* damaged) {
   int64_t done = 0;
   EpisodeRecord rec;
   while (done < max_episodes && journal.Has(UnitName(done))) {
     const std::string path = journal.UnitPath(UnitName(done));
-    std::unique_ptr<EpisodeSetReader> reader = EpisodeSetReader::Open(path, "/");
+    // The whole unit is read once before any of it is replayed: a unit that cannot be
+    // read (damaged after its commit) ends the replay, and the run simulates it again.
+    std::unique_ptr<EpisodeSetReader> reader;
+    try {
+      reader = EpisodeSetReader::Open(path, "/");
+      for (int64_t e = 0; e < reader->summary().num_episodes; ++e) reader->ReadEpisode(e, rec);
+    } catch (const std::exception& e) {
+      if (damaged != nullptr) *damaged = e.what();
+      break;
+    }
     const EpisodeSetSummary& s = reader->summary();
     if (s.num_agents != info.num_agents || s.horizon != info.horizon || s.num_episodes < 1 ||
         done + s.num_episodes > max_episodes) {

@@ -6,6 +6,7 @@
 
 #include <cstdint>
 #include <memory>
+#include <string>
 
 #include "engine/h5_output.h"
 #include "engine/journal.h"
@@ -43,8 +44,13 @@ class CheckpointedSetWriter final : public EpisodeSetWriter {
 
 // Replays the complete units of `journal` (episodes 0, 1, … in order, as many as there are)
 // into `writer`, adding each episode to `metrics`. Returns the number of episodes replayed.
-// Throws std::runtime_error naming the unit if one does not match `info` (N, H).
+// A unit that cannot be read (truncated or damaged after its commit) ends the replay
+// before any of its episodes reach `writer`: the caller simulates it again, and the new
+// unit replaces it. The reader's error goes to `*damaged` when not null (untouched when
+// every unit read back). Throws std::runtime_error naming the unit if one does not match
+// `info` (N, H).
 int64_t ReplayCheckpoints(const RunJournal& journal, const EpisodeSetInfo& info,
-                          int64_t max_episodes, EpisodeSetWriter& writer, AggregateMetrics& metrics);
+                          int64_t max_episodes, EpisodeSetWriter& writer, AggregateMetrics& metrics,
+                          std::string* damaged = nullptr);
 
 }  // namespace endocp

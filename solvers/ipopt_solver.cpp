@@ -5,6 +5,8 @@
 // Ipopt headers appear only in this file (the library links Ipopt privately).
 
 #include <algorithm>
+#include <atomic>
+#include <cstdint>
 #include <cmath>
 #include <exception>
 #include <memory>
@@ -36,6 +38,31 @@ std::mutex& IpoptMutex() {
   static std::mutex mutex;
   return mutex;
 }
+
+// Threads inside the locked region now, the most seen at once and the entries since the
+// last ResetIpoptLockStatistics(): an always-on check (two relaxed atomics per solve)
+// that the lock really serialises every MUMPS call (tests/solvers/test_ipopt_solver.cpp).
+std::atomic<int> g_inside{0};
+std::atomic<int> g_max_inside{0};
+std::atomic<int64_t> g_entries{0};
+
+// The locked region: holds IpoptMutex() and counts itself in the statistics above.
+class IpoptRegion {
+ public:
+  IpoptRegion() : lock_(IpoptMutex()) {
+    const int now = g_inside.fetch_add(1, std::memory_order_relaxed) + 1;
+    int seen = g_max_inside.load(std::memory_order_relaxed);
+    while (now > seen && !g_max_inside.compare_exchange_weak(seen, now, std::memory_order_relaxed)) {
+    }
+    g_entries.fetch_add(1, std::memory_order_relaxed);
+  }
+  ~IpoptRegion() { g_inside.fetch_sub(1, std::memory_order_relaxed); }
+  IpoptRegion(const IpoptRegion&) = delete;
+  IpoptRegion& operator=(const IpoptRegion&) = delete;
+
+ private:
+  std::lock_guard<std::mutex> lock_;
+};
 
 // Maps Ipopt's vectors onto the MpcProblem flat view for one solve at a time. Bind()
 // points it at the data of the next solve; nothing here owns problem data.
@@ -162,7 +189,7 @@ SolveStatus MapStatus(Ipopt::ApplicationReturnStatus status) {
 class IpoptSolver : public MpcSolver {
  public:
   explicit IpoptSolver(const IpoptSettings& settings) {
-    std::lock_guard<std::mutex> lock(IpoptMutex());
+    IpoptRegion region;
     // No console journal is created when the level is 0, so nothing at all reaches
     // stdout, not even messages Ipopt prints before the options are read.
     app_ = new Ipopt::IpoptApplication(/*create_console_out=*/settings.print_level > 0);
@@ -199,7 +226,7 @@ class IpoptSolver : public MpcSolver {
 
   ~IpoptSolver() override {
     // Destroying the application releases its MUMPS instance: same lock as the solves.
-    std::lock_guard<std::mutex> lock(IpoptMutex());
+    IpoptRegion region;
     app_ = nullptr;
     tnlp_ = nullptr;
   }
@@ -235,7 +262,7 @@ class IpoptSolver : public MpcSolver {
     Ipopt::ApplicationReturnStatus status = Ipopt::Internal_Error;
     bool finalized = false;
     {
-      std::lock_guard<std::mutex> lock(IpoptMutex());
+      IpoptRegion region;
       info.lock_wait_s = clock.Seconds();
       clock.Restart();
       tnlp_->Bind(&problem, &params, &start, &plan);
@@ -292,6 +319,15 @@ class IpoptSolver : public MpcSolver {
 
 std::unique_ptr<MpcSolver> MakeIpoptSolver(const IpoptSettings& settings) {
   return std::make_unique<IpoptSolver>(settings);
+}
+
+IpoptLockStats IpoptLockStatistics() {
+  return {g_max_inside.load(std::memory_order_relaxed), g_entries.load(std::memory_order_relaxed)};
+}
+
+void ResetIpoptLockStatistics() {
+  g_max_inside.store(0, std::memory_order_relaxed);
+  g_entries.store(0, std::memory_order_relaxed);
 }
 
 std::string IpoptVersion() {

@@ -85,6 +85,16 @@ std::unique_ptr<MpcSolver> MakeSolver(const SolverSettings& settings);
 std::unique_ptr<MpcSolver> MakeIpoptSolver(const IpoptSettings& settings);
 std::unique_ptr<MpcSolver> MakeNativeSolver(const NativeSettings& settings);
 
+// What the Ipopt backend's process-wide lock has seen since the last reset (always on, for
+// tests): the most threads inside the locked region at once, which must be 1, and how
+// many times a thread entered it (construction, every solve, destruction).
+struct IpoptLockStats {
+  int max_inside = 0;
+  int64_t entries = 0;
+};
+IpoptLockStats IpoptLockStatistics();
+void ResetIpoptLockStatistics();  // call while no Ipopt solver is in use
+
 // Versions for provenance.
 std::string IpoptVersion();
 

@@ -3,6 +3,8 @@
 // several threads (which must serialise rather than crash).
 
 #include <algorithm>
+#include <atomic>
+#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
@@ -435,6 +437,57 @@ TEST_P(IpoptSolverThreads, ConcurrentSolvesMatchSingleThreaded) {
 }
 
 INSTANTIATE_TEST_SUITE_P(Threads, IpoptSolverThreads, ::testing::Values(2, 4));
+
+// The lock itself: with several threads calling Solve at once (their calls overlap in
+// time, each waiting at the lock), the backend's in-region counter must never see two
+// threads inside the locked region, and every construction, solve and destruction must
+// have entered it.
+TEST(IpoptSolverLock, AtMostOneSolveIsInsideTheLockedRegion) {
+  constexpr int kThreads = 4;
+  constexpr int kPerThread = 8;
+  const MpcProblem problem{MpcSettings{}};
+  std::mt19937 rng(2026);
+  std::vector<MpcParameters> instances;
+  for (int i = 0; i < kThreads * kPerThread; ++i) instances.push_back(RandomInstance(rng, problem));
+
+  using Clock = std::chrono::steady_clock;
+  struct Call {
+    int thread;
+    Clock::time_point begin, end;
+  };
+  std::vector<Call> calls(instances.size());
+  std::atomic<int> ready{0};
+  ResetIpoptLockStatistics();
+  std::vector<std::thread> threads;
+  for (int t = 0; t < kThreads; ++t) {
+    threads.emplace_back([&, t] {
+      auto solver = MakeIpoptSolver(Quiet());
+      // Every thread starts solving at the same moment.
+      ready.fetch_add(1);
+      while (ready.load() < kThreads) std::this_thread::yield();
+      for (size_t i = t; i < instances.size(); i += kThreads) {
+        MpcPlan plan;
+        problem.InitialGuess(instances[i], plan);
+        calls[i].thread = t;
+        calls[i].begin = Clock::now();
+        solver->Solve(problem, instances[i], plan);
+        calls[i].end = Clock::now();
+      }
+    });
+  }
+  for (auto& th : threads) th.join();
+  const IpoptLockStats stats = IpoptLockStatistics();
+
+  // Calls of different threads that overlapped in time: without them the counter could
+  // not have seen two threads even with no lock, and the check below would prove nothing.
+  int overlapping = 0;
+  for (const Call& a : calls)
+    for (const Call& b : calls)
+      if (a.thread < b.thread && a.begin < b.end && b.begin < a.end) ++overlapping;
+  EXPECT_GE(overlapping, kThreads * kPerThread / 2);
+  EXPECT_EQ(stats.max_inside, 1) << "two Ipopt calls were inside the lock at once";
+  EXPECT_EQ(stats.entries, kThreads * (kPerThread + 2));  // construct, solves, destroy
+}
 
 }  // namespace
 }  // namespace endocp

@@ -7,8 +7,12 @@
 #include <hdf5.h>
 
 #include <cstddef>
+#include <cstdlib>
+#include <stdexcept>
 #include <string>
 #include <utility>
+
+#include "common/atomic_file.h"
 
 namespace endocp::h5 {
 
@@ -64,6 +68,21 @@ inline std::string TakeHdf5Error() {
       &message);
   H5Eclear2(H5E_DEFAULT);
   return message.empty() ? std::string("unknown HDF5 error") : message;
+}
+
+// Throws for a failed HDF5 call `op` on object `what` (e.g. "dataset '/state'") of `file`.
+// A failure whose cause libhdf5 reports as a refused write ("errno = 28", ...) becomes a
+// WriteFailure in plain words; anything else keeps HDF5's own innermost message.
+[[noreturn]] inline void ThrowHdf5(const std::string& file, const std::string& what,
+                                   const char* op) {
+  const std::string detail = TakeHdf5Error();
+  const size_t at = detail.find("errno = ");
+  if (at != std::string::npos) {
+    const std::string plain = DescribeWriteErrno(std::atoi(detail.c_str() + at + 8));
+    if (!plain.empty())
+      throw WriteFailure("cannot write '" + file + "' (" + what + ", " + op + "): " + plain);
+  }
+  throw std::runtime_error(file + ": " + what + ": " + op + " failed: " + detail);
 }
 
 // The longest string attribute a reader accepts (a config or a description is a few KB).

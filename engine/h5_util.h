@@ -18,21 +18,7 @@ namespace endocp::h5_detail {
 using h5::Handle;
 using h5::QuietHdf5;
 using h5::TakeHdf5Error;
-
-// `what` names the object, e.g. "dataset '/state'".
-// A failure whose cause libhdf5 reports as a refused write ("errno = 28", ...) becomes a
-// WriteFailure in plain words; anything else keeps HDF5's own innermost message.
-[[noreturn]] inline void ThrowHdf5(const std::string& file, const std::string& what,
-                                   const char* op) {
-  const std::string detail = TakeHdf5Error();
-  const size_t at = detail.find("errno = ");
-  if (at != std::string::npos) {
-    const std::string plain = DescribeWriteErrno(std::atoi(detail.c_str() + at + 8));
-    if (!plain.empty())
-      throw WriteFailure(fmt::format("cannot write '{}' ({}, {}): {}", file, what, op, plain));
-  }
-  throw std::runtime_error(fmt::format("{}: {}: {} failed: {}", file, what, op, detail));
-}
+using h5::ThrowHdf5;
 
 inline hid_t CheckId(hid_t id, const std::string& file, const std::string& what, const char* op) {
   if (id < 0) ThrowHdf5(file, what, op);

@@ -82,13 +82,14 @@ using h5::TakeHdf5Error;
   throw std::runtime_error(fmt::format("{}: {}: {}", file, what, why));
 }
 
+// A refused write (disk full, file-size limit) is a WriteFailure, like the engine's files.
 hid_t CheckId(hid_t id, const std::string& file, const std::string& what, const char* op) {
-  if (id < 0) Fail(file, what, fmt::format("{} failed: {}", op, TakeHdf5Error()));
+  if (id < 0) h5::ThrowHdf5(file, what, op);
   return id;
 }
 
 void CheckOk(herr_t rc, const std::string& file, const std::string& what, const char* op) {
-  if (rc < 0) Fail(file, what, fmt::format("{} failed: {}", op, TakeHdf5Error()));
+  if (rc < 0) h5::ThrowHdf5(file, what, op);
 }
 
 static_assert(std::is_same_v<hid_t, int64_t>, "the header passes HDF5 locations as int64_t");

@@ -14,6 +14,7 @@
 #include <csignal>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <random>
 #include <set>
 #include <sstream>
@@ -338,30 +339,110 @@ TEST_F(CrashSafety, TwoRunsStartedTogetherGiveOneWriter) {
   ExpectNoTemporaryFiles();
 }
 
-// A file-size limit (RLIMIT_FSIZE with SIGXFSZ ignored, as a full disk also fails writes)
-// that hits the first unit, and one that hits the final file after units are committed:
-// one clear message and exit 1, no signal, no temporary file; then --resume without the
-// limit completes to the bytes of a clean run.
-TEST_F(CrashSafety, AWriteLimitFailsCleanlyAndResumeCompletes) {
-  const std::string args =
-      "simulate --episodes 2000 --seed 16 --checkpoint-episodes 500 --threads 2 --no-progress "
-      "--out " + Path("x.h5");
-  const CommandResult clean = Endocp(args.substr(0, args.size() - Path("x.h5").size()) +
-                                     Path("clean.h5"));
-  ASSERT_EQ(clean.code, 0) << clean.output;
-  for (int blocks : {4000, 12000}) {  // 1 KiB blocks: the first unit; the final file
-    const CommandResult limited = endocp::test::Run(
-        "trap '' XFSZ; ulimit -f " + std::to_string(blocks) + "; exec " +
-        std::string(ENDOCP_BINARY) + " " + args);
-    EXPECT_EQ(limited.code, 1) << blocks << ": " << limited.output;
-    EXPECT_THAT(limited.output, HasSubstr("the file is too large")) << blocks;
-    EXPECT_THAT(limited.output, HasSubstr("--resume")) << blocks;
+// Write failures: a file-size limit (RLIMIT_FSIZE with SIGXFSZ ignored, so a write past it
+// fails with EFBIG as a full disk fails with ENOSPC) placed, from a clean run's file sizes,
+// so that it hits one chosen file: the final file, a later unit, the first unit, a model
+// file, a reproduce run file and one of its units. Each must end with one message naming
+// that file and the cause, exit 1, no signal, no temporary file; then --resume without the
+// limit must complete to the bytes of the clean run.
+class WriteLimit : public CrashSafety {
+ protected:
+  // Runs `args --out out` with every file limited to `bytes` and checks the failure
+  // against `file`, the path the message must name.
+  void ExpectFailureOn(const std::string& args, const std::string& out, int64_t bytes,
+                       const std::string& file) {
+    SCOPED_TRACE(file + " at " + std::to_string(bytes) + " bytes");
+    const CommandResult r = endocp::test::Run("trap '' XFSZ; exec prlimit --fsize=" +
+                                              std::to_string(bytes) + " " + ENDOCP_BINARY + " " +
+                                              args + " --out " + out);
+    EXPECT_EQ(r.code, 1) << r.output;
+    const std::string message = "failed: cannot write '" + file + "'";
+    const size_t at = r.output.find(message);
+    EXPECT_NE(at, std::string::npos) << r.output;
+    EXPECT_EQ(r.output.find("failed:", at + message.size()), std::string::npos)
+        << "one message, not several:\n" << r.output;
+    EXPECT_THAT(r.output, HasSubstr("the file is too large"));
+    EXPECT_THAT(r.output, HasSubstr("--resume"));
+    EXPECT_THAT(r.output, ::testing::Not(HasSubstr("HDF5-DIAG")));
     ExpectNoTemporaryFiles();
-    const CommandResult resumed = Endocp(args + " --resume");
-    ASSERT_EQ(resumed.code, 0) << resumed.output;
-    EXPECT_TRUE(ReadFile(Path("clean.h5")) == ReadFile(Path("x.h5"))) << blocks;
-    fs::remove(Path("x.h5"));
   }
+  // --resume without the limit; the result must be the clean run's bytes.
+  void ExpectResumeGives(const std::string& args, const std::string& out,
+                         const std::string& clean) {
+    const CommandResult r = Endocp(args + " --out " + out + " --resume");
+    ASSERT_EQ(r.code, 0) << r.output;
+    EXPECT_TRUE(ReadFile(out) == ReadFile(clean)) << out << " differs from a clean run";
+    EXPECT_FALSE(fs::exists(out + ".parts"));
+    ExpectNoTemporaryFiles();
+    fs::remove(out);
+  }
+  static int64_t Size(const std::string& path) { return static_cast<int64_t>(fs::file_size(path)); }
+  // The sizes of the committed units in `out`.parts/, by file name.
+  static std::map<std::string, int64_t> UnitSizes(const std::string& out) {
+    std::map<std::string, int64_t> sizes;
+    for (const auto& e : fs::directory_iterator(out + ".parts")) {
+      const std::string name = e.path().filename().string();
+      if (name != "manifest.txt" && name != "owner.txt" && !endocp::IsTemporaryName(name))
+        sizes[name] = Size(e.path().string());
+    }
+    return sizes;
+  }
+};
+
+TEST_F(WriteLimit, SimulateFinalFileLaterUnitAndFirstUnit) {
+  // Four units of 50 episodes; with this seed the first is smaller than the second (its
+  // episodes are shorter), so a limit between them passes unit 0 and stops unit 50.
+  const std::string args =
+      "simulate --episodes 200 --seed 17 --checkpoint-episodes 50 --threads 2 --no-progress";
+  const std::string out = Path("x.h5");
+  ASSERT_EQ(Endocp(args + " --out " + Path("clean.h5")).code, 0);
+  // The final file, one byte short: every unit is committed first.
+  ExpectFailureOn(args, out, Size(Path("clean.h5")) - 1, out);
+  const std::map<std::string, int64_t> units = UnitSizes(out);
+  ASSERT_EQ(units.size(), 4u);
+  const int64_t first = units.at("episodes.0.h5"), second = units.at("episodes.50.h5");
+  ExpectResumeGives(args, out, Path("clean.h5"));
+  // A later unit.
+  ASSERT_LT(first, second) << "the seed no longer gives a first unit smaller than the second";
+  ExpectFailureOn(args, out, (first + second) / 2, out + ".parts/episodes.50.h5");
+  EXPECT_EQ(UnitSizes(out).size(), 1u) << "unit 0 and only it is committed";
+  ExpectResumeGives(args, out, Path("clean.h5"));
+  // The first unit: nothing is committed.
+  ExpectFailureOn(args, out, first / 2, out + ".parts/episodes.0.h5");
+  EXPECT_TRUE(UnitSizes(out).empty());
+  ExpectResumeGives(args, out, Path("clean.h5"));
+}
+
+TEST_F(WriteLimit, TrainModelFile) {
+  ASSERT_EQ(Endocp("simulate --episodes 100 --seed 3 --no-progress --out " + Path("data.h5")).code, 0);
+  // Three layers of one unit: the model file (a group and three datasets per layer) is
+  // larger than the training checkpoint (flat vectors), so a limit just below the model's
+  // size lets every checkpoint through and stops the model file.
+  const std::string args = "train --data " + Path("data.h5") +
+                           " --epochs 2 --hidden 1 --layers 3 --patience 100 --threads 2 "
+                           "--no-progress";
+  const std::string out = Path("model.h5");
+  ASSERT_EQ(Endocp(args + " --out " + Path("clean.h5")).code, 0);
+  ExpectFailureOn(args, out, Size(Path("clean.h5")) - 1, out);
+  EXPECT_EQ(UnitSizes(out).count("checkpoint.h5"), 1u);
+  ExpectResumeGives(args, out, Path("clean.h5"));
+}
+
+TEST_F(WriteLimit, ReproduceRunFileAndAUnit) {
+  const std::string args = kSmallProtocol;
+  const std::string out = Path("run.h5");
+  ASSERT_EQ(Endocp(args + " --out " + Path("clean.h5")).code, 0);
+  // The run file, one byte short: it is assembled from the committed units at the end.
+  ExpectFailureOn(args, out, Size(Path("clean.h5")) - 1, out);
+  const std::map<std::string, int64_t> units = UnitSizes(out);
+  ASSERT_GE(units.size(), 10u);
+  ExpectResumeGives(args, out, Path("clean.h5"));
+  // The largest unit, one byte short: it alone fails, whatever was committed before it.
+  const auto largest = std::max_element(units.begin(), units.end(), [](const auto& a, const auto& b) {
+    return a.second < b.second;
+  });
+  ExpectFailureOn(args, out, largest->second - 1, out + ".parts/" + largest->first);
+  ExpectResumeGives(args, out, Path("clean.h5"));
 }
 
 TEST_F(CrashSafety, AnExistingOutputSurvivesAnInterruptedRun) {

@@ -2,7 +2,9 @@
 #include "engine/h5_output.h"
 
 #include <hdf5.h>
+#include <sys/resource.h>
 #include <sys/stat.h>
+#include <sys/statvfs.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -145,6 +147,7 @@ class H5OutputImpl : public H5Output {
     Handle src(CheckId(H5Fopen(src_file.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), final_path_, what,
                        "H5Fopen"),
                H5Fclose);
+    RequireRoomFor(src_file, what);
     CheckOk(H5Ocopy(src.get(), src_group.c_str(), parent.get(), full.substr(slash + 1).c_str(),
                     H5P_DEFAULT, H5P_DEFAULT),
             final_path_, what, "H5Ocopy");
@@ -171,6 +174,32 @@ class H5OutputImpl : public H5Output {
   const std::string& temp_path() const override { return temp_path_; }
 
  private:
+  // libhdf5 1.10.8 crashes (SIGSEGV in H5T_close_real, from H5D__chunk_copy's cleanup)
+  // when a write inside H5Ocopy fails, so a copy starts only when the copied file's size
+  // (an upper bound: chunks are copied as they are, metadata is rewritten more compactly)
+  // fits both under the file-size limit and in the free space; otherwise it is refused
+  // here as the write failure it would become.
+  void RequireRoomFor(const std::string& src_file, const std::string& what) {
+    struct stat st {};
+    if (stat(src_file.c_str(), &st) != 0) return;  // H5Fopen has just read it; let H5Ocopy report
+    hsize_t now = 0;  // the output's current size
+    if (H5Fget_filesize(file_.get(), &now) < 0) now = 0;
+    const uint64_t need = static_cast<uint64_t>(st.st_size) + kCopySlack;
+    const uint64_t end = now + need;
+    int err = 0;
+    rlimit lim{};
+    struct statvfs fs {};
+    if (getrlimit(RLIMIT_FSIZE, &lim) == 0 && lim.rlim_cur != RLIM_INFINITY && end > lim.rlim_cur)
+      err = EFBIG;
+    else if (statvfs(temp_path_.c_str(), &fs) == 0 &&
+             static_cast<uint64_t>(fs.f_bavail) * fs.f_frsize < need)
+      err = ENOSPC;
+    if (err != 0)
+      throw WriteFailure(fmt::format("cannot write '{}' ({}, reserving {} bytes for H5Ocopy): {}",
+                                     final_path_, what, need, DescribeWriteErrno(err)));
+  }
+  static constexpr uint64_t kCopySlack = 64 * 1024;  // [bytes] metadata beyond the source's
+
   Handle Group(const std::string& path) {
     QuietHdf5();
     RequireOpen("writing run content");

@@ -34,6 +34,28 @@ using namespace endocp::test;  // CommandResult, Endocp, ReadFile, ScratchDirTes
 using ::testing::HasSubstr;
 namespace fs = std::filesystem;
 
+// Sanitizer builds run endocp 5-10 times slower (about 20 minutes for this program under
+// ASan at full size). Their runs keep every test's number of units, so kills still land on
+// as many different stages, with fewer episodes in each unit and smaller sets.
+#if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
+constexpr int kUnit = 10;        // episodes per simulate checkpoint unit
+constexpr int kSetDivisor = 2;   // divides the set sizes of the small protocol
+constexpr int kTrainData = 40;   // episodes of training data
+constexpr int kTrainHidden = 8;  // LSTM width of the train test
+#else
+constexpr int kUnit = 50;
+constexpr int kSetDivisor = 1;
+constexpr int kTrainData = 100;
+constexpr int kTrainHidden = 16;
+#endif
+
+// `simulate` with `units` checkpoint units of kUnit episodes each.
+std::string SimulateUnits(int units, int seed, int threads) {
+  return "simulate --episodes " + std::to_string(units * kUnit) + " --seed " +
+         std::to_string(seed) + " --checkpoint-episodes " + std::to_string(kUnit) +
+         " --threads " + std::to_string(threads) + " --no-progress";
+}
+
 // Longest wait for a run to reach a state (generous: a stuck run fails, a slow one waits).
 constexpr auto kPatience = std::chrono::seconds(300);
 
@@ -185,8 +207,7 @@ class CrashSafety : public ScratchDirTest {
 };
 
 TEST_F(CrashSafety, SimulateSurvivesKillNineAndResumesToTheSameBytes) {
-  const std::string args =
-      "simulate --episodes 1000 --seed 11 --checkpoint-episodes 50 --threads 2 --no-progress";
+  const std::string args = SimulateUnits(20, 11, 2);
   const CommandResult clean = Endocp(args + " --out " + Path("clean.h5"));
   ASSERT_EQ(clean.code, 0) << clean.output;
   // 20 units and at most 2 per attempt: all three kills land on a running process.
@@ -198,10 +219,11 @@ TEST_F(CrashSafety, SimulateSurvivesKillNineAndResumesToTheSameBytes) {
 }
 
 TEST_F(CrashSafety, TrainSurvivesKillNineAndResumesToTheSameModelFile) {
-  ASSERT_EQ(Endocp("simulate --episodes 100 --seed 3 --no-progress --out " + Path("data.h5")).code, 0);
-  const std::string args = "train --data " + Path("data.h5") +
-                           " --epochs 12 --hidden 16 --layers 1 --patience 100 --threads 2 "
-                           "--no-progress";
+  ASSERT_EQ(Endocp("simulate --episodes " + std::to_string(kTrainData) +
+                   " --seed 3 --no-progress --out " + Path("data.h5")).code, 0);
+  const std::string args = "train --data " + Path("data.h5") + " --epochs 12 --hidden " +
+                           std::to_string(kTrainHidden) +
+                           " --layers 1 --patience 100 --threads 2 --no-progress";
   const CommandResult clean = Endocp(args + " --out " + Path("clean.h5"));
   ASSERT_EQ(clean.code, 0) << clean.output;
   // One checkpoint per epoch: 12 of them, at most 6 used by the kills.
@@ -212,11 +234,15 @@ TEST_F(CrashSafety, TrainSurvivesKillNineAndResumesToTheSameModelFile) {
   ExpectNoTemporaryFiles();
 }
 
-// A small protocol: every set and predictor is a unit, about twenty of them.
-const char kSmallProtocol[] =
-    "reproduce --tune-episodes 80 --cal-episodes 80 --iteration-cal 40 --iteration-tune 20 "
-    "--test-episodes 20 --train-epochs 2 --train-hidden 6 --train-layers 1 --eps 0.3 "
-    "--delta 0.2 --max-iterations 2 --no-progress --no-report --threads 2";
+// A small protocol: every set and predictor is a unit, about twenty of them (the same
+// number whatever kSetDivisor is).
+const std::string kSmallProtocol =
+    "reproduce --tune-episodes " + std::to_string(80 / kSetDivisor) + " --cal-episodes " +
+    std::to_string(80 / kSetDivisor) + " --iteration-cal " + std::to_string(40 / kSetDivisor) +
+    " --iteration-tune " + std::to_string(20 / kSetDivisor) + " --test-episodes " +
+    std::to_string(20 / kSetDivisor) +
+    " --train-epochs 2 --train-hidden 6 --train-layers 1 --eps 0.3 --delta 0.2 "
+    "--max-iterations 2 --no-progress --no-report --threads 2";
 
 TEST_F(CrashSafety, ReproduceSurvivesKillNineAndResumesToTheSameBytes) {
   const std::string args = kSmallProtocol;
@@ -230,7 +256,7 @@ TEST_F(CrashSafety, ReproduceSurvivesKillNineAndResumesToTheSameBytes) {
 }
 
 TEST_F(CrashSafety, AKilledRunsJournalRefusesOtherOptionsAndANewRun) {
-  const std::string args = std::string(kSmallProtocol) + " --out " + Path("other.h5");
+  const std::string args = kSmallProtocol + " --out " + Path("other.h5");
   {
     Child child(args);
     ASSERT_TRUE(WaitForUnits(child, Path("other.h5"), 1)) << child.output();
@@ -252,8 +278,7 @@ constexpr char kFirstInterrupt[] = "signal again to abort";
 constexpr char kResumeHint[] = "add --resume";
 
 TEST_F(CrashSafety, CtrlCStopsCleanlyAndResumeGivesTheSameBytes) {
-  const std::string args =
-      "simulate --episodes 600 --seed 12 --checkpoint-episodes 50 --threads 2 --no-progress";
+  const std::string args = SimulateUnits(12, 12, 2);
   const CommandResult clean = Endocp(args + " --out " + Path("clean.h5"));
   ASSERT_EQ(clean.code, 0) << clean.output;
   {
@@ -451,8 +476,7 @@ TEST_F(CrashSafety, AnExistingOutputSurvivesAnInterruptedRun) {
   const std::string before = ReadFile(Path("x.h5"));
   ASSERT_FALSE(before.empty());
   for (int sig : {SIGINT, SIGKILL}) {
-    Child child("simulate --episodes 600 --seed 2 --checkpoint-episodes 50 --no-progress --out " +
-                Path("x.h5"));
+    Child child(SimulateUnits(12, 2, 2) + " --out " + Path("x.h5"));
     ASSERT_TRUE(WaitForUnits(child, Path("x.h5"), 2)) << child.output();
     child.Signal(sig);
     child.Wait();

@@ -298,13 +298,15 @@ TEST_F(CrashSafety, CtrlCStopsCleanlyAndResumeGivesTheSameBytes) {
   EXPECT_FALSE(fs::exists(Path("int.h5.parts")));
 }
 
-// Ipopt episodes take about a second, so the clean stop after the first Ctrl-C is still
-// waiting for them when the second arrives: the second must end the process at once,
-// without the clean stop's message, and the journal must still resume to the same bytes.
+// Ipopt episodes of 5 s (50 steps, two agents) take about half a second, so the clean stop
+// after the first Ctrl-C is still waiting for them when the second arrives: the second
+// must end the process at once, without the clean stop's message, and the journal must
+// still resume to the same bytes. (At the default 30 s an episode takes 3-7 s and this
+// test over a minute; one thread keeps the Ipopt lock from being handed over.)
 TEST_F(CrashSafety, SecondCtrlCExitsAtOnceAndTheRunStillResumes) {
   const std::string args =
-      "simulate --solver ipopt --episodes 4 --seed 13 --checkpoint-episodes 1 --threads 2 "
-      "--no-progress";
+      "simulate --solver ipopt --episodes 4 --max-time 5 --seed 13 --checkpoint-episodes 1 "
+      "--threads 1 --no-progress";
   const CommandResult clean = Endocp(args + " --out " + Path("clean.h5"));
   ASSERT_EQ(clean.code, 0) << clean.output;
   {

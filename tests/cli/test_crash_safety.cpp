@@ -14,6 +14,7 @@
 #include <csignal>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <random>
 #include <set>
 #include <sstream>
@@ -32,6 +33,28 @@ namespace {
 using namespace endocp::test;  // CommandResult, Endocp, ReadFile, ScratchDirTest
 using ::testing::HasSubstr;
 namespace fs = std::filesystem;
+
+// Sanitizer builds run endocp 5-10 times slower (about 20 minutes for this program under
+// ASan at full size). Their runs keep every test's number of units, so kills still land on
+// as many different stages, with fewer episodes in each unit and smaller sets.
+#if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
+constexpr int kUnit = 10;        // episodes per simulate checkpoint unit
+constexpr int kSetDivisor = 2;   // divides the set sizes of the small protocol
+constexpr int kTrainData = 40;   // episodes of training data
+constexpr int kTrainHidden = 8;  // LSTM width of the train test
+#else
+constexpr int kUnit = 50;
+constexpr int kSetDivisor = 1;
+constexpr int kTrainData = 100;
+constexpr int kTrainHidden = 16;
+#endif
+
+// `simulate` with `units` checkpoint units of kUnit episodes each.
+std::string SimulateUnits(int units, int seed, int threads) {
+  return "simulate --episodes " + std::to_string(units * kUnit) + " --seed " +
+         std::to_string(seed) + " --checkpoint-episodes " + std::to_string(kUnit) +
+         " --threads " + std::to_string(threads) + " --no-progress";
+}
 
 // Longest wait for a run to reach a state (generous: a stuck run fails, a slow one waits).
 constexpr auto kPatience = std::chrono::seconds(300);
@@ -184,8 +207,7 @@ class CrashSafety : public ScratchDirTest {
 };
 
 TEST_F(CrashSafety, SimulateSurvivesKillNineAndResumesToTheSameBytes) {
-  const std::string args =
-      "simulate --episodes 1000 --seed 11 --checkpoint-episodes 50 --threads 2 --no-progress";
+  const std::string args = SimulateUnits(20, 11, 2);
   const CommandResult clean = Endocp(args + " --out " + Path("clean.h5"));
   ASSERT_EQ(clean.code, 0) << clean.output;
   // 20 units and at most 2 per attempt: all three kills land on a running process.
@@ -197,10 +219,11 @@ TEST_F(CrashSafety, SimulateSurvivesKillNineAndResumesToTheSameBytes) {
 }
 
 TEST_F(CrashSafety, TrainSurvivesKillNineAndResumesToTheSameModelFile) {
-  ASSERT_EQ(Endocp("simulate --episodes 100 --seed 3 --no-progress --out " + Path("data.h5")).code, 0);
-  const std::string args = "train --data " + Path("data.h5") +
-                           " --epochs 12 --hidden 16 --layers 1 --patience 100 --threads 2 "
-                           "--no-progress";
+  ASSERT_EQ(Endocp("simulate --episodes " + std::to_string(kTrainData) +
+                   " --seed 3 --no-progress --out " + Path("data.h5")).code, 0);
+  const std::string args = "train --data " + Path("data.h5") + " --epochs 12 --hidden " +
+                           std::to_string(kTrainHidden) +
+                           " --layers 1 --patience 100 --threads 2 --no-progress";
   const CommandResult clean = Endocp(args + " --out " + Path("clean.h5"));
   ASSERT_EQ(clean.code, 0) << clean.output;
   // One checkpoint per epoch: 12 of them, at most 6 used by the kills.
@@ -211,11 +234,15 @@ TEST_F(CrashSafety, TrainSurvivesKillNineAndResumesToTheSameModelFile) {
   ExpectNoTemporaryFiles();
 }
 
-// A small protocol: every set and predictor is a unit, about twenty of them.
-const char kSmallProtocol[] =
-    "reproduce --tune-episodes 80 --cal-episodes 80 --iteration-cal 40 --iteration-tune 20 "
-    "--test-episodes 20 --train-epochs 2 --train-hidden 6 --train-layers 1 --eps 0.3 "
-    "--delta 0.2 --max-iterations 2 --no-progress --no-report --threads 2";
+// A small protocol: every set and predictor is a unit, about twenty of them (the same
+// number whatever kSetDivisor is).
+const std::string kSmallProtocol =
+    "reproduce --tune-episodes " + std::to_string(80 / kSetDivisor) + " --cal-episodes " +
+    std::to_string(80 / kSetDivisor) + " --iteration-cal " + std::to_string(40 / kSetDivisor) +
+    " --iteration-tune " + std::to_string(20 / kSetDivisor) + " --test-episodes " +
+    std::to_string(20 / kSetDivisor) +
+    " --train-epochs 2 --train-hidden 6 --train-layers 1 --eps 0.3 --delta 0.2 "
+    "--max-iterations 2 --no-progress --no-report --threads 2";
 
 TEST_F(CrashSafety, ReproduceSurvivesKillNineAndResumesToTheSameBytes) {
   const std::string args = kSmallProtocol;
@@ -229,7 +256,7 @@ TEST_F(CrashSafety, ReproduceSurvivesKillNineAndResumesToTheSameBytes) {
 }
 
 TEST_F(CrashSafety, AKilledRunsJournalRefusesOtherOptionsAndANewRun) {
-  const std::string args = std::string(kSmallProtocol) + " --out " + Path("other.h5");
+  const std::string args = kSmallProtocol + " --out " + Path("other.h5");
   {
     Child child(args);
     ASSERT_TRUE(WaitForUnits(child, Path("other.h5"), 1)) << child.output();
@@ -251,8 +278,7 @@ constexpr char kFirstInterrupt[] = "signal again to abort";
 constexpr char kResumeHint[] = "add --resume";
 
 TEST_F(CrashSafety, CtrlCStopsCleanlyAndResumeGivesTheSameBytes) {
-  const std::string args =
-      "simulate --episodes 600 --seed 12 --checkpoint-episodes 50 --threads 2 --no-progress";
+  const std::string args = SimulateUnits(12, 12, 2);
   const CommandResult clean = Endocp(args + " --out " + Path("clean.h5"));
   ASSERT_EQ(clean.code, 0) << clean.output;
   {
@@ -272,13 +298,15 @@ TEST_F(CrashSafety, CtrlCStopsCleanlyAndResumeGivesTheSameBytes) {
   EXPECT_FALSE(fs::exists(Path("int.h5.parts")));
 }
 
-// Ipopt episodes take about a second, so the clean stop after the first Ctrl-C is still
-// waiting for them when the second arrives: the second must end the process at once,
-// without the clean stop's message, and the journal must still resume to the same bytes.
+// Ipopt episodes of 5 s (50 steps, two agents) take about half a second, so the clean stop
+// after the first Ctrl-C is still waiting for them when the second arrives: the second
+// must end the process at once, without the clean stop's message, and the journal must
+// still resume to the same bytes. (At the default 30 s an episode takes 3-7 s and this
+// test over a minute; one thread keeps the Ipopt lock from being handed over.)
 TEST_F(CrashSafety, SecondCtrlCExitsAtOnceAndTheRunStillResumes) {
   const std::string args =
-      "simulate --solver ipopt --episodes 4 --seed 13 --checkpoint-episodes 1 --threads 2 "
-      "--no-progress";
+      "simulate --solver ipopt --episodes 4 --max-time 5 --seed 13 --checkpoint-episodes 1 "
+      "--threads 1 --no-progress";
   const CommandResult clean = Endocp(args + " --out " + Path("clean.h5"));
   ASSERT_EQ(clean.code, 0) << clean.output;
   {
@@ -338,30 +366,110 @@ TEST_F(CrashSafety, TwoRunsStartedTogetherGiveOneWriter) {
   ExpectNoTemporaryFiles();
 }
 
-// A file-size limit (RLIMIT_FSIZE with SIGXFSZ ignored, as a full disk also fails writes)
-// that hits the first unit, and one that hits the final file after units are committed:
-// one clear message and exit 1, no signal, no temporary file; then --resume without the
-// limit completes to the bytes of a clean run.
-TEST_F(CrashSafety, AWriteLimitFailsCleanlyAndResumeCompletes) {
-  const std::string args =
-      "simulate --episodes 2000 --seed 16 --checkpoint-episodes 500 --threads 2 --no-progress "
-      "--out " + Path("x.h5");
-  const CommandResult clean = Endocp(args.substr(0, args.size() - Path("x.h5").size()) +
-                                     Path("clean.h5"));
-  ASSERT_EQ(clean.code, 0) << clean.output;
-  for (int blocks : {4000, 12000}) {  // 1 KiB blocks: the first unit; the final file
-    const CommandResult limited = endocp::test::Run(
-        "trap '' XFSZ; ulimit -f " + std::to_string(blocks) + "; exec " +
-        std::string(ENDOCP_BINARY) + " " + args);
-    EXPECT_EQ(limited.code, 1) << blocks << ": " << limited.output;
-    EXPECT_THAT(limited.output, HasSubstr("the file is too large")) << blocks;
-    EXPECT_THAT(limited.output, HasSubstr("--resume")) << blocks;
+// Write failures: a file-size limit (RLIMIT_FSIZE with SIGXFSZ ignored, so a write past it
+// fails with EFBIG as a full disk fails with ENOSPC) placed, from a clean run's file sizes,
+// so that it hits one chosen file: the final file, a later unit, the first unit, a model
+// file, a reproduce run file and one of its units. Each must end with one message naming
+// that file and the cause, exit 1, no signal, no temporary file; then --resume without the
+// limit must complete to the bytes of the clean run.
+class WriteLimit : public CrashSafety {
+ protected:
+  // Runs `args --out out` with every file limited to `bytes` and checks the failure
+  // against `file`, the path the message must name.
+  void ExpectFailureOn(const std::string& args, const std::string& out, int64_t bytes,
+                       const std::string& file) {
+    SCOPED_TRACE(file + " at " + std::to_string(bytes) + " bytes");
+    const CommandResult r = endocp::test::Run("trap '' XFSZ; exec prlimit --fsize=" +
+                                              std::to_string(bytes) + " " + ENDOCP_BINARY + " " +
+                                              args + " --out " + out);
+    EXPECT_EQ(r.code, 1) << r.output;
+    const std::string message = "failed: cannot write '" + file + "'";
+    const size_t at = r.output.find(message);
+    EXPECT_NE(at, std::string::npos) << r.output;
+    EXPECT_EQ(r.output.find("failed:", at + message.size()), std::string::npos)
+        << "one message, not several:\n" << r.output;
+    EXPECT_THAT(r.output, HasSubstr("the file is too large"));
+    EXPECT_THAT(r.output, HasSubstr("--resume"));
+    EXPECT_THAT(r.output, ::testing::Not(HasSubstr("HDF5-DIAG")));
     ExpectNoTemporaryFiles();
-    const CommandResult resumed = Endocp(args + " --resume");
-    ASSERT_EQ(resumed.code, 0) << resumed.output;
-    EXPECT_TRUE(ReadFile(Path("clean.h5")) == ReadFile(Path("x.h5"))) << blocks;
-    fs::remove(Path("x.h5"));
   }
+  // --resume without the limit; the result must be the clean run's bytes.
+  void ExpectResumeGives(const std::string& args, const std::string& out,
+                         const std::string& clean) {
+    const CommandResult r = Endocp(args + " --out " + out + " --resume");
+    ASSERT_EQ(r.code, 0) << r.output;
+    EXPECT_TRUE(ReadFile(out) == ReadFile(clean)) << out << " differs from a clean run";
+    EXPECT_FALSE(fs::exists(out + ".parts"));
+    ExpectNoTemporaryFiles();
+    fs::remove(out);
+  }
+  static int64_t Size(const std::string& path) { return static_cast<int64_t>(fs::file_size(path)); }
+  // The sizes of the committed units in `out`.parts/, by file name.
+  static std::map<std::string, int64_t> UnitSizes(const std::string& out) {
+    std::map<std::string, int64_t> sizes;
+    for (const auto& e : fs::directory_iterator(out + ".parts")) {
+      const std::string name = e.path().filename().string();
+      if (name != "manifest.txt" && name != "owner.txt" && !endocp::IsTemporaryName(name))
+        sizes[name] = Size(e.path().string());
+    }
+    return sizes;
+  }
+};
+
+TEST_F(WriteLimit, SimulateFinalFileLaterUnitAndFirstUnit) {
+  // Four units of 50 episodes; with this seed the first is smaller than the second (its
+  // episodes are shorter), so a limit between them passes unit 0 and stops unit 50.
+  const std::string args =
+      "simulate --episodes 200 --seed 17 --checkpoint-episodes 50 --threads 2 --no-progress";
+  const std::string out = Path("x.h5");
+  ASSERT_EQ(Endocp(args + " --out " + Path("clean.h5")).code, 0);
+  // The final file, one byte short: every unit is committed first.
+  ExpectFailureOn(args, out, Size(Path("clean.h5")) - 1, out);
+  const std::map<std::string, int64_t> units = UnitSizes(out);
+  ASSERT_EQ(units.size(), 4u);
+  const int64_t first = units.at("episodes.0.h5"), second = units.at("episodes.50.h5");
+  ExpectResumeGives(args, out, Path("clean.h5"));
+  // A later unit.
+  ASSERT_LT(first, second) << "the seed no longer gives a first unit smaller than the second";
+  ExpectFailureOn(args, out, (first + second) / 2, out + ".parts/episodes.50.h5");
+  EXPECT_EQ(UnitSizes(out).size(), 1u) << "unit 0 and only it is committed";
+  ExpectResumeGives(args, out, Path("clean.h5"));
+  // The first unit: nothing is committed.
+  ExpectFailureOn(args, out, first / 2, out + ".parts/episodes.0.h5");
+  EXPECT_TRUE(UnitSizes(out).empty());
+  ExpectResumeGives(args, out, Path("clean.h5"));
+}
+
+TEST_F(WriteLimit, TrainModelFile) {
+  ASSERT_EQ(Endocp("simulate --episodes 100 --seed 3 --no-progress --out " + Path("data.h5")).code, 0);
+  // Three layers of one unit: the model file (a group and three datasets per layer) is
+  // larger than the training checkpoint (flat vectors), so a limit just below the model's
+  // size lets every checkpoint through and stops the model file.
+  const std::string args = "train --data " + Path("data.h5") +
+                           " --epochs 2 --hidden 1 --layers 3 --patience 100 --threads 2 "
+                           "--no-progress";
+  const std::string out = Path("model.h5");
+  ASSERT_EQ(Endocp(args + " --out " + Path("clean.h5")).code, 0);
+  ExpectFailureOn(args, out, Size(Path("clean.h5")) - 1, out);
+  EXPECT_EQ(UnitSizes(out).count("checkpoint.h5"), 1u);
+  ExpectResumeGives(args, out, Path("clean.h5"));
+}
+
+TEST_F(WriteLimit, ReproduceRunFileAndAUnit) {
+  const std::string args = kSmallProtocol;
+  const std::string out = Path("run.h5");
+  ASSERT_EQ(Endocp(args + " --out " + Path("clean.h5")).code, 0);
+  // The run file, one byte short: it is assembled from the committed units at the end.
+  ExpectFailureOn(args, out, Size(Path("clean.h5")) - 1, out);
+  const std::map<std::string, int64_t> units = UnitSizes(out);
+  ASSERT_GE(units.size(), 10u);
+  ExpectResumeGives(args, out, Path("clean.h5"));
+  // The largest unit, one byte short: it alone fails, whatever was committed before it.
+  const auto largest = std::max_element(units.begin(), units.end(), [](const auto& a, const auto& b) {
+    return a.second < b.second;
+  });
+  ExpectFailureOn(args, out, largest->second - 1, out + ".parts/" + largest->first);
+  ExpectResumeGives(args, out, Path("clean.h5"));
 }
 
 TEST_F(CrashSafety, AnExistingOutputSurvivesAnInterruptedRun) {
@@ -370,8 +478,7 @@ TEST_F(CrashSafety, AnExistingOutputSurvivesAnInterruptedRun) {
   const std::string before = ReadFile(Path("x.h5"));
   ASSERT_FALSE(before.empty());
   for (int sig : {SIGINT, SIGKILL}) {
-    Child child("simulate --episodes 600 --seed 2 --checkpoint-episodes 50 --no-progress --out " +
-                Path("x.h5"));
+    Child child(SimulateUnits(12, 2, 2) + " --out " + Path("x.h5"));
     ASSERT_TRUE(WaitForUnits(child, Path("x.h5"), 2)) << child.output();
     child.Signal(sig);
     child.Wait();

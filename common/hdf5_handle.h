@@ -7,6 +7,7 @@
 #include <hdf5.h>
 
 #include <cstddef>
+#include <stdexcept>
 #include <string>
 #include <utility>
 
@@ -51,19 +52,57 @@ class Handle {
 // silences it for its calling thread and reports errors through exceptions instead.
 inline void QuietHdf5() { H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr); }
 
+// What TakeHdf5Error returns when a chunk failed its Fletcher-32 check on read.
+inline constexpr char kChecksumMismatch[] = "checksum mismatch (the file is damaged)";
+
+// Thrown for data that failed its checksum: "<file>: dataset '<name>': checksum mismatch
+// (the file is damaged)". A runtime_error, so every command exits 1 with that one line.
+class DamagedData : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
 // The innermost entry of the error stack (where the library detected the problem, e.g. the
-// errno text), which says more than the API-level message; clears the stack.
+// errno text), which says more than the API-level message; kChecksumMismatch if any entry
+// is the Fletcher-32 filter's ("data error detected by Fletcher32 checksum"). Clears the
+// stack.
 inline std::string TakeHdf5Error() {
-  std::string message;
+  struct Found {
+    std::string innermost;
+    bool checksum = false;
+  } found;
   H5Ewalk2(
       H5E_DEFAULT, H5E_WALK_UPWARD,
       [](unsigned n, const H5E_error2_t* err, void* data) -> herr_t {
-        if (n == 0 && err->desc != nullptr) *static_cast<std::string*>(data) = err->desc;
+        auto* f = static_cast<Found*>(data);
+        if (err->desc == nullptr) return 0;
+        if (n == 0) f->innermost = err->desc;
+        if (std::string(err->desc).find("Fletcher32 checksum") != std::string::npos)
+          f->checksum = true;
         return 0;
       },
-      &message);
+      &found);
   H5Eclear2(H5E_DEFAULT);
-  return message.empty() ? std::string("unknown HDF5 error") : message;
+  if (found.checksum) return kChecksumMismatch;
+  return found.innermost.empty() ? std::string("unknown HDF5 error") : found.innermost;
+}
+
+// Throws DamagedData "<file>: <what>: checksum mismatch ..." if `detail` (from
+// TakeHdf5Error) is a checksum failure; does nothing otherwise.
+inline void ThrowIfDamaged(const std::string& file, const std::string& what,
+                           const std::string& detail) {
+  if (detail == kChecksumMismatch) throw DamagedData(file + ": " + what + ": " + detail);
+}
+
+// Sets `dcpl` to store a fixed-size dataset of `dims` as one chunk with the Fletcher-32
+// filter, so a written-once dataset carries a checksum too. An empty or scalar dataset
+// stays contiguous: it stores no data to check (and HDF5 refuses a chunk larger than a
+// zero-length dimension). Returns false if HDF5 refused.
+inline bool SetWholeDatasetChecksum(hid_t dcpl, const hsize_t* dims, int rank) {
+  if (rank < 1) return true;
+  for (int i = 0; i < rank; ++i)
+    if (dims[i] == 0) return true;
+  return H5Pset_chunk(dcpl, rank, dims) >= 0 && H5Pset_fletcher32(dcpl) >= 0;
 }
 
 // The longest string attribute a reader accepts (a config or a description is a few KB).

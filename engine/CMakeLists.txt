@@ -16,6 +16,7 @@ add_library(endocp_engine
   training_data.cpp
   journal.cpp
   checkpoint_writer.cpp
+  file_check.cpp
   protocol.cpp
 )
 target_include_directories(endocp_engine PUBLIC ${PROJECT_SOURCE_DIR})

@@ -33,7 +33,7 @@ constexpr hsize_t kMaxEpisodeChunk = 1024;
 class Column {
  public:
   Column(hid_t group, const std::string& file, const std::string& full_name,
-         const DatasetSpec& spec, int n, int h, hsize_t chunk_rows, int deflate_level)
+         const DatasetSpec& spec, int n, int h, hsize_t chunk_rows, const H5Settings& settings)
       : file_(file), what_(DatasetWhat(full_name)), inner_(InnerDims(spec, n, h)),
         chunk_rows_(chunk_rows) {
     row_bytes_ = ElementSize(spec.kind);
@@ -55,10 +55,13 @@ class Column {
     // Shuffle groups the bytes of each value, which lets deflate find the slowly varying
     // high bytes of doubles; it is cheap even without compression.
     CheckOk(H5Pset_shuffle(dcpl.get()), file_, what_, "H5Pset_shuffle");
-    if (deflate_level > 0) {
-      CheckOk(H5Pset_deflate(dcpl.get(), static_cast<unsigned>(deflate_level)), file_, what_,
-              "H5Pset_deflate");
+    if (settings.deflate_level > 0) {
+      CheckOk(H5Pset_deflate(dcpl.get(), static_cast<unsigned>(settings.deflate_level)), file_,
+              what_, "H5Pset_deflate");
     }
+    // Last in the pipeline, so the checksum covers the bytes as stored.
+    if (settings.checksum)
+      CheckOk(H5Pset_fletcher32(dcpl.get()), file_, what_, "H5Pset_fletcher32");
     Handle ftype = FileType(spec.kind);
     mem_type_ = MemType(spec.kind);
     if (!ftype.valid() || !mem_type_.valid()) ThrowHdf5(file_, what_, "creating the datatype");
@@ -159,22 +162,24 @@ SetCore::SetCore(hid_t file_id, const std::string& file, const std::string& grou
 
   WriteFixedDataset(g, file_, JoinPath(group_name_, "q"), "q", H5T_IEEE_F64LE,
                     H5T_NATIVE_DOUBLE,
-                    {static_cast<hsize_t>(n_), static_cast<hsize_t>(h_)}, info.q.data());
+                    {static_cast<hsize_t>(n_), static_cast<hsize_t>(h_)}, info.q.data(),
+                    settings.checksum);
   WriteFixedDataset(g, file_, JoinPath(group_name_, "uses_cp"), "uses_cp", H5T_STD_I8LE,
-                    H5T_NATIVE_INT8, {static_cast<hsize_t>(n_)}, info.uses_cp.data());
+                    H5T_NATIVE_INT8, {static_cast<hsize_t>(n_)}, info.uses_cp.data(),
+                    settings.checksum);
 
   const auto chunk_rows = static_cast<hsize_t>(settings.chunk_rows);
   const hsize_t episode_chunk = std::min(kMaxEpisodeChunk, chunk_rows);
   for (const DatasetSpec& spec : kStepSpecs) {
     steps_.emplace_back(g, file_, JoinPath(group_name_, spec.name), spec, n_, h_, chunk_rows,
-                        settings.deflate_level);
+                        settings);
   }
   for (const DatasetSpec& spec : kEpisodeSpecs) {
     episodes_.emplace_back(g, file_, JoinPath(group_name_, spec.name), spec, n_, h_,
-                           episode_chunk, settings.deflate_level);
+                           episode_chunk, settings);
   }
   offsets_.emplace_back(g, file_, offsets_name, kOffsetSpec, n_, h_, episode_chunk,
-                        settings.deflate_level);
+                        settings);
   const int64_t zero = 0;
   offsets_[0].Append(&zero, 1);
   offsets_[0].Flush();

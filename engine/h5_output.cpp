@@ -196,7 +196,8 @@ class H5OutputImpl : public H5Output {
                                               final_path_, full, count, DescribeShape(hdims)));
     }
     Handle g = Group(parent);
-    WriteFixedDataset(g.get(), final_path_, full, leaf.c_str(), file_type, mem_type, hdims, data);
+    WriteFixedDataset(g.get(), final_path_, full, leaf.c_str(), file_type, mem_type, hdims, data,
+                      settings_.checksum);
   }
 
   void RequireOpen(const char* op) const {

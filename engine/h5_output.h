@@ -24,6 +24,9 @@ namespace endocp {
 struct H5Settings {
   int chunk_rows = 1024;   // rows per chunk of the per-step datasets
   int deflate_level = 4;   // gzip level 0..9 (0 = no compression); shuffle is always on
+  // Fletcher-32 checksum on every dataset (after shuffle and deflate), checked by HDF5 on
+  // every read; a damaged chunk then fails to read instead of giving wrong numbers.
+  bool checksum = true;
 
   // At most 65536 rows: a chunk of N = 8, H = 30 predictions is then 240 MiB, below the
   // readers' 256 MiB cap (docs/fuzzing.md, F5).

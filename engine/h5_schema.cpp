@@ -333,12 +333,15 @@ Handle MakeDcpl(const std::string& file, const std::string& what) {
 
 void WriteFixedDataset(hid_t group, const std::string& file, const std::string& full_name,
                        const char* name, hid_t file_type, hid_t mem_type,
-                       const std::vector<hsize_t>& dims, const void* data) {
+                       const std::vector<hsize_t>& dims, const void* data, bool checksum) {
   const std::string what = DatasetWhat(full_name);
-  Handle space(CheckId(H5Screate_simple(static_cast<int>(dims.size()), dims.data(), nullptr),
-                       file, what, "H5Screate_simple"),
+  const int rank = static_cast<int>(dims.size());
+  Handle space(CheckId(H5Screate_simple(rank, dims.data(), nullptr), file, what,
+                       "H5Screate_simple"),
                H5Sclose);
   Handle dcpl = MakeDcpl(file, what);
+  if (checksum && !h5::SetWholeDatasetChecksum(dcpl.get(), dims.data(), rank))
+    ThrowHdf5(file, what, "H5Pset_fletcher32");
   Handle dset(CheckId(H5Dcreate2(group, name, file_type, space.get(), H5P_DEFAULT, dcpl.get(),
                                  H5P_DEFAULT),
                       file, what, "H5Dcreate2"),

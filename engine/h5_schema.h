@@ -138,10 +138,11 @@ Handle MakeFapl(const std::string& path, const std::string& what, bool writer);
 // Dataset creation without timestamps.
 Handle MakeDcpl(const std::string& file, const std::string& what);
 
-// A fixed-size dataset written once (the set description).
+// A fixed-size dataset written once (the set description, run-file arrays); `checksum`
+// stores it as one chunk with the Fletcher-32 filter (h5::SetWholeDatasetChecksum).
 void WriteFixedDataset(hid_t group, const std::string& file, const std::string& full_name,
                        const char* name, hid_t file_type, hid_t mem_type,
-                       const std::vector<hsize_t>& dims, const void* data);
+                       const std::vector<hsize_t>& dims, const void* data, bool checksum);
 
 // Opens group `group_name` ("/" or "/a/b"), creating missing levels. Each level is created
 // here rather than through H5Pset_create_intermediate_group, so that every group gets this

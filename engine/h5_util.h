@@ -20,11 +20,13 @@ using h5::QuietHdf5;
 using h5::TakeHdf5Error;
 
 // `what` names the object, e.g. "dataset '/state'".
+// A chunk that fails its checksum is h5::DamagedData "<file>: <what>: checksum mismatch …".
 // A failure whose cause libhdf5 reports as a refused write ("errno = 28", ...) becomes a
 // WriteFailure in plain words; anything else keeps HDF5's own innermost message.
 [[noreturn]] inline void ThrowHdf5(const std::string& file, const std::string& what,
                                    const char* op) {
   const std::string detail = TakeHdf5Error();
+  h5::ThrowIfDamaged(file, what, detail);
   const size_t at = detail.find("errno = ");
   if (at != std::string::npos) {
     const std::string plain = DescribeWriteErrno(std::atoi(detail.c_str() + at + 8));

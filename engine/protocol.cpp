@@ -539,7 +539,9 @@ class Runner {
         "validation loss {} m^2",
         name, count, ts.seed, r.best_epoch, r.epochs.size(), r.best_validation_loss);
     std::unique_ptr<H5Output> part = H5Output::Create(file, s_.storage);
-    part->WithGroup("/model", [&](int64_t id) { WriteLstmModel(*r.model, id, file + ":/model"); });
+    part->WithGroup("/model", [&](int64_t id) {
+      WriteLstmModel(*r.model, id, file + ":/model", s_.storage.checksum);
+    });
     part->Commit();
     Log(fmt::format("  predictor {}: {} episodes, {} epochs (best {}), validation loss {:.5f} m^2, "
                     "{:.1f} s",

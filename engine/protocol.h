@@ -56,7 +56,7 @@ struct ProtocolSettings {
   double radius_cap = 10.0;       // deployed radii are clipped here when q̂ = ∞ (set too small) [m]
   bool run_ncp = true, run_bcp = true, run_icp = true, run_iscp = true;
   int threads = 0;                // 0 = all cores; results do not depend on it
-  H5Settings storage;             // chunking and compression of every episode set
+  H5Settings storage;             // chunking, compression and checksums of every dataset
 
   // Ranges of the fields above that the command line sets (Validate checks them).
   static constexpr Bounds kEpisodeCountBounds = Bounds::Above(0);  // of the five *_episodes, K

@@ -82,13 +82,20 @@ using h5::TakeHdf5Error;
   throw std::runtime_error(fmt::format("{}: {}: {}", file, what, why));
 }
 
+// A chunk that fails its checksum is h5::DamagedData "<file>: <what>: checksum mismatch …".
+[[noreturn]] void FailHdf5(const std::string& file, const std::string& what, const char* op) {
+  const std::string detail = TakeHdf5Error();
+  h5::ThrowIfDamaged(file, what, detail);
+  Fail(file, what, fmt::format("{} failed: {}", op, detail));
+}
+
 hid_t CheckId(hid_t id, const std::string& file, const std::string& what, const char* op) {
-  if (id < 0) Fail(file, what, fmt::format("{} failed: {}", op, TakeHdf5Error()));
+  if (id < 0) FailHdf5(file, what, op);
   return id;
 }
 
 void CheckOk(herr_t rc, const std::string& file, const std::string& what, const char* op) {
-  if (rc < 0) Fail(file, what, fmt::format("{} failed: {}", op, TakeHdf5Error()));
+  if (rc < 0) FailHdf5(file, what, op);
 }
 
 static_assert(std::is_same_v<hid_t, int64_t>, "the header passes HDF5 locations as int64_t");
@@ -131,7 +138,8 @@ void CheckLocation(hid_t location, const std::string& label) {
 
 class Writer {
  public:
-  Writer(hid_t location, std::string label) : loc_(location), label_(std::move(label)) {}
+  Writer(hid_t location, std::string label, bool checksum)
+      : loc_(location), label_(std::move(label)), checksum_(checksum) {}
 
   void Group(const std::string& name) {
     Handle gcpl(CheckId(H5Pcreate(H5P_GROUP_CREATE), label_, name, "H5Pcreate"), H5Pclose);
@@ -158,6 +166,8 @@ class Writer {
                  H5Sclose);
     Handle dcpl(CheckId(H5Pcreate(H5P_DATASET_CREATE), label_, what, "H5Pcreate"), H5Pclose);
     CheckOk(H5Pset_obj_track_times(dcpl.get(), 0), label_, what, "H5Pset_obj_track_times");
+    if (checksum_ && !h5::SetWholeDatasetChecksum(dcpl.get(), dims, cols == 0 ? 1 : 2))
+      FailHdf5(label_, what, "H5Pset_fletcher32");
     Handle ds(CheckId(H5Dcreate2(loc_, Relative(name), H5T_IEEE_F64LE, space.get(), H5P_DEFAULT,
                                  dcpl.get(), H5P_DEFAULT),
                       label_, what, "H5Dcreate2"),
@@ -198,6 +208,7 @@ class Writer {
 
   hid_t loc_;
   std::string label_;
+  bool checksum_;
 };
 
 // --- reading
@@ -304,11 +315,12 @@ class Reader {
 // ---------------------------------------------------------------------------------------
 // Write / read at a location, save / load a file
 
-void WriteLstmModel(const LstmModel& model, int64_t location, const std::string& label) {
+void WriteLstmModel(const LstmModel& model, int64_t location, const std::string& label,
+                    bool checksum) {
   model.Validate("WriteLstmModel");
   QuietHdf5();
   CheckLocation(location, label);
-  Writer w(location, label);
+  Writer w(location, label, checksum);
   const LstmConfig& c = model.config();
   w.StringAttr("format", kLstmModelFormat);
   w.IntAttr("format_version", kLstmModelFormatVersion);
@@ -342,7 +354,7 @@ void WriteLstmModel(const LstmModel& model, int64_t location, const std::string&
   w.Matrix("/output/bias", model.out_b(), kLstmOutputs, 0);
 }
 
-void SaveLstmModel(const LstmModel& model, const std::string& path) {
+void SaveLstmModel(const LstmModel& model, const std::string& path, bool checksum) {
   model.Validate("SaveLstmModel");
   QuietHdf5();
   const std::string temp = TemporaryPathFor(path);
@@ -367,7 +379,7 @@ void SaveLstmModel(const LstmModel& model, const std::string& path) {
     if (fid < 0)
       Fail(path, "cannot create '" + temp + "'", TakeHdf5Error() + " (does the directory exist?)");
     Handle file(fid, H5Fclose);
-    WriteLstmModel(model, file.get(), path);
+    WriteLstmModel(model, file.get(), path, checksum);
     CheckOk(H5Fflush(file.get(), H5F_SCOPE_GLOBAL), path, "file '" + temp + "'", "H5Fflush");
     CheckOk(file.Close(), path, "file '" + temp + "'", "H5Fclose");
   }

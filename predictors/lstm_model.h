@@ -110,7 +110,10 @@ class LstmModel {
 // create the file with H5Pset_obj_track_times(fcpl, 0) (and any groups it creates, such as
 // `location` itself, with a gcpl doing the same). Throws std::invalid_argument for an
 // invalid model, std::runtime_error "<label>: <object>: <what failed>" on HDF5 failure.
-void WriteLstmModel(const LstmModel& model, int64_t location, const std::string& label);
+// `checksum` stores each weight dataset as one chunk with the Fletcher-32 filter, so that a
+// damaged model fails to load (h5::DamagedData) instead of predicting with wrong weights.
+void WriteLstmModel(const LstmModel& model, int64_t location, const std::string& label,
+                    bool checksum = true);
 
 // Reads and validates a model from a group or file written by WriteLstmModel or
 // SaveLstmModel, with the same checks and messages as LoadLstmModel (`label` in place of
@@ -120,7 +123,7 @@ std::shared_ptr<const LstmModel> ReadLstmModel(int64_t location, const std::stri
 // Writes the model to `path` atomically (a temporary file beside it, fsync, rename) with
 // WriteLstmModel at the file root. Throws std::invalid_argument for an invalid model,
 // std::runtime_error naming the file for an I/O failure.
-void SaveLstmModel(const LstmModel& model, const std::string& path);
+void SaveLstmModel(const LstmModel& model, const std::string& path, bool checksum = true);
 
 // Reads and validates a model file. Any problem (not HDF5, truncated, other format or
 // version, missing dataset, wrong shape or feature count, non-finite value) throws

@@ -1,9 +1,12 @@
 // endocp bench: end-to-end throughput of the batch engine for each solver and thread
 // count, on the same seeded episodes, in one run (so ratios are comparable on a noisy
 // shared machine).
+#include <algorithm>
 #include <map>
 #include <memory>
 #include <sstream>
+#include <utility>
+#include <vector>
 
 #include <fmt/format.h>
 
@@ -26,14 +29,39 @@ struct BenchOptions {
   std::vector<std::string> solvers{"native", "ipopt"};
   std::vector<double> threads{1, 2};
   bool write = false;
+  bool compare_checksum = false;  // with --write: every measurement with and without
+  int repeat = 1;                 // measurements per (solver, threads[, checksum])
   std::string scratch = "/tmp";
 };
 
 struct Row {
   std::string solver;
   int threads = 0;
+  bool checksum = true;  // the file had Fletcher-32 checksums (with --write)
   BatchResult result;
 };
+
+// Median over repetitions of the wall time with checksums over the wall time without, for
+// each (solver, threads): the two runs of a pair are adjacent, so load drifts cancel.
+void PrintChecksumCost(const std::vector<Row>& rows) {
+  std::map<std::pair<std::string, int>, std::vector<double>> ratios;
+  for (size_t i = 0; i + 1 < rows.size(); ++i) {
+    const Row& on = rows[i];
+    const Row& off = rows[i + 1];
+    if (on.checksum && !off.checksum && on.solver == off.solver && on.threads == off.threads) {
+      ratios[{on.solver, on.threads}].push_back(on.result.wall_time_s / off.result.wall_time_s);
+    }
+  }
+  fmt::print("\nchecksum cost: wall time with / without Fletcher-32 (median of {} pairs)\n",
+             ratios.empty() ? 0 : ratios.begin()->second.size());
+  for (auto& [key, r] : ratios) {
+    std::sort(r.begin(), r.end());
+    const double median = r.size() % 2 == 1 ? r[r.size() / 2]
+                                             : 0.5 * (r[r.size() / 2 - 1] + r[r.size() / 2]);
+    fmt::print("{:<8} {} thread(s): {:.3f} (min {:.3f}, max {:.3f})\n", key.first, key.second,
+               median, r.front(), r.back());
+  }
+}
 
 }  // namespace
 
@@ -54,6 +82,11 @@ std::function<int()> RegisterBench(CLI::App& app) {
   reg->Add("threads", o.threads, "Thread counts to measure")->check(Within(Bounds::Closed(1, 256)));
   reg->Add("seed", o.episode.seed, "Run seed (every measurement runs the same episodes)");
   reg->AddFlag("write", o.write, "Also stream every episode to an HDF5 file in --scratch");
+  reg->AddFlag("compare-checksum", o.compare_checksum,
+               "With --write: run every measurement twice, with and without Fletcher-32 "
+               "checksums, and print the wall-time ratio");
+  reg->Add("repeat", o.repeat, "Repetitions of every measurement (the ratios are medians)")
+      ->check(Within(Bounds::Closed(1, 1000)));
   reg->Add("scratch", o.scratch, "Directory for --write output (deleted afterwards)");
 
   return [opts = opts, reg = reg]() -> int {
@@ -65,31 +98,44 @@ std::function<int()> RegisterBench(CLI::App& app) {
     reg->Validate(es);
     PredictorSettings predictor;
 
+    if (o.compare_checksum && !o.write) throw UsageError("--compare-checksum needs --write");
     std::vector<Row> rows;
-    for (const std::string& name : o.solvers) {
-      SolverSettings solver;
-      solver.kind = ParseSolverKind(name);
-      for (double t : o.threads) {
-        BatchSettings b;
-        b.threads = static_cast<int>(t);
-        b.num_episodes = name == "ipopt" ? o.ipopt_episodes : o.episodes;
-        std::unique_ptr<H5Output> out;
-        std::unique_ptr<EpisodeSetWriter> writer;
-        if (o.write) {
-          out = H5Output::Create(o.scratch + "/endocp-bench.h5", H5Settings{});
-          writer = out->BeginSet("/", MakeSetInfo(es, "endocp bench"));
+    const std::vector<bool> checksums =
+        o.compare_checksum ? std::vector<bool>{true, false} : std::vector<bool>{true};
+    for (int rep = 0; rep < o.repeat; ++rep) {
+      for (const std::string& name : o.solvers) {
+        SolverSettings solver;
+        solver.kind = ParseSolverKind(name);
+        for (double t : o.threads) {
+          for (const bool checksum : checksums) {
+            BatchSettings b;
+            b.threads = static_cast<int>(t);
+            b.num_episodes = name == "ipopt" ? o.ipopt_episodes : o.episodes;
+            std::unique_ptr<H5Output> out;
+            std::unique_ptr<EpisodeSetWriter> writer;
+            if (o.write) {
+              H5Settings h5;
+              h5.checksum = checksum;
+              out = H5Output::Create(o.scratch + "/endocp-bench.h5", h5);
+              writer = out->BeginSet("/", MakeSetInfo(es, "endocp bench"));
+            }
+            fmt::print(stderr, "bench: {} at {} thread(s), {} episodes{} ...\n", name, b.threads,
+                       b.num_episodes,
+                       o.write ? (checksum ? ", writing with checksums" : ", writing without")
+                               : "");
+            Row row{name, b.threads, checksum,
+                    RunBatch(es, solver, predictor, b, writer.get(), {}, &g_cancel)};
+            if (row.result.cancelled) return 130;
+            rows.push_back(std::move(row));
+            // `out` is destroyed uncommitted: the scratch file is removed.
+          }
         }
-        fmt::print(stderr, "bench: {} at {} thread(s), {} episodes ...\n", name, b.threads,
-                   b.num_episodes);
-        Row row{name, b.threads, RunBatch(es, solver, predictor, b, writer.get(), {}, &g_cancel)};
-        if (row.result.cancelled) return 130;
-        rows.push_back(std::move(row));
-        // `out` is destroyed uncommitted: the scratch file is removed.
       }
     }
 
-    fmt::print("\n{:<8} {:>7} {:>9} {:>9} {:>12} {:>11} {:>13} {:>15}\n", "solver", "threads",
-               "episodes", "wall [s]", "episodes/s", "solves/s", "mean solve", "speed-up vs 1");
+    fmt::print("\n{:<8} {:>7} {:>9} {:>9} {:>12} {:>11} {:>13} {:>15}{}\n", "solver", "threads",
+               "episodes", "wall [s]", "episodes/s", "solves/s", "mean solve", "speed-up vs 1",
+               o.compare_checksum ? "  checksum" : "");
     std::map<std::string, double> one_thread_rate;
     std::map<int, std::map<std::string, double>> rate_by_threads;
     for (const Row& r : rows) {
@@ -100,10 +146,10 @@ std::function<int()> RegisterBench(CLI::App& app) {
       const auto it = one_thread_rate.find(r.solver);
       const std::string speedup =
           it != one_thread_rate.end() ? fmt::format("{:.2f}", eps / it->second) : "-";
-      fmt::print("{:<8} {:>7} {:>9} {:>9.2f} {:>12.2f} {:>11.0f} {:>10.1f} us {:>15}\n", r.solver,
+      fmt::print("{:<8} {:>7} {:>9} {:>9.2f} {:>12.2f} {:>11.0f} {:>10.1f} us {:>15}{}\n", r.solver,
                  r.threads, r.result.episodes_done, r.result.wall_time_s, eps, sps,
                  1e6 * r.result.metrics.solve_time_s / std::max<int64_t>(r.result.metrics.solves, 1),
-                 speedup);
+                 speedup, o.compare_checksum ? (r.checksum ? "  on" : "  off") : "");
     }
     for (const auto& [threads, by_solver] : rate_by_threads) {
       for (const auto& [a, ra] : by_solver)
@@ -111,6 +157,7 @@ std::function<int()> RegisterBench(CLI::App& app) {
           if (a != b && a != "ipopt" && b == "ipopt")
             fmt::print("{}/{} throughput ratio at {} thread(s): {:.1f}\n", a, b, threads, ra / rb);
     }
+    if (o.compare_checksum) PrintChecksumCost(rows);
     return 0;
   };
 }

@@ -27,6 +27,7 @@ std::function<int()> RegisterTrain(CLI::App& app);
 std::function<int()> RegisterBench(CLI::App& app);
 std::function<int()> RegisterCalibrate(CLI::App& app);
 std::function<int()> RegisterReproduce(CLI::App& app);
+std::function<int()> RegisterVerify(CLI::App& app);
 
 std::string LibraryVersions();
 

@@ -66,6 +66,7 @@ int main(int argc, char** argv) {
   const auto bench = endocp::cli::RegisterBench(app);
   const auto calibrate = endocp::cli::RegisterCalibrate(app);
   const auto reproduce = endocp::cli::RegisterReproduce(app);
+  const auto verify = endocp::cli::RegisterVerify(app);
 
   struct sigaction sa {};
   sa.sa_handler = OnSignal;
@@ -85,6 +86,7 @@ int main(int argc, char** argv) {
     if (app.got_subcommand("bench")) return bench();
     if (app.got_subcommand("calibrate")) return calibrate();
     if (app.got_subcommand("reproduce")) return reproduce();
+    if (app.got_subcommand("verify")) return verify();
     return 2;
   } catch (const CLI::ParseError& e) {
     // --help/--version exit 0; every usage error exits 2, like the checks below.

@@ -54,6 +54,7 @@ struct ReproduceOptions {
   std::string report_dir;  // empty = <out stem>_report
   bool no_report = false;
   bool no_progress = false;
+  bool no_checksum = false;  // protocol.storage.checksum = !no_checksum
   bool resume = false;
   bool print_config = false;
 };
@@ -278,6 +279,7 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
            false);
   reg->Add("deflate", ps.storage.deflate_level, H5Settings::kDeflateLevelBounds,
            "HDF5 gzip level 0..9", true);
+  RegisterChecksumOption(*reg, o.no_checksum);
   reg->Add("report-dir", o.report_dir, "Directory for the figures; empty = <out without .h5>_report",
            false);
   reg->AddFlag("no-report", o.no_report, "Do not draw the figures", false);
@@ -296,6 +298,7 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
     ps.train.horizon = ps.episode.horizon();
     for (const Method& m : kMethods)
       ps.*m.run = std::find(o.methods.begin(), o.methods.end(), m.name) != o.methods.end();
+    ps.storage.checksum = !o.no_checksum;
     reg->Validate(ps);
     if (o.print_config) {
       fmt::print("{}", reg->ToToml("reproduce", false));

@@ -73,4 +73,11 @@ void RegisterLstmOptions(ConfigRegistry& reg, LstmTrainSettings& train, const st
           "rounding)");
 }
 
+void RegisterChecksumOption(ConfigRegistry& reg, bool& no_checksum) {
+  reg.AddFlag("no-checksum", no_checksum,
+              "Store no Fletcher-32 checksums (default: every dataset has one, every read "
+              "checks it, and a damaged file fails with 'checksum mismatch' instead of giving "
+              "wrong numbers; 'endocp verify' checks a whole file)");
+}
+
 }  // namespace endocp::cli

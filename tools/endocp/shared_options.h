@@ -21,4 +21,8 @@ void RegisterWorldOptions(ConfigRegistry& reg, EpisodeSettings& episode, SolverS
 // model.neighbours, horizon and threads are the caller's.
 void RegisterLstmOptions(ConfigRegistry& reg, LstmTrainSettings& train, const std::string& prefix);
 
+// --no-checksum, bound to `no_checksum`; the caller sets its H5Settings.checksum (or the
+// model writer's) to its negation. A provenance key, so a resume must repeat it.
+void RegisterChecksumOption(ConfigRegistry& reg, bool& no_checksum);
+
 }  // namespace endocp::cli

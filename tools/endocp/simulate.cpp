@@ -35,6 +35,7 @@ struct SimulateOptions {
   std::string out = "simulate.h5";     // output file
   int64_t checkpoint_episodes = 500;   // episodes per crash-safe checkpoint
   bool no_progress = false;
+  bool no_checksum = false;            // h5.checksum = !no_checksum
   bool resume = false;
   bool print_config = false;
 };
@@ -208,6 +209,7 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
            "HDF5 chunk length of per-step datasets [rows]");
   reg->Add("deflate", o.h5.deflate_level, H5Settings::kDeflateLevelBounds,
            "HDF5 gzip level 0..9", true);
+  RegisterChecksumOption(*reg, o.no_checksum);
   reg->AddFlag("no-progress", o.no_progress, "Do not print progress", false);
   reg->Add("checkpoint-episodes", o.checkpoint_episodes, "Episodes per crash-safe checkpoint in "
            "<out>.parts/ (a kill loses at most this many)", false)
@@ -226,6 +228,7 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
     reg->Validate(es);
     reg->Validate(o.solver);
     reg->Validate(o.batch);
+    o.h5.checksum = !o.no_checksum;
     reg->Validate(o.h5);
     if (o.print_config) {
       fmt::print("{}", reg->ToToml("simulate", false));
@@ -234,8 +237,11 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
 
     try {
       LoadPredictorModel(o.predictor);  // once; every worker shares the weights
+    } catch (const std::invalid_argument& e) {
+      throw UsageError(std::string("--model: ") + e.what());  // no model given: exit 2
     } catch (const std::exception& e) {
-      throw UsageError(std::string("--model: ") + e.what());  // a bad input file, exit 2
+      // A missing, hostile or damaged model file: one line naming it, exit 1.
+      throw std::runtime_error(std::string("--model: ") + e.what());
     }
     const std::string config = reg->ToToml("simulate", true);
     std::unique_ptr<RunJournal> journal = OpenJournal(o.out, config, o.resume);

@@ -32,6 +32,7 @@ struct TrainOptions {
   int neighbours = -1;         // -1 = N − 1 of the data
   int64_t cache_mb = TrainingDataSettings{}.cache_bytes >> 20;  // data.cache_bytes [MiB]
   bool no_progress = false;
+  bool no_checksum = false;    // the model file's weights carry no Fletcher-32 checksums
   bool resume = false;
   bool print_config = false;
 };
@@ -122,6 +123,7 @@ std::function<int()> RegisterTrain(CLI::App& app) {
            "Threads; 0 = all cores (the weights do not depend on it)", false);
   reg->Add("cache-mb", o.cache_mb, "Memory for episodes kept after their first read [MiB]", false)
       ->check(Within(Bounds::AtLeast(0)));
+  RegisterChecksumOption(*reg, o.no_checksum);
   reg->AddFlag("no-progress", o.no_progress, "Do not print the progress line", false);
   reg->AddFlag("resume", o.resume, "Continue an interrupted training with this --out from its "
                "last completed epoch (same options and data required); the model file is "
@@ -207,7 +209,7 @@ std::function<int()> RegisterTrain(CLI::App& app) {
         config +
         fmt::format("# result: best_epoch = {}, best_validation_loss = {}, epochs = {}\n",
                     result.best_epoch, result.best_validation_loss, result.epochs.size());
-    SaveLstmModel(*result.model, o.out);
+    SaveLstmModel(*result.model, o.out, !o.no_checksum);
     journal->Remove();
     fmt::print("model written to {}\n", o.out);
 

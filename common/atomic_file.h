@@ -17,6 +17,14 @@ class WriteFailure : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
+// Stored data that failed its checksum on read (common/hdf5_handle.h throws it):
+// "<file>: dataset '<name>': checksum mismatch (the file is damaged)". Nothing read from
+// the damaged chunk is used; every command exits 1 with that line.
+class DamagedData : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
 // Plain words for the errno of a failed write, or "" when it is not one WriteFailure
 // covers: ENOSPC "the disk is full", EDQUOT, EFBIG, EIO.
 std::string DescribeWriteErrno(int err);

@@ -11,6 +11,8 @@
 #include <string>
 #include <utility>
 
+#include "common/atomic_file.h"
+
 namespace endocp::h5 {
 
 using Closer = herr_t (*)(hid_t);
@@ -55,12 +57,7 @@ inline void QuietHdf5() { H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr); }
 // What TakeHdf5Error returns when a chunk failed its Fletcher-32 check on read.
 inline constexpr char kChecksumMismatch[] = "checksum mismatch (the file is damaged)";
 
-// Thrown for data that failed its checksum: "<file>: dataset '<name>': checksum mismatch
-// (the file is damaged)". A runtime_error, so every command exits 1 with that one line.
-class DamagedData : public std::runtime_error {
- public:
-  using std::runtime_error::runtime_error;
-};
+using endocp::DamagedData;  // common/atomic_file.h
 
 // The innermost entry of the error stack (where the library detected the problem, e.g. the
 // errno text), which says more than the API-level message; kChecksumMismatch if any entry

@@ -25,6 +25,7 @@
 #include <gtest/gtest.h>
 
 #include "common/atomic_file.h"
+#include "tests/h5_damage.h"
 #include "tests/scratch.h"
 
 namespace {
@@ -270,6 +271,44 @@ TEST_F(CrashSafety, CtrlCStopsCleanlyAndResumeGivesTheSameBytes) {
   ASSERT_EQ(resumed.code, 0) << resumed.output;
   EXPECT_TRUE(ReadFile(Path("clean.h5")) == ReadFile(Path("int.h5")));
   EXPECT_FALSE(fs::exists(Path("int.h5.parts")));
+}
+
+// A unit damaged on disk is never replayed into the output: the resume stops with the
+// checksum line naming the unit, exit 1. A resume that changes --no-checksum is refused
+// like any changed option. Deleting the damaged unit lets the resume redo its episodes,
+// to the bytes of a clean run.
+TEST_F(CrashSafety, ADamagedUnitStopsTheResumeAndDeletingItRedoesItsWork) {
+  const std::string args =
+      "simulate --episodes 600 --seed 14 --checkpoint-episodes 50 --threads 2 --no-progress";
+  const CommandResult clean = Endocp(args + " --out " + Path("clean.h5"));
+  ASSERT_EQ(clean.code, 0) << clean.output;
+  const std::string out = Path("int.h5");
+  {
+    Child child(args + " --out " + out);
+    ASSERT_TRUE(WaitForUnits(child, out, 2)) << child.output();
+    child.Signal(SIGINT);
+    ASSERT_EQ(child.Wait(), 130) << child.output();
+  }
+  const CommandResult changed = Endocp(args + " --out " + out + " --resume --no-checksum");
+  EXPECT_EQ(changed.code, 2) << changed.output;
+  EXPECT_THAT(changed.output, HasSubstr("no-checksum"));
+
+  const std::string unit = out + ".parts/episodes.0.h5";
+  ASSERT_TRUE(fs::exists(unit));
+  const std::string saved = Path("unit0.h5");
+  fs::copy_file(unit, saved);
+  DamageChunk(saved, "/state", unit);
+  const CommandResult damaged = Endocp(args + " --out " + out + " --resume");
+  EXPECT_EQ(damaged.code, 1) << damaged.output;
+  EXPECT_THAT(damaged.output, HasSubstr(unit + ": dataset '/state': checksum mismatch"));
+  EXPECT_THAT(damaged.output, HasSubstr("delete it"));
+  EXPECT_FALSE(fs::exists(out));
+
+  fs::remove(unit);
+  const CommandResult redone = Endocp(args + " --out " + out + " --resume");
+  ASSERT_EQ(redone.code, 0) << redone.output;
+  EXPECT_TRUE(ReadFile(Path("clean.h5")) == ReadFile(out));
+  ExpectNoTemporaryFiles();
 }
 
 // Ipopt episodes take about a second, so the clean stop after the first Ctrl-C is still

@@ -97,6 +97,13 @@ int main(int argc, char** argv) {
   } catch (const std::invalid_argument& e) {
     fmt::print(stderr, "{}: error: {}\n", command, e.what());
     return 2;
+  } catch (const endocp::DamagedData& e) {
+    fmt::print(stderr, "{}: failed: {}\n", command, e.what());
+    if (std::strstr(e.what(), ".parts/") != nullptr) {
+      fmt::print(stderr, "{}: that unit of the journal is damaged: delete it, then run the same "
+                         "command with --resume again to redo its work\n", command);
+    }
+    return 1;
   } catch (const endocp::WriteFailure& e) {
     fmt::print(stderr, "{}: failed: {}\n", command, e.what());
     if (command != "endocp calibrate" && command != "endocp bench") {

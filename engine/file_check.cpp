@@ -228,7 +228,7 @@ class Checker {
       if (k.needs_provenance) Guard([&] { ReadRunProvenance(path_); });
       return;
     }
-    Problem(fmt::format("{}: not a file endocp writes (no known layout: {})", path_,
+    Problem(fmt::format("{}: not a file endocp writes (its layout is none of: {})", path_,
                         fmt::join(CheckedFileKinds(), ", ")));
   }
 

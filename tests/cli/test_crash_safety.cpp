@@ -222,6 +222,18 @@ TEST_F(CrashSafety, ReproduceSurvivesKillNineAndResumesToTheSameBytes) {
   const std::string args = kSmallProtocol;
   const CommandResult clean = Endocp(args + " --out " + Path("clean.h5"));
   ASSERT_EQ(clean.code, 0) << clean.output;
+  // A real run file is recognised and clean; a flipped byte of a predictor's weights in it
+  // is found.
+  const CommandResult ok = Endocp("verify " + Path("clean.h5"));
+  EXPECT_EQ(ok.code, 0) << ok.output;
+  EXPECT_THAT(ok.output, HasSubstr("OK (run file, "));
+  EXPECT_THAT(ok.output, HasSubstr("checksummed yes)"));
+  const std::string weights = "/predictors/bcp/lstm/layer_0/w_input";
+  DamageChunk(Path("clean.h5"), weights, Path("damaged.h5"));
+  const CommandResult bad = Endocp("verify " + Path("damaged.h5"));
+  EXPECT_EQ(bad.code, 1) << bad.output;
+  EXPECT_THAT(bad.output, HasSubstr("dataset '" + weights + "': checksum mismatch"));
+  fs::remove(Path("damaged.h5"));
   EXPECT_EQ(KillNineAndResume(args, Path("killed.h5"), 2026, 3), 3);
   EXPECT_TRUE(ReadFile(Path("clean.h5")) == ReadFile(Path("killed.h5")))
       << "after SIGKILLs the resumed run file differs from a clean run";
@@ -244,6 +256,20 @@ TEST_F(CrashSafety, AKilledRunsJournalRefusesOtherOptionsAndANewRun) {
   const CommandResult again = Endocp(args);
   EXPECT_EQ(again.code, 2) << "without --resume an interrupted run's journal must not be reused";
   EXPECT_THAT(again.output, HasSubstr("--resume"));
+
+  // reproduce reads its units back on --resume; a damaged one stops it, naming the unit.
+  std::string unit;
+  for (const auto& e : fs::directory_iterator(Path("other.h5.parts"))) {
+    const std::string name = e.path().filename().string();
+    if (name.rfind("set.", 0) == 0 && !endocp::IsTemporaryName(name)) unit = e.path().string();
+  }
+  ASSERT_FALSE(unit.empty()) << "the first unit of a reproduce run is an episode set";
+  const std::string saved = Path("saved_unit.h5");
+  fs::copy_file(unit, saved);
+  DamageChunk(saved, "/set/state", unit);
+  const CommandResult damaged = Endocp(args + " --resume");
+  EXPECT_EQ(damaged.code, 1) << damaged.output;
+  EXPECT_THAT(damaged.output, HasSubstr(unit + ": dataset '/set/state': checksum mismatch"));
 }
 
 // The message the first Ctrl-C prints (tools/endocp/main.cpp).

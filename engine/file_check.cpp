@@ -16,6 +16,7 @@
 #include <fmt/format.h>
 #include <fmt/ranges.h>
 
+#include "common/atomic_file.h"
 #include "engine/episode_record.h"
 #include "engine/episode_set_reader.h"
 #include "engine/h5_schema.h"
@@ -242,14 +243,23 @@ class Checker {
     });
   }
 
+  // A checksum failure inside the group was reported by the walk already, under the
+  // dataset's full name; the model reader would report it again under its own label.
   void CheckModel(const std::string& group) {
-    Guard([&] {
+    try {
       if (group == "/") {
         LoadLstmModel(path_);
       } else {
         LoadLstmModel(path_, group);
       }
-    });
+    } catch (const DamagedData& e) {
+      const std::string inside = fmt::format("{}: dataset '{}/", path_, group == "/" ? "" : group);
+      for (const std::string& p : result_.problems)
+        if (p.rfind(inside, 0) == 0 && p.find(h5::kChecksumMismatch) != std::string::npos) return;
+      Problem(e.what());
+    } catch (const std::exception& e) {
+      Problem(e.what());
+    }
   }
 
   template <class F>

@@ -26,6 +26,7 @@
 #include <gtest/gtest.h>
 
 #include "common/atomic_file.h"
+#include "tests/h5_damage.h"
 #include "tests/scratch.h"
 
 namespace {
@@ -248,6 +249,18 @@ TEST_F(CrashSafety, ReproduceSurvivesKillNineAndResumesToTheSameBytes) {
   const std::string args = kSmallProtocol;
   const CommandResult clean = Endocp(args + " --out " + Path("clean.h5"));
   ASSERT_EQ(clean.code, 0) << clean.output;
+  // A real run file is recognised and clean; a flipped byte of a predictor's weights in it
+  // is found.
+  const CommandResult ok = Endocp("verify " + Path("clean.h5"));
+  EXPECT_EQ(ok.code, 0) << ok.output;
+  EXPECT_THAT(ok.output, HasSubstr("OK (run file, "));
+  EXPECT_THAT(ok.output, HasSubstr("checksummed yes)"));
+  const std::string weights = "/predictors/bcp/lstm/layer_0/w_input";
+  DamageChunk(Path("clean.h5"), weights, Path("damaged.h5"));
+  const CommandResult bad = Endocp("verify " + Path("damaged.h5"));
+  EXPECT_EQ(bad.code, 1) << bad.output;
+  EXPECT_THAT(bad.output, HasSubstr("dataset '" + weights + "': checksum mismatch"));
+  fs::remove(Path("damaged.h5"));
   EXPECT_EQ(KillNineAndResume(args, Path("killed.h5"), 2026, 3), 3);
   EXPECT_TRUE(ReadFile(Path("clean.h5")) == ReadFile(Path("killed.h5")))
       << "after SIGKILLs the resumed run file differs from a clean run";
@@ -270,6 +283,20 @@ TEST_F(CrashSafety, AKilledRunsJournalRefusesOtherOptionsAndANewRun) {
   const CommandResult again = Endocp(args);
   EXPECT_EQ(again.code, 2) << "without --resume an interrupted run's journal must not be reused";
   EXPECT_THAT(again.output, HasSubstr("--resume"));
+
+  // reproduce reads its units back on --resume; a damaged one stops it, naming the unit.
+  std::string unit;
+  for (const auto& e : fs::directory_iterator(Path("other.h5.parts"))) {
+    const std::string name = e.path().filename().string();
+    if (name.rfind("set.", 0) == 0 && !endocp::IsTemporaryName(name)) unit = e.path().string();
+  }
+  ASSERT_FALSE(unit.empty()) << "the first unit of a reproduce run is an episode set";
+  const std::string saved = Path("saved_unit.h5");
+  fs::copy_file(unit, saved);
+  DamageChunk(saved, "/set/state", unit);
+  const CommandResult damaged = Endocp(args + " --resume");
+  EXPECT_EQ(damaged.code, 1) << damaged.output;
+  EXPECT_THAT(damaged.output, HasSubstr(unit + ": dataset '/set/state': checksum mismatch"));
 }
 
 // The message the first Ctrl-C prints (tools/endocp/main.cpp).
@@ -296,6 +323,44 @@ TEST_F(CrashSafety, CtrlCStopsCleanlyAndResumeGivesTheSameBytes) {
   ASSERT_EQ(resumed.code, 0) << resumed.output;
   EXPECT_TRUE(ReadFile(Path("clean.h5")) == ReadFile(Path("int.h5")));
   EXPECT_FALSE(fs::exists(Path("int.h5.parts")));
+}
+
+// A unit damaged on disk is never replayed into the output: the resume stops with the
+// checksum line naming the unit, exit 1. A resume that changes --no-checksum is refused
+// like any changed option. Deleting the damaged unit lets the resume redo its episodes,
+// to the bytes of a clean run.
+TEST_F(CrashSafety, ADamagedUnitStopsTheResumeAndDeletingItRedoesItsWork) {
+  const std::string args =
+      "simulate --episodes 600 --seed 14 --checkpoint-episodes 50 --threads 2 --no-progress";
+  const CommandResult clean = Endocp(args + " --out " + Path("clean.h5"));
+  ASSERT_EQ(clean.code, 0) << clean.output;
+  const std::string out = Path("int.h5");
+  {
+    Child child(args + " --out " + out);
+    ASSERT_TRUE(WaitForUnits(child, out, 2)) << child.output();
+    child.Signal(SIGINT);
+    ASSERT_EQ(child.Wait(), 130) << child.output();
+  }
+  const CommandResult changed = Endocp(args + " --out " + out + " --resume --no-checksum");
+  EXPECT_EQ(changed.code, 2) << changed.output;
+  EXPECT_THAT(changed.output, HasSubstr("no-checksum"));
+
+  const std::string unit = out + ".parts/episodes.0.h5";
+  ASSERT_TRUE(fs::exists(unit));
+  const std::string saved = Path("unit0.h5");
+  fs::copy_file(unit, saved);
+  DamageChunk(saved, "/state", unit);
+  const CommandResult damaged = Endocp(args + " --out " + out + " --resume");
+  EXPECT_EQ(damaged.code, 1) << damaged.output;
+  EXPECT_THAT(damaged.output, HasSubstr(unit + ": dataset '/state': checksum mismatch"));
+  EXPECT_THAT(damaged.output, HasSubstr("delete it"));
+  EXPECT_FALSE(fs::exists(out));
+
+  fs::remove(unit);
+  const CommandResult redone = Endocp(args + " --out " + out + " --resume");
+  ASSERT_EQ(redone.code, 0) << redone.output;
+  EXPECT_TRUE(ReadFile(Path("clean.h5")) == ReadFile(out));
+  ExpectNoTemporaryFiles();
 }
 
 // Ipopt episodes of 5 s (50 steps, two agents) take about half a second, so the clean stop

@@ -66,6 +66,7 @@ int main(int argc, char** argv) {
   const auto bench = endocp::cli::RegisterBench(app);
   const auto calibrate = endocp::cli::RegisterCalibrate(app);
   const auto reproduce = endocp::cli::RegisterReproduce(app);
+  const auto verify = endocp::cli::RegisterVerify(app);
 
   struct sigaction sa {};
   sa.sa_handler = OnSignal;
@@ -85,6 +86,7 @@ int main(int argc, char** argv) {
     if (app.got_subcommand("bench")) return bench();
     if (app.got_subcommand("calibrate")) return calibrate();
     if (app.got_subcommand("reproduce")) return reproduce();
+    if (app.got_subcommand("verify")) return verify();
     return 2;
   } catch (const CLI::ParseError& e) {
     // --help/--version exit 0; every usage error exits 2, like the checks below.
@@ -95,6 +97,13 @@ int main(int argc, char** argv) {
   } catch (const std::invalid_argument& e) {
     fmt::print(stderr, "{}: error: {}\n", command, e.what());
     return 2;
+  } catch (const endocp::DamagedData& e) {
+    fmt::print(stderr, "{}: failed: {}\n", command, e.what());
+    if (std::strstr(e.what(), ".parts/") != nullptr) {
+      fmt::print(stderr, "{}: that unit of the journal is damaged: delete it, then run the same "
+                         "command with --resume again to redo its work\n", command);
+    }
+    return 1;
   } catch (const endocp::WriteFailure& e) {
     fmt::print(stderr, "{}: failed: {}\n", command, e.what());
     if (command != "endocp calibrate" && command != "endocp bench") {

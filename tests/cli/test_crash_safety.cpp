@@ -325,11 +325,11 @@ TEST_F(CrashSafety, CtrlCStopsCleanlyAndResumeGivesTheSameBytes) {
   EXPECT_FALSE(fs::exists(Path("int.h5.parts")));
 }
 
-// A unit damaged on disk is never replayed into the output: the resume stops with the
-// checksum line naming the unit, exit 1. A resume that changes --no-checksum is refused
-// like any changed option. Deleting the damaged unit lets the resume redo its episodes,
-// to the bytes of a clean run.
-TEST_F(CrashSafety, ADamagedUnitStopsTheResumeAndDeletingItRedoesItsWork) {
+// A unit damaged on disk is never replayed into the output: the resume names the unit and
+// the dataset whose checksum failed, simulates that unit (and those after it) again, and
+// ends with the bytes of a clean run. A resume that changes --no-checksum is refused like
+// any changed option.
+TEST_F(CrashSafety, ADamagedUnitIsReportedAndSimulatedAgainOnResume) {
   const std::string args =
       "simulate --episodes 600 --seed 14 --checkpoint-episodes 50 --threads 2 --no-progress";
   const CommandResult clean = Endocp(args + " --out " + Path("clean.h5"));
@@ -351,14 +351,10 @@ TEST_F(CrashSafety, ADamagedUnitStopsTheResumeAndDeletingItRedoesItsWork) {
   fs::copy_file(unit, saved);
   DamageChunk(saved, "/state", unit);
   const CommandResult damaged = Endocp(args + " --out " + out + " --resume");
-  EXPECT_EQ(damaged.code, 1) << damaged.output;
+  ASSERT_EQ(damaged.code, 0) << damaged.output;
   EXPECT_THAT(damaged.output, HasSubstr(unit + ": dataset '/state': checksum mismatch"));
-  EXPECT_THAT(damaged.output, HasSubstr("delete it"));
-  EXPECT_FALSE(fs::exists(out));
-
-  fs::remove(unit);
-  const CommandResult redone = Endocp(args + " --out " + out + " --resume");
-  ASSERT_EQ(redone.code, 0) << redone.output;
+  EXPECT_THAT(damaged.output, HasSubstr("simulated again"));
+  EXPECT_THAT(damaged.output, HasSubstr("resuming: 0 of 600 episodes"));
   EXPECT_TRUE(ReadFile(Path("clean.h5")) == ReadFile(out));
   ExpectNoTemporaryFiles();
 }

@@ -256,7 +256,12 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
     AggregateMetrics totals;
     BatchSettings& batch = o.batch;
     const int64_t episodes = batch.num_episodes;
-    batch.first_episode = ReplayCheckpoints(*journal, info, episodes, *writer, totals);
+    std::string damaged;
+    batch.first_episode = ReplayCheckpoints(*journal, info, episodes, *writer, totals, &damaged);
+    // A unit damaged after its commit is never replayed: say so, and simulate it again.
+    if (!damaged.empty())
+      fmt::print(stderr, "endocp simulate: warning: {}; that unit and the ones after it are "
+                         "simulated again\n", damaged);
     if (journal->resumed())
       fmt::print("resuming: {} of {} episodes read back from {}\n", batch.first_episode,
                  episodes, journal->directory());

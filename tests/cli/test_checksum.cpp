@@ -216,10 +216,16 @@ TEST_F(Checksum, FlippedMetadataGivesAMessageNeverACrash) {
     const std::string bad = Path("meta.h5");
     fs::copy_file(clean, bad, fs::copy_options::overwrite_existing);
     FlipByte(bad, s.at);
-    const CommandResult v = Endocp("verify " + Quote(bad));
+    // libhdf5 1.10.8 leaks a little of its own state on some failed opens of corrupt files
+    // (docs/fuzzing.md); under ASan, LeakSanitizer's exit status would hide ours.
+    const std::string lsan =
+        "LSAN_OPTIONS=print_suppressions=0:suppressions=" + std::string(ENDOCP_SOURCE_DIR) +
+        "/tests/fuzz/lsan.supp ";
+    const CommandResult v = endocp::test::Run(lsan + ENDOCP_BINARY + " verify " + Quote(bad));
     EXPECT_EQ(v.code, 1) << s.what << "\n" << v.output;
     EXPECT_THAT(v.output, HasSubstr(bad)) << s.what;
-    const CommandResult c = EndocpStderr("calibrate --in " + Quote(bad));
+    const CommandResult c = endocp::test::Run("{ " + lsan + ENDOCP_BINARY + " calibrate --in " +
+                                              Quote(bad) + " 2>&1 1>/dev/null; }");
     EXPECT_EQ(c.code, 1) << s.what << "\n" << c.output;
     EXPECT_EQ(Lines(c.output).size(), 1u) << s.what << "\n" << c.output;
     EXPECT_THAT(c.output, HasSubstr(bad)) << s.what;

@@ -62,8 +62,10 @@ int64_t ReplayCheckpoints(const RunJournal& journal, const EpisodeSetInfo& info,
   EpisodeRecord rec;
   while (done < max_episodes && journal.Has(UnitName(done))) {
     const std::string path = journal.UnitPath(UnitName(done));
-    // The whole unit is read once before any of it is replayed: a unit that cannot be
-    // read (damaged after its commit) ends the replay, and the run simulates it again.
+    // The whole unit is read once before any of it is replayed (the writer cannot take
+    // back an append, and a second read costs less than holding a unit in memory): a unit
+    // that cannot be read (damaged after its commit) ends the replay, and the run
+    // simulates it again.
     std::unique_ptr<EpisodeSetReader> reader;
     try {
       reader = EpisodeSetReader::Open(path, "/");

@@ -21,6 +21,8 @@
 #include "engine/episode_set_reader.h"
 #include "engine/h5_schema.h"
 #include "engine/h5_util.h"
+#include "engine/protocol.h"
+#include "engine/training_data.h"
 #include "predictors/lstm_model.h"
 
 namespace endocp {
@@ -53,10 +55,10 @@ bool Only(const std::vector<std::string>& v, const char* name) {
 }
 
 constexpr KindRule kKinds[] = {
-    {"run file", [](const Layout& l) { return l.root_format == "endocp-run"; }, true},
+    {"run file", [](const Layout& l) { return l.root_format == kRunFileFormat; }, true},
     {"model file", [](const Layout& l) { return l.root_format == kLstmModelFormat; }, false},
     {"train checkpoint",
-     [](const Layout& l) { return l.root_format == "endocp-train-checkpoint"; }, false},
+     [](const Layout& l) { return l.root_format == kTrainCheckpointFormat; }, false},
     {"simulate file",
      [](const Layout& l) { return l.provenance && Only(l.set_groups, "/"); }, true},
     {"checkpoint unit",

@@ -564,7 +564,7 @@ class Runner {
   }
 
   void WriteRootAttributes() {
-    out_.SetStringAttr("/", "format", "endocp-run");
+    out_.SetStringAttr("/", "format", kRunFileFormat);
     out_.SetIntAttr("/", "num_agents", n_);
     out_.SetIntAttr("/", "horizon", h_);
     out_.SetDoubleAttr("/", "epsilon", s_.conformal.epsilon);

@@ -145,7 +145,7 @@ void SaveTrainCheckpoint(const LstmTrainCheckpoint& c, const std::string& path) 
   std::unique_ptr<H5Output> out = H5Output::Create(path, H5Settings{});
   const auto p = static_cast<int64_t>(c.optimizer.params.size());
   const auto e = static_cast<int64_t>(c.epochs.size());
-  out->SetStringAttr("/", "format", "endocp-train-checkpoint");
+  out->SetStringAttr("/", "format", kTrainCheckpointFormat);
   out->SetIntAttr("/", "epoch", c.optimizer.epoch);
   out->SetIntAttr("/", "adam_step", c.optimizer.adam_step);
   out->SetIntAttr("/", "best_epoch", c.best_epoch);

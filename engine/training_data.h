@@ -73,6 +73,9 @@ class H5TrajectorySource final : public TrajectorySource {
 
 namespace endocp {
 
+// The root `format` attribute of a training checkpoint.
+inline constexpr char kTrainCheckpointFormat[] = "endocp-train-checkpoint";
+
 // `endocp train --resume`: the training loop's state after an epoch, in one HDF5 file
 // (written atomically through H5Output: temporary name, fsync, rename). Layout:
 // docs/file_format.md ("Training checkpoints").

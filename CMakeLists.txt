@@ -17,6 +17,21 @@ set(CMAKE_CXX_EXTENSIONS OFF)
 set(CMAKE_POSITION_INDEPENDENT_CODE ON)
 
 add_compile_options(-Wall -Wextra)
+
+# Instruction-set level. The default, x86-64-v3 (AVX2, FMA, BMI2: Intel Haswell 2013 and
+# later, AMD Excavator / Zen and later), lets Eigen use 256-bit fused multiply-add; the
+# binary refuses to start, with a message, on a CPU without them (common/cpu_check.h).
+# 'x86-64' is the generic baseline (SSE2) for any 64-bit x86 CPU; 'native' tunes for the
+# build machine; 'none' passes no -march. Results are deterministic for a given build (any
+# thread count), but the level changes the rounding of fused operations, so builds of
+# different levels give slightly different numbers.
+set(ENDOCP_ISA "x86-64-v3" CACHE STRING "Instruction-set level: x86-64-v3 (default), x86-64-v2, x86-64, native or none")
+set_property(CACHE ENDOCP_ISA PROPERTY STRINGS x86-64-v3 x86-64-v2 x86-64 native none)
+if(ENDOCP_ISA MATCHES "^(x86-64|x86-64-v2|x86-64-v3|x86-64-v4|native)$")
+  add_compile_options(-march=${ENDOCP_ISA})
+elseif(NOT ENDOCP_ISA STREQUAL "none")
+  message(FATAL_ERROR "ENDOCP_ISA must be x86-64-v3, x86-64-v2, x86-64, x86-64-v4, native or none, got '${ENDOCP_ISA}'")
+endif()
 if(ENDOCP_WERROR)
   add_compile_options(-Werror)
 endif()

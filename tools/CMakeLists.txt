@@ -23,6 +23,16 @@ set(endocp_build_definitions
   ENDOCP_REPORT_SCRIPT="${PROJECT_SOURCE_DIR}/tools/report/endocp_report.py")
 target_compile_definitions(endocp_cli PRIVATE ${endocp_build_definitions})
 
-add_executable(endocp endocp/main.cpp)
+add_executable(endocp endocp/main.cpp endocp/cpu_check.cpp)
+# The CPU check must itself run on any x86-64 CPU: the later -march wins.
+set(endocp_isa_level 0)
+if(ENDOCP_ISA STREQUAL "x86-64")
+  set(endocp_isa_level 1)
+elseif(ENDOCP_ISA MATCHES "^x86-64-v([234])$")
+  set(endocp_isa_level ${CMAKE_MATCH_1})
+endif()
+set_source_files_properties(endocp/cpu_check.cpp PROPERTIES
+  COMPILE_OPTIONS "-march=x86-64"
+  COMPILE_DEFINITIONS "ENDOCP_ISA_LEVEL=${endocp_isa_level};ENDOCP_ISA_NAME=\"${ENDOCP_ISA}\"")
 target_link_libraries(endocp PRIVATE endocp_cli)
 target_compile_definitions(endocp PRIVATE ${endocp_build_definitions})

@@ -20,6 +20,7 @@
 #include <fmt/format.h>
 
 #include "common/atomic_file.h"
+#include "common/hdf5_write_driver.h"
 #include "engine/episode_set_writer.h"
 #include "engine/h5_metadata.h"
 #include "engine/h5_schema.h"
@@ -167,6 +168,7 @@ class H5OutputImpl : public H5Output {
     const std::string what = fmt::format("file '{}'", temp_path_);
     CheckOk(H5Fflush(file_.get(), H5F_SCOPE_GLOBAL), final_path_, what, "H5Fflush");
     CheckOk(file_.Close(), final_path_, what, "H5Fclose");
+    h5::ThrowIfWriteRefused(temp_path_, final_path_, what, "H5Fclose");
     const std::string failure = CommitAtomically(temp_path_, final_path_, &committed_);
     if (!failure.empty()) throw std::runtime_error(OutputError(final_path_, failure));
   }

@@ -98,10 +98,12 @@ class H5Output {
 // Version of the HDF5 library linked in, e.g. "1.10.8".
 std::string Hdf5Version();
 
-// Call first in main(): stops libhdf5 from closing files still open at exit. After a failed
-// write (disk full, file-size limit) a file's close can fail and leave it open, and
-// libhdf5's own close of it at exit crashes (SIGSEGV in H5F__close_cb); our writers close
-// and remove their files themselves on every path, so nothing is lost by skipping it.
+// Call first in main(): stops libhdf5 from closing files still open at exit. With HDF5's
+// default driver, a file whose write failed (disk full, file-size limit) could stay open
+// after its close failed, and libhdf5's own close of it at exit crashed (SIGSEGV in
+// H5F__close_cb). endocp's writers now use their own driver (common/hdf5_write_driver.h),
+// whose close always finishes, so this is a second guard; our writers close and remove
+// their files themselves on every path, so nothing is lost by skipping it.
 void DisableHdf5CloseAtExit();
 
 }  // namespace endocp

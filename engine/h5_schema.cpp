@@ -13,6 +13,7 @@
 #include <fmt/format.h>
 
 #include "common/hdf5_handle.h"
+#include "common/hdf5_write_driver.h"
 #include "engine/episode_record.h"
 #include "engine/h5_util.h"
 #include "solvers/mpc_solver.h"
@@ -317,9 +318,11 @@ Handle MakeFapl(const std::string& path, const std::string& what, bool writer) {
   // Closing the file must really close it before fsync and rename, even if a handle
   // leaked somewhere. Readers keep the default: HDF5 refuses to open one file twice with
   // different close degrees, and a tool may well have the file open already.
+  // After a refused write, endocp's driver lets the close finish (common/hdf5_write_driver.h).
   if (writer) {
     CheckOk(H5Pset_fclose_degree(fapl.get(), H5F_CLOSE_STRONG), path, what,
             "H5Pset_fclose_degree");
+    CheckOk(h5::SetWriteDriver(fapl.get()), path, what, "H5Pset_driver");
   }
   return fapl;
 }

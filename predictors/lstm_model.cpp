@@ -17,6 +17,7 @@
 
 #include "common/atomic_file.h"
 #include "common/hdf5_handle.h"
+#include "common/hdf5_write_driver.h"
 
 namespace endocp {
 
@@ -370,6 +371,7 @@ void SaveLstmModel(const LstmModel& model, const std::string& path, bool checksu
     CheckOk(H5Pset_libver_bounds(fapl.get(), H5F_LIBVER_V18, H5F_LIBVER_LATEST), path, what,
             "H5Pset_libver_bounds");
     CheckOk(H5Pset_fclose_degree(fapl.get(), H5F_CLOSE_STRONG), path, what, "H5Pset_fclose_degree");
+    CheckOk(h5::SetWriteDriver(fapl.get()), path, what, "H5Pset_driver");
     const hid_t fid = H5Fcreate(temp.c_str(), H5F_ACC_TRUNC, fcpl.get(), fapl.get());
     if (fid < 0)
       Fail(path, "cannot create '" + temp + "'", TakeHdf5Error() + " (does the directory exist?)");
@@ -377,6 +379,7 @@ void SaveLstmModel(const LstmModel& model, const std::string& path, bool checksu
     WriteLstmModel(model, file.get(), path, checksum);
     CheckOk(H5Fflush(file.get(), H5F_SCOPE_GLOBAL), path, "file '" + temp + "'", "H5Fflush");
     CheckOk(file.Close(), path, "file '" + temp + "'", "H5Fclose");
+    h5::ThrowIfWriteRefused(temp, path, "file '" + temp + "'", "H5Fclose");
   }
   const std::string failure = CommitAtomically(temp, path, &committed);
   if (!failure.empty()) Fail(path, "commit", failure);

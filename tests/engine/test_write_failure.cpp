@@ -5,11 +5,7 @@
 // datasets, attributes, dataspaces, datatypes, property lists) against its count before
 // the write. L runs over fractions of the clean file's size, so the failure lands in
 // different calls: file creation, dataset creation, chunk writes, the flush, the close.
-#include <sys/resource.h>
-#include <sys/wait.h>
-#include <unistd.h>
 
-#include <csignal>
 #include <cstdio>
 #include <filesystem>
 #include <functional>
@@ -28,6 +24,7 @@
 #include "engine/episode_sets.h"
 #include "engine/h5_output.h"
 #include "predictors/lstm_model.h"
+#include "tests/limited_child.h"
 #include "tests/scratch.h"
 
 namespace endocp {
@@ -78,14 +75,7 @@ int64_t StillOpenSince(const std::vector<hid_t>& before) {
 
 // Runs `body` in a child limited to `limit` bytes per file and returns its report.
 Report RunLimited(int64_t limit, const std::function<void()>& body) {
-  int fds[2];
-  if (pipe(fds) != 0) return {};
-  const pid_t pid = fork();
-  if (pid == 0) {
-    close(fds[0]);
-    signal(SIGXFSZ, SIG_IGN);
-    const rlimit lim{static_cast<rlim_t>(limit), static_cast<rlim_t>(limit)};
-    setrlimit(RLIMIT_FSIZE, &lim);
+  const std::string text = test::RunWithFileSizeLimit(limit, [&] {
     H5open();
     H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
     std::vector<hid_t> before;
@@ -106,20 +96,9 @@ Report RunLimited(int64_t limit, const std::function<void()>& body) {
                                               H5F_OBJ_ATTR)
          << ' ' << H5Fget_obj_count(H5F_OBJ_ALL, H5F_OBJ_FILE) << ' ' << StillOpenSince(before) << ' '
          << r.what;
-    const std::string text = line.str();
-    if (write(fds[1], text.data(), text.size()) < 0) _exit(3);
-    _exit(0);
-  }
-  close(fds[1]);
-  std::string text;
-  char buf[4096];
-  ssize_t got;
-  while ((got = read(fds[0], buf, sizeof buf)) > 0) text.append(buf, got);
-  close(fds[0]);
-  int status = 0;
-  waitpid(pid, &status, 0);
+    return line.str();
+  });
   Report r;
-  EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << "the child died: " << status;
   std::istringstream in(text);
   in >> r.threw >> r.write_failure >> r.open_objects >> r.open_files >> r.extra_ids;
   std::getline(in, r.what);
@@ -147,10 +126,10 @@ class WriteFailureCleanup : public test::ScratchDirTest {
       EXPECT_TRUE(r.write_failure) << r.what;
       EXPECT_THAT(r.what, HasSubstr(out));
       EXPECT_EQ(r.open_objects, 0) << "HDF5 objects left open";
-      // libhdf5 1.10.8 keeps a file whose close failed (its flush of dirty metadata fails
-      // again) open internally, with no identifier left to close it by: at most that one.
-      // It is why main() calls DisableHdf5CloseAtExit().
-      EXPECT_LE(r.open_files, 1);
+      // With HDF5's sec2 driver, libhdf5 1.10.8 kept a file whose close failed (its flush
+      // of dirty metadata failed again) open internally, with no identifier left to close
+      // it by; endocp's write driver (common/hdf5_write_driver.h) lets the close finish.
+      EXPECT_EQ(r.open_files, 0) << "libhdf5 still holds the file";
       EXPECT_EQ(r.extra_ids, 0) << "HDF5 identifiers left open";
       for (const auto& e : fs::directory_iterator(dir_))
         EXPECT_NE(e.path().filename().string().rfind("out.h5", 0), 0u) << "left behind: " << e.path();

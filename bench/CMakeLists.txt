@@ -8,3 +8,8 @@ foreach(src ${bench_sources})
   target_link_libraries(${name} PRIVATE endocp_engine benchmark::benchmark benchmark::benchmark_main)
   target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR})
 endforeach()
+
+# Peers: the export that bench/peers/torch_lstm.py trains on (docs/performance.md).
+add_executable(export_lstm_sequences peers/export_lstm_sequences.cpp)
+target_link_libraries(export_lstm_sequences PRIVATE endocp_engine CLI11::CLI11 fmt::fmt)
+target_include_directories(export_lstm_sequences PRIVATE ${PROJECT_SOURCE_DIR})

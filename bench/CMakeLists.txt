@@ -13,3 +13,7 @@ endforeach()
 add_executable(export_lstm_sequences peers/export_lstm_sequences.cpp)
 target_link_libraries(export_lstm_sequences PRIVATE endocp_engine CLI11::CLI11 fmt::fmt)
 target_include_directories(export_lstm_sequences PRIVATE ${PROJECT_SOURCE_DIR})
+add_test(NAME ExportLstmSequences.MatchesTheEpisodeSet
+         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/peers/test_export.sh $<TARGET_FILE:endocp>
+                 $<TARGET_FILE:export_lstm_sequences> ${CMAKE_CURRENT_BINARY_DIR}/test_export)
+set_tests_properties(ExportLstmSequences.MatchesTheEpisodeSet PROPERTIES SKIP_RETURN_CODE 77)

@@ -5,7 +5,10 @@
 //   - Memory bandwidth: a STREAM triad a = b + s c on arrays far beyond L3 (32 MiB here);
 //     bytes/s counts 24 bytes per element (read b and c, write a), STREAM's convention,
 //     which leaves out the write-allocate read of a.
-// Each has a 1-thread (per core) and a 2-thread (whole machine) run.
+// Each runs on 1 thread and on 2 threads (both cores loaded at once). Rates are per CPU
+// second (Google Benchmark's default, the 2-thread ones divided by the threads' summed CPU
+// time, i.e. per thread), so a machine shared with other work still shows what a core
+// delivers while it runs the probe.
 // Run: ./build/bench/bench_machine_peak --benchmark_repetitions=5 --benchmark_min_time=0.5
 #include <benchmark/benchmark.h>
 
@@ -75,8 +78,8 @@ void BM_FmaPeak(benchmark::State& state) {
   state.counters["flop/s"] =
       benchmark::Counter(flops * static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
 }
-BENCHMARK_TEMPLATE(BM_FmaPeak, Ymm64)->Name("FmaPeak/double")->UseRealTime()->Threads(1)->Threads(2);
-BENCHMARK_TEMPLATE(BM_FmaPeak, Ymm32)->Name("FmaPeak/float")->UseRealTime()->Threads(1)->Threads(2);
+BENCHMARK_TEMPLATE(BM_FmaPeak, Ymm64)->Name("FmaPeak/double")->Threads(1)->Threads(2);
+BENCHMARK_TEMPLATE(BM_FmaPeak, Ymm32)->Name("FmaPeak/float")->Threads(1)->Threads(2);
 
 #else
 
@@ -110,6 +113,6 @@ void BM_StreamTriad(benchmark::State& state) {
       24.0 * static_cast<double>(n) * static_cast<double>(state.iterations()),
       benchmark::Counter::kIsRate);
 }
-BENCHMARK(BM_StreamTriad)->UseRealTime()->Unit(benchmark::kMillisecond)->Threads(1)->Threads(2);
+BENCHMARK(BM_StreamTriad)->Unit(benchmark::kMillisecond)->Threads(1)->Threads(2);
 
 }  // namespace

@@ -74,7 +74,7 @@ echo "== bench_lstm, Predict"
   --benchmark_repetitions=3 --benchmark_report_aggregates_only=true | tee bench_lstm.log
 # Shapes bench_lstm has (BM_LstmPredict/<hidden>/<layers>), for torch to time the same.
 shapes=$(awk '/^BM_LstmPredict\/[0-9]+\/[0-9]+_median/ {
-  split($1, a, "[/_]"); printf "%s%sx%s", (n++ ? "," : ""), a[3], a[2] }' bench_lstm.log)
+  split($1, a, "[/_]"); printf "%s%sx%s", (n++ ? "," : ""), a[4], a[3] }' bench_lstm.log)
 "${py_env[@]}" "$py" "$here/torch_lstm.py" sequences.h5 --threads "$threads" --dtype "$dtype" \
   --predict-shapes "${shapes:-2x32}" | tee torch_train.log
 
@@ -98,9 +98,9 @@ for shape in ${shapes//,/ }; do
   layers=${shape%x*}
   hidden=${shape#*x}
   ours_us=$(awk -v n="BM_LstmPredict/$hidden/${layers}_median" '$1 == n {
-    v = $2; if ($3 == "ns") v /= 1000; if ($3 == "ms") v *= 1000; print v }' bench_lstm.log)
+    v = $4; if ($5 == "ns") v /= 1000; if ($5 == "ms") v *= 1000; print v }' bench_lstm.log)
   torch_us=$(awk -v s="${layers}x${hidden}" '$2 == "predict_us" && $3 == s { print $4 }' torch_train.log)
-  echo "| one H = 10 prediction, 1 agent, $layers x $hidden [µs] | $ours_us | $torch_us | $(ratio "$torch_us" "$ours_us") |"
+  echo "| one H = 10 prediction, 1 agent, $layers x $hidden [µs CPU] | $ours_us | $torch_us | $(ratio "$torch_us" "$ours_us") |"
 done
 echo
 echo "Check: endocp's trained model through the torch forward pass gives held-out ADE" \

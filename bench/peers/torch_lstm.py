@@ -318,9 +318,11 @@ def train(model, settings, sequences, dtype, epochs):
     return rates, train_windows
 
 
-def time_prediction(model, seq, horizon, history=30, repeats=2000):
-    """Median µs of one H-step prediction of one agent after `history` observed steps, as
-    bench_lstm's BM_LstmPredict (the roll-out only; the observation step is not timed)."""
+def time_prediction(model, seq, horizon, history=30, blocks=40, block=50):
+    """µs of one H-step prediction of one agent after `history` observed steps, as
+    bench_lstm's BM_LstmPredict (the roll-out only; the observation step is not timed):
+    the median over blocks of `block` calls of the process CPU time per call (CPU time, as
+    Google Benchmark's CPU column, so that other work on the machine does not count)."""
     dtype = model.Wout.dtype
     own = torch.from_numpy(seq.own[:history]).to(dtype)
     oth = torch.from_numpy(seq.others[:history]).to(dtype)
@@ -331,10 +333,11 @@ def time_prediction(model, seq, horizon, history=30, repeats=2000):
         for _ in range(50):
             model.roll_out(hc, now_own, now_oth, horizon)
         samples = []
-        for _ in range(repeats):
-            t0 = time.perf_counter_ns()
-            model.roll_out(hc, now_own, now_oth, horizon)
-            samples.append(time.perf_counter_ns() - t0)
+        for _ in range(blocks):
+            t0 = time.process_time_ns()
+            for _ in range(block):
+                model.roll_out(hc, now_own, now_oth, horizon)
+            samples.append((time.process_time_ns() - t0) / block)
     return float(np.median(samples)) / 1000.0
 
 

@@ -90,7 +90,7 @@ check_ade=$(awk '/through the torch forward pass/ { for (i = 1; i <= NF; ++i) if
 ratio() { awk -v a="$1" -v b="$2" 'BEGIN { if (a > 0 && b > 0) printf "%.2f", a / b; else print "-" }'; }
 
 echo
-echo "| measure | endocp | PyTorch $(${py} -c 'import torch; print(torch.__version__)') ($dtype) | endocp / PyTorch |"
+echo "| measure | endocp | PyTorch $(${py} -c 'import torch; print(torch.__version__)') ($dtype) | endocp speed-up |"
 echo "| --- | --- | --- | --- |"
 echo "| training, 2 x 32, $threads threads [windows/s, median epoch] | $ours_rate | $torch_rate | $(ratio "$ours_rate" "$torch_rate") |"
 echo "| held-out ADE after training [m] | $ours_ade | $torch_ade | |"

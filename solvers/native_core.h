@@ -78,6 +78,12 @@ struct Residuals {
   IneqVec rd;   // d_k(w) − t_k
 };
 
+// Trigonometric values of one dynamics step f(x_k, u_k), shared by f, A, B and ∇²(πᵀf).
+struct StageTrig {
+  double cos_th = 0, sin_th = 0;     // cos θ_k, sin θ_k
+  double tan_phi = 0, sec2_phi = 0;  // tan φ_k, 1/cos² φ_k
+};
+
 // Everything the solver keeps about block k (u_k, x_{k+1}, s_{·,k+1}).
 struct Block {
   // ---- Points
@@ -94,7 +100,9 @@ struct Block {
   Mat4 a;           // ∂f/∂x at (x_k, u_k)
   Mat42 b;          // ∂f/∂u at (x_k, u_k)
   double cgx[kMaxObstacles], cgy[kMaxObstacles];  // ∇_p c_j = 2 (p − Ŷ)
-  double cos_th = 0, sin_th = 0, tan_phi = 0, sec2_phi = 0, v_prev = 0;  // at (x_k, u_k)
+  StageTrig trig;        // at (x_k, u_k) of cur
+  StageTrig trig_trial;  // at (x_k, u_k) of trial, kept so accepting it needs no trig
+  double v_prev = 0;     // v_k of cur (x_k(3))
   // ---- Newton system
   IneqVec sigma;    // Σ = z / t
   Mat2 huu;         // ∇²_{u_k} of the condensed Lagrangian
@@ -193,11 +201,11 @@ struct StepLengths {
   double primal = 1.0;
   double dual = 1.0;
   bool forced = false;  // taken although the filter rejected it
+  PointValues values;   // at the trial point (Block::trial), once one is accepted
 };
 
-// d_k(w) of block k at `pt`; also ∇_p c_j when cgx, cgy are given.
-void Inequalities(const Context& c, const Block& bk, const Iterate& pt, IneqVec& d,
-                  double* cgx, double* cgy);
+// d_k(w) of block k at `pt`.
+void Inequalities(const Context& c, const Block& bk, const Iterate& pt, IneqVec& d);
 
 // Pareto filter of (θ, φ) pairs for the line search, fixed capacity.
 class Filter {
@@ -247,6 +255,7 @@ class NativeCore {
   // ---- native_eval.cpp
   PointValues EvaluateIterate();
   std::optional<PointValues> EvaluateTrialPoint(double alpha);  // nullopt: not finite
+  void LinearizeIterate();  // A, B, ∇c at cur from Block::trig (after accepting a trial)
   // ---- native_kkt.cpp
   KktError ComputeKktError() const;
   double BarrierError(double mu, const KktError& error) const;

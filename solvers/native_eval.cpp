@@ -11,43 +11,42 @@ namespace native_detail {
 inline namespace ENDOCP_NATIVE_CORE_NS {
 namespace {
 
-// x⁺ = f(x, u), with the expressions of BicycleStep.
-void Step(const BicycleParams& p, const Vec4& x, const Vec2& u, Vec4& next) {
+// x⁺ = f(x, u), with the expressions of BicycleStep; keeps the trigonometric values for
+// A, B and the curvature (BicycleJacobians, BicycleSecondOrder without re-evaluating them).
+void Step(const BicycleParams& p, const Vec4& x, const Vec2& u, Vec4& next, StageTrig& tr) {
   const double theta = x(2), v = x(3);
-  next(0) = x(0) + p.dt * v * std::cos(theta);
-  next(1) = x(1) + p.dt * v * std::sin(theta);
-  next(2) = theta + p.dt * v * std::tan(u(0)) / p.wheelbase;
+  tr.cos_th = std::cos(theta);
+  tr.sin_th = std::sin(theta);
+  tr.tan_phi = std::tan(u(0));
+  const double cphi = std::cos(u(0));
+  tr.sec2_phi = 1.0 / (cphi * cphi);
+  next(0) = x(0) + p.dt * v * tr.cos_th;
+  next(1) = x(1) + p.dt * v * tr.sin_th;
+  next(2) = theta + p.dt * v * tr.tan_phi / p.wheelbase;
   next(3) = v + p.dt * u(1);
 }
 
-// f, A = ∂f/∂x, B = ∂f/∂u in one pass; keeps the trigonometric values in `bk` for the
-// curvature (BicycleSecondOrder without re-evaluating them).
-void StepJacobians(const BicycleParams& p, const Vec4& x, const Vec2& u, Vec4& next,
-                   Block& bk) {
-  const double theta = x(2), v = x(3);
-  const double c = std::cos(theta), s = std::sin(theta), tn = std::tan(u(0));
-  const double cphi = std::cos(u(0));
-  const double sec2 = 1.0 / (cphi * cphi);
-  bk.cos_th = c;
-  bk.sin_th = s;
-  bk.tan_phi = tn;
-  bk.sec2_phi = sec2;
+// A = ∂f/∂x, B = ∂f/∂u at (x_k, u_k) from the step's trigonometric values, and
+// ∇_p c_j = 2 (p − Ŷ) at x_{k+1}.
+void Linearize(const Context& c, double v, Block& bk) {
+  const BicycleParams& p = c.model;
+  const StageTrig& tr = bk.trig;
   bk.v_prev = v;
-  next(0) = x(0) + p.dt * v * c;
-  next(1) = x(1) + p.dt * v * s;
-  next(2) = theta + p.dt * v * tn / p.wheelbase;
-  next(3) = v + p.dt * u(1);
   Mat4& a = bk.a;
   a.setIdentity();
-  a(0, 2) = -p.dt * v * s;
-  a(0, 3) = p.dt * c;
-  a(1, 2) = p.dt * v * c;
-  a(1, 3) = p.dt * s;
-  a(2, 3) = p.dt * tn / p.wheelbase;
+  a(0, 2) = -p.dt * v * tr.sin_th;
+  a(0, 3) = p.dt * tr.cos_th;
+  a(1, 2) = p.dt * v * tr.cos_th;
+  a(1, 3) = p.dt * tr.sin_th;
+  a(2, 3) = p.dt * tr.tan_phi / p.wheelbase;
   Mat42& b = bk.b;
   b.setZero();
-  b(2, 0) = p.dt * v * sec2 / p.wheelbase;
+  b(2, 0) = p.dt * v * tr.sec2_phi / p.wheelbase;
   b(3, 1) = p.dt;
+  for (int j = 0; j < c.m; ++j) {
+    bk.cgx[j] = 2.0 * (bk.cur.x(0) - bk.ox[j]);
+    bk.cgy[j] = 2.0 * (bk.cur.x(1) - bk.oy[j]);
+  }
 }
 
 // Stage cost of block k (the terms MpcProblem::Objective sums for step k+1).
@@ -60,14 +59,21 @@ double StageCost(const Context& c, int k, const Iterate& pt) {
   return j;
 }
 
+// Σ log t_i with one logarithm: the running product is renormalised to [½, 1) by frexp
+// after every four factors (each factor is a slack ≥ 1e-75 in practice, so no product of
+// four under- or overflows) and the binary exponents are summed exactly.
 double LogSum(const IneqVec& t, int n) {
-  // Products of four slacks (each ≥ 1e-300^(1/4) in practice) keep the log count low
-  // without risking underflow.
-  double sum = 0.0;
-  int i = 0;
-  for (; i + 4 <= n; i += 4) sum += std::log((t(i) * t(i + 1)) * (t(i + 2) * t(i + 3)));
-  for (; i < n; ++i) sum += std::log(t(i));
-  return sum;
+  double prod = 1.0;
+  int exponent = 0;
+  for (int i = 0; i < n; ++i) {
+    prod *= t(i);
+    if ((i & 3) == 3) {
+      int e = 0;
+      prod = std::frexp(prod, &e);
+      exponent += e;
+    }
+  }
+  return std::log(prod) + exponent * 0.69314718055994530942;  // + e ln 2
 }
 
 // Residuals of block k at `pt` from next = f(x_k, u_k) and d = d_k(w), and the block's
@@ -75,16 +81,19 @@ double LogSum(const IneqVec& t, int n) {
 void AddBlock(const Context& c, int k, const Iterate& pt, const Vec4& next, const IneqVec& d,
               Residuals& r, PointValues& v) {
   r.defect = next - pt.x;
-  r.rd.head(c.nineq) = d.head(c.nineq) - pt.t.head(c.nineq);
+  double infeasible = r.defect.cwiseAbs().sum();
+  for (int i = 0; i < c.nineq; ++i) {
+    r.rd(i) = d(i) - pt.t(i);
+    infeasible += std::abs(r.rd(i));
+  }
   v.objective += StageCost(c, k, pt);
   v.barrier += LogSum(pt.t, c.nineq);
-  v.infeasibility += r.defect.cwiseAbs().sum() + r.rd.head(c.nineq).cwiseAbs().sum();
+  v.infeasibility += infeasible;
 }
 
 }  // namespace
 
-void Inequalities(const Context& c, const Block& bk, const Iterate& pt, IneqVec& d,
-                  double* cgx, double* cgy) {
+void Inequalities(const Context& c, const Block& bk, const Iterate& pt, IneqVec& d) {
   d(kSteerLo) = pt.u(0) + c.steer_max;
   d(kSteerHi) = c.steer_max - pt.u(0);
   d(kAccelLo) = pt.u(1) - c.accel_min;
@@ -95,10 +104,6 @@ void Inequalities(const Context& c, const Block& bk, const Iterate& pt, IneqVec&
     const double ex = pt.x(0) - bk.ox[j], ey = pt.x(1) - bk.oy[j];
     d(SlackRow(j)) = pt.s(j);
     d(CollisionRow(j)) = ex * ex + ey * ey - bk.rr[j] + pt.s(j);
-    if (cgx != nullptr) {
-      cgx[j] = 2.0 * ex;
-      cgy[j] = 2.0 * ey;
-    }
   }
 }
 
@@ -111,12 +116,26 @@ PointValues NativeCore::EvaluateIterate() {
     Block& bk = w.blk[k];
     const Vec4& xprev = k == 0 ? c.x0 : w.blk[k - 1].cur.x;
     Vec4 next;
-    StepJacobians(c.model, xprev, bk.cur.u, next, bk);
+    Step(c.model, xprev, bk.cur.u, next, bk.trig);
+    Linearize(c, xprev(3), bk);
     IneqVec d;
-    Inequalities(c, bk, bk.cur, d, bk.cgx, bk.cgy);
+    Inequalities(c, bk, bk.cur, d);
     AddBlock(c, k, bk.cur, next, d, bk.res, v);
   }
   return v;
+}
+
+// The iterate just became the accepted trial point, whose residuals and trigonometric
+// values EvaluateTrialPoint left: only the derivatives remain to be formed.
+void NativeCore::LinearizeIterate() {
+  const Context& c = ctx_;
+  Workspace& w = *ws_;
+  for (int k = 0; k < c.h; ++k) {
+    Block& bk = w.blk[k];
+    bk.res = bk.res_trial;
+    bk.trig = bk.trig_trial;
+    Linearize(c, k == 0 ? c.x0(3) : w.blk[k - 1].cur.x(3), bk);
+  }
 }
 
 // Sets the trial point w + αΔ (u, x, s, t of Block::step) and its residuals.
@@ -133,9 +152,9 @@ std::optional<PointValues> NativeCore::EvaluateTrialPoint(double alpha) {
     tr.t.head(c.nineq) = bk.cur.t.head(c.nineq) + alpha * bk.step.t.head(c.nineq);
     const Vec4& xprev = k == 0 ? c.x0 : w.blk[k - 1].trial.x;
     Vec4 next;
-    Step(c.model, xprev, tr.u, next);
+    Step(c.model, xprev, tr.u, next, bk.trig_trial);
     IneqVec d;
-    Inequalities(c, bk, tr, d, nullptr, nullptr);
+    Inequalities(c, bk, tr, d);
     AddBlock(c, k, tr, next, d, bk.res_trial, v);
   }
   if (!std::isfinite(v.objective) || !std::isfinite(v.barrier) ||

@@ -131,7 +131,7 @@ std::optional<StepLengths> NativeCore::LineSearch(double mu, double tau, double 
     bool f_type = false;
     const std::optional<PointValues> trial = EvaluateTrialPoint(alpha);
     if (trial && acceptable(*trial, alpha, f_type)) {
-      return accept(StepLengths{alpha, max_step.dual}, f_type);
+      return accept(StepLengths{alpha, max_step.dual, false, *trial}, f_type);
     }
     // Second-order correction of the full step when the infeasibility grew.
     if (bt == 0 && s.second_order_correction && trial && trial->infeasibility >= theta0) {
@@ -141,7 +141,7 @@ std::optional<StepLengths> NativeCore::LineSearch(double mu, double tau, double 
         const std::optional<PointValues> soc = EvaluateTrialPoint(soc_step.primal);
         if (soc && acceptable(*soc, alpha, f_soc)) {
           ++report_.soc_accepted;
-          return accept(soc_step, f_soc);
+          return accept(StepLengths{soc_step.primal, soc_step.dual, false, *soc}, f_soc);
         }
       }
       dbar = NewtonStep(mu);  // back to the original step for the backtracking that follows
@@ -149,16 +149,18 @@ std::optional<StepLengths> NativeCore::LineSearch(double mu, double tau, double 
     ++report_.backtracks;
     alpha *= s.backtrack;
   }
-  if (force && EvaluateTrialPoint(max_step.primal)) {
-    filter_.Reset();
-    return StepLengths{max_step.primal, max_step.dual, true};
+  if (force) {
+    if (const std::optional<PointValues> forced = EvaluateTrialPoint(max_step.primal)) {
+      filter_.Reset();
+      return StepLengths{max_step.primal, max_step.dual, true, *forced};
+    }
   }
   return std::nullopt;
 }
 
-// Moves the iterate to the trial point; duals by α_d (z) and α_p (π), then the κ_Σ
-// safeguard keeps z_i within [μ/(κ_Σ t_i), κ_Σ μ/t_i]. Returns the values at the new
-// iterate.
+// Moves the iterate to the trial point (the last one EvaluateTrialPoint set); duals by
+// α_d (z) and α_p (π), then the κ_Σ safeguard keeps z_i within [μ/(κ_Σ t_i), κ_Σ μ/t_i].
+// Returns the values at the new iterate.
 PointValues NativeCore::AcceptTrialPoint(const StepLengths& step, double mu) {
   const Context& c = ctx_;
   const double ks = settings_.dual_safeguard;
@@ -172,7 +174,8 @@ PointValues NativeCore::AcceptTrialPoint(const StepLengths& step, double mu) {
     tr.pi = bk.cur.pi + step.primal * (bk.step.pi - bk.cur.pi);
     bk.cur = tr;
   }
-  return EvaluateIterate();
+  LinearizeIterate();
+  return step.values;
 }
 
 }  // namespace ENDOCP_NATIVE_CORE_NS

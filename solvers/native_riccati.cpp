@@ -48,10 +48,10 @@ void BuildHessian(const Context& c, Workspace& w) {
     // BicycleSecondOrder(model, x_k, u_k, π_{k+1}) from the values EvaluateIterate kept.
     const double dt = c.model.dt, l = c.model.wheelbase;
     BicycleCurvature cu;
-    cu.theta_theta = -dt * bk.v_prev * (pi(0) * bk.cos_th + pi(1) * bk.sin_th);
-    cu.theta_v = dt * (-pi(0) * bk.sin_th + pi(1) * bk.cos_th);
-    cu.v_phi = pi(2) * dt * bk.sec2_phi / l;
-    cu.phi_phi = pi(2) * 2.0 * dt * bk.v_prev * bk.sec2_phi * bk.tan_phi / l;
+    cu.theta_theta = -dt * bk.v_prev * (pi(0) * bk.trig.cos_th + pi(1) * bk.trig.sin_th);
+    cu.theta_v = dt * (-pi(0) * bk.trig.sin_th + pi(1) * bk.trig.cos_th);
+    cu.v_phi = pi(2) * dt * bk.trig.sec2_phi / l;
+    cu.phi_phi = pi(2) * 2.0 * dt * bk.v_prev * bk.trig.sec2_phi * bk.trig.tan_phi / l;
     bk.huu(0, 0) += cu.phi_phi;
     if (k > 0) {
       Block& prev = w.blk[k - 1];

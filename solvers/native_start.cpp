@@ -27,7 +27,7 @@ void InitializePrimal(const Context& c, const MpcPlan& plan, double push, Worksp
     pt.x = plan.x.col(k);
     for (int j = 0; j < c.m; ++j) pt.s(j) = std::max(plan.slack(j, k), push);
     IneqVec d;
-    Inequalities(c, bk, pt, d, nullptr, nullptr);
+    Inequalities(c, bk, pt, d);
     for (int i = 0; i < c.nineq; ++i) pt.t(i) = std::max(d(i), push);
     // Linear rows whose variable was pushed keep t = d exactly.
     for (int i = 0; i < 4; ++i) pt.t(i) = d(i);
@@ -41,7 +41,7 @@ void InitializePrimal(const Context& c, const MpcPlan& plan, double push, Worksp
 void CentreSlackPairs(const Context& c, double mu, Block& bk) {
   Iterate& pt = bk.cur;
   IneqVec d;
-  Inequalities(c, bk, pt, d, nullptr, nullptr);
+  Inequalities(c, bk, pt, d);
   for (int j = 0; j < c.m; ++j) {
     const double cv = d(CollisionRow(j)) - pt.s(j);  // c_j(p)
     const double root = std::sqrt(c.rho * c.rho * cv * cv + 4.0 * mu * mu);

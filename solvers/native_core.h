@@ -167,6 +167,7 @@ struct KktError {
   double feasibility = 0.0;      // max(‖h‖∞, ‖d − t‖∞)
   double complementarity = 0.0;  // ‖t∘z‖∞ / s_c
   double compl_scale = 1.0;      // s_c
+  double tz_min = 0.0, tz_max = 0.0;  // min and max of t∘z (for E_μ at any μ)
   double Overall() const {  // E_0, the largest of the three
     return std::max(std::max(stationarity, feasibility), complementarity);
   }
@@ -258,7 +259,7 @@ class NativeCore {
   void LinearizeIterate();  // A, B, ∇c at cur from Block::trig (after accepting a trial)
   // ---- native_kkt.cpp
   KktError ComputeKktError() const;
-  double BarrierError(double mu, const KktError& error) const;
+  static double BarrierError(double mu, const KktError& error);
   // ---- native_riccati.cpp
   std::optional<Direction> ComputeSearchDirection(Progress& progress);
   std::optional<Direction> ComputeFallbackDirection(double delta, double mu);

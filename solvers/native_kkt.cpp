@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 
 #include "solvers/native_core.h"
 
@@ -16,6 +17,7 @@ KktError NativeCore::ComputeKktError() const {
   const Context& c = ctx_;
   const Workspace& w = *ws_;
   double stat = 0.0, feas = 0.0, comp0 = 0.0, sum_pi = 0.0, sum_z = 0.0;
+  double tz_min = std::numeric_limits<double>::infinity(), tz_max = -tz_min;
   for (int k = 0; k < c.h; ++k) {
     const Block& bk = w.blk[k];
     const Iterate& pt = bk.cur;
@@ -39,7 +41,12 @@ KktError NativeCore::ComputeKktError() const {
     stat = std::max({stat, ru.cwiseAbs().maxCoeff(), rx.cwiseAbs().maxCoeff(), rs});
     feas = std::max({feas, bk.res.defect.cwiseAbs().maxCoeff(),
                      bk.res.rd.head(c.nineq).cwiseAbs().maxCoeff()});
-    for (int i = 0; i < c.nineq; ++i) comp0 = std::max(comp0, std::abs(pt.t(i) * pt.z(i)));
+    for (int i = 0; i < c.nineq; ++i) {
+      const double tz = pt.t(i) * pt.z(i);
+      comp0 = std::max(comp0, std::abs(tz));
+      tz_min = std::min(tz_min, tz);
+      tz_max = std::max(tz_max, tz);
+    }
     sum_pi += pt.pi.cwiseAbs().sum();
     sum_z += pt.z.head(c.nineq).cwiseAbs().sum();
   }
@@ -51,17 +58,15 @@ KktError NativeCore::ComputeKktError() const {
   e.feasibility = feas;
   e.complementarity = comp0 / s_c;
   e.compl_scale = s_c;
+  e.tz_min = tz_min;
+  e.tz_max = tz_max;
   return e;
 }
 
-// E_μ: E_0 with ‖t∘z − μ‖∞ in place of ‖t∘z‖∞.
-double NativeCore::BarrierError(double mu, const KktError& error) const {
-  const Context& c = ctx_;
-  double comp = 0.0;
-  for (int k = 0; k < c.h; ++k) {
-    const Iterate& pt = ws_->blk[k].cur;
-    for (int i = 0; i < c.nineq; ++i) comp = std::max(comp, std::abs(pt.t(i) * pt.z(i) - mu));
-  }
+// E_μ: E_0 with ‖t∘z − μ‖∞ = max(max t∘z − μ, μ − min t∘z) in place of ‖t∘z‖∞ (the
+// same number: rounding of a − μ is monotone in a).
+double NativeCore::BarrierError(double mu, const KktError& error) {
+  const double comp = std::max({0.0, error.tz_max - mu, mu - error.tz_min});
   return std::max(std::max(error.stationarity, error.feasibility), comp / error.compl_scale);
 }
 

@@ -99,11 +99,12 @@ std::optional<StepLengths> NativeCore::LineSearch(double mu, double tau, double 
   const double phi0 = cur.objective - mu * cur.barrier;
   const double round = 10.0 * std::numeric_limits<double>::epsilon() * std::abs(phi0);
   // Smallest step before giving up (Ipopt's α_min with γ_α = 0.05).
+  const double theta0_pow = s.filter_delta * std::pow(theta0, s.filter_s_theta);  // δ θ₀^s_θ
+  double slope_pow = dbar < 0.0 ? std::pow(-dbar, s.filter_s_phi) : 0.0;        // (−∇φᵀΔ)^s_φ
   double alpha_min = s.filter_gamma_theta;
   if (dbar < 0.0) {
     alpha_min = std::min({s.filter_gamma_theta, s.filter_gamma_phi * theta0 / -dbar,
-                          s.filter_delta * std::pow(theta0, s.filter_s_theta) /
-                              std::pow(-dbar, s.filter_s_phi)});
+                          theta0_pow / slope_pow});
   }
   alpha_min = std::max(s.min_step, 0.05 * alpha_min);
   auto acceptable = [&](const PointValues& v, double alpha, bool& f_type) {
@@ -111,8 +112,7 @@ std::optional<StepLengths> NativeCore::LineSearch(double mu, double tau, double 
     f_type = false;
     if (!(theta <= progress.theta_max) || !std::isfinite(phi)) return false;
     if (filter_.Dominates(theta, phi)) return false;
-    const bool switching = dbar < 0.0 && alpha * std::pow(-dbar, s.filter_s_phi) >
-                                              s.filter_delta * std::pow(theta0, s.filter_s_theta);
+    const bool switching = dbar < 0.0 && alpha * slope_pow > theta0_pow;
     if (theta0 <= progress.theta_min && switching) {
       f_type = true;
       return phi - phi0 <= s.filter_eta_phi * alpha * dbar + round;
@@ -145,6 +145,7 @@ std::optional<StepLengths> NativeCore::LineSearch(double mu, double tau, double 
         }
       }
       dbar = NewtonStep(mu);  // back to the original step for the backtracking that follows
+      slope_pow = dbar < 0.0 ? std::pow(-dbar, s.filter_s_phi) : 0.0;
     }
     ++report_.backtracks;
     alpha *= s.backtrack;

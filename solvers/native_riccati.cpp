@@ -178,6 +178,21 @@ double SolveNewtonSystem(const Context& c, double mu, Rhs rhs, Workspace& w) {
   return Recover(c, mu, rhs, w);
 }
 
+// The dynamics Jacobians have fixed sparsity (Linearize): A = I + E with E non-zero only
+// at (0,2), (0,3), (1,2), (1,3), (2,3), and B non-zero only at (2,0), (3,1). The Riccati
+// products use it: M A adds multiples of columns 0..2 to columns 2 and 3, Aᵀ M multiples
+// of rows 0..2 to rows 2 and 3.
+template <typename M>
+void MultiplyBySparseA(const Mat4& a, M& m) {  // m ← m A
+  m.col(3) += a(0, 3) * m.col(0) + a(1, 3) * m.col(1) + a(2, 3) * m.col(2);
+  m.col(2) += a(0, 2) * m.col(0) + a(1, 2) * m.col(1);
+}
+
+void MultiplyBySparseATransposed(const Mat4& a, Mat4& m) {  // m ← Aᵀ m
+  m.row(3) += a(0, 3) * m.row(0) + a(1, 3) * m.row(1) + a(2, 3) * m.row(2);
+  m.row(2) += a(0, 2) * m.row(0) + a(1, 2) * m.row(1);
+}
+
 }  // namespace
 
 // Riccati factorisation of the condensed KKT matrix with W + δI. False when a pivot
@@ -193,20 +208,30 @@ bool NativeCore::Factor(double delta) {
   CondenseSlacks(c, delta, last, last.P);
   for (int i = c.h - 1; i >= 0; --i) {
     Block& bk = w.blk[i];
-    const Mat42 pb = bk.P * bk.b;
-    Mat2 quu = bk.huu + bk.b.transpose() * pb;
-    quu(0, 0) += delta;
-    quu(1, 1) += delta;
+    const double b20 = bk.b(2, 0), b31 = bk.b(3, 1);
+    Mat42 pb;  // P B: only columns 2 and 3 of P enter
+    pb.col(0) = b20 * bk.P.col(2);
+    pb.col(1) = b31 * bk.P.col(3);
+    Mat2 quu = bk.huu;  // R̂ + Bᵀ P B + δI
+    quu(0, 0) += b20 * pb(2, 0) + delta;
+    quu(0, 1) += b20 * pb(2, 1);
+    quu(1, 0) += b31 * pb(3, 0);
+    quu(1, 1) += b31 * pb(3, 1) + delta;
     const double q00 = quu(0, 0), q11 = quu(1, 1), q01 = 0.5 * (quu(0, 1) + quu(1, 0));
     const double det = q00 * q11 - q01 * q01;
     if (!(q00 > piv) || !(det > piv * q00) || !std::isfinite(det)) return false;
     bk.quu_inv << q11 / det, -q01 / det, -q01 / det, q00 / det;
     if (i == 0) break;
-    const Mat4 pa = bk.P * bk.a;
-    bk.qux = bk.hux + pb.transpose() * bk.a;  // BᵀPA = (PB)ᵀA (P symmetric)
+    Mat24 pba = pb.transpose();  // BᵀPA = (PB)ᵀA (P symmetric)
+    MultiplyBySparseA(bk.a, pba);
+    bk.qux = bk.hux + pba;
     bk.kfb = -bk.quu_inv * bk.qux;
+    Mat4 apa = bk.P;  // AᵀPA
+    MultiplyBySparseA(bk.a, apa);
+    MultiplyBySparseATransposed(bk.a, apa);
     Block& prev = w.blk[i - 1];
-    Mat4 pnew = prev.hxx + bk.a.transpose() * pa + bk.qux.transpose() * bk.kfb;
+    Mat4 pnew = prev.hxx + apa;
+    pnew.noalias() += bk.qux.transpose() * bk.kfb;
     pnew.diagonal().array() += delta;
     CondenseSlacks(c, delta, prev, pnew);
     prev.P = 0.5 * (pnew + pnew.transpose());

@@ -104,6 +104,7 @@ struct Block {
   StageTrig trig_trial;  // at (x_k, u_k) of trial, kept so accepting it needs no trig
   double v_prev = 0;     // v_k of cur (x_k(3))
   // ---- Newton system
+  IneqVec inv_t;    // 1 / t of cur (one division per row and iteration)
   IneqVec sigma;    // Σ = z / t
   Mat2 huu;         // ∇²_{u_k} of the condensed Lagrangian
   Mat4 hxx;         // ∇²_{x_{k+1}}

@@ -169,8 +169,10 @@ PointValues NativeCore::AcceptTrialPoint(const StepLengths& step, double mu) {
     Block& bk = ws_->blk[k];
     Iterate& tr = bk.trial;
     for (int i = 0; i < c.nineq; ++i) {
+      bk.inv_t(i) = 1.0 / tr.t(i);  // of the new iterate
       const double z = bk.cur.z(i) + step.dual * bk.step.z(i);
-      tr.z(i) = std::clamp(z, mu / (ks * tr.t(i)), ks * mu / tr.t(i));
+      const double centred = mu * bk.inv_t(i);
+      tr.z(i) = std::clamp(z, centred / ks, ks * centred);
     }
     tr.pi = bk.cur.pi + step.primal * (bk.step.pi - bk.cur.pi);
     bk.cur = tr;

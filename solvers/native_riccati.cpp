@@ -27,7 +27,7 @@ void BuildHessian(const Context& c, Workspace& w) {
   for (int k = 0; k < c.h; ++k) {
     Block& bk = w.blk[k];
     const Iterate& pt = bk.cur;
-    for (int i = 0; i < c.nineq; ++i) bk.sigma(i) = pt.z(i) / pt.t(i);
+    for (int i = 0; i < c.nineq; ++i) bk.sigma(i) = pt.z(i) * bk.inv_t(i);
     bk.huu.setZero();
     bk.huu(0, 0) = c.r2(0) + bk.sigma(kSteerLo) + bk.sigma(kSteerHi);
     bk.huu(1, 1) = c.r2(1) + bk.sigma(kAccelLo) + bk.sigma(kAccelHi);
@@ -89,9 +89,9 @@ void BuildGradient(const Context& c, double mu, Rhs rhs, Workspace& w) {
     const Iterate& pt = bk.cur;
     const IneqVec& rd = RightHandSide(bk, rhs).rd;
     IneqVec zeta;
-    for (int i = 0; i < c.nineq; ++i) zeta(i) = mu / pt.t(i) - bk.sigma(i) * rd(i);
+    for (int i = 0; i < c.nineq; ++i) zeta(i) = mu * bk.inv_t(i) - bk.sigma(i) * rd(i);
     for (int j = 0; j < c.m; ++j) {
-      zeta(CollisionRow(j)) = mu / pt.t(CollisionRow(j)) - bk.sc_reg(j) * rd(CollisionRow(j));
+      zeta(CollisionRow(j)) = mu * bk.inv_t(CollisionRow(j)) - bk.sc_reg(j) * rd(CollisionRow(j));
     }
     bk.gu = c.r2.cwiseProduct(pt.u);
     bk.gu(0) -= zeta(kSteerLo) - zeta(kSteerHi);
@@ -160,8 +160,8 @@ double Recover(const Context& c, double mu, Rhs rhs, Workspace& w) {
     }
     double barrier_dir = 0.0;
     for (int i = 0; i < c.nineq; ++i) {
-      st.z(i) = mu / pt.t(i) - pt.z(i) - bk.sigma(i) * st.t(i);  // z Δt + t Δz = μ − t z
-      barrier_dir += st.t(i) / pt.t(i);
+      st.z(i) = mu * bk.inv_t(i) - pt.z(i) - bk.sigma(i) * st.t(i);  // z Δt + t Δz = μ − t z
+      barrier_dir += st.t(i) * bk.inv_t(i);
     }
     Vec4 gradx = wq.cwiseProduct(pt.x - c.goal);
     gradx(3) += c.wv;

@@ -126,6 +126,7 @@ Start NativeCore::InitializeIterate(const MpcPlan& plan) {
       bk.cur.pi.setZero();
       CentreSlackPairs(c, pr.mu, bk);
     }
+    for (int i = 0; i < c.nineq; ++i) bk.inv_t(i) = 1.0 / bk.cur.t(i);
   }
   start.values = EvaluateIterate();
   if (!warm && s.adjoint_init) InitializeCostates(c, s.costate_init_max, w);

@@ -2,6 +2,8 @@
 // of the line search (values only).
 
 #include <cmath>
+#include <cstdint>
+#include <cstring>
 #include <optional>
 
 #include "solvers/native_core.h"
@@ -18,8 +20,7 @@ void Step(const BicycleParams& p, const Vec4& x, const Vec2& u, Vec4& next, Stag
   tr.cos_th = std::cos(theta);
   tr.sin_th = std::sin(theta);
   tr.tan_phi = std::tan(u(0));
-  const double cphi = std::cos(u(0));
-  tr.sec2_phi = 1.0 / (cphi * cphi);
+  tr.sec2_phi = 1.0 + tr.tan_phi * tr.tan_phi;  // 1/cos²φ without a cosine
   next(0) = x(0) + p.dt * v * tr.cos_th;
   next(1) = x(1) + p.dt * v * tr.sin_th;
   next(2) = theta + p.dt * v * tr.tan_phi / p.wheelbase;
@@ -59,19 +60,34 @@ double StageCost(const Context& c, int k, const Iterate& pt) {
   return j;
 }
 
-// Σ log t_i with one logarithm: the running product is renormalised to [½, 1) by frexp
-// after every four factors (each factor is a slack ≥ 1e-75 in practice, so no product of
-// four under- or overflows) and the binary exponents are summed exactly.
+// x = m 2^e with m in [1, 2): returns m and adds e to `exponent`, from the bits of a
+// positive normal x (frexp for anything else: zero, subnormal, infinite or NaN).
+double SplitExponent(double x, int& exponent) {
+  std::uint64_t bits;
+  std::memcpy(&bits, &x, sizeof bits);
+  const int biased = static_cast<int>((bits >> 52) & 0x7ff);
+  if (biased == 0 || biased == 0x7ff || (bits >> 63) != 0) {
+    int e = 0;
+    const double m = std::frexp(x, &e);
+    exponent += e;
+    return m;
+  }
+  exponent += biased - 1023;
+  bits = (bits & 0x000fffffffffffffULL) | 0x3ff0000000000000ULL;
+  double m;
+  std::memcpy(&m, &bits, sizeof m);
+  return m;
+}
+
+// Σ log t_i with one logarithm: the running product is renormalised to [1, 2) after
+// every four factors (each factor is a slack ≥ 1e-75 in practice, so no product of four
+// under- or overflows) and the binary exponents are summed exactly.
 double LogSum(const IneqVec& t, int n) {
   double prod = 1.0;
   int exponent = 0;
   for (int i = 0; i < n; ++i) {
     prod *= t(i);
-    if ((i & 3) == 3) {
-      int e = 0;
-      prod = std::frexp(prod, &e);
-      exponent += e;
-    }
+    if ((i & 3) == 3) prod = SplitExponent(prod, exponent);
   }
   return std::log(prod) + exponent * 0.69314718055994530942;  // + e ln 2
 }

@@ -14,19 +14,30 @@ namespace native_detail {
 inline namespace ENDOCP_NATIVE_CORE_NS {
 namespace {
 
-// Largest step lengths in (0, 1] that keep t + αΔt ≥ (1 − τ) t and z + αΔz ≥ (1 − τ) z.
+// Largest step lengths in (0, 1] that keep t + αΔt ≥ (1 − τ) t and z + αΔz ≥ (1 − τ) z:
+// α = min(1, min over Δ < 0 of τ v / −Δ). The running minimum is kept as a fraction n/d
+// and compared by cross-multiplication, so only the final α costs a division.
 StepLengths StepToBoundary(const Context& c, double tau, const Workspace& w) {
-  StepLengths max_step;
+  double pn = 1.0, pd = 1.0, dn = 1.0, dd = 1.0;  // α_p = pn/pd, α_d = dn/dd
   for (int k = 0; k < c.h; ++k) {
     const Iterate& pt = w.blk[k].cur;
     const Iterate& st = w.blk[k].step;
     for (int i = 0; i < c.nineq; ++i) {
-      if (st.t(i) < 0.0 && -tau * pt.t(i) / st.t(i) < max_step.primal) {
-        max_step.primal = -tau * pt.t(i) / st.t(i);
+      const double nt = tau * pt.t(i), dt = -st.t(i);
+      if (dt > 0.0 && nt * pd < pn * dt) {
+        pn = nt;
+        pd = dt;
       }
-      if (st.z(i) < 0.0) max_step.dual = std::min(max_step.dual, -tau * pt.z(i) / st.z(i));
+      const double nz = tau * pt.z(i), dz = -st.z(i);
+      if (dz > 0.0 && nz * dd < dn * dz) {
+        dn = nz;
+        dd = dz;
+      }
     }
   }
+  StepLengths max_step;
+  max_step.primal = pn / pd;
+  max_step.dual = dn / dd;
   return max_step;
 }
 

@@ -109,16 +109,20 @@ void BuildGradient(const Context& c, double mu, Rhs rhs, Workspace& w) {
   }
 }
 
-// Vector part of the Riccati recursion and the forward rollout of (Δu, Δx, π⁺).
+// Vector part of the Riccati recursion and the forward rollout of (Δu, Δx, π⁺), with the
+// sparsity of A and B (see MultiplyBySparseA).
 void SolveVector(const Context& c, Rhs rhs, Workspace& w) {
   w.blk[c.h - 1].p = w.blk[c.h - 1].gx;
   for (int i = c.h - 1; i >= 0; --i) {
     Block& bk = w.blk[i];
     const Vec4 pb = bk.p + bk.P * RightHandSide(bk, rhs).defect;
-    const Vec2 qu = bk.gu + bk.b.transpose() * pb;
+    const Vec2 qu(bk.gu(0) + bk.b(2, 0) * pb(2), bk.gu(1) + bk.b(3, 1) * pb(3));  // ĝ_u + Bᵀ pb
     bk.kff = -bk.quu_inv * qu;
     if (i == 0) break;
-    w.blk[i - 1].p = w.blk[i - 1].gx + bk.a.transpose() * pb + bk.qux.transpose() * bk.kff;
+    Vec4 atpb = pb;  // Aᵀ pb
+    atpb(2) += bk.a(0, 2) * pb(0) + bk.a(1, 2) * pb(1);
+    atpb(3) += bk.a(0, 3) * pb(0) + bk.a(1, 3) * pb(1) + bk.a(2, 3) * pb(2);
+    w.blk[i - 1].p = w.blk[i - 1].gx + atpb + bk.qux.transpose() * bk.kff;
   }
   Vec4 dxprev = Vec4::Zero();
   for (int i = 0; i < c.h; ++i) {
@@ -126,7 +130,12 @@ void SolveVector(const Context& c, Rhs rhs, Workspace& w) {
     Iterate& st = bk.step;
     st.u = bk.kff;
     if (i > 0) st.u.noalias() += bk.kfb * dxprev;
-    st.x = bk.a * dxprev + bk.b * st.u + RightHandSide(bk, rhs).defect;
+    Vec4 dx = dxprev + RightHandSide(bk, rhs).defect;  // A Δx_k + B Δu_k + b_k
+    dx(0) += bk.a(0, 2) * dxprev(2) + bk.a(0, 3) * dxprev(3);
+    dx(1) += bk.a(1, 2) * dxprev(2) + bk.a(1, 3) * dxprev(3);
+    dx(2) += bk.a(2, 3) * dxprev(3) + bk.b(2, 0) * st.u(0);
+    dx(3) += bk.b(3, 1) * st.u(1);
+    st.x = dx;
     st.pi = bk.P * st.x + bk.p;
     dxprev = st.x;
   }
@@ -220,7 +229,8 @@ bool NativeCore::Factor(double delta) {
     const double q00 = quu(0, 0), q11 = quu(1, 1), q01 = 0.5 * (quu(0, 1) + quu(1, 0));
     const double det = q00 * q11 - q01 * q01;
     if (!(q00 > piv) || !(det > piv * q00) || !std::isfinite(det)) return false;
-    bk.quu_inv << q11 / det, -q01 / det, -q01 / det, q00 / det;
+    const double inv_det = 1.0 / det;
+    bk.quu_inv << q11 * inv_det, -q01 * inv_det, -q01 * inv_det, q00 * inv_det;
     if (i == 0) break;
     Mat24 pba = pb.transpose();  // BᵀPA = (PB)ᵀA (P symmetric)
     MultiplyBySparseA(bk.a, pba);

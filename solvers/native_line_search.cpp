@@ -14,19 +14,30 @@ namespace native_detail {
 inline namespace ENDOCP_NATIVE_CORE_NS {
 namespace {
 
-// Largest step lengths in (0, 1] that keep t + αΔt ≥ (1 − τ) t and z + αΔz ≥ (1 − τ) z.
+// Largest step lengths in (0, 1] that keep t + αΔt ≥ (1 − τ) t and z + αΔz ≥ (1 − τ) z:
+// α = min(1, min over Δ < 0 of τ v / −Δ). The running minimum is kept as a fraction n/d
+// and compared by cross-multiplication, so only the final α costs a division.
 StepLengths StepToBoundary(const Context& c, double tau, const Workspace& w) {
-  StepLengths max_step;
+  double pn = 1.0, pd = 1.0, dn = 1.0, dd = 1.0;  // α_p = pn/pd, α_d = dn/dd
   for (int k = 0; k < c.h; ++k) {
     const Iterate& pt = w.blk[k].cur;
     const Iterate& st = w.blk[k].step;
     for (int i = 0; i < c.nineq; ++i) {
-      if (st.t(i) < 0.0 && -tau * pt.t(i) / st.t(i) < max_step.primal) {
-        max_step.primal = -tau * pt.t(i) / st.t(i);
+      const double nt = tau * pt.t(i), dt = -st.t(i);
+      if (dt > 0.0 && nt * pd < pn * dt) {
+        pn = nt;
+        pd = dt;
       }
-      if (st.z(i) < 0.0) max_step.dual = std::min(max_step.dual, -tau * pt.z(i) / st.z(i));
+      const double nz = tau * pt.z(i), dz = -st.z(i);
+      if (dz > 0.0 && nz * dd < dn * dz) {
+        dn = nz;
+        dd = dz;
+      }
     }
   }
+  StepLengths max_step;
+  max_step.primal = pn / pd;
+  max_step.dual = dn / dd;
   return max_step;
 }
 
@@ -99,11 +110,12 @@ std::optional<StepLengths> NativeCore::LineSearch(double mu, double tau, double 
   const double phi0 = cur.objective - mu * cur.barrier;
   const double round = 10.0 * std::numeric_limits<double>::epsilon() * std::abs(phi0);
   // Smallest step before giving up (Ipopt's α_min with γ_α = 0.05).
+  const double theta0_pow = s.filter_delta * std::pow(theta0, s.filter_s_theta);  // δ θ₀^s_θ
+  double slope_pow = dbar < 0.0 ? std::pow(-dbar, s.filter_s_phi) : 0.0;        // (−∇φᵀΔ)^s_φ
   double alpha_min = s.filter_gamma_theta;
   if (dbar < 0.0) {
     alpha_min = std::min({s.filter_gamma_theta, s.filter_gamma_phi * theta0 / -dbar,
-                          s.filter_delta * std::pow(theta0, s.filter_s_theta) /
-                              std::pow(-dbar, s.filter_s_phi)});
+                          theta0_pow / slope_pow});
   }
   alpha_min = std::max(s.min_step, 0.05 * alpha_min);
   auto acceptable = [&](const PointValues& v, double alpha, bool& f_type) {
@@ -111,8 +123,7 @@ std::optional<StepLengths> NativeCore::LineSearch(double mu, double tau, double 
     f_type = false;
     if (!(theta <= progress.theta_max) || !std::isfinite(phi)) return false;
     if (filter_.Dominates(theta, phi)) return false;
-    const bool switching = dbar < 0.0 && alpha * std::pow(-dbar, s.filter_s_phi) >
-                                              s.filter_delta * std::pow(theta0, s.filter_s_theta);
+    const bool switching = dbar < 0.0 && alpha * slope_pow > theta0_pow;
     if (theta0 <= progress.theta_min && switching) {
       f_type = true;
       return phi - phi0 <= s.filter_eta_phi * alpha * dbar + round;
@@ -131,7 +142,7 @@ std::optional<StepLengths> NativeCore::LineSearch(double mu, double tau, double 
     bool f_type = false;
     const std::optional<PointValues> trial = EvaluateTrialPoint(alpha);
     if (trial && acceptable(*trial, alpha, f_type)) {
-      return accept(StepLengths{alpha, max_step.dual}, f_type);
+      return accept(StepLengths{alpha, max_step.dual, false, *trial}, f_type);
     }
     // Second-order correction of the full step when the infeasibility grew.
     if (bt == 0 && s.second_order_correction && trial && trial->infeasibility >= theta0) {
@@ -141,24 +152,27 @@ std::optional<StepLengths> NativeCore::LineSearch(double mu, double tau, double 
         const std::optional<PointValues> soc = EvaluateTrialPoint(soc_step.primal);
         if (soc && acceptable(*soc, alpha, f_soc)) {
           ++report_.soc_accepted;
-          return accept(soc_step, f_soc);
+          return accept(StepLengths{soc_step.primal, soc_step.dual, false, *soc}, f_soc);
         }
       }
       dbar = NewtonStep(mu);  // back to the original step for the backtracking that follows
+      slope_pow = dbar < 0.0 ? std::pow(-dbar, s.filter_s_phi) : 0.0;
     }
     ++report_.backtracks;
     alpha *= s.backtrack;
   }
-  if (force && EvaluateTrialPoint(max_step.primal)) {
-    filter_.Reset();
-    return StepLengths{max_step.primal, max_step.dual, true};
+  if (force) {
+    if (const std::optional<PointValues> forced = EvaluateTrialPoint(max_step.primal)) {
+      filter_.Reset();
+      return StepLengths{max_step.primal, max_step.dual, true, *forced};
+    }
   }
   return std::nullopt;
 }
 
-// Moves the iterate to the trial point; duals by α_d (z) and α_p (π), then the κ_Σ
-// safeguard keeps z_i within [μ/(κ_Σ t_i), κ_Σ μ/t_i]. Returns the values at the new
-// iterate.
+// Moves the iterate to the trial point (the last one EvaluateTrialPoint set); duals by
+// α_d (z) and α_p (π), then the κ_Σ safeguard keeps z_i within [μ/(κ_Σ t_i), κ_Σ μ/t_i].
+// Returns the values at the new iterate.
 PointValues NativeCore::AcceptTrialPoint(const StepLengths& step, double mu) {
   const Context& c = ctx_;
   const double ks = settings_.dual_safeguard;
@@ -166,13 +180,16 @@ PointValues NativeCore::AcceptTrialPoint(const StepLengths& step, double mu) {
     Block& bk = ws_->blk[k];
     Iterate& tr = bk.trial;
     for (int i = 0; i < c.nineq; ++i) {
+      bk.inv_t(i) = 1.0 / tr.t(i);  // of the new iterate
       const double z = bk.cur.z(i) + step.dual * bk.step.z(i);
-      tr.z(i) = std::clamp(z, mu / (ks * tr.t(i)), ks * mu / tr.t(i));
+      const double centred = mu * bk.inv_t(i);
+      tr.z(i) = std::clamp(z, centred / ks, ks * centred);
     }
     tr.pi = bk.cur.pi + step.primal * (bk.step.pi - bk.cur.pi);
     bk.cur = tr;
   }
-  return EvaluateIterate();
+  LinearizeIterate();
+  return step.values;
 }
 
 }  // namespace ENDOCP_NATIVE_CORE_NS

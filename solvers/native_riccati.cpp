@@ -27,7 +27,7 @@ void BuildHessian(const Context& c, Workspace& w) {
   for (int k = 0; k < c.h; ++k) {
     Block& bk = w.blk[k];
     const Iterate& pt = bk.cur;
-    for (int i = 0; i < c.nineq; ++i) bk.sigma(i) = pt.z(i) / pt.t(i);
+    for (int i = 0; i < c.nineq; ++i) bk.sigma(i) = pt.z(i) * bk.inv_t(i);
     bk.huu.setZero();
     bk.huu(0, 0) = c.r2(0) + bk.sigma(kSteerLo) + bk.sigma(kSteerHi);
     bk.huu(1, 1) = c.r2(1) + bk.sigma(kAccelLo) + bk.sigma(kAccelHi);
@@ -48,10 +48,10 @@ void BuildHessian(const Context& c, Workspace& w) {
     // BicycleSecondOrder(model, x_k, u_k, π_{k+1}) from the values EvaluateIterate kept.
     const double dt = c.model.dt, l = c.model.wheelbase;
     BicycleCurvature cu;
-    cu.theta_theta = -dt * bk.v_prev * (pi(0) * bk.cos_th + pi(1) * bk.sin_th);
-    cu.theta_v = dt * (-pi(0) * bk.sin_th + pi(1) * bk.cos_th);
-    cu.v_phi = pi(2) * dt * bk.sec2_phi / l;
-    cu.phi_phi = pi(2) * 2.0 * dt * bk.v_prev * bk.sec2_phi * bk.tan_phi / l;
+    cu.theta_theta = -dt * bk.v_prev * (pi(0) * bk.trig.cos_th + pi(1) * bk.trig.sin_th);
+    cu.theta_v = dt * (-pi(0) * bk.trig.sin_th + pi(1) * bk.trig.cos_th);
+    cu.v_phi = pi(2) * dt * bk.trig.sec2_phi / l;
+    cu.phi_phi = pi(2) * 2.0 * dt * bk.v_prev * bk.trig.sec2_phi * bk.trig.tan_phi / l;
     bk.huu(0, 0) += cu.phi_phi;
     if (k > 0) {
       Block& prev = w.blk[k - 1];
@@ -89,9 +89,9 @@ void BuildGradient(const Context& c, double mu, Rhs rhs, Workspace& w) {
     const Iterate& pt = bk.cur;
     const IneqVec& rd = RightHandSide(bk, rhs).rd;
     IneqVec zeta;
-    for (int i = 0; i < c.nineq; ++i) zeta(i) = mu / pt.t(i) - bk.sigma(i) * rd(i);
+    for (int i = 0; i < c.nineq; ++i) zeta(i) = mu * bk.inv_t(i) - bk.sigma(i) * rd(i);
     for (int j = 0; j < c.m; ++j) {
-      zeta(CollisionRow(j)) = mu / pt.t(CollisionRow(j)) - bk.sc_reg(j) * rd(CollisionRow(j));
+      zeta(CollisionRow(j)) = mu * bk.inv_t(CollisionRow(j)) - bk.sc_reg(j) * rd(CollisionRow(j));
     }
     bk.gu = c.r2.cwiseProduct(pt.u);
     bk.gu(0) -= zeta(kSteerLo) - zeta(kSteerHi);
@@ -109,16 +109,20 @@ void BuildGradient(const Context& c, double mu, Rhs rhs, Workspace& w) {
   }
 }
 
-// Vector part of the Riccati recursion and the forward rollout of (Δu, Δx, π⁺).
+// Vector part of the Riccati recursion and the forward rollout of (Δu, Δx, π⁺), with the
+// sparsity of A and B (see MultiplyBySparseA).
 void SolveVector(const Context& c, Rhs rhs, Workspace& w) {
   w.blk[c.h - 1].p = w.blk[c.h - 1].gx;
   for (int i = c.h - 1; i >= 0; --i) {
     Block& bk = w.blk[i];
     const Vec4 pb = bk.p + bk.P * RightHandSide(bk, rhs).defect;
-    const Vec2 qu = bk.gu + bk.b.transpose() * pb;
+    const Vec2 qu(bk.gu(0) + bk.b(2, 0) * pb(2), bk.gu(1) + bk.b(3, 1) * pb(3));  // ĝ_u + Bᵀ pb
     bk.kff = -bk.quu_inv * qu;
     if (i == 0) break;
-    w.blk[i - 1].p = w.blk[i - 1].gx + bk.a.transpose() * pb + bk.qux.transpose() * bk.kff;
+    Vec4 atpb = pb;  // Aᵀ pb
+    atpb(2) += bk.a(0, 2) * pb(0) + bk.a(1, 2) * pb(1);
+    atpb(3) += bk.a(0, 3) * pb(0) + bk.a(1, 3) * pb(1) + bk.a(2, 3) * pb(2);
+    w.blk[i - 1].p = w.blk[i - 1].gx + atpb + bk.qux.transpose() * bk.kff;
   }
   Vec4 dxprev = Vec4::Zero();
   for (int i = 0; i < c.h; ++i) {
@@ -126,7 +130,12 @@ void SolveVector(const Context& c, Rhs rhs, Workspace& w) {
     Iterate& st = bk.step;
     st.u = bk.kff;
     if (i > 0) st.u.noalias() += bk.kfb * dxprev;
-    st.x = bk.a * dxprev + bk.b * st.u + RightHandSide(bk, rhs).defect;
+    Vec4 dx = dxprev + RightHandSide(bk, rhs).defect;  // A Δx_k + B Δu_k + b_k
+    dx(0) += bk.a(0, 2) * dxprev(2) + bk.a(0, 3) * dxprev(3);
+    dx(1) += bk.a(1, 2) * dxprev(2) + bk.a(1, 3) * dxprev(3);
+    dx(2) += bk.a(2, 3) * dxprev(3) + bk.b(2, 0) * st.u(0);
+    dx(3) += bk.b(3, 1) * st.u(1);
+    st.x = dx;
     st.pi = bk.P * st.x + bk.p;
     dxprev = st.x;
   }
@@ -160,8 +169,8 @@ double Recover(const Context& c, double mu, Rhs rhs, Workspace& w) {
     }
     double barrier_dir = 0.0;
     for (int i = 0; i < c.nineq; ++i) {
-      st.z(i) = mu / pt.t(i) - pt.z(i) - bk.sigma(i) * st.t(i);  // z Δt + t Δz = μ − t z
-      barrier_dir += st.t(i) / pt.t(i);
+      st.z(i) = mu * bk.inv_t(i) - pt.z(i) - bk.sigma(i) * st.t(i);  // z Δt + t Δz = μ − t z
+      barrier_dir += st.t(i) * bk.inv_t(i);
     }
     Vec4 gradx = wq.cwiseProduct(pt.x - c.goal);
     gradx(3) += c.wv;
@@ -176,6 +185,21 @@ double SolveNewtonSystem(const Context& c, double mu, Rhs rhs, Workspace& w) {
   BuildGradient(c, mu, rhs, w);
   SolveVector(c, rhs, w);
   return Recover(c, mu, rhs, w);
+}
+
+// The dynamics Jacobians have fixed sparsity (Linearize): A = I + E with E non-zero only
+// at (0,2), (0,3), (1,2), (1,3), (2,3), and B non-zero only at (2,0), (3,1). The Riccati
+// products use it: M A adds multiples of columns 0..2 to columns 2 and 3, Aᵀ M multiples
+// of rows 0..2 to rows 2 and 3.
+template <typename M>
+void MultiplyBySparseA(const Mat4& a, M& m) {  // m ← m A
+  m.col(3) += a(0, 3) * m.col(0) + a(1, 3) * m.col(1) + a(2, 3) * m.col(2);
+  m.col(2) += a(0, 2) * m.col(0) + a(1, 2) * m.col(1);
+}
+
+void MultiplyBySparseATransposed(const Mat4& a, Mat4& m) {  // m ← Aᵀ m
+  m.row(3) += a(0, 3) * m.row(0) + a(1, 3) * m.row(1) + a(2, 3) * m.row(2);
+  m.row(2) += a(0, 2) * m.row(0) + a(1, 2) * m.row(1);
 }
 
 }  // namespace
@@ -193,20 +217,31 @@ bool NativeCore::Factor(double delta) {
   CondenseSlacks(c, delta, last, last.P);
   for (int i = c.h - 1; i >= 0; --i) {
     Block& bk = w.blk[i];
-    const Mat42 pb = bk.P * bk.b;
-    Mat2 quu = bk.huu + bk.b.transpose() * pb;
-    quu(0, 0) += delta;
-    quu(1, 1) += delta;
+    const double b20 = bk.b(2, 0), b31 = bk.b(3, 1);
+    Mat42 pb;  // P B: only columns 2 and 3 of P enter
+    pb.col(0) = b20 * bk.P.col(2);
+    pb.col(1) = b31 * bk.P.col(3);
+    Mat2 quu = bk.huu;  // R̂ + Bᵀ P B + δI
+    quu(0, 0) += b20 * pb(2, 0) + delta;
+    quu(0, 1) += b20 * pb(2, 1);
+    quu(1, 0) += b31 * pb(3, 0);
+    quu(1, 1) += b31 * pb(3, 1) + delta;
     const double q00 = quu(0, 0), q11 = quu(1, 1), q01 = 0.5 * (quu(0, 1) + quu(1, 0));
     const double det = q00 * q11 - q01 * q01;
     if (!(q00 > piv) || !(det > piv * q00) || !std::isfinite(det)) return false;
-    bk.quu_inv << q11 / det, -q01 / det, -q01 / det, q00 / det;
+    const double inv_det = 1.0 / det;
+    bk.quu_inv << q11 * inv_det, -q01 * inv_det, -q01 * inv_det, q00 * inv_det;
     if (i == 0) break;
-    const Mat4 pa = bk.P * bk.a;
-    bk.qux = bk.hux + pb.transpose() * bk.a;  // BᵀPA = (PB)ᵀA (P symmetric)
+    Mat24 pba = pb.transpose();  // BᵀPA = (PB)ᵀA (P symmetric)
+    MultiplyBySparseA(bk.a, pba);
+    bk.qux = bk.hux + pba;
     bk.kfb = -bk.quu_inv * bk.qux;
+    Mat4 apa = bk.P;  // AᵀPA
+    MultiplyBySparseA(bk.a, apa);
+    MultiplyBySparseATransposed(bk.a, apa);
     Block& prev = w.blk[i - 1];
-    Mat4 pnew = prev.hxx + bk.a.transpose() * pa + bk.qux.transpose() * bk.kfb;
+    Mat4 pnew = prev.hxx + apa;
+    pnew.noalias() += bk.qux.transpose() * bk.kfb;
     pnew.diagonal().array() += delta;
     CondenseSlacks(c, delta, prev, pnew);
     prev.P = 0.5 * (pnew + pnew.transpose());

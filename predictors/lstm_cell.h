@@ -25,18 +25,20 @@ struct LstmNoTanhC {};
 template <class Z, class CPrev, class C, class TanhC, class Hidden>
 void LstmCellGates(Eigen::MatrixBase<Z>& z, const CPrev& c_prev, Eigen::MatrixBase<C>& c,
                    TanhC&& tanh_c, Eigen::MatrixBase<Hidden>& h) {
+  using S = typename Z::Scalar;  // double or float, the same arithmetic in either
+  const S one(1), two(2);
   const Eigen::Index n = z.rows() / 4;
   // σ of all four blocks in one pass; the g block is scaled by 2 so 2σ(2z) − 1 = tanh z.
-  z.middleRows(2 * n, n) *= 2.0;
-  z.array() = (1.0 + (-z.array()).exp()).inverse();
-  z.middleRows(2 * n, n).array() = 2.0 * z.middleRows(2 * n, n).array() - 1.0;
+  z.middleRows(2 * n, n) *= two;
+  z.array() = (one + (-z.array()).exp()).inverse();
+  z.middleRows(2 * n, n).array() = two * z.middleRows(2 * n, n).array() - one;
   if constexpr (std::is_same_v<CPrev, LstmZeroCell>) {
     c.array() = z.middleRows(0, n).array() * z.middleRows(2 * n, n).array();
   } else {
     c.array() = z.middleRows(n, n).array() * c_prev.array() +
                 z.middleRows(0, n).array() * z.middleRows(2 * n, n).array();
   }
-  const auto tanh_of_c = 2.0 / (1.0 + (-2.0 * c.array()).exp()) - 1.0;  // lazy: 2σ(2c) − 1
+  const auto tanh_of_c = two / (one + (-two * c.array()).exp()) - one;  // lazy: 2σ(2c) − 1
   if constexpr (std::is_same_v<std::decay_t<TanhC>, LstmNoTanhC>) {
     h.array() = z.middleRows(3 * n, n).array() * tanh_of_c;
   } else {

@@ -218,7 +218,11 @@ struct LstmTrainer::Impl {
     adam.step = 0;
     grad = Eigen::VectorXd::Zero(num_params);
     const int chunks = std::min(s.gradient_chunks, s.batch_size);
-    chunk_grad.assign(chunks, Eigen::VectorXd::Zero(num_params));
+    if (s.single_precision) {
+      chunk_grad_f.assign(chunks, Eigen::VectorXf::Zero(num_params));
+    } else {
+      chunk_grad.assign(chunks, Eigen::VectorXd::Zero(num_params));
+    }
     chunk_loss.assign(chunks, 0.0);
     sequences.resize(s.batch_size);
   }
@@ -235,8 +239,8 @@ struct LstmTrainer::Impl {
   }
 
   // Runs body(graph, i) for every i in [0, n) in the arena, with the running thread's graph.
-  template <class Body>
-  void ParallelFor(int n, const Body& body) {
+  template <class Graph, class Body>
+  void ParallelFor(tbb::enumerable_thread_specific<Graph>& graphs, int n, const Body& body) {
     [[maybe_unused]] int loop_start = 0, loop_done = 0;
     ENDOCP_HAND_OFF(&loop_start);
     arena.execute([&] {
@@ -244,7 +248,7 @@ struct LstmTrainer::Impl {
           tbb::blocked_range<int>(0, n, 1),
           TbbBody([&](const tbb::blocked_range<int>& r) {
             ENDOCP_RECEIVE(&loop_start);
-            LstmSequenceGraph& graph = graphs.local();
+            Graph& graph = graphs.local();
             for (int i = r.begin(); i < r.end(); ++i) body(graph, i);
             ENDOCP_HAND_OFF(&loop_done);
           }),
@@ -255,22 +259,32 @@ struct LstmTrainer::Impl {
 
   // scale · ∂(loss)/∂θ of sequences[0, count) into `out`, and returns their loss. A fixed
   // partition of the batch by position: chunk c holds items [c·count/C, (c+1)·count/C), is
-  // computed into its own buffer, and the buffers are summed in chunk order.
+  // computed into its own buffer, and the buffers are summed in chunk order (in double).
   double BatchGradient(const LstmModel& m, int count, double scale, Eigen::VectorXd& out) {
-    const int chunks = std::min<int>(static_cast<int>(chunk_grad.size()), count);
-    ParallelFor(chunks, [&](LstmSequenceGraph& graph, int c) {
-      chunk_grad[c].setZero();
+    if (s.single_precision) {
+      params_f = m.params().cast<float>();
+      return BatchGradient(graphs_f, params_f.data(), m, count, scale, chunk_grad_f, out);
+    }
+    return BatchGradient(graphs, m.params().data(), m, count, scale, chunk_grad, out);
+  }
+  template <class T>
+  double BatchGradient(tbb::enumerable_thread_specific<LstmSequenceGraphT<T>>& g, const T* params,
+                       const LstmModel& m, int count, double scale,
+                       std::vector<Eigen::Matrix<T, Eigen::Dynamic, 1>>& chunk, Eigen::VectorXd& out) {
+    const int chunks = std::min<int>(static_cast<int>(chunk.size()), count);
+    ParallelFor(g, chunks, [&](LstmSequenceGraphT<T>& graph, int c) {
+      chunk[c].setZero();
       double l = 0.0;
       const int begin = c * count / chunks, end = (c + 1) * count / chunks;
       for (int i = begin; i < end; ++i)
-        l += graph.Run(m, sequences[i], s.horizon, s.history, s.window_stride, scale,
-                       chunk_grad[c].data());
+        l += graph.Run(m, params, sequences[i], s.horizon, s.history, s.window_stride, scale,
+                       chunk[c].data());
       chunk_loss[c] = l;
     });
     out.setZero();
     double batch_loss = 0.0;
     for (int c = 0; c < chunks; ++c) {
-      out += chunk_grad[c];
+      out += chunk[c].template cast<double>();
       batch_loss += chunk_loss[c];
     }
     return batch_loss;
@@ -280,19 +294,29 @@ struct LstmTrainer::Impl {
   // returns item_loss, of which [0, count) hold them.
   const std::vector<double>& SequenceLosses(const LstmModel& m, int count) {
     item_loss.resize(sequences.size());
-    ParallelFor(count, [&](LstmSequenceGraph& graph, int i) {
-      item_loss[i] = graph.Run(m, sequences[i], s.horizon, 0, 1, 1.0, nullptr);
-    });
+    if (s.single_precision) {
+      params_f = m.params().cast<float>();
+      ParallelFor(graphs_f, count, [&](LstmSequenceGraphF& graph, int i) {
+        item_loss[i] = graph.Run(m, params_f.data(), sequences[i], s.horizon, 0, 1, 1.0, nullptr);
+      });
+    } else {
+      ParallelFor(graphs, count, [&](LstmSequenceGraph& graph, int i) {
+        item_loss[i] = graph.Run(m, sequences[i], s.horizon, 0, 1, 1.0, nullptr);
+      });
+    }
     return item_loss;
   }
 
   LstmTrainSettings s;
   tbb::task_arena arena;
   EpisodeCache episodes;
-  tbb::enumerable_thread_specific<LstmSequenceGraph> graphs;
+  tbb::enumerable_thread_specific<LstmSequenceGraph> graphs;     // double arithmetic
+  tbb::enumerable_thread_specific<LstmSequenceGraphF> graphs_f;  // single precision
+  Eigen::VectorXf params_f;                  // (num_params) θ rounded to float, per batch
   std::vector<AgentEpisode> train_items, validation_items;
   std::vector<AgentSequence> sequences;      // one mini-batch
-  std::vector<Eigen::VectorXd> chunk_grad;  // [chunk] (num_params)
+  std::vector<Eigen::VectorXd> chunk_grad;  // [chunk] (num_params), double arithmetic
+  std::vector<Eigen::VectorXf> chunk_grad_f;  // [chunk] (num_params), single precision
   std::vector<double> chunk_loss;           // [chunk]
   std::vector<double> item_loss;            // [sequence]
   Eigen::VectorXd grad;                     // (num_params) the batch gradient

@@ -43,6 +43,7 @@ struct LstmTrainSettings {
   uint64_t seed = 1;                 // initialisation, split and shuffling
   int threads = 0;                   // TBB threads; 0 = all cores (results do not depend on it)
   int gradient_chunks = 8;           // fixed partition of each batch (the determinism unit)
+  bool single_precision = true;      // network arithmetic in float (weights stay double); false = double
 
   // Ranges of the fields above that the command line sets (Validate checks them).
   static constexpr Bounds kHorizonBounds = Bounds::Closed(1, kMaxPredictionHorizon);

@@ -45,22 +45,24 @@ Trajectory Episode(int rows, int salt) {
   return t;
 }
 
+// One batched cell step (layer 0) of `cols` columns, as the predictor runs it per agent set.
 void BM_LstmCellStep(benchmark::State& state) {
-  const int hidden = static_cast<int>(state.range(0));
+  const int hidden = static_cast<int>(state.range(0)), cols = static_cast<int>(state.range(1));
   const auto model = Model(1, hidden);
-  LstmHiddenVector h = LstmHiddenVector::Zero(hidden), c = LstmHiddenVector::Zero(hidden);
-  LstmGateVector gates(4 * hidden);
-  LstmFeatureVector x = LstmFeatureVector::Constant(model->num_features(), 0.3);
+  const LstmInferenceWeights w(*model);
+  std::vector<float> in(static_cast<size_t>(w.depth(0)) * cols, 0.3f);
+  std::vector<float> z(static_cast<size_t>(w.rows()) * cols), c(hidden * cols, 0.0f), h(hidden * cols);
   for (auto _ : state) {
-    LstmCellStep(*model, 0, x.data(), h, c, gates);
+    LstmCellStepBatch(w, hidden, 0, in.data(), cols, z.data(), c.data(), h.data());
     benchmark::DoNotOptimize(h.data());
     benchmark::ClobberMemory();
   }
-  state.SetItemsProcessed(state.iterations());
+  state.SetItemsProcessed(state.iterations() * cols);
 }
-BENCHMARK(BM_LstmCellStep)->Arg(32)->Arg(64)->Arg(128);
+BENCHMARK(BM_LstmCellStep)->Args({32, 1})->Args({64, 1})->Args({64, 2})->Args({128, 1});
 
-// One Predict (H = 10: H − 2 roll-out steps through every layer) after a 30-step history.
+// One Observe and the first Predict after it, which rolls out every agent (2 agents, H = 10:
+// H − 2 roll-out steps through every layer), after a 30-step history.
 void BM_LstmPredict(benchmark::State& state) {
   const auto model = Model(static_cast<int>(state.range(1)), static_cast<int>(state.range(0)));
   LstmPredictor p(model);
@@ -74,6 +76,7 @@ void BM_LstmPredict(benchmark::State& state) {
   }
   PredictedTrack out;
   for (auto _ : state) {
+    p.Observe(joint);
     benchmark::DoNotOptimize(p.Predict(0, out));
     benchmark::ClobberMemory();
   }

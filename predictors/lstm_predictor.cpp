@@ -3,6 +3,8 @@
 // nothing but the LstmPredictor and the cell kernels (docs/predictor.md, "No allocation").
 #include "predictors/lstm_predictor.h"
 
+#include <algorithm>
+#include <cstring>
 #include <stdexcept>
 #include <utility>
 
@@ -10,42 +12,128 @@
 
 namespace endocp {
 
-void LstmState::Reset(int layers, int hidden) {
-  for (int l = 0; l < layers; ++l) {
-    h[l].setZero(hidden);
-    c[l].setZero(hidden);
+namespace {
+
+constexpr int kRowBlock = 16;   // rows of A per register block: two 8-float vectors
+constexpr int kColBlock = 4;    // columns per register block (2 × 4 accumulators)
+
+// Eight floats; GCC lowers it to two SSE registers where AVX is absent.
+typedef float Float8 __attribute__((vector_size(32)));
+
+inline Float8 Load8(const float* p) {
+  Float8 v;
+  std::memcpy(&v, p, sizeof v);
+  return v;
+}
+
+inline void Store8(float* p, Float8 v) { std::memcpy(p, &v, sizeof v); }
+
+// a · s + acc, fused where the ISA has FMA (the same instruction on every call, so a
+// build's results are deterministic).
+inline Float8 MulAdd(Float8 a, float s, Float8 acc) {
+#if defined(__FMA__)
+  return __builtin_ia32_vfmaddps256(a, Float8{} + s, acc);
+#else
+  return a * s + acc;
+#endif
+}
+
+// z[:, c] = b + A in[:, c] for C columns (A: rows × depth, column-major, rows % 16 == 0;
+// in: depth × C with leading dimension `depth`; z: rows × C with leading dimension rows).
+// Each 16-row block of A is read once for all C columns.
+template <int C>
+void GateProductBlock(const float* A, const float* b, int rows, int depth, const float* in,
+                      float* z) {
+  for (int r = 0; r < rows; r += kRowBlock) {
+    Float8 acc0[C], acc1[C];
+    const Float8 b0 = Load8(b + r), b1 = Load8(b + r + 8);
+    for (int c = 0; c < C; ++c) {
+      acc0[c] = b0;
+      acc1[c] = b1;
+    }
+    const float* a = A + r;
+    for (int k = 0; k < depth; ++k, a += rows) {
+      const Float8 a0 = Load8(a), a1 = Load8(a + 8);
+      for (int c = 0; c < C; ++c) {
+        const float s = in[c * depth + k];
+        acc0[c] = MulAdd(a0, s, acc0[c]);
+        acc1[c] = MulAdd(a1, s, acc1[c]);
+      }
+    }
+    for (int c = 0; c < C; ++c) {
+      Store8(z + c * rows + r, acc0[c]);
+      Store8(z + c * rows + r + 8, acc1[c]);
+    }
   }
 }
 
-void LstmCellStep(const LstmModel& model, int layer, const double* x, LstmHiddenVector& h,
-                  LstmHiddenVector& c, LstmGateVector& gates) {
-  const int n = model.hidden();
-  gates.resize(4 * n);
-  const Eigen::Map<const Eigen::VectorXd> xin(x, model.layer_input(layer));
-  gates.noalias() = model.W(layer) * xin;
-  gates.noalias() += model.U(layer) * h;
-  gates += model.B(layer);
-  LstmCellGates(gates, c, c, LstmNoTanhC{}, h);  // c in place
-}
-
-void LstmForwardStep(const LstmModel& model, const double* x_normalised, LstmState& state,
-                     LstmGateVector& gates, double* y) {
-  const double* in = x_normalised;
-  for (int l = 0; l < model.num_layers(); ++l) {
-    LstmCellStep(model, l, in, state.h[l], state.c[l], gates);
-    in = state.h[l].data();
+void GateProduct(const float* A, const float* b, int rows, int depth, const float* in, int cols,
+                 float* z) {
+  for (int c0 = 0; c0 < cols; c0 += kColBlock) {
+    const float* x = in + c0 * depth;
+    float* out = z + c0 * rows;
+    switch (std::min(kColBlock, cols - c0)) {
+      case 1: GateProductBlock<1>(A, b, rows, depth, x, out); break;
+      case 2: GateProductBlock<2>(A, b, rows, depth, x, out); break;
+      case 3: GateProductBlock<3>(A, b, rows, depth, x, out); break;
+      default: GateProductBlock<4>(A, b, rows, depth, x, out); break;
+    }
   }
-  const int top = model.num_layers() - 1;
-  Eigen::Map<Eigen::Vector2d> out(y);
-  out.noalias() = model.Wout() * state.h[top];
-  out += model.Bout();
 }
 
-LstmPredictor::LstmPredictor(std::shared_ptr<const LstmModel> model) : model_(std::move(model)) {
-  if (!model_) throw std::invalid_argument("LstmPredictor: no model");
+std::shared_ptr<const LstmModel> NonNull(std::shared_ptr<const LstmModel> model) {
+  if (!model) throw std::invalid_argument("LstmPredictor: no model");
+  return model;
+}
+
+}  // namespace
+
+LstmInferenceWeights::LstmInferenceWeights(const LstmModel& m) {
+  const int n = m.hidden();
+  rows_ = (4 * n + kRowBlock - 1) / kRowBlock * kRowBlock;
+  for (int l = 0; l < m.num_layers(); ++l) {
+    const int in = m.layer_input(l);
+    depth_[l] = in + n;
+    a_[l].assign(static_cast<size_t>(rows_) * depth_[l], 0.0f);
+    b_[l].assign(rows_, 0.0f);
+    const double* w = m.w(l);
+    const double* u = m.u(l);
+    for (int k = 0; k < in; ++k)
+      for (int r = 0; r < 4 * n; ++r)
+        a_[l][static_cast<size_t>(k) * rows_ + r] = static_cast<float>(w[k * 4 * n + r]);
+    for (int k = 0; k < n; ++k)
+      for (int r = 0; r < 4 * n; ++r)
+        a_[l][static_cast<size_t>(in + k) * rows_ + r] = static_cast<float>(u[k * 4 * n + r]);
+    for (int r = 0; r < 4 * n; ++r) b_[l][r] = static_cast<float>(m.b(l)[r]);
+  }
+  out_w_.resize(static_cast<size_t>(kLstmOutputs) * n);
+  for (int i = 0; i < kLstmOutputs * n; ++i) out_w_[i] = static_cast<float>(m.out_w()[i]);
+  for (int i = 0; i < kLstmOutputs; ++i) out_b_[i] = static_cast<float>(m.out_b()[i]);
+}
+
+void LstmCellStepBatch(const LstmInferenceWeights& w, int hidden, int layer, const float* in,
+                       int cols, float* z, float* c, float* h) {
+  const int rows = w.rows();
+  GateProduct(w.a(layer), w.b(layer), rows, w.depth(layer), in, cols, z);
+  using Map = Eigen::Map<Eigen::MatrixXf, 0, Eigen::OuterStride<>>;
+  Map gates(z, 4 * hidden, cols, Eigen::OuterStride<>(rows));
+  Eigen::Map<Eigen::MatrixXf> cm(c, hidden, cols), hm(h, hidden, cols);
+  LstmCellGates(gates, cm, cm, LstmNoTanhC{}, hm);  // c in place
+}
+
+LstmPredictor::LstmPredictor(std::shared_ptr<const LstmModel> model)
+    : model_(NonNull(std::move(model))), weights_(*model_) {
   last_.setZero();
-  gates_.setZero(4 * model_->hidden());
-  x_.setZero(model_->num_features());
+  const int n = model_->hidden();
+  for (int l = 0; l < model_->num_layers(); ++l) {
+    h_[l].setZero(n, kMaxPredictedAgents);
+    c_[l].setZero(n, kMaxPredictedAgents);
+    roll_h_[l].setZero(n, kMaxPredictedAgents);
+    roll_c_[l].setZero(n, kMaxPredictedAgents);
+  }
+  // Layer l reads (in_l + H, N) with leading dimension in_l + H; the largest is in_.
+  in_.setZero(std::max(model_->num_features(), n) + n, kMaxPredictedAgents);
+  z_.setZero(weights_.rows(), kMaxPredictedAgents);
 }
 
 void LstmPredictor::Reset(int num_agents, int horizon) {
@@ -56,8 +144,11 @@ void LstmPredictor::Reset(int num_agents, int horizon) {
   num_agents_ = num_agents;
   horizon_ = horizon;
   observed_ = 0;
-  for (int i = 0; i < num_agents; ++i) state_[i].Reset(model_->num_layers(), model_->hidden());
-  rollout_.Reset(model_->num_layers(), model_->hidden());
+  rolled_out_ = false;
+  for (int l = 0; l < model_->num_layers(); ++l) {
+    h_[l].setZero();
+    c_[l].setZero();
+  }
 }
 
 int LstmPredictor::OthersInFrame(int agent, FramePoint* others) const {
@@ -71,13 +162,45 @@ int LstmPredictor::OthersInFrame(int agent, FramePoint* others) const {
 }
 
 void LstmPredictor::NormalisedFeatures(const FramePoint& self, const FramePoint* others,
-                                       int num_others) {
+                                       int num_others, int col) {
   const LstmNormalization& nz = model_->normalization;
   const int f = model_->num_features();
   int slots[kLstmMaxNeighbours];
+  double x[kLstmMaxFeatures];
   BuildLstmFeatures(self.px, self.py, self.dx, self.dy, others, num_others,
-                    model_->config().neighbours, x_.data(), slots);
-  for (int i = 0; i < f; ++i) x_[i] = (x_[i] - nz.input_mean[i]) / nz.input_std[i];
+                    model_->config().neighbours, x, slots);
+  const int depth = weights_.depth(0);
+  float* dst = in_.data() + static_cast<size_t>(col) * depth;
+  for (int i = 0; i < f; ++i) dst[i] = static_cast<float>((x[i] - nz.input_mean[i]) / nz.input_std[i]);
+}
+
+void LstmPredictor::StepAllAgents(StateMatrix* h, StateMatrix* c, const double (*d)[2],
+                                  double (*d_next)[2]) {
+  const int n = model_->hidden(), layers = model_->num_layers(), cols = num_agents_;
+  for (int l = 0; l < layers; ++l) {
+    const int depth = weights_.depth(l), in = depth - n;
+    // [x; h_prev] per column: x is in place for layer 0; above, x is this step's h of the
+    // layer below (written by the previous iteration).
+    for (int col = 0; col < cols; ++col) {
+      float* dst = in_.data() + static_cast<size_t>(col) * depth;
+      if (l > 0) std::copy_n(h[l - 1].data() + static_cast<size_t>(col) * n, in, dst);
+      std::copy_n(h[l].data() + static_cast<size_t>(col) * n, n, dst + in);
+    }
+    LstmCellStepBatch(weights_, n, l, in_.data(), cols, z_.data(), c[l].data(), h[l].data());
+  }
+  const LstmNormalization& nz = model_->normalization;
+  const float* wo = weights_.out_w();
+  const float* top = h[layers - 1].data();
+  for (int col = 0; col < cols; ++col) {
+    float y0 = weights_.out_b()[0], y1 = weights_.out_b()[1];
+    const float* hc = top + static_cast<size_t>(col) * n;
+    for (int k = 0; k < n; ++k) {
+      y0 += wo[2 * k] * hc[k];
+      y1 += wo[2 * k + 1] * hc[k];
+    }
+    d_next[col][0] = d[col][0] + (nz.output_mean[0] + nz.output_std[0] * static_cast<double>(y0));
+    d_next[col][1] = d[col][1] + (nz.output_mean[1] + nz.output_std[1] * static_cast<double>(y1));
+  }
 }
 
 void LstmPredictor::Observe(const JointState& joint) {
@@ -90,53 +213,69 @@ void LstmPredictor::Observe(const JointState& joint) {
       frame_sin_[i] = std::sin(last_(2, i));
     }
   }
-  const LstmNormalization& nz = model_->normalization;
   FramePoint others[kMaxPredictedAgents];
+  double d[kMaxPredictedAgents][2];
   for (int i = 0; i < num_agents_; ++i) {
     self_[i] = ToAgentFrame(frame_cos_[i], frame_sin_[i], last_.col(i).data(), dt);
     const int m = OthersInFrame(i, others);
-    NormalisedFeatures(self_[i], others, m);
-    double y[kLstmOutputs];
-    LstmForwardStep(*model_, x_.data(), state_[i], gates_, y);
-    next_[i][0] = self_[i].dx + (nz.output_mean[0] + nz.output_std[0] * y[0]);
-    next_[i][1] = self_[i].dy + (nz.output_mean[1] + nz.output_std[1] * y[1]);
+    NormalisedFeatures(self_[i], others, m, i);
+    d[i][0] = self_[i].dx;
+    d[i][1] = self_[i].dy;
   }
+  StepAllAgents(h_, c_, d, next_);
   ++observed_;
+  rolled_out_ = false;
+}
+
+void LstmPredictor::RollOutAll() {
+  const int agents = num_agents_, H = horizon_;
+  FramePoint others[kMaxPredictedAgents][kMaxPredictedAgents];
+  FramePoint shifted[kMaxPredictedAgents];
+  int num_others[kMaxPredictedAgents];
+  double y[kMaxPredictedAgents][2], d[kMaxPredictedAgents][2], d_next[kMaxPredictedAgents][2];
+  for (int i = 0; i < agents; ++i) {
+    num_others[i] = OthersInFrame(i, others[i]);
+    // Ŷ_1 = P_t + d_t is kinematic; d̂_1 came from Observe's cell step at t.
+    const FramePoint& self = self_[i];
+    y[i][0] = self.px + self.dx;
+    y[i][1] = self.py + self.dy;
+    d[i][0] = next_[i][0];
+    d[i][1] = next_[i][1];
+    FromAgentFrame(frame_cos_[i], frame_sin_[i], y[i][0], y[i][1], &track_[i](0, 0),
+                   &track_[i](1, 0));
+  }
+  for (int l = 0; l < model_->num_layers(); ++l) {
+    roll_h_[l] = h_[l];
+    roll_c_[l] = c_[l];
+  }
+  for (int k = 1; k < H; ++k) {
+    const bool step = k + 1 < H;
+    for (int i = 0; i < agents; ++i) {
+      const double px = y[i][0], py = y[i][1];  // Ŷ_k
+      y[i][0] = px + d[i][0];                   // Ŷ_{k+1} = Ŷ_k + d̂_k
+      y[i][1] = py + d[i][1];
+      FromAgentFrame(frame_cos_[i], frame_sin_[i], y[i][0], y[i][1], &track_[i](0, k),
+                     &track_[i](1, k));
+      if (step) {
+        // Feed the prediction back: x̂_{t+k} from (Ŷ_k, d̂_k) and the others'
+        // constant-velocity extrapolation.
+        for (int j = 0; j < num_others[i]; ++j)
+          shifted[j] = ExtrapolateConstantVelocity(others[i][j], k);
+        NormalisedFeatures(FramePoint{px, py, d[i][0], d[i][1]}, shifted, num_others[i], i);
+      }
+    }
+    if (!step) break;
+    // One cell step of every agent's roll-out, d̂_{k+1} = d̂_k + (μ_y + σ_y ⊙ ỹ).
+    StepAllAgents(roll_h_, roll_c_, d, d_next);
+    std::copy_n(&d_next[0][0], 2 * agents, &d[0][0]);
+  }
+  rolled_out_ = true;
 }
 
 bool LstmPredictor::Predict(int agent, PredictedTrack& out) {
   if (observed_ == 0 || agent < 0 || agent >= num_agents_) return false;
-  const LstmNormalization& nz = model_->normalization;
-  const double c0 = frame_cos_[agent], s0 = frame_sin_[agent];
-  FramePoint others[kMaxPredictedAgents];
-  FramePoint shifted[kMaxPredictedAgents];
-  const int m = OthersInFrame(agent, others);
-
-  // Ŷ_1 = P_t + d_t is kinematic; d̂_1 came from Observe's cell step at t.
-  const FramePoint& self = self_[agent];
-  double yx = self.px + self.dx, yy = self.py + self.dy;  // Ŷ_k
-  double dx = next_[agent][0], dy = next_[agent][1];      // d̂_k
-  FromAgentFrame(c0, s0, yx, yy, &out(0, 0), &out(1, 0));
-  for (int l = 0; l < model_->num_layers(); ++l) {
-    rollout_.h[l] = state_[agent].h[l];
-    rollout_.c[l] = state_[agent].c[l];
-  }
-  for (int k = 1; k < horizon_; ++k) {
-    const double px = yx, py = yy, pdx = dx, pdy = dy;  // Ŷ_k, d̂_k
-    yx = px + pdx;                                      // Ŷ_{k+1} = Ŷ_k + d̂_k
-    yy = py + pdy;
-    FromAgentFrame(c0, s0, yx, yy, &out(0, k), &out(1, k));
-    if (k + 1 < horizon_) {
-      // Feed the prediction back: x̂_{t+k} from (Ŷ_k, d̂_k) and the others' constant-velocity
-      // extrapolation, one cell step, d̂_{k+1} = d̂_k + (μ_y + σ_y ⊙ ỹ).
-      for (int j = 0; j < m; ++j) shifted[j] = ExtrapolateConstantVelocity(others[j], k);
-      NormalisedFeatures(FramePoint{px, py, pdx, pdy}, shifted, m);
-      double y[kLstmOutputs];
-      LstmForwardStep(*model_, x_.data(), rollout_, gates_, y);
-      dx = pdx + (nz.output_mean[0] + nz.output_std[0] * y[0]);
-      dy = pdy + (nz.output_mean[1] + nz.output_std[1] * y[1]);
-    }
-  }
+  if (!rolled_out_) RollOutAll();
+  out.leftCols(horizon_) = track_[agent].leftCols(horizon_);
   return out.leftCols(horizon_).allFinite();
 }
 

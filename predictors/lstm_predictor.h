@@ -1,12 +1,16 @@
 // LSTM trajectory predictor (TrajPred in the paper), inference side. Per agent the
-// recurrent state is advanced once per Observe (one cell step per layer); Predict copies
-// it and rolls out recursively, each predicted increment fed back as the next input.
-// Everything is sized to compile-time maxima, so Observe and Predict allocate nothing
+// recurrent state is advanced once per Observe (one cell step per layer); the first
+// Predict after an Observe rolls out every agent at once, each predicted increment fed
+// back as the next input, and later Predicts return those roll-outs. All agents of an
+// episode go through one matrix–matrix gate product per layer and step (N columns), in
+// float (docs/predictor.md, "Precision"). Everything is sized at construction or to
+// compile-time maxima, so Observe and Predict allocate nothing
 // (tests/predictors/test_lstm_nomalloc.cpp). Features and roll-out: docs/predictor.md.
 #pragma once
 
 #include <memory>
 #include <string>
+#include <vector>
 
 #include <Eigen/Core>
 
@@ -15,28 +19,34 @@
 
 namespace endocp {
 
-using LstmHiddenVector = Eigen::Matrix<double, Eigen::Dynamic, 1, 0, kLstmMaxHidden, 1>;
-using LstmGateVector = Eigen::Matrix<double, Eigen::Dynamic, 1, 0, 4 * kLstmMaxHidden, 1>;
-using LstmFeatureVector = Eigen::Matrix<double, Eigen::Dynamic, 1, 0, kLstmMaxFeatures, 1>;
+// The model's weights rounded to float and laid out for the gate product: per layer l,
+// A_l = [W_l U_l] (rows × (in_l + H), column-major; rows = 4H rounded up to a multiple of
+// 16, the padding rows zero) and b_l (rows); W_out (2, H) and b_out (2).
+class LstmInferenceWeights {
+ public:
+  explicit LstmInferenceWeights(const LstmModel& model);
+  int rows() const { return rows_; }
+  int depth(int l) const { return depth_[l]; }  // in_l + H
+  const float* a(int l) const { return a_[l].data(); }
+  const float* b(int l) const { return b_[l].data(); }
+  const float* out_w() const { return out_w_.data(); }
+  const float* out_b() const { return out_b_; }
 
-// Recurrent state of one agent: h and c per layer, each (H).
-struct LstmState {
-  LstmHiddenVector h[kLstmMaxLayers];
-  LstmHiddenVector c[kLstmMaxLayers];
-  void Reset(int layers, int hidden);  // zero state of the given size
+ private:
+  int rows_ = 0;
+  int depth_[kLstmMaxLayers] = {};
+  std::vector<float> a_[kLstmMaxLayers], b_[kLstmMaxLayers], out_w_;
+  float out_b_[kLstmOutputs] = {};
 };
 
-// One cell step of layer l with input x (in_l):
-//   z = W_l x + U_l h + b_l;  i, f, o = σ(z_i, z_f, z_o), g = tanh(z_g)
-//   c ← f ⊙ c + i ⊙ g;  h ← o ⊙ tanh(c).
-// `gates` is scratch (4H). The gate arithmetic is LstmCellGates (lstm_cell.h), the same
-// code training runs.
-void LstmCellStep(const LstmModel& model, int layer, const double* x, LstmHiddenVector& h,
-                  LstmHiddenVector& c, LstmGateVector& gates);
-
-// All layers with normalised input x̃ (F), then the output ỹ = W_out h_top + b_out (2).
-void LstmForwardStep(const LstmModel& model, const double* x_normalised, LstmState& state,
-                     LstmGateVector& gates, double* y);
+// One cell step of layer l for `cols` columns (≤ kMaxPredictedAgents) at once:
+//   z = A_l [x; h_prev] + b_l;  i, f, o = σ(z_i, z_f, z_o), g = tanh(z_g)
+//   c ← f ⊙ c + i ⊙ g;  h ← o ⊙ tanh(c)
+// `in` (in_l + H, cols) holds [x; h_prev] per column; `z` (rows, cols) is scratch; `c`
+// (H, cols) is updated in place and `h` (H, cols) written. The gate arithmetic is
+// LstmCellGates (lstm_cell.h), the same code training runs.
+void LstmCellStepBatch(const LstmInferenceWeights& w, int hidden, int layer, const float* in,
+                       int cols, float* z, float* c, float* h);
 
 class LstmPredictor final : public TrajectoryPredictor {
  public:
@@ -51,24 +61,40 @@ class LstmPredictor final : public TrajectoryPredictor {
   const LstmModel& model() const { return *model_; }
 
  private:
+  using StateMatrix =
+      Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, 0, kLstmMaxHidden, kMaxPredictedAgents>;
+  using InputMatrix = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, 0,
+                                    2 * kLstmMaxHidden, kMaxPredictedAgents>;
+  using GateMatrix = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, 0,
+                                   4 * kLstmMaxHidden + 16, kMaxPredictedAgents>;
+
   // The other agents' points at the last observation, in agent i's frame; returns count.
   int OthersInFrame(int agent, FramePoint* others) const;
-  // x̃ (F) for agent i at own point `self` with the others given.
-  void NormalisedFeatures(const FramePoint& self, const FramePoint* others, int num_others);
+  // Writes x̃ (F) of column `col` of in_ for an agent at own point `self`, others given.
+  void NormalisedFeatures(const FramePoint& self, const FramePoint* others, int num_others,
+                          int col);
+  // Every layer on the N columns of in_ (features already in place), state h, c updated;
+  // then d̂_next = d + μ_y + σ_y ⊙ (W_out h_top + b_out) per column, from d (2, N).
+  void StepAllAgents(StateMatrix* h, StateMatrix* c, const double (*d)[2], double (*d_next)[2]);
+  // The roll-outs of every agent from the state at t into track_.
+  void RollOutAll();
 
   std::shared_ptr<const LstmModel> model_;
+  LstmInferenceWeights weights_;
   int num_agents_ = 0;
   int horizon_ = 0;
   int observed_ = 0;
+  bool rolled_out_ = false;                     // track_ holds the roll-outs from t
   double frame_cos_[kMaxPredictedAgents] = {};  // cos θ_i(0): agent i's frame
   double frame_sin_[kMaxPredictedAgents] = {};  // sin θ_i(0)
   Eigen::Matrix<double, 4, kMaxPredictedAgents> last_;  // (4, N) last observed (x, y, θ, v)
   FramePoint self_[kMaxPredictedAgents] = {};           // agent i's (P, d) at t, own frame
   double next_[kMaxPredictedAgents][2] = {};            // d̂_{t+1} of agent i, own frame
-  LstmState state_[kMaxPredictedAgents];                // advanced by Observe
-  LstmState rollout_;                                   // Predict's working copy
-  LstmGateVector gates_;                                // (4H) scratch
-  LstmFeatureVector x_;                                 // (F) scratch, normalised
+  StateMatrix h_[kLstmMaxLayers], c_[kLstmMaxLayers];  // (H, N) per layer, advanced by Observe
+  StateMatrix roll_h_[kLstmMaxLayers], roll_c_[kLstmMaxLayers];  // (H, N) the roll-outs' copies
+  InputMatrix in_;  // [x; h_prev] (in_l + H, N) scratch, read with leading dimension in_l + H
+  GateMatrix z_;                                        // (rows, N) scratch
+  PredictedTrack track_[kMaxPredictedAgents];           // roll-out of agent i from t (world)
 };
 
 }  // namespace endocp

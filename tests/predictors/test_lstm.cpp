@@ -208,7 +208,8 @@ double PredictorLoss(TrajectoryPredictor& p, const Trajectory& tr, int agent, in
 }
 
 TEST(LstmInference, AgreesWithTheTrainingGraphOnEveryWindow) {
-  for (int agents : {2, 3}) {
+  // 6 agents: the predictor's gate product takes its columns (agents) 4 at a time.
+  for (int agents : {2, 3, 6}) {
     auto model = RandomModel(2, 6, agents - 1, 21 + agents, 0.4);
     const Trajectory tr = MakeEpisode(agents, 40, 9);
     LstmPredictor predictor(model);
@@ -218,7 +219,9 @@ TEST(LstmInference, AgreesWithTheTrainingGraphOnEveryWindow) {
       MakeAgentSequence(tr, a, kDt, seq);
       const double train = graph.Run(*model, seq, 10, 0, 1, 1.0, nullptr);
       const double infer = PredictorLoss(predictor, tr, a, 10);
-      EXPECT_NEAR(train, infer, 1e-10 * infer) << "agents " << agents << " agent " << a;
+      // The predictor's network runs in float (docs/predictor.md, "Precision"): the two
+      // agree to float rounding, far below what a wrong feature or state would change.
+      EXPECT_NEAR(train, infer, 1e-4 * infer) << "agents " << agents << " agent " << a;
     }
   }
 }

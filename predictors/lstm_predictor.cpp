@@ -14,8 +14,8 @@ namespace endocp {
 
 namespace {
 
-constexpr int kRowBlock = 16;   // rows of A per register block: two 8-float vectors
-constexpr int kColBlock = 4;    // columns per register block (2 × 4 accumulators)
+constexpr int kRowPad = 32;    // rows of A are padded to a multiple of this
+constexpr int kColBlock = 4;   // columns per register block
 
 // Eight floats; GCC lowers it to two SSE registers where AVX is absent.
 typedef float Float8 __attribute__((vector_size(32)));
@@ -38,32 +38,30 @@ inline Float8 MulAdd(Float8 a, float s, Float8 acc) {
 #endif
 }
 
-// z[:, c] = b + A in[:, c] for C columns (A: rows × depth, column-major, rows % 16 == 0;
+// z[:, c] = b + A in[:, c] for C columns (A: rows × depth, column-major, rows % (8 V) == 0;
 // in: depth × C with leading dimension `depth`; z: rows × C with leading dimension rows).
-// Each 16-row block of A is read once for all C columns.
-template <int C>
+// Each block of 8 V rows of A is read once for all C columns; V · C independent
+// accumulators (8 for C ≤ 2) hide the FMA latency.
+template <int V, int C>
 void GateProductBlock(const float* A, const float* b, int rows, int depth, const float* in,
                       float* z) {
-  for (int r = 0; r < rows; r += kRowBlock) {
-    Float8 acc0[C], acc1[C];
-    const Float8 b0 = Load8(b + r), b1 = Load8(b + r + 8);
-    for (int c = 0; c < C; ++c) {
-      acc0[c] = b0;
-      acc1[c] = b1;
+  for (int r = 0; r < rows; r += 8 * V) {
+    Float8 acc[C][V];
+    for (int v = 0; v < V; ++v) {
+      const Float8 bias = Load8(b + r + 8 * v);
+      for (int c = 0; c < C; ++c) acc[c][v] = bias;
     }
     const float* a = A + r;
     for (int k = 0; k < depth; ++k, a += rows) {
-      const Float8 a0 = Load8(a), a1 = Load8(a + 8);
+      Float8 w[V];
+      for (int v = 0; v < V; ++v) w[v] = Load8(a + 8 * v);
       for (int c = 0; c < C; ++c) {
         const float s = in[c * depth + k];
-        acc0[c] = MulAdd(a0, s, acc0[c]);
-        acc1[c] = MulAdd(a1, s, acc1[c]);
+        for (int v = 0; v < V; ++v) acc[c][v] = MulAdd(w[v], s, acc[c][v]);
       }
     }
-    for (int c = 0; c < C; ++c) {
-      Store8(z + c * rows + r, acc0[c]);
-      Store8(z + c * rows + r + 8, acc1[c]);
-    }
+    for (int c = 0; c < C; ++c)
+      for (int v = 0; v < V; ++v) Store8(z + c * rows + r + 8 * v, acc[c][v]);
   }
 }
 
@@ -73,10 +71,10 @@ void GateProduct(const float* A, const float* b, int rows, int depth, const floa
     const float* x = in + c0 * depth;
     float* out = z + c0 * rows;
     switch (std::min(kColBlock, cols - c0)) {
-      case 1: GateProductBlock<1>(A, b, rows, depth, x, out); break;
-      case 2: GateProductBlock<2>(A, b, rows, depth, x, out); break;
-      case 3: GateProductBlock<3>(A, b, rows, depth, x, out); break;
-      default: GateProductBlock<4>(A, b, rows, depth, x, out); break;
+      case 1: GateProductBlock<4, 1>(A, b, rows, depth, x, out); break;
+      case 2: GateProductBlock<4, 2>(A, b, rows, depth, x, out); break;
+      case 3: GateProductBlock<2, 3>(A, b, rows, depth, x, out); break;
+      default: GateProductBlock<2, 4>(A, b, rows, depth, x, out); break;
     }
   }
 }
@@ -90,7 +88,7 @@ std::shared_ptr<const LstmModel> NonNull(std::shared_ptr<const LstmModel> model)
 
 LstmInferenceWeights::LstmInferenceWeights(const LstmModel& m) {
   const int n = m.hidden();
-  rows_ = (4 * n + kRowBlock - 1) / kRowBlock * kRowBlock;
+  rows_ = (4 * n + kRowPad - 1) / kRowPad * kRowPad;
   for (int l = 0; l < m.num_layers(); ++l) {
     const int in = m.layer_input(l);
     depth_[l] = in + n;

@@ -21,7 +21,7 @@ namespace endocp {
 
 // The model's weights rounded to float and laid out for the gate product: per layer l,
 // A_l = [W_l U_l] (rows × (in_l + H), column-major; rows = 4H rounded up to a multiple of
-// 16, the padding rows zero) and b_l (rows); W_out (2, H) and b_out (2).
+// 32, the padding rows zero) and b_l (rows); W_out (2, H) and b_out (2).
 class LstmInferenceWeights {
  public:
   explicit LstmInferenceWeights(const LstmModel& model);
@@ -66,7 +66,7 @@ class LstmPredictor final : public TrajectoryPredictor {
   using InputMatrix = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, 0,
                                     2 * kLstmMaxHidden, kMaxPredictedAgents>;
   using GateMatrix = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, 0,
-                                   4 * kLstmMaxHidden + 16, kMaxPredictedAgents>;
+                                   4 * kLstmMaxHidden, kMaxPredictedAgents>;
 
   // The other agents' points at the last observation, in agent i's frame; returns count.
   int OthersInFrame(int agent, FramePoint* others) const;

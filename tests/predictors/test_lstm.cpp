@@ -168,6 +168,27 @@ TEST(LstmGradient, MatchesFiniteDifferencesShortHorizons) {
   GradientCheck(2, 1, 4, 1, 3, 3);  // H = 3: one roll-out step
 }
 
+// The float graph (what training runs) against the double graph, itself checked against
+// finite differences above: the same loss and gradient up to float rounding.
+TEST(LstmGradient, FloatGraphAgreesWithTheDoubleGraph) {
+  auto model = RandomModel(2, 8, 2, 31);
+  const Trajectory tr = MakeEpisode(3, 40, 6);
+  AgentSequence seq;
+  MakeAgentSequence(tr, 1, kDt, seq);
+  const int64_t np = model->num_params();
+  Eigen::VectorXd grad_d = Eigen::VectorXd::Zero(np);
+  Eigen::VectorXf grad_f = Eigen::VectorXf::Zero(np);
+  const Eigen::VectorXf params_f = model->params().cast<float>();
+  LstmSequenceGraph graph_d;
+  LstmSequenceGraphF graph_f;
+  const double loss_d = graph_d.Run(*model, seq, 10, 0, 1, 0.5, grad_d.data());
+  const double loss_f = graph_f.Run(*model, params_f.data(), seq, 10, 0, 1, 0.5, grad_f.data());
+  EXPECT_NEAR(loss_f, loss_d, 1e-5 * loss_d);
+  const Eigen::VectorXd g = grad_f.cast<double>();
+  EXPECT_LT((g - grad_d).norm(), 1e-4 * grad_d.norm()) << "|g| = " << grad_d.norm();
+  EXPECT_GT(grad_d.norm(), 1e-3);
+}
+
 TEST(LstmGradient, TruncationLongerThanTheEpisodeIsFullBptt) {
   auto model = RandomModel(2, 4, 1, 11);
   const Trajectory tr = MakeEpisode(2, 30, 5);
@@ -400,6 +421,25 @@ TEST(LstmTraining, SameSeedGivesBitIdenticalWeightsAtOneAndTwoThreads) {
   EXPECT_NE(TrainLstm(source, other).model->params(), one.model->params());
   EXPECT_EQ(one.validation_episodes, two.validation_episodes);
   EXPECT_EQ(one.validation_episodes.size(), 2u);
+}
+
+// single_precision chooses the arithmetic: both train, to nearly the same weights, and the
+// flag really changes the computation.
+TEST(LstmTraining, SingleAndDoublePrecisionTrainToNearlyTheSameWeights) {
+  std::vector<Trajectory> eps;
+  for (int e = 0; e < 8; ++e) eps.push_back(MakeEpisode(2, 25 + 3 * e, 200 + e));
+  InMemoryTrajectorySource source(eps, kDt);
+  LstmTrainSettings s = SmallSettings(1);
+  const LstmTrainResult single = TrainLstm(source, s);
+  s.single_precision = false;
+  const LstmTrainResult twice = TrainLstm(source, s);
+  const Eigen::VectorXd& a = single.model->params();
+  const Eigen::VectorXd& b = twice.model->params();
+  EXPECT_NE(a, b);
+  EXPECT_LT((a - b).cwiseAbs().maxCoeff(), 1e-4);
+  ASSERT_EQ(single.epochs.size(), twice.epochs.size());
+  for (size_t i = 0; i < single.epochs.size(); ++i)
+    EXPECT_NEAR(single.epochs[i].train_loss, twice.epochs[i].train_loss, 1e-4 * twice.epochs[i].train_loss);
 }
 
 TEST(LstmTraining, LearnsToBeatConstantVelocityOnHeldOutEpisodes) {

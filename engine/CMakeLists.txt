@@ -2,6 +2,7 @@
 # Links solvers, predictors and calibration; only tools, tests and bench link it.
 add_library(endocp_engine
   episode_record.cpp
+  chunk_filters.cpp
   h5_schema.cpp
   episode_set_writer.cpp
   episode_set_reader.cpp
@@ -22,6 +23,6 @@ add_library(endocp_engine
 target_include_directories(endocp_engine PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(endocp_engine
   PUBLIC endocp_common endocp_solvers endocp_predictors endocp_calibration TBB::tbb Eigen3::Eigen
-  PRIVATE hdf5::hdf5 fmt::fmt)
+  PRIVATE hdf5::hdf5 fmt::fmt ZLIB::ZLIB)
 target_compile_definitions(endocp_engine PRIVATE
   ENDOCP_VERSION="${PROJECT_VERSION}" ENDOCP_GIT_COMMIT="${ENDOCP_GIT_COMMIT}")

@@ -19,31 +19,42 @@
 namespace endocp {
 namespace {
 
-// Every record is in the pipeline (< live), in the write queue (≤ its capacity) or with
+// One episode in flight: its record and, when the writer takes its chunks compressed, the
+// chunks the episode completes (staged in order, compressed in the parallel stage).
+struct Slot {
+  EpisodeRecord record;
+  std::unique_ptr<EpisodeChunks> chunks;  // null: the writer is given Append only
+};
+
+// Every slot is in the pipeline (< live), in the write queue (≤ its capacity) or with
 // the writer (≤ 1), so a pool of live + capacity + 1 always has a free one when the first
 // stage asks. Take and Return mark the hand-off that the uninstrumented queue makes.
-class RecordPool {
+class SlotPool {
  public:
-  RecordPool(const EpisodeSettings& episode, int size) : records_(static_cast<size_t>(size)) {
-    for (EpisodeRecord& r : records_) {
-      EpisodeWorker::AllocateRecord(episode, r);
-      free_.push(&r);
+  SlotPool(const EpisodeSettings& episode, EpisodeSetWriter* writer, int size)
+      : slots_(static_cast<size_t>(size)) {
+    for (Slot& s : slots_) {
+      EpisodeWorker::AllocateRecord(episode, s.record);
+      if (writer != nullptr) s.chunks = writer->NewChunks();
+      free_.push(&s);
     }
   }
-  EpisodeRecord* Take() {  // blocks until a record is free
-    EpisodeRecord* rec = nullptr;
-    free_.pop(rec);
-    ENDOCP_RECEIVE(rec);
-    return rec;
+  // Whether the writer's chunks are staged and compressed in the pipeline.
+  bool staged() const { return !slots_.empty() && slots_[0].chunks != nullptr; }
+  Slot* Take() {  // blocks until a slot is free
+    Slot* slot = nullptr;
+    free_.pop(slot);
+    ENDOCP_RECEIVE(slot);
+    return slot;
   }
-  void Return(EpisodeRecord* rec) {
-    ENDOCP_HAND_OFF(rec);
-    free_.push(rec);
+  void Return(Slot* slot) {
+    ENDOCP_HAND_OFF(slot);
+    free_.push(slot);
   }
 
  private:
-  std::vector<EpisodeRecord> records_;
-  tbb::concurrent_bounded_queue<EpisodeRecord*> free_;
+  std::vector<Slot> slots_;
+  tbb::concurrent_bounded_queue<Slot*> free_;
 };
 
 // The single writer: one thread, fed in index order through a bounded queue, makes every
@@ -52,7 +63,7 @@ class RecordPool {
 class WriterThread {
  public:
   WriterThread(EpisodeSetWriter* sink, const ProgressCallback& progress,
-               const BatchSettings& batch, int queue_capacity, RecordPool& pool)
+               const BatchSettings& batch, int queue_capacity, SlotPool& pool)
       : sink_(sink), progress_(progress), first_(batch.first_episode),
         total_(batch.num_episodes), pool_(pool) {
     queue_.set_capacity(queue_capacity);
@@ -60,9 +71,9 @@ class WriterThread {
   }
   ~WriterThread() { Stop(); }
 
-  void Push(EpisodeRecord* rec) {  // blocks while the queue is full
-    ENDOCP_HAND_OFF(rec);
-    queue_.push(rec);
+  void Push(Slot* slot) {  // blocks while the queue is full
+    ENDOCP_HAND_OFF(slot);
+    queue_.push(slot);
   }
   bool failed() const { return failed_.load(); }
   // Lets the thread write what is queued, and waits for it.
@@ -81,23 +92,30 @@ class WriterThread {
  private:
   void Loop() {
     for (;;) {
-      EpisodeRecord* rec = nullptr;
-      queue_.pop(rec);
-      if (rec == nullptr) break;
-      ENDOCP_RECEIVE(rec);
+      Slot* slot = nullptr;
+      queue_.pop(slot);
+      if (slot == nullptr) break;
+      ENDOCP_RECEIVE(slot);
       if (!failed_.load()) {
         try {
-          Write(*rec);
+          Write(*slot);
         } catch (...) {
           error_ = std::current_exception();
           failed_.store(true);
         }
       }
-      pool_.Return(rec);
+      pool_.Return(slot);
     }
   }
-  void Write(const EpisodeRecord& rec) {
-    if (sink_ != nullptr) sink_->Append(rec);
+  void Write(Slot& slot) {
+    const EpisodeRecord& rec = slot.record;
+    if (sink_ != nullptr) {
+      if (slot.chunks) {
+        sink_->AppendStaged(rec, *slot.chunks);
+      } else {
+        sink_->Append(rec);
+      }
+    }
     metrics_.Add(rec);
     ++written_;
     if (progress_) progress_(first_ + written_, total_, metrics_);
@@ -106,8 +124,8 @@ class WriterThread {
   EpisodeSetWriter* const sink_;
   const ProgressCallback& progress_;
   const int64_t first_, total_;
-  RecordPool& pool_;
-  tbb::concurrent_bounded_queue<EpisodeRecord*> queue_;
+  SlotPool& pool_;
+  tbb::concurrent_bounded_queue<Slot*> queue_;
   std::atomic<bool> failed_{false};
   std::exception_ptr error_;
   AggregateMetrics metrics_;
@@ -128,15 +146,15 @@ using Workers = tbb::enumerable_thread_specific<std::unique_ptr<EpisodeWorker>>;
 // The stages are filter bodies, which TBB copies: each holds only references to state that
 // lives outside it (the next index, the pool, the workers, the writer).
 
-// Serial, in order: the next episode index on a free record, or the end of the input once
+// Serial, in order: the next episode index on a free slot, or the end of the input once
 // every episode is issued, the writer has failed or `cancel` is set.
 class IssueEpisode {
  public:
   IssueEpisode(int64_t& next, int64_t end, const std::atomic<bool>* cancel,
-               const WriterThread& writer, RecordPool& pool, PipelineMarks& marks)
+               const WriterThread& writer, SlotPool& pool, PipelineMarks& marks)
       : next_(next), end_(end), cancel_(cancel), writer_(writer), pool_(pool), marks_(marks) {}
 
-  EpisodeRecord* operator()(tbb::flow_control& fc) const {
+  Slot* operator()(tbb::flow_control& fc) const {
     ENDOCP_RECEIVE(&marks_.setup);
     ENDOCP_RECEIVE(&next_);  // serial stage: the previous run may have been on another thread
     if (next_ >= end_ || writer_.failed() || (cancel_ != nullptr && cancel_->load())) {
@@ -145,12 +163,12 @@ class IssueEpisode {
       ENDOCP_HAND_OFF(&marks_.done);
       return nullptr;
     }
-    EpisodeRecord* rec = pool_.Take();
-    rec->episode_index = next_++;
+    Slot* slot = pool_.Take();
+    slot->record.episode_index = next_++;
     ENDOCP_HAND_OFF(&next_);
-    ENDOCP_HAND_OFF(rec);
+    ENDOCP_HAND_OFF(slot);
     ENDOCP_HAND_OFF(&marks_.done);
-    return rec;
+    return slot;
   }
 
  private:
@@ -158,7 +176,7 @@ class IssueEpisode {
   const int64_t end_;
   const std::atomic<bool>* const cancel_;
   const WriterThread& writer_;
-  RecordPool& pool_;
+  SlotPool& pool_;
   PipelineMarks& marks_;
 };
 
@@ -170,15 +188,15 @@ class RunEpisode {
       : episode_(episode), solver_(solver), predictor_(predictor), workers_(workers),
         marks_(marks) {}
 
-  EpisodeRecord* operator()(EpisodeRecord* rec) const {
+  Slot* operator()(Slot* slot) const {
     ENDOCP_RECEIVE(&marks_.setup);
-    ENDOCP_RECEIVE(rec);
+    ENDOCP_RECEIVE(slot);
     std::unique_ptr<EpisodeWorker>& w = workers_.local();
     if (!w) w = std::make_unique<EpisodeWorker>(episode_, solver_, predictor_);
-    w->Run(rec->episode_index, *rec);
-    ENDOCP_HAND_OFF(rec);
+    w->Run(slot->record.episode_index, slot->record);
+    ENDOCP_HAND_OFF(slot);
     ENDOCP_HAND_OFF(&marks_.done);
-    return rec;
+    return slot;
   }
 
  private:
@@ -189,15 +207,54 @@ class RunEpisode {
   PipelineMarks& marks_;
 };
 
-// Serial, in order: hands the finished record to the writer, so records arrive there in
+// Serial, in order: copies the episode's rows into the writer's chunk buffers and moves
+// the chunks that fill into the slot (a memcpy; the writer's row count needs the order).
+class StageChunks {
+ public:
+  StageChunks(EpisodeSetWriter* writer, PipelineMarks& marks) : writer_(writer), marks_(marks) {}
+
+  Slot* operator()(Slot* slot) const {
+    ENDOCP_RECEIVE(slot);
+    ENDOCP_RECEIVE(writer_);  // serial stage: the writer's stage state moves between threads
+    writer_->Stage(slot->record, *slot->chunks);
+    ENDOCP_HAND_OFF(writer_);
+    ENDOCP_HAND_OFF(slot);
+    ENDOCP_HAND_OFF(&marks_.done);
+    return slot;
+  }
+
+ private:
+  EpisodeSetWriter* const writer_;
+  PipelineMarks& marks_;
+};
+
+// Parallel: compresses the slot's chunks (shuffle, deflate, Fletcher-32), so the single
+// writer only stores bytes.
+class EncodeChunks {
+ public:
+  explicit EncodeChunks(PipelineMarks& marks) : marks_(marks) {}
+
+  Slot* operator()(Slot* slot) const {
+    ENDOCP_RECEIVE(slot);
+    slot->chunks->Encode();
+    ENDOCP_HAND_OFF(slot);
+    ENDOCP_HAND_OFF(&marks_.done);
+    return slot;
+  }
+
+ private:
+  PipelineMarks& marks_;
+};
+
+// Serial, in order: hands the finished slot to the writer, so records arrive there in
 // index order.
 class QueueForWriter {
  public:
   QueueForWriter(WriterThread& writer, PipelineMarks& marks) : writer_(writer), marks_(marks) {}
 
-  void operator()(EpisodeRecord* rec) const {
-    ENDOCP_RECEIVE(rec);
-    writer_.Push(rec);
+  void operator()(Slot* slot) const {
+    ENDOCP_RECEIVE(slot);
+    writer_.Push(slot);
     ENDOCP_HAND_OFF(&marks_.done);
   }
 
@@ -206,28 +263,37 @@ class QueueForWriter {
   PipelineMarks& marks_;
 };
 
-// Episodes first … E − 1 through issue → run → queue, on `threads` threads with at most
-// `live` in flight. Rethrows the first exception of a stage.
+// Episodes first … E − 1 through issue → run → [stage → encode →] queue, on `threads`
+// threads with at most `live` in flight. Rethrows the first exception of a stage.
 void RunPipeline(const EpisodeSettings& episode, const SolverSettings& solver,
                  const PredictorSettings& predictor, const BatchSettings& batch, int threads,
-                 int live, const std::atomic<bool>* cancel, RecordPool& pool,
-                 WriterThread& writer) {
+                 int live, const std::atomic<bool>* cancel, EpisodeSetWriter* sink,
+                 SlotPool& pool, WriterThread& writer) {
   Workers workers;
   int64_t next = batch.first_episode;
   tbb::task_arena arena(threads);
   PipelineMarks marks;
   const IssueEpisode issue(next, batch.num_episodes, cancel, writer, pool, marks);
   const RunEpisode run(episode, solver, predictor, workers, marks);
+  const bool staged = sink != nullptr && pool.staged();
+  const StageChunks stage(sink, marks);
+  const EncodeChunks encode(marks);
   const QueueForWriter queue(writer, marks);
   ENDOCP_HAND_OFF(&marks.setup);
+  if (staged) ENDOCP_HAND_OFF(sink);
+  using tbb::filter_mode;
   arena.execute([&] {
+    tbb::filter<void, Slot*> produce =
+        tbb::make_filter<void, Slot*>(filter_mode::serial_in_order, TbbBody(issue)) &
+        tbb::make_filter<Slot*, Slot*>(filter_mode::parallel, TbbBody(run));
+    if (staged) {
+      produce = produce &
+                tbb::make_filter<Slot*, Slot*>(filter_mode::serial_in_order, TbbBody(stage)) &
+                tbb::make_filter<Slot*, Slot*>(filter_mode::parallel, TbbBody(encode));
+    }
     tbb::parallel_pipeline(
         static_cast<size_t>(live),
-        tbb::make_filter<void, EpisodeRecord*>(tbb::filter_mode::serial_in_order, TbbBody(issue)) &
-            tbb::make_filter<EpisodeRecord*, EpisodeRecord*>(tbb::filter_mode::parallel,
-                                                             TbbBody(run)) &
-            tbb::make_filter<EpisodeRecord*, void>(tbb::filter_mode::serial_in_order,
-                                                   TbbBody(queue)));
+        produce & tbb::make_filter<Slot*, void>(filter_mode::serial_in_order, TbbBody(queue)));
   });
   ENDOCP_RECEIVE(&marks.done);
 }
@@ -251,12 +317,13 @@ BatchResult RunBatch(const EpisodeSettings& episode, const SolverSettings& solve
   const int live = batch.live_episodes > 0 ? batch.live_episodes : 2 * threads;
   const int queue_cap = batch.write_queue > 0 ? batch.write_queue : 2 * threads;
 
-  RecordPool pool(episode, live + queue_cap + 1);
+  SlotPool pool(episode, writer, live + queue_cap + 1);
   WriterThread writer_thread(writer, progress, batch, queue_cap, pool);
   const Stopwatch clock;
   std::exception_ptr pipeline_error;
   try {
-    RunPipeline(episode, solver, predictor, batch, threads, live, cancel, pool, writer_thread);
+    RunPipeline(episode, solver, predictor, batch, threads, live, cancel, writer, pool,
+                writer_thread);
   } catch (...) {
     pipeline_error = std::current_exception();
   }

@@ -27,6 +27,15 @@ CheckpointedSetWriter::~CheckpointedSetWriter() = default;
 
 void CheckpointedSetWriter::Append(const EpisodeRecord& record) {
   final_.Append(record);
+  AppendToUnit(record);
+}
+
+void CheckpointedSetWriter::AppendStaged(const EpisodeRecord& record, EpisodeChunks& chunks) {
+  final_.AppendStaged(record, chunks);
+  AppendToUnit(record);
+}
+
+void CheckpointedSetWriter::AppendToUnit(const EpisodeRecord& record) {
   if (totals_ != nullptr) totals_->Add(record);
   if (!unit_) {
     H5Settings raw;

@@ -25,11 +25,20 @@ class CheckpointedSetWriter final : public EpisodeSetWriter {
                         AggregateMetrics* totals);
   ~CheckpointedSetWriter() override;
   void Append(const EpisodeRecord& record) override;
+  // The final writer's chunks are staged and compressed off the writer's thread; the
+  // units (uncompressed) are written by AppendStaged.
+  std::unique_ptr<EpisodeChunks> NewChunks() override { return final_.NewChunks(); }
+  void Stage(const EpisodeRecord& record, EpisodeChunks& chunks) override {
+    final_.Stage(record, chunks);
+  }
+  void AppendStaged(const EpisodeRecord& record, EpisodeChunks& chunks) override;
   // Finishes the final set; a partly filled unit is dropped (the run is complete anyway).
   void Finish() override;
   int64_t num_episodes() const override { return final_.num_episodes(); }
 
  private:
+  void AppendToUnit(const EpisodeRecord& record);  // and to totals_
+
   EpisodeSetWriter& final_;
   const RunJournal& journal_;
   EpisodeSetInfo info_;

@@ -6,8 +6,10 @@
 #include <algorithm>
 #include <cstdint>
 #include <cstring>
+#include <memory>
 #include <stdexcept>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <fmt/format.h>
@@ -27,9 +29,111 @@ constexpr hsize_t kMaxEpisodeChunk = 1024;
 
 }  // namespace
 
-// One extendible dataset, (rows, inner...). Rows are accumulated in a buffer of one chunk
-// and written as a chunk-aligned block when it fills, so each chunk is compressed once
-// and memory is one chunk per dataset, whatever the number of episodes.
+// A chunk of one dataset as the stage left it: its rows, padded with zeros to a whole
+// chunk (HDF5 pads a partial chunk with the fill value, 0), and what the filters make of it.
+struct StagedChunk {
+  hsize_t first_row = 0;  // chunk-aligned
+  hsize_t rows = 0;       // rows that hold data (fewer than a chunk at the end of the set)
+  std::vector<unsigned char> raw;     // (chunk_rows, inner...)
+  std::vector<unsigned char> stored;  // the filters' output (direct writes only)
+};
+
+// The chunks staged for one episode, per column in write order, with the encoder that
+// compresses them. Slots are reused from episode to episode, so their buffers stop growing.
+class SetChunks : public EpisodeChunks {
+ public:
+  SetChunks(const SetCore* owner, const std::vector<ChunkFilters>& filters, bool encode)
+      : owner_(owner), filters_(filters), encode_(encode), slots_(filters.size()),
+        used_(filters.size(), 0) {}
+
+  void Encode() override {
+    if (!encode_) return;  // HDF5 filters them (H5Settings::direct_chunk_write = false)
+    for (size_t c = 0; c < slots_.size(); ++c) {
+      for (size_t i = 0; i < used_[c]; ++i) {
+        StagedChunk& chunk = slots_[c][i];
+        encoder_.Encode(filters_[c], chunk.raw.data(), chunk.raw.size(), chunk.stored);
+      }
+    }
+  }
+
+  void Clear(int64_t episode) {
+    std::fill(used_.begin(), used_.end(), 0);
+    episode_ = episode;
+  }
+  StagedChunk& Next(size_t column) {
+    std::vector<StagedChunk>& slots = slots_[column];
+    if (used_[column] == slots.size()) slots.emplace_back();
+    return slots[used_[column]++];
+  }
+  size_t count(size_t column) const { return used_[column]; }
+  const StagedChunk& at(size_t column, size_t i) const { return slots_[column][i]; }
+  const SetCore* owner() const { return owner_; }
+  int64_t episode() const { return episode_; }
+
+ private:
+  const SetCore* owner_;
+  std::vector<ChunkFilters> filters_;              // per column
+  bool encode_;
+  std::vector<std::vector<StagedChunk>> slots_;    // per column
+  std::vector<size_t> used_;                       // per column: slots staged this episode
+  int64_t episode_ = -1;                           // the episode staged in it
+  ChunkEncoder encoder_;
+};
+
+// The current chunk of one dataset, filled row by row; a chunk that fills is swapped into
+// a slot of the episode's SetChunks, so rows are copied once and nothing is allocated
+// once every slot has a buffer of its own.
+class ColumnStager {
+ public:
+  ColumnStager(size_t row_bytes, hsize_t chunk_rows)
+      : row_bytes_(row_bytes), chunk_rows_(chunk_rows), buffer_(ChunkBytes(), 0) {}
+
+  // Copies `rows` rows; each chunk that fills moves to `out` (column `column`).
+  void Append(const void* data, size_t rows, SetChunks& out, size_t column) {
+    const auto* src = static_cast<const unsigned char*>(data);
+    while (rows > 0) {
+      const size_t take = std::min<size_t>(rows, chunk_rows_ - buffered_);
+      std::memcpy(buffer_.data() + buffered_ * row_bytes_, src, take * row_bytes_);
+      buffered_ += take;
+      src += take * row_bytes_;
+      rows -= take;
+      if (buffered_ == chunk_rows_) {
+        StagedChunk& slot = out.Next(column);
+        slot.first_row = first_row_;
+        slot.rows = chunk_rows_;
+        std::swap(slot.raw, buffer_);
+        buffer_.resize(ChunkBytes());  // a fresh slot's empty buffer, the first time only
+        first_row_ += chunk_rows_;
+        buffered_ = 0;
+      }
+    }
+  }
+
+  // Copies the partial chunk, zero-padded, to `out` (column `column`) and keeps filling it.
+  void CopyPartial(SetChunks& out, size_t column) const {
+    if (buffered_ == 0) return;
+    StagedChunk& slot = out.Next(column);
+    slot.first_row = first_row_;
+    slot.rows = buffered_;
+    slot.raw.resize(ChunkBytes());
+    const size_t used = buffered_ * row_bytes_;
+    std::memcpy(slot.raw.data(), buffer_.data(), used);
+    std::memset(slot.raw.data() + used, 0, slot.raw.size() - used);
+  }
+
+ private:
+  size_t ChunkBytes() const { return static_cast<size_t>(chunk_rows_) * row_bytes_; }
+
+  size_t row_bytes_;
+  hsize_t chunk_rows_;
+  std::vector<unsigned char> buffer_;  // (chunk_rows, inner...); rows past buffered_ are stale
+  hsize_t buffered_ = 0;               // rows of the current chunk filled
+  hsize_t first_row_ = 0;              // dataset row of the current chunk's first row
+};
+
+// One extendible dataset, (rows, inner...), written a chunk at a time: each chunk is
+// filtered once, and HDF5 keeps nothing of it (no chunk cache), whatever the number of
+// episodes.
 class Column {
  public:
   Column(hid_t group, const std::string& file, const std::string& full_name,
@@ -38,7 +142,7 @@ class Column {
         chunk_rows_(chunk_rows) {
     row_bytes_ = ElementSize(spec.kind);
     for (hsize_t d : inner_) row_bytes_ *= d;
-    buffer_.resize(static_cast<size_t>(chunk_rows_) * row_bytes_);
+    filters_ = ChunkFilters{ElementSize(spec.kind), settings.deflate_level, settings.checksum};
 
     std::vector<hsize_t> dims = {0}, max_dims = {H5S_UNLIMITED}, chunk = {chunk_rows_};
     for (hsize_t d : inner_) {
@@ -53,7 +157,8 @@ class Column {
     Handle dcpl = MakeDcpl(file_, what_);
     CheckOk(H5Pset_chunk(dcpl.get(), rank, chunk.data()), file_, what_, "H5Pset_chunk");
     // Shuffle groups the bytes of each value, which lets deflate find the slowly varying
-    // high bytes of doubles; it is cheap even without compression.
+    // high bytes of doubles; it is cheap even without compression. ChunkFilters applies
+    // the same pipeline for direct writes.
     CheckOk(H5Pset_shuffle(dcpl.get()), file_, what_, "H5Pset_shuffle");
     if (settings.deflate_level > 0) {
       CheckOk(H5Pset_deflate(dcpl.get(), static_cast<unsigned>(settings.deflate_level)), file_,
@@ -65,8 +170,8 @@ class Column {
     Handle ftype = FileType(spec.kind);
     mem_type_ = MemType(spec.kind);
     if (!ftype.valid() || !mem_type_.valid()) ThrowHdf5(file_, what_, "creating the datatype");
-    // No chunk cache: Column writes whole, aligned chunks itself, and HDF5's default cache
-    // (1 MiB per dataset) would keep written chunks resident, so memory would grow with E.
+    // No chunk cache: chunks are written whole, and HDF5's default cache (1 MiB per
+    // dataset) would keep written chunks resident, so memory would grow with E.
     Handle dapl(CheckId(H5Pcreate(H5P_DATASET_ACCESS), file_, what_, "H5Pcreate"), H5Pclose);
     CheckOk(H5Pset_chunk_cache(dapl.get(), 0, 0, H5D_CHUNK_CACHE_W0_DEFAULT), file_, what_,
             "H5Pset_chunk_cache");
@@ -74,32 +179,32 @@ class Column {
                                       dcpl.get(), dapl.get()),
                            file_, what_, "H5Dcreate2"),
                    H5Dclose);
+    offset_.assign(inner_.size() + 1, 0);
   }
 
-  // Copies `rows` rows; writes every chunk that fills.
-  void Append(const void* data, size_t rows) {
-    const auto* src = static_cast<const unsigned char*>(data);
-    while (rows > 0) {
-      const size_t take = std::min<size_t>(rows, chunk_rows_ - buffered_);
-      std::memcpy(buffer_.data() + buffered_ * row_bytes_, src, take * row_bytes_);
-      buffered_ += take;
-      src += take * row_bytes_;
-      rows -= take;
-      if (buffered_ == chunk_rows_) Flush();
+  size_t row_bytes() const { return row_bytes_; }
+  hsize_t chunk_rows() const { return chunk_rows_; }
+  const ChunkFilters& filters() const { return filters_; }
+
+  // Extends the dataset to the chunk's last row and stores the chunk: its filtered bytes
+  // as they are (`direct`), or its rows through H5Dwrite and HDF5's filters.
+  void Write(const StagedChunk& chunk, bool direct) {
+    std::vector<hsize_t> dims = {chunk.first_row + chunk.rows};
+    for (hsize_t d : inner_) dims.push_back(d);
+    CheckOk(H5Dset_extent(dset_.get(), dims.data()), file_, what_, "H5Dset_extent");
+    if (direct) {
+      offset_[0] = chunk.first_row;
+      CheckOk(H5Dwrite_chunk(dset_.get(), H5P_DEFAULT, 0, offset_.data(), chunk.stored.size(),
+                             chunk.stored.data()),
+              file_, what_, "H5Dwrite_chunk");
+      return;
     }
-  }
-
-  // Writes the buffered rows (a partial chunk at the end of a set).
-  void Flush() {
-    if (buffered_ == 0) return;
-    std::vector<hsize_t> dims = {written_ + buffered_}, start = {written_}, count = {buffered_};
+    std::vector<hsize_t> start = {chunk.first_row}, count = {chunk.rows};
     for (hsize_t d : inner_) {
-      dims.push_back(d);
       start.push_back(0);
       count.push_back(d);
     }
     const int rank = static_cast<int>(dims.size());
-    CheckOk(H5Dset_extent(dset_.get(), dims.data()), file_, what_, "H5Dset_extent");
     Handle file_space(CheckId(H5Dget_space(dset_.get()), file_, what_, "H5Dget_space"), H5Sclose);
     CheckOk(H5Sselect_hyperslab(file_space.get(), H5S_SELECT_SET, start.data(), nullptr,
                                 count.data(), nullptr),
@@ -108,17 +213,13 @@ class Column {
                              "H5Screate_simple"),
                      H5Sclose);
     CheckOk(H5Dwrite(dset_.get(), mem_type_.get(), mem_space.get(), file_space.get(), H5P_DEFAULT,
-                     buffer_.data()),
+                     chunk.raw.data()),
             file_, what_, "H5Dwrite");
-    written_ += buffered_;
-    buffered_ = 0;
   }
 
   void Close() {
     CheckOk(dset_.Close(), file_, what_, "H5Dclose");
     mem_type_.Close();
-    buffer_.clear();
-    buffer_.shrink_to_fit();
   }
 
   // Drops the handles without writing (an abandoned output).
@@ -133,16 +234,23 @@ class Column {
   std::vector<hsize_t> inner_;
   hsize_t chunk_rows_;
   size_t row_bytes_ = 0;
-  std::vector<unsigned char> buffer_;
-  hsize_t buffered_ = 0;
-  hsize_t written_ = 0;
+  ChunkFilters filters_;
+  std::vector<hsize_t> offset_;  // (rank) a chunk's first element, for H5Dwrite_chunk
   Handle dset_;
   Handle mem_type_;
 };
 
+namespace {
+
+constexpr size_t kFirstEpisodeColumn = kNumStepColumns;
+constexpr size_t kOffsetColumn = kNumStepColumns + kNumEpisodeColumns;
+
+}  // namespace
+
 SetCore::SetCore(hid_t file_id, const std::string& file, const std::string& group,
                  const EpisodeSetInfo& info, const H5Settings& settings)
-    : file_(file), group_name_(group), n_(info.num_agents), h_(info.horizon) {
+    : file_(file), group_name_(group), n_(info.num_agents), h_(info.horizon),
+      direct_(settings.direct_chunk_write) {
   const std::string gwhat = fmt::format("group '{}'", group_name_);
   group_ = OpenOrCreateGroup(file_id, file_, group_name_, gwhat);
   const hid_t g = group_.get();
@@ -171,92 +279,156 @@ SetCore::SetCore(hid_t file_id, const std::string& file, const std::string& grou
   const auto chunk_rows = static_cast<hsize_t>(settings.chunk_rows);
   const hsize_t episode_chunk = std::min(kMaxEpisodeChunk, chunk_rows);
   for (const DatasetSpec& spec : kStepSpecs) {
-    steps_.emplace_back(g, file_, JoinPath(group_name_, spec.name), spec, n_, h_, chunk_rows,
-                        settings);
+    columns_.emplace_back(g, file_, JoinPath(group_name_, spec.name), spec, n_, h_, chunk_rows,
+                          settings);
   }
   for (const DatasetSpec& spec : kEpisodeSpecs) {
-    episodes_.emplace_back(g, file_, JoinPath(group_name_, spec.name), spec, n_, h_,
-                           episode_chunk, settings);
+    columns_.emplace_back(g, file_, JoinPath(group_name_, spec.name), spec, n_, h_,
+                          episode_chunk, settings);
   }
-  offsets_.emplace_back(g, file_, offsets_name, kOffsetSpec, n_, h_, episode_chunk,
-                        settings);
+  columns_.emplace_back(g, file_, offsets_name, kOffsetSpec, n_, h_, episode_chunk, settings);
+  for (const Column& c : columns_) {
+    stagers_.emplace_back(c.row_bytes(), c.chunk_rows());
+    filters_.push_back(c.filters());
+  }
+  inline_ = std::make_unique<SetChunks>(this, filters_, direct_);
+  // episode_offset starts with the 0 before the first episode.
   const int64_t zero = 0;
-  offsets_[0].Append(&zero, 1);
-  offsets_[0].Flush();
+  inline_->Clear(-1);
+  stagers_[kOffsetColumn].Append(&zero, 1, *inline_, kOffsetColumn);
+  stagers_[kOffsetColumn].CopyPartial(*inline_, kOffsetColumn);
+  inline_->Encode();
+  WriteStaged(*inline_);
 }
 
 SetCore::~SetCore() = default;
 
+std::unique_ptr<EpisodeChunks> SetCore::NewChunks() const {
+  return std::make_unique<SetChunks>(this, filters_, direct_);
+}
+
 void SetCore::Append(const EpisodeRecord& r) {
-  if (state_ != State::kOpen) ThrowNotOpen("Append");
+  if (state_.load() != State::kOpen) ThrowNotOpen("Append");
+  Stage(r, *inline_);
+  inline_->Encode();
+  AppendStaged(r, *inline_);
+}
+
+SetChunks& SetCore::Own(EpisodeChunks& chunks, const char* op) const {
+  auto* own = dynamic_cast<SetChunks*>(&chunks);
+  if (own == nullptr || own->owner() != this) {
+    throw std::logic_error(fmt::format("{}: episode set '{}': {} given chunks of another set",
+                                       file_, group_name_, op));
+  }
+  return *own;
+}
+
+void SetCore::Stage(const EpisodeRecord& r, EpisodeChunks& chunks) {
+  // A failed write does not stop the stage: the batch's writer reports that failure, and
+  // records already in flight are staged and dropped.
+  const State state = state_.load();
+  if (state == State::kFinished || state == State::kClosed) ThrowNotOpen("Stage");
+  SetChunks& out = Own(chunks, "Stage");
   Validate(r);
+  out.Clear(r.episode_index);
+  const auto rows = static_cast<size_t>(r.num_rows);
+  auto step = [&](size_t column, const void* data) {
+    stagers_[column].Append(data, rows, out, column);
+  };
+  step(kState, r.state.data());
+  step(kControl, r.control.data());
+  step(kPrediction, r.prediction.data());
+  step(kSolveStatusCol, r.solve_status.data());
+  step(kSolveIterations, r.solve_iterations.data());
+  step(kSlack, r.slack.data());
+
+  const int8_t status = static_cast<int8_t>(r.status);
+  const int64_t index = r.episode_index;
+  auto episode = [&](size_t column, const void* data) {
+    stagers_[kFirstEpisodeColumn + column].Append(data, 1, out, kFirstEpisodeColumn + column);
+  };
+  episode(kCollided, r.collided.data());
+  episode(kReachedGoal, r.reached_goal.data());
+  episode(kSuccess, &r.success);
+  episode(kNavTime, r.nav_time.data());
+  episode(kDeviation, r.deviation.data());
+  episode(kSolverFailures, r.solver_failures.data());
+  episode(kSolves, r.solves.data());
+  episode(kPredictorFailures, r.predictor_failures.data());
+  episode(kMinDistance, &r.min_distance);
+  episode(kStatus, &status);
+  episode(kEpisodeIndex, &index);
+  episode(kStart, r.start.data());
+  episode(kGoal, r.goal.data());
+  episode(kScores, r.scores.data());
+
+  // episode_offset is written on every episode (its partial chunk again and again), so
+  // that it always describes exactly the episodes appended so far.
+  const int64_t end = staged_rows_ + r.num_rows;
+  ColumnStager& offsets = stagers_[kOffsetColumn];
+  offsets.Append(&end, 1, out, kOffsetColumn);
+  if (out.count(kOffsetColumn) == 0) offsets.CopyPartial(out, kOffsetColumn);
+  staged_rows_ = end;
+  ++staged_episodes_;
+}
+
+void SetCore::AppendStaged(const EpisodeRecord& r, EpisodeChunks& chunks) {
+  if (state_.load() != State::kOpen) ThrowNotOpen("Append");
+  const SetChunks& staged = Own(chunks, "AppendStaged");
+  if (staged.episode() != r.episode_index || r.episode_index != num_episodes_) {
+    throw std::logic_error(fmt::format(
+        "{}: episode set '{}': AppendStaged of episode {} with chunks staged for episode {}; "
+        "expected episode {}",
+        file_, group_name_, r.episode_index, staged.episode(), num_episodes_));
+  }
   try {
-    const auto rows = static_cast<size_t>(r.num_rows);
-    steps_[kState].Append(r.state.data(), rows);
-    steps_[kControl].Append(r.control.data(), rows);
-    steps_[kPrediction].Append(r.prediction.data(), rows);
-    steps_[kSolveStatusCol].Append(r.solve_status.data(), rows);
-    steps_[kSolveIterations].Append(r.solve_iterations.data(), rows);
-    steps_[kSlack].Append(r.slack.data(), rows);
-
-    const int8_t status = static_cast<int8_t>(r.status);
-    const int64_t index = r.episode_index;
-    episodes_[kCollided].Append(r.collided.data(), 1);
-    episodes_[kReachedGoal].Append(r.reached_goal.data(), 1);
-    episodes_[kSuccess].Append(&r.success, 1);
-    episodes_[kNavTime].Append(r.nav_time.data(), 1);
-    episodes_[kDeviation].Append(r.deviation.data(), 1);
-    episodes_[kSolverFailures].Append(r.solver_failures.data(), 1);
-    episodes_[kSolves].Append(r.solves.data(), 1);
-    episodes_[kPredictorFailures].Append(r.predictor_failures.data(), 1);
-    episodes_[kMinDistance].Append(&r.min_distance, 1);
-    episodes_[kStatus].Append(&status, 1);
-    episodes_[kEpisodeIndex].Append(&index, 1);
-    episodes_[kStart].Append(r.start.data(), 1);
-    episodes_[kGoal].Append(r.goal.data(), 1);
-    episodes_[kScores].Append(r.scores.data(), 1);
-
-    // The offsets are written on every Append (not buffered) so that episode_offset
-    // always describes exactly the episodes appended so far.
-    const int64_t end = rows_ + r.num_rows;
-    offsets_[0].Append(&end, 1);
-    offsets_[0].Flush();
-    rows_ = end;
+    WriteStaged(staged);
     ++num_episodes_;
   } catch (...) {
-    state_ = State::kFailed;
+    state_.store(State::kFailed);
     throw;
+  }
+}
+
+// In column order, and each column's chunks in row order: the order of the file space
+// allocations, which makes the file's bytes.
+void SetCore::WriteStaged(const SetChunks& chunks) {
+  for (size_t c = 0; c < columns_.size(); ++c) {
+    for (size_t i = 0; i < chunks.count(c); ++i) columns_[c].Write(chunks.at(c, i), direct_);
   }
 }
 
 void SetCore::Finish() {
-  if (state_ == State::kFinished) return;
-  if (state_ != State::kOpen) ThrowNotOpen("Finish");
+  const State state = state_.load();
+  if (state == State::kFinished) return;
+  if (state != State::kOpen) ThrowNotOpen("Finish");
   try {
-    for (Column& c : steps_) c.Flush();
-    for (Column& c : episodes_) c.Flush();
-    for (Column& c : steps_) c.Close();
-    for (Column& c : episodes_) c.Close();
-    offsets_[0].Close();
+    // The partial last chunks (episode_offset is written already).
+    inline_->Clear(-1);
+    for (size_t c = 0; c < kOffsetColumn; ++c) stagers_[c].CopyPartial(*inline_, c);
+    inline_->Encode();
+    WriteStaged(*inline_);
+    for (Column& c : columns_) c.Close();
     CheckOk(group_.Close(), file_, fmt::format("group '{}'", group_name_), "H5Gclose");
   } catch (...) {
-    state_ = State::kFailed;
+    state_.store(State::kFailed);
     throw;
   }
-  state_ = State::kFinished;
+  inline_.reset();
+  stagers_.clear();
+  state_.store(State::kFinished);
 }
 
 void SetCore::Abandon() {
-  for (Column& c : steps_) c.Abandon();
-  for (Column& c : episodes_) c.Abandon();
-  for (Column& c : offsets_) c.Abandon();
+  for (Column& c : columns_) c.Abandon();
   group_.Close();
-  if (state_ != State::kFinished) state_ = State::kClosed;
+  if (state_.load() != State::kFinished) state_.store(State::kClosed);
 }
 
 void SetCore::ThrowNotOpen(const char* op) const {
-  const char* why = state_ == State::kFinished ? "the set is already finished"
-                    : state_ == State::kFailed ? "an earlier write to the set failed"
+  const State state = state_.load();
+  const char* why = state == State::kFinished ? "the set is already finished"
+                    : state == State::kFailed ? "an earlier write to the set failed"
                                                : "the output was committed or destroyed";
   throw std::logic_error(
       fmt::format("{}: episode set '{}': {} called but {}", file_, group_name_, op, why));
@@ -267,9 +439,9 @@ void SetCore::Validate(const EpisodeRecord& r) const {
     throw std::invalid_argument(fmt::format("{}: episode set '{}': episode {}: {}", file_,
                                             group_name_, r.episode_index, why));
   };
-  if (r.episode_index != num_episodes_) {
+  if (r.episode_index != staged_episodes_) {
     fail(fmt::format("expected episode_index {} (episodes must arrive in order)",
-                     num_episodes_));
+                     staged_episodes_));
   }
   if (r.num_agents != n_ || r.horizon != h_) {
     fail(fmt::format("record has N = {}, H = {}; the set has N = {}, H = {}", r.num_agents,

@@ -4,22 +4,31 @@
 
 #include <hdf5.h>
 
+#include <atomic>
 #include <cstdint>
 #include <memory>
 #include <string>
 #include <utility>
 #include <vector>
 
+#include "engine/chunk_filters.h"
 #include "engine/episode_record.h"
 #include "engine/h5_output.h"
 #include "engine/h5_util.h"
 
 namespace endocp::h5_detail {
 
-class Column;  // one extendible dataset, buffered a chunk at a time (episode_set_writer.cpp)
+class Column;        // one extendible dataset: its HDF5 handle and chunk writes
+class ColumnStager;  // the rows of one dataset's current chunk, before they are written
+class SetChunks;     // the EpisodeChunks of a set
 
 // The state of one episode set. Owned jointly by the output (which must finish it at
 // Commit) and by the writer handed to the caller (which may be destroyed first).
+//
+// Two halves, so that compression can run between them on other threads: the stage
+// (Stage: rows into chunk buffers, full chunks moved out) and the write (AppendStaged:
+// HDF5 calls only). Stage and AppendStaged may run on different threads at the same
+// time; each is called in episode order, one call at a time.
 class SetCore {
  public:
   // Creates the set's group with its attributes, q, uses_cp and its empty datasets. Throws
@@ -28,12 +37,15 @@ class SetCore {
           const EpisodeSetInfo& info, const H5Settings& settings);
   ~SetCore();
 
-  void Append(const EpisodeRecord& r);
+  void Append(const EpisodeRecord& r);  // Stage + Encode + AppendStaged on this thread
+  std::unique_ptr<EpisodeChunks> NewChunks() const;
+  void Stage(const EpisodeRecord& r, EpisodeChunks& chunks);
+  void AppendStaged(const EpisodeRecord& r, EpisodeChunks& chunks);
   void Finish();
   // Releases the handles without writing; later calls through the writer throw.
   void Abandon();
 
-  bool finished() const { return state_ == State::kFinished; }
+  bool finished() const { return state_.load() == State::kFinished; }
   int64_t num_episodes() const { return num_episodes_; }
 
  private:
@@ -41,18 +53,26 @@ class SetCore {
 
   [[noreturn]] void ThrowNotOpen(const char* op) const;
   void Validate(const EpisodeRecord& r) const;
+  SetChunks& Own(EpisodeChunks& chunks, const char* op) const;
+  void WriteStaged(const SetChunks& chunks);
 
   std::string file_;
   std::string group_name_;
   int n_;
   int h_;
+  bool direct_;  // H5Settings::direct_chunk_write
   Handle group_;
-  std::vector<Column> steps_;
-  std::vector<Column> episodes_;
-  std::vector<Column> offsets_;  // one column; a vector so it can be built in place
+  // Columns in write order: kStepSpecs, kEpisodeSpecs, then episode_offset.
+  std::vector<Column> columns_;
+  std::vector<ChunkFilters> filters_;  // per column
+  // The stage's half.
+  std::vector<ColumnStager> stagers_;  // per column
+  int64_t staged_episodes_ = 0;
+  int64_t staged_rows_ = 0;
+  // The write's half.
   int64_t num_episodes_ = 0;
-  int64_t rows_ = 0;
-  State state_ = State::kOpen;
+  std::unique_ptr<SetChunks> inline_;  // for Append, the constructor and Finish
+  std::atomic<State> state_{State::kOpen};
 };
 
 class H5SetWriter : public EpisodeSetWriter {
@@ -61,6 +81,14 @@ class H5SetWriter : public EpisodeSetWriter {
   void Append(const EpisodeRecord& record) override {
     QuietHdf5();
     core_->Append(record);
+  }
+  std::unique_ptr<EpisodeChunks> NewChunks() override { return core_->NewChunks(); }
+  void Stage(const EpisodeRecord& record, EpisodeChunks& chunks) override {
+    core_->Stage(record, chunks);
+  }
+  void AppendStaged(const EpisodeRecord& record, EpisodeChunks& chunks) override {
+    QuietHdf5();
+    core_->AppendStaged(record, chunks);
   }
   void Finish() override {
     QuietHdf5();

@@ -27,6 +27,11 @@ struct H5Settings {
   // Fletcher-32 checksum on every dataset (after shuffle and deflate), checked by HDF5 on
   // every read; a damaged chunk then fails to read instead of giving wrong numbers.
   bool checksum = true;
+  // Episode-set chunks are filtered by us (engine/chunk_filters.h, on whichever thread
+  // calls EpisodeChunks::Encode) and stored as they are with H5Dwrite_chunk. false: rows
+  // go to H5Dwrite and HDF5 filters them on the writer's thread; the file is the same byte
+  // for byte (the reference the tests compare the direct path with).
+  bool direct_chunk_write = true;
 
   // At most 65536 rows: a chunk of N = 8, H = 30 predictions is then 240 MiB, below the
   // readers' 256 MiB cap (docs/fuzzing.md, F5).
@@ -39,6 +44,16 @@ struct H5Settings {
   }
 };
 
+// The chunks of an episode set that one episode completes, copied out of the writer so
+// that another thread can compress them. EpisodeSetWriter::NewChunks makes them.
+class EpisodeChunks {
+ public:
+  virtual ~EpisodeChunks() = default;
+  // Applies each dataset's filters (shuffle, deflate, Fletcher-32) to the staged chunks.
+  // Any thread; different objects concurrently. Allocates only while buffers grow.
+  virtual void Encode() = 0;
+};
+
 class EpisodeSetWriter {
  public:
   virtual ~EpisodeSetWriter() = default;
@@ -47,6 +62,23 @@ class EpisodeSetWriter {
   // refuses further use; std::invalid_argument if the record's index or shape is wrong
   // (nothing is written then).
   virtual void Append(const EpisodeRecord& record) = 0;
+
+  // Append in three steps, so that the compression runs off the writer's thread:
+  //   Stage(record, chunks)         in episode order, one call at a time, any thread;
+  //   chunks.Encode()               any thread, concurrently for different objects;
+  //   AppendStaged(record, chunks)  in episode order, where Append would be called.
+  // The file gets exactly the bytes Append gives. Stage throws std::invalid_argument as
+  // Append does (nothing staged then), AppendStaged throws as Append does. A writer that
+  // cannot split its appends returns null from NewChunks and is only given Append.
+  virtual std::unique_ptr<EpisodeChunks> NewChunks() { return nullptr; }
+  virtual void Stage(const EpisodeRecord& record, EpisodeChunks& chunks) {
+    (void)record;
+    (void)chunks;
+  }
+  virtual void AppendStaged(const EpisodeRecord& record, EpisodeChunks& chunks) {
+    (void)chunks;
+    Append(record);
+  }
   // Writes the closing datasets (episode_offset is kept current on every Append).
   // H5Output::Commit finishes sets that were not finished; a second Finish does nothing.
   virtual void Finish() = 0;

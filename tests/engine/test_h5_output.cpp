@@ -17,6 +17,7 @@
 #include <fstream>
 #include <iterator>
 #include <limits>
+#include <memory>
 #include <random>
 #include <sstream>
 #include <string>
@@ -549,6 +550,71 @@ TEST(H5Output, SameInputGivesByteIdenticalFiles) {
   changed[4].slack[0] += 1.0;
   WriteFile(dir.File("c.h5"), changed);
   EXPECT_FALSE(ReadAll(dir.File("c.h5")) == a);
+}
+
+// The writer filters chunks itself and stores them with H5Dwrite_chunk; HDF5's own path
+// (rows through H5Dwrite and its filters) is the reference. Both, and the staged path with
+// the compression on other threads in another order, must give the same file, byte for
+// byte, for every filter setting: chunks that split episodes, episodes over several
+// chunks, partial last chunks and episode_offset rewritten on every episode.
+TEST(H5Output, DirectChunkWritesGiveTheBytesOfHdf5sFilters) {
+  TempDir dir;
+  const auto records = MakeRecords();
+  struct Case {
+    int chunk_rows, deflate;
+    bool checksum;
+  };
+  for (const Case c : {Case{kChunkRows, 4, true}, Case{kChunkRows, 4, false},
+                       Case{kChunkRows, 0, true}, Case{3, 9, true}, Case{1024, 1, true}}) {
+    SCOPED_TRACE(::testing::Message() << "chunk_rows " << c.chunk_rows << ", deflate "
+                                      << c.deflate << ", checksum " << c.checksum);
+    H5Settings s;
+    s.chunk_rows = c.chunk_rows;
+    s.deflate_level = c.deflate;
+    s.checksum = c.checksum;
+    H5Settings reference = s;
+    reference.direct_chunk_write = false;
+    WriteFile(dir.File("hdf5.h5"), records, reference);
+    WriteFile(dir.File("direct.h5"), records, s);
+
+    auto out = H5Output::Create(dir.File("staged.h5"), s);
+    out->WriteProvenance(MakeProvenance());
+    auto writer = out->BeginSet("/", MakeInfo());
+    std::vector<std::unique_ptr<EpisodeChunks>> chunks;
+    for (const auto& r : records) {
+      chunks.push_back(writer->NewChunks());
+      ASSERT_NE(chunks.back(), nullptr);
+      writer->Stage(r, *chunks.back());
+    }
+    std::vector<std::thread> encoders;
+    for (size_t i = chunks.size(); i-- > 0;) encoders.emplace_back([&, i] { chunks[i]->Encode(); });
+    for (auto& t : encoders) t.join();
+    for (size_t i = 0; i < records.size(); ++i) writer->AppendStaged(records[i], *chunks[i]);
+    writer->Finish();
+    out->Commit();
+
+    const std::string want = ReadAll(dir.File("hdf5.h5"));
+    ASSERT_GT(want.size(), 1000u);
+    EXPECT_TRUE(ReadAll(dir.File("direct.h5")) == want) << "direct writes differ";
+    EXPECT_TRUE(ReadAll(dir.File("staged.h5")) == want) << "staged writes differ";
+  }
+}
+
+TEST(H5Output, StagedChunksMustBeAppendedInTheirOrder) {
+  TempDir dir;
+  const auto records = MakeRecords();
+  auto out = H5Output::Create(dir.File("x.h5"), SmallChunks());
+  auto writer = out->BeginSet("/", MakeInfo());
+  auto first = writer->NewChunks(), second = writer->NewChunks();
+  writer->Stage(records[0], *first);
+  writer->Stage(records[1], *second);
+  first->Encode();
+  second->Encode();
+  EXPECT_THROW(writer->AppendStaged(records[1], *second), std::logic_error);
+  EXPECT_THROW(writer->AppendStaged(records[0], *second), std::logic_error);
+  writer->AppendStaged(records[0], *first);
+  writer->AppendStaged(records[1], *second);
+  EXPECT_EQ(writer->num_episodes(), 2);
 }
 
 TEST(H5Output, UncommittedOutputLeavesNothing) {

@@ -1,0 +1,50 @@
+// HDF5's filter pipeline for one chunk, done by us so that any thread can compress a chunk
+// and the writer can store it as it is (H5Dwrite_chunk, filter mask 0). The bytes are the
+// ones HDF5's own filters give: shuffle (H5Z_FILTER_SHUFFLE), deflate (zlib's compress2
+// at the same level) and Fletcher-32 (H5_checksum_fletcher32, appended little-endian),
+// in that order. tests/engine/test_chunk_filters.cpp checks them against HDF5's output.
+//
+// Threads: a ChunkEncoder is used by one thread at a time; separate encoders run
+// concurrently. Allocation: only while its buffers grow to the largest chunk seen.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <memory>
+#include <vector>
+
+namespace endocp {
+
+// The pipeline of one dataset, as its creation property list sets it.
+struct ChunkFilters {
+  size_t element_size = 8;  // [bytes] the shuffle's word (1 = the shuffle does nothing)
+  int deflate_level = 4;    // zlib level 1..9; 0 = no deflate filter in the pipeline
+  bool fletcher32 = true;   // a 4-byte checksum appended last
+};
+
+// Fletcher-32 over 16-bit big-endian words, an odd last byte as the high byte of a word,
+// with HDF5's reduction schedule (sums folded every 360 words), so the value equals
+// H5_checksum_fletcher32's bit for bit, including which of 0 and 0xffff a sum ends at.
+uint32_t Fletcher32(const unsigned char* data, size_t size);
+
+class ChunkEncoder {
+ public:
+  ChunkEncoder();
+  ~ChunkEncoder();
+  ChunkEncoder(const ChunkEncoder&) = delete;
+  ChunkEncoder& operator=(const ChunkEncoder&) = delete;
+
+  // Stores in `out` (resized) the bytes HDF5 writes to disk for the `size` raw bytes at
+  // `raw` (a whole chunk, padding included) under `filters`. Throws std::runtime_error
+  // only if zlib fails (out of memory).
+  void Encode(const ChunkFilters& filters, const unsigned char* raw, size_t size,
+              std::vector<unsigned char>& out);
+
+ private:
+  struct Zlib;                       // a z_stream kept between chunks (deflateReset)
+  std::unique_ptr<Zlib> zlib_;
+  int zlib_level_ = -1;              // the level zlib_ was set up for
+  std::vector<unsigned char> shuffled_;  // (size) the shuffle's output
+};
+
+}  // namespace endocp

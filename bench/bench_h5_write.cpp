@@ -101,4 +101,36 @@ void BM_ChecksumCpuRatio(benchmark::State& state) {
 }
 BENCHMARK(BM_ChecksumCpuRatio)->Unit(benchmark::kMillisecond);
 
+// Where the write's CPU goes since the workers compress (RunBatch's stage and encode
+// stages): per episode, the staging and compression (done on the worker threads) and what
+// is left to the single writer thread (AppendStaged, then Finish and Commit). The writer's
+// share bounds the episodes/s that any number of workers can reach.
+void BM_WriterThreadShare(benchmark::State& state) {
+  const Episodes& e = Shared();
+  const std::string path = ScratchPath();
+  const size_t n = e.collected.records.size();
+  double cpu_encode = 0, cpu_writer = 0;
+  for (auto _ : state) {
+    auto out = H5Output::Create(path, H5Settings{});
+    auto set = out->BeginSet("/", MakeSetInfo(e.episode, "bench"));
+    std::vector<std::unique_ptr<EpisodeChunks>> chunks(n);
+    const double t0 = ThreadCpuSeconds();
+    for (size_t i = 0; i < n; ++i) {
+      chunks[i] = set->NewChunks();
+      set->Stage(e.collected.records[i], *chunks[i]);
+      chunks[i]->Encode();
+    }
+    const double t1 = ThreadCpuSeconds();
+    for (size_t i = 0; i < n; ++i) set->AppendStaged(e.collected.records[i], *chunks[i]);
+    out->Commit();
+    cpu_writer += ThreadCpuSeconds() - t1;
+    cpu_encode += t1 - t0;
+  }
+  std::remove(path.c_str());
+  const double episodes = static_cast<double>(state.iterations()) * static_cast<double>(n);
+  state.counters["workers_us_per_episode"] = 1e6 * cpu_encode / episodes;
+  state.counters["writer_us_per_episode"] = 1e6 * cpu_writer / episodes;
+}
+BENCHMARK(BM_WriterThreadShare)->Unit(benchmark::kMillisecond);
+
 }  // namespace

@@ -23,8 +23,8 @@ struct ChunkFilters {
 };
 
 // Fletcher-32 over 16-bit big-endian words, an odd last byte as the high byte of a word,
-// with HDF5's reduction schedule (sums folded every 360 words), so the value equals
-// H5_checksum_fletcher32's bit for bit, including which of 0 and 0xffff a sum ends at.
+// with HDF5's folds (every 360 words, after the odd byte, and once more at the end), so
+// the value equals H5_checksum_fletcher32's bit for bit.
 uint32_t Fletcher32(const unsigned char* data, size_t size);
 
 class ChunkEncoder {

@@ -1,4 +1,5 @@
-// The episode-set writer: chunk-buffered columns, one set's group, its appends and its finish.
+// The episode-set writer: chunk staging (rows into chunk buffers, in episode order), the
+// chunks' compression off the writer thread, and the columns' direct chunk writes.
 #include "engine/episode_set_writer.h"
 
 #include <hdf5.h>

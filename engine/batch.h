@@ -1,7 +1,10 @@
 // The parallel batch runner: a TBB pipeline issues episode indices in order, runs them on
 // per-thread EpisodeWorkers (work-stealing), and hands finished records, still in index
-// order, to one writer thread through a bounded queue. Memory is bounded by the record
-// pool (live tokens + queue capacity + 1 records), whatever the episode count.
+// order, to one writer thread through a bounded queue. For a writer that takes its chunks
+// compressed (EpisodeSetWriter::NewChunks), two stages come before the queue: the rows are
+// staged into chunks in index order, and the chunks compressed in parallel, so the writer
+// thread only stores bytes. Memory is bounded by the slot pool (live tokens + queue
+// capacity + 1 records and their chunks), whatever the episode count.
 #pragma once
 
 #include <atomic>

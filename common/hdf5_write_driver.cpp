@@ -269,13 +269,18 @@ H5FD_class_t MakeClass() {
   return c;
 }
 
-}  // namespace
-
 herr_t SetWriteDriver(hid_t fapl) {
   static const H5FD_class_t kClass = MakeClass();
   static const hid_t driver = H5FDregister(&kClass);
   if (driver < 0) return -1;
   return H5Pset_driver(fapl, driver, nullptr);
+}
+
+}  // namespace
+
+herr_t SetWriterAccess(hid_t fapl) {
+  if (H5Pset_fclose_degree(fapl, H5F_CLOSE_STRONG) < 0) return -1;
+  return SetWriteDriver(fapl);
 }
 
 void ThrowIfWriteRefused(const std::string& opened_path, const std::string& file,

@@ -18,9 +18,11 @@
 
 namespace endocp::h5 {
 
-// Selects the driver on the file access property list `fapl` (registering it with libhdf5
-// on first use). Returns a negative value, with HDF5's error stack set, on failure.
-herr_t SetWriteDriver(hid_t fapl);
+// What every file endocp writes needs on its access list `fapl`: a strong close (closing
+// the file really closes it before fsync and rename, even if a handle leaked) and this
+// driver (registered with libhdf5 on first use). Returns a negative value, with HDF5's
+// error stack set, on failure.
+herr_t SetWriterAccess(hid_t fapl);
 
 // libhdf5 does not pass every failed write on to its caller (some are dropped inside its
 // caches), and once the driver discards, nothing later fails either. So a writer asks the

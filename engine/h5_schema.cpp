@@ -315,14 +315,11 @@ Handle MakeFapl(const std::string& path, const std::string& what, bool writer) {
   // tracking is off; the 1.10 chunk indexes would add nothing a one-pass writer needs.
   CheckOk(H5Pset_libver_bounds(fapl.get(), H5F_LIBVER_V18, H5F_LIBVER_LATEST), path, what,
           "H5Pset_libver_bounds");
-  // Closing the file must really close it before fsync and rename, even if a handle
-  // leaked somewhere. Readers keep the default: HDF5 refuses to open one file twice with
-  // different close degrees, and a tool may well have the file open already.
-  // After a refused write, endocp's driver lets the close finish (common/hdf5_write_driver.h).
+  // A writer closes strongly and uses endocp's driver (common/hdf5_write_driver.h).
+  // Readers keep the default: HDF5 refuses to open one file twice with different close
+  // degrees, and a tool may well have the file open already.
   if (writer) {
-    CheckOk(H5Pset_fclose_degree(fapl.get(), H5F_CLOSE_STRONG), path, what,
-            "H5Pset_fclose_degree");
-    CheckOk(h5::SetWriteDriver(fapl.get()), path, what, "H5Pset_driver");
+    CheckOk(h5::SetWriterAccess(fapl.get()), path, what, "H5Pset_fclose_degree/H5Pset_driver");
   }
   return fapl;
 }

@@ -370,8 +370,7 @@ void SaveLstmModel(const LstmModel& model, const std::string& path, bool checksu
     Handle fapl(CheckId(H5Pcreate(H5P_FILE_ACCESS), path, what, "H5Pcreate"), H5Pclose);
     CheckOk(H5Pset_libver_bounds(fapl.get(), H5F_LIBVER_V18, H5F_LIBVER_LATEST), path, what,
             "H5Pset_libver_bounds");
-    CheckOk(H5Pset_fclose_degree(fapl.get(), H5F_CLOSE_STRONG), path, what, "H5Pset_fclose_degree");
-    CheckOk(h5::SetWriteDriver(fapl.get()), path, what, "H5Pset_driver");
+    CheckOk(h5::SetWriterAccess(fapl.get()), path, what, "H5Pset_fclose_degree/H5Pset_driver");
     const hid_t fid = H5Fcreate(temp.c_str(), H5F_ACC_TRUNC, fcpl.get(), fapl.get());
     if (fid < 0)
       Fail(path, "cannot create '" + temp + "'", TakeHdf5Error() + " (does the directory exist?)");

@@ -93,9 +93,10 @@ bool WriteSample(const std::string& path, hid_t fapl, int rows) {
 hid_t Fapl(bool ours) {
   const hid_t fapl = H5Pcreate(H5P_FILE_ACCESS);
   H5Pset_libver_bounds(fapl, H5F_LIBVER_V18, H5F_LIBVER_LATEST);
-  H5Pset_fclose_degree(fapl, H5F_CLOSE_STRONG);
   if (ours) {
-    EXPECT_GE(h5::SetWriteDriver(fapl), 0);
+    EXPECT_GE(h5::SetWriterAccess(fapl), 0);
+  } else {
+    H5Pset_fclose_degree(fapl, H5F_CLOSE_STRONG);
   }
   return fapl;
 }

@@ -36,8 +36,12 @@ std::map<std::string, int>& Refusals() {
 }
 
 void Refuse(const std::string& name, int err) {
-  const std::lock_guard<std::mutex> lock(refusals_mutex);
-  Refusals().emplace(name, err);  // keeps the first
+  try {
+    const std::lock_guard<std::mutex> lock(refusals_mutex);
+    Refusals().emplace(name, err);  // keeps the first
+  } catch (...) {
+    // Out of memory: the refusal still reaches libhdf5 as this write's failure.
+  }
 }
 
 // Standard layout, so that the H5FD_t* libhdf5 holds is a pointer to the whole.
@@ -91,11 +95,19 @@ H5FD_t* Open(const char* name, unsigned flags, hid_t /*fapl*/, haddr_t maxaddr) 
     ::close(fd);
     return nullptr;
   }
-  auto* file = new WriteFile();  // value-initialised: pub is all zero, as libhdf5 expects
-  file->name = new std::string(name);
-  {
+  // No exception may leave a callback into libhdf5's C code.
+  WriteFile* file = nullptr;
+  try {
+    file = new WriteFile();  // value-initialised: pub is all zero, as libhdf5 expects
+    file->name = new std::string(name);
     const std::lock_guard<std::mutex> lock(refusals_mutex);
     Refusals().erase(*file->name);
+  } catch (...) {
+    if (file != nullptr) delete file->name;
+    delete file;
+    Push("Open", H5E_CANTALLOC, "out of memory");
+    ::close(fd);
+    return nullptr;
   }
   file->fd = fd;
   file->eof = static_cast<haddr_t>(st.st_size);

@@ -5,6 +5,8 @@
 #include <limits>
 #include <stdexcept>
 
+#include <fmt/format.h>
+
 #include "calibration/scores.h"
 #include "common/enum_names.h"
 #include "engine/episode_set_reader.h"
@@ -59,21 +61,40 @@ CalibrationResult CalibrateScores(std::vector<double> scores, int n, int h,
 
 CalibrationResult CalibrateFromFile(const std::string& path, const std::string& group,
                                     const ConformalSettings& settings, ScoreMode mode) {
+  return CalibrateFromFiles({path}, group, settings, mode);
+}
+
+CalibrationResult CalibrateFromFiles(const std::vector<std::string>& paths,
+                                     const std::string& group, const ConformalSettings& settings,
+                                     ScoreMode mode) {
   settings.Validate();
-  std::unique_ptr<EpisodeSetReader> reader = EpisodeSetReader::Open(path, group);
-  const EpisodeSetSummary& s = reader->summary();
-  const int n = s.num_agents, h = s.horizon;
-  const size_t cell = static_cast<size_t>(n) * h;
-  std::vector<double> scores(static_cast<size_t>(s.num_episodes) * cell);
+  if (paths.empty()) throw std::invalid_argument("calibration: no file given");
+  int n = 0, h = 0;
+  std::vector<double> scores;
   EpisodeRecord rec;
-  for (int64_t e = 0; e < s.num_episodes; ++e) {
-    reader->ReadEpisode(e, rec);
-    EpisodeMaxScores(rec.num_rows, n, h, rec.state.data(), rec.prediction.data(),
-                     scores.data() + static_cast<size_t>(e) * cell);
+  for (const std::string& path : paths) {
+    std::unique_ptr<EpisodeSetReader> reader = EpisodeSetReader::Open(path, group);
+    const EpisodeSetSummary& s = reader->summary();
+    if (&path == &paths.front()) {
+      n = s.num_agents;
+      h = s.horizon;
+    } else if (s.num_agents != n || s.horizon != h) {
+      throw std::runtime_error(fmt::format("{}: group '{}' has N = {}, H = {}; {} has N = {}, H = {}",
+                                           path, group, s.num_agents, s.horizon, paths.front(), n,
+                                           h));
+    }
+    const size_t cell = static_cast<size_t>(n) * h;
+    const size_t first = scores.size();
+    scores.resize(first + static_cast<size_t>(s.num_episodes) * cell);
+    for (int64_t e = 0; e < s.num_episodes; ++e) {
+      reader->ReadEpisode(e, rec);
+      EpisodeMaxScores(rec.num_rows, n, h, rec.state.data(), rec.prediction.data(),
+                       scores.data() + first + static_cast<size_t>(e) * cell);
+    }
+    for (size_t i = first; i < scores.size(); ++i)
+      if (!std::isfinite(scores[i]))
+        throw std::runtime_error(path + ": dataset 'state'/'prediction': non-finite score");
   }
-  for (double u : scores)
-    if (!std::isfinite(u))
-      throw std::runtime_error(path + ": dataset 'state'/'prediction': non-finite score");
   return CalibrateScores(std::move(scores), n, h, settings, mode);
 }
 

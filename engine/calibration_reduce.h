@@ -32,6 +32,13 @@ struct CalibrationResult {
 CalibrationResult CalibrateFromFile(const std::string& path, const std::string& group,
                                     const ConformalSettings& settings, ScoreMode mode);
 
+// The same over several files read as one set: the episodes of `group` in each file, in
+// this order (the shards of a sharded run give what their merged file gives). Every file
+// must have the same N and H (std::runtime_error naming the file otherwise).
+CalibrationResult CalibrateFromFiles(const std::vector<std::string>& paths,
+                                     const std::string& group, const ConformalSettings& settings,
+                                     ScoreMode mode);
+
 // The same from scores already in memory ((K, N, H) row-major).
 CalibrationResult CalibrateScores(std::vector<double> scores, int num_agents, int horizon,
                                   const ConformalSettings& settings, ScoreMode mode);

@@ -21,6 +21,7 @@ CheckpointedSetWriter::CheckpointedSetWriter(EpisodeSetWriter& final_writer,
     : final_(final_writer), journal_(journal), info_(info), chunk_(chunk), next_index_(first),
       totals_(totals) {
   if (chunk < 1) throw std::invalid_argument("checkpoint chunk must be >= 1 episode");
+  info_.first_episode_index = 0;  // a unit's indices restart at 0
 }
 
 CheckpointedSetWriter::~CheckpointedSetWriter() = default;
@@ -94,7 +95,7 @@ int64_t ReplayCheckpoints(const RunJournal& journal, const EpisodeSetInfo& info,
     }
     for (int64_t e = 0; e < s.num_episodes; ++e) {
       reader->ReadEpisode(e, rec);
-      rec.episode_index = done + e;
+      rec.episode_index = info.first_episode_index + done + e;
       writer.Append(rec);
       metrics.Add(rec);
     }

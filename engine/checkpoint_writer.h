@@ -17,7 +17,8 @@ namespace endocp {
 class CheckpointedSetWriter final : public EpisodeSetWriter {
  public:
   // Appends go to `final_writer` and to unit "episodes.<first index>" of `journal`, one unit
-  // per `chunk` episodes, starting at episode `first`. Units are written uncompressed
+  // per `chunk` episodes, starting at episode `first` (counted from the set's first episode,
+  // info.first_episode_index, which is 0 but in a shard). Units are written uncompressed
   // (they are temporary) and committed (fsync, rename) as soon as they are full.
   // Every record is also added to `totals` when it is not null.
   CheckpointedSetWriter(EpisodeSetWriter& final_writer, const RunJournal& journal,
@@ -52,7 +53,8 @@ class CheckpointedSetWriter final : public EpisodeSetWriter {
 };
 
 // Replays the complete units of `journal` (episodes 0, 1, … in order, as many as there are)
-// into `writer`, adding each episode to `metrics`. Returns the number of episodes replayed.
+// into `writer`, adding each episode to `metrics`; the records get the set's indices
+// (info.first_episode_index + 0, 1, …). Returns the number of episodes replayed.
 // A unit that cannot be read (truncated or damaged after its commit) ends the replay
 // before any of its episodes reach `writer`: the caller simulates it again, and the new
 // unit replaces it. The reader's error goes to `*damaged` when not null (untouched when

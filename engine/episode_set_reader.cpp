@@ -439,6 +439,32 @@ class H5EpisodeSetReader : public EpisodeSetReader {
   EpisodeSetInfo info_;
 };
 
+// The shard attributes of the root: [A, B] and E with 0 <= A < B <= E.
+void ReadShardRange(hid_t root, const std::string& path, RunProvenance& p) {
+  const std::string what = fmt::format("attribute '{}' of '/'", kShardRangeAttr);
+  Handle attr = OpenAttribute(root, path, "/", kShardRangeAttr, "two integers [A, B]");
+  Handle type(CheckId(H5Aget_type(attr.get()), path, what, "H5Aget_type"), H5Tclose);
+  Handle space(CheckId(H5Aget_space(attr.get()), path, what, "H5Aget_space"), H5Sclose);
+  if (H5Tget_class(type.get()) != H5T_INTEGER || H5Sget_simple_extent_ndims(space.get()) != 1 ||
+      H5Sget_simple_extent_npoints(space.get()) != 2) {
+    throw std::runtime_error(fmt::format("{}: {}: expected two integers [A, B], found {} with {} "
+                                         "values", path, what, DescribeType(type.get()),
+                                         H5Sget_simple_extent_npoints(space.get())));
+  }
+  int64_t range[2] = {0, 0};
+  CheckOk(H5Aread(attr.get(), H5T_NATIVE_INT64, range), path, what, "H5Aread");
+  p.shard_begin = range[0];
+  p.shard_end = range[1];
+  p.shard_run_episodes = ReadNumberAttribute<int64_t>(root, path, "/", kShardRunEpisodesAttr,
+                                                      H5T_INTEGER, H5T_NATIVE_INT64);
+  if (!(p.shard_begin >= 0 && p.shard_begin < p.shard_end &&
+        p.shard_end <= p.shard_run_episodes)) {
+    throw std::runtime_error(fmt::format(
+        "{}: {}: expected 0 <= A < B <= {} = E, found [{}, {}]", path, what,
+        kShardRunEpisodesAttr, p.shard_begin, p.shard_end));
+  }
+}
+
 RunProvenance ReadProvenance(const std::string& path) {
   QuietHdf5();
   Handle fapl = MakeFapl(path, "file", false);
@@ -455,6 +481,9 @@ RunProvenance ReadProvenance(const std::string& path) {
   p.library_versions = ReadStringAttribute(root.get(), path, "/", "library_versions");
   p.seed = ReadNumberAttribute<uint64_t>(root.get(), path, "/", "seed", H5T_INTEGER,
                                          H5T_NATIVE_UINT64);
+  const htri_t shard = H5Aexists(root.get(), kShardRangeAttr);
+  CheckOk(shard < 0 ? -1 : 0, path, "group '/'", "H5Aexists");
+  if (shard > 0) ReadShardRange(root.get(), path, p);
   return p;
 }
 

@@ -251,7 +251,7 @@ constexpr size_t kOffsetColumn = kNumStepColumns + kNumEpisodeColumns;
 SetCore::SetCore(hid_t file_id, const std::string& file, const std::string& group,
                  const EpisodeSetInfo& info, const H5Settings& settings)
     : file_(file), group_name_(group), n_(info.num_agents), h_(info.horizon),
-      direct_(settings.direct_chunk_write) {
+      first_index_(info.first_episode_index), direct_(settings.direct_chunk_write) {
   const std::string gwhat = fmt::format("group '{}'", group_name_);
   group_ = OpenOrCreateGroup(file_id, file_, group_name_, gwhat);
   const hid_t g = group_.get();
@@ -376,11 +376,11 @@ void SetCore::Stage(const EpisodeRecord& r, EpisodeChunks& chunks) {
 void SetCore::AppendStaged(const EpisodeRecord& r, EpisodeChunks& chunks) {
   if (state_.load() != State::kOpen) ThrowNotOpen("Append");
   const SetChunks& staged = Own(chunks, "AppendStaged");
-  if (staged.episode() != r.episode_index || r.episode_index != num_episodes_) {
+  if (staged.episode() != r.episode_index || r.episode_index != first_index_ + num_episodes_) {
     throw std::logic_error(fmt::format(
         "{}: episode set '{}': AppendStaged of episode {} with chunks staged for episode {}; "
         "expected episode {}",
-        file_, group_name_, r.episode_index, staged.episode(), num_episodes_));
+        file_, group_name_, r.episode_index, staged.episode(), first_index_ + num_episodes_));
   }
   try {
     WriteStaged(staged);
@@ -440,9 +440,9 @@ void SetCore::Validate(const EpisodeRecord& r) const {
     throw std::invalid_argument(fmt::format("{}: episode set '{}': episode {}: {}", file_,
                                             group_name_, r.episode_index, why));
   };
-  if (r.episode_index != staged_episodes_) {
+  if (r.episode_index != first_index_ + staged_episodes_) {
     fail(fmt::format("expected episode_index {} (episodes must arrive in order)",
-                     staged_episodes_));
+                     first_index_ + staged_episodes_));
   }
   if (r.num_agents != n_ || r.horizon != h_) {
     fail(fmt::format("record has N = {}, H = {}; the set has N = {}, H = {}", r.num_agents,

@@ -60,6 +60,7 @@ class SetCore {
   std::string group_name_;
   int n_;
   int h_;
+  int64_t first_index_;  // EpisodeSetInfo::first_episode_index
   bool direct_;  // H5Settings::direct_chunk_write
   Handle group_;
   // Columns in write order: kStepSpecs, kEpisodeSpecs, then episode_offset.

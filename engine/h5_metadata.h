@@ -20,6 +20,15 @@ struct RunProvenance {
   std::string config_text;       // effective configuration (TOML), thread count excluded
   std::string library_versions;  // "tbb=…, eigen=…, ipopt=…, hdf5=…, fmt=…"
   uint64_t seed = 0;             // run seed (uint64 attribute)
+  // A shard of a sharded run (`simulate --episode-range A:B`): it holds episodes
+  // [shard_begin, shard_end) of a run of shard_run_episodes episodes. Written as the int64
+  // attributes `episode_range` [A, B] and `run_episodes` only when shard_begin >= 0, so a
+  // whole run's file has neither (and a merge of shards is byte-identical to it).
+  int64_t shard_begin = -1;
+  int64_t shard_end = -1;
+  int64_t shard_run_episodes = -1;
+
+  bool is_shard() const { return shard_begin >= 0; }
 };
 
 // Per-set static description, written as datasets/attributes of the set's group.
@@ -30,6 +39,10 @@ struct EpisodeSetInfo {
   std::vector<double> q;              // (N, H): radius per predicted agent and step [m]
   std::vector<int8_t> uses_cp;        // (N): agent i plans with q (1) or with q = 0 (0)
   std::string description;            // free text attribute
+  // Global index of the set's first episode: episodes arrive at the writer as first,
+  // first + 1, … and keep these indices in `episode_index`. Above 0 only in a shard of a
+  // sharded run; not an attribute (the reader leaves it 0).
+  int64_t first_episode_index = 0;
 };
 
 }  // namespace endocp

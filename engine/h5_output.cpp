@@ -61,6 +61,15 @@ class H5OutputImpl : public H5Output {
     WriteStringAttribute(g, final_path_, "/", "library_versions", p.library_versions);
     WriteAttribute(g, final_path_, "/", "seed", H5T_STD_U64LE, H5T_NATIVE_UINT64, &p.seed);
     WriteIntAttribute(g, final_path_, "/", "format_version", kH5FormatVersion);
+    if (p.is_shard()) {
+      if (!(p.shard_begin < p.shard_end && p.shard_end <= p.shard_run_episodes))
+        throw std::invalid_argument(fmt::format(
+            "{}: shard range [{}, {}) of a run of {} episodes is not 0 <= A < B <= E",
+            final_path_, p.shard_begin, p.shard_end, p.shard_run_episodes));
+      SetIntArrayAttr("/", kShardRangeAttr, {p.shard_begin, p.shard_end});
+      WriteAttribute(g, final_path_, "/", kShardRunEpisodesAttr, H5T_STD_I64LE,
+                     H5T_NATIVE_INT64, &p.shard_run_episodes);
+    }
   }
 
   std::unique_ptr<EpisodeSetWriter> BeginSet(const std::string& group,
@@ -71,11 +80,13 @@ class H5OutputImpl : public H5Output {
     const auto n = static_cast<size_t>(std::max(info.num_agents, 0));
     const auto h = static_cast<size_t>(std::max(info.horizon, 0));
     if (info.num_agents < 1 || info.horizon < 1 || info.q.size() != n * h ||
-        info.uses_cp.size() != n) {
+        info.uses_cp.size() != n || info.first_episode_index < 0) {
       throw std::invalid_argument(fmt::format(
-          "{}: episode set '{}': need N >= 1, H >= 1, q of N*H and uses_cp of N values; got "
-          "N = {}, H = {}, {} q values, {} uses_cp values",
-          final_path_, name, info.num_agents, info.horizon, info.q.size(), info.uses_cp.size()));
+          "{}: episode set '{}': need N >= 1, H >= 1, q of N*H and uses_cp of N values and a "
+          "first episode index >= 0; got N = {}, H = {}, {} q values, {} uses_cp values, first "
+          "index {}",
+          final_path_, name, info.num_agents, info.horizon, info.q.size(), info.uses_cp.size(),
+          info.first_episode_index));
     }
     auto core = std::make_shared<SetCore>(file_.get(), final_path_, name, info, settings_);
     sets_.push_back(core);

@@ -87,6 +87,10 @@ static_assert(std::size(kEpisodeSpecs) == kNumEpisodeColumns, "one spec per epis
 
 inline constexpr DatasetSpec kOffsetSpec = {"episode_offset", Kind::kInt64, 0, {}};
 
+// Root attributes of a shard (RunProvenance::is_shard): int64 [A, B] and int64 E.
+inline constexpr char kShardRangeAttr[] = "episode_range";
+inline constexpr char kShardRunEpisodesAttr[] = "run_episodes";
+
 // The dimensions after the first axis, with N = n and H = h.
 std::vector<hsize_t> InnerDims(const DatasetSpec& spec, int n, int h);
 // "(2, 30)", "(4,)".

@@ -14,48 +14,60 @@ namespace endocp {
 
 H5TrajectorySource::H5TrajectorySource(const TrainingDataSettings& settings)
     : settings_(settings) {
+  if (settings.paths.empty()) throw std::invalid_argument("training data: no file given");
   if (settings.groups.empty()) throw std::invalid_argument("training data: no group given");
   if (settings.episode_begin < 0 ||
       (settings.episode_end >= 0 && settings.episode_end <= settings.episode_begin))
     throw std::invalid_argument(fmt::format("training data: bad episode range [{}, {})",
                                             settings.episode_begin, settings.episode_end));
   if (settings.cache_bytes < 0) throw std::invalid_argument("training data: cache_bytes < 0");
+  const std::string& first_path = settings.paths.front();
   for (const std::string& group : settings.groups) {
-    Set set;
-    set.group = group;
-    set.reader = EpisodeSetReader::Open(settings.path, group);
-    const EpisodeSetSummary& sum = set.reader->summary();
-    const double dt = set.reader->info().dt;
-    if (sets_.empty()) {
-      dt_ = dt;
-    } else if (dt != dt_) {
-      throw std::runtime_error(fmt::format("{}: group '{}' has dt = {} s, group '{}' {} s",
-                                              settings.path, group, dt, sets_[0].group, dt_));
+    int64_t position = 0;  // of the file's first episode in the concatenated set
+    for (const std::string& path : settings.paths) {
+      Set set;
+      set.path = path;
+      set.group = group;
+      set.reader = EpisodeSetReader::Open(path, group);
+      const EpisodeSetSummary& sum = set.reader->summary();
+      const double dt = set.reader->info().dt;
+      if (sets_.empty()) {
+        dt_ = dt;
+      } else if (dt != dt_) {
+        throw std::runtime_error(fmt::format("{}: group '{}' has dt = {} s, {} group '{}' {} s",
+                                             path, group, dt, sets_[0].path, sets_[0].group,
+                                             dt_));
+      }
+      if (sum.num_agents < 1 || sum.num_agents > kMaxPredictedAgents)
+        throw std::runtime_error(fmt::format("{}: group '{}': {} agents, the predictor holds "
+                                             "1..{}", path, group, sum.num_agents,
+                                             kMaxPredictedAgents));
+      set.num_agents = sum.num_agents;
+      const int64_t begin = std::max<int64_t>(settings.episode_begin - position, 0);
+      const int64_t end =
+          settings.episode_end < 0
+              ? sum.num_episodes
+              : std::clamp<int64_t>(settings.episode_end - position, 0, sum.num_episodes);
+      const int s = static_cast<int>(sets_.size());
+      for (int64_t e = begin; e < end; ++e) {
+        // A non_finite_state episode ends on the row whose state is not finite; the rows
+        // before it are a valid trajectory.
+        const bool cut = set.reader->Status(e) == EpisodeStatus::kNonFiniteState;
+        const int rows = set.reader->EpisodeRows(e) - (cut ? 1 : 0);
+        if (rows >= 1) index_.push_back({s, rows, e, -1});
+      }
+      position += sum.num_episodes;
+      sets_.push_back(std::move(set));
     }
-    if (sum.num_agents < 1 || sum.num_agents > kMaxPredictedAgents)
-      throw std::runtime_error(fmt::format("{}: group '{}': {} agents, the predictor holds 1..{}",
-                                              settings.path, group, sum.num_agents,
-                                              kMaxPredictedAgents));
-    set.num_agents = sum.num_agents;
-    const int64_t end = settings.episode_end < 0 ? sum.num_episodes
-                                                 : std::min(settings.episode_end, sum.num_episodes);
-    const int s = static_cast<int>(sets_.size());
-    for (int64_t e = settings.episode_begin; e < end; ++e) {
-      // A non_finite_state episode ends on the row whose state is not finite; the rows
-      // before it are a valid trajectory.
-      const bool cut = set.reader->Status(e) == EpisodeStatus::kNonFiniteState;
-      const int rows = set.reader->EpisodeRows(e) - (cut ? 1 : 0);
-      if (rows >= 1) index_.push_back({s, rows, e, -1});
-    }
-    sets_.push_back(std::move(set));
   }
   if (!(std::isfinite(dt_) && dt_ > 0))
     throw std::runtime_error(fmt::format("{}: attribute 'dt': expected a finite Δ > 0 [s], found {}",
-                                         settings.path, dt_));
+                                         first_path, dt_));
   if (index_.empty())
-    throw std::invalid_argument(fmt::format("{}: no episode in range [{}, {}) of the given groups",
-                                            settings.path, settings.episode_begin,
-                                            settings.episode_end));
+    throw std::invalid_argument(fmt::format("{}{}: no episode in range [{}, {}) of the given groups",
+                                            first_path,
+                                            settings.paths.size() > 1 ? " and the other files" : "",
+                                            settings.episode_begin, settings.episode_end));
 }
 
 H5TrajectorySource::~H5TrajectorySource() = default;
@@ -64,7 +76,9 @@ int H5TrajectorySource::num_agents(int64_t i) const { return sets_[index_.at(i).
 
 std::string H5TrajectorySource::Describe(int64_t i) const {
   const Entry& e = index_.at(i);
-  return fmt::format("{}:{}", sets_[e.set].group, e.episode);
+  const Set& set = sets_[e.set];
+  if (settings_.paths.size() > 1) return fmt::format("{}:{}:{}", set.path, set.group, e.episode);
+  return fmt::format("{}:{}", set.group, e.episode);
 }
 
 void H5TrajectorySource::Load(int64_t i, Trajectory& out) {

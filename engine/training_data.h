@@ -1,5 +1,6 @@
 // Training data for the LSTM predictor from the HDF5 episode sets `endocp simulate`
-// writes: a TrajectorySource over one file, one or more groups and an episode range.
+// writes: a TrajectorySource over one or more files (read as one: the shards of a sharded
+// run give what their merged file gives), one or more groups and an episode range.
 //
 // Bounded memory, two passes: Open validates every set and indexes its episodes (group,
 // episode, rows; 24 bytes each). Episodes are then read one at a time through
@@ -22,8 +23,12 @@ namespace endocp {
 class EpisodeSetReader;
 
 struct TrainingDataSettings {
-  std::string path;                       // HDF5 file written by endocp simulate
+  // HDF5 files written by endocp simulate, read as one: each group below is the
+  // concatenation of that group in every file, in this order.
+  std::vector<std::string> paths;
   std::vector<std::string> groups{"/"};   // episode sets (groups) to use, in this order
+  // The range of every (concatenated) set: its episodes begin … end − 1, counted across
+  // the files.
   int64_t episode_begin = 0;              // first episode used from every set
   int64_t episode_end = -1;               // one past the last; -1 = to the end of each set
   int64_t cache_bytes = int64_t{512} << 20;  // memory for episodes kept after a read [bytes]
@@ -42,13 +47,15 @@ class H5TrajectorySource final : public TrajectorySource {
   int num_rows(int64_t i) const override { return index_.at(i).rows; }
   void Load(int64_t i, Trajectory& out) override;
 
-  // "group:episode" of trajectory i, for messages.
+  // "group:episode" of trajectory i (with several files "file:group:episode", the episode
+  // counted in that file), for messages.
   std::string Describe(int64_t i) const;
   int64_t cached_bytes() const { return cached_bytes_; }
   int64_t file_reads() const { return file_reads_; }
 
  private:
-  struct Set {
+  struct Set {  // one group of one file
+    std::string path;
     std::string group;
     std::unique_ptr<EpisodeSetReader> reader;
     int num_agents = 0;

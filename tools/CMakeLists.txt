@@ -15,6 +15,7 @@ add_library(endocp_cli STATIC
   endocp/paper_tables.cpp
   endocp/reproduce.cpp
   endocp/verify.cpp
+  endocp/merge.cpp
 )
 target_include_directories(endocp_cli PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(endocp_cli PUBLIC endocp_engine CLI11::CLI11 fmt::fmt TBB::tbb)

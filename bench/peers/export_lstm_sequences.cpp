@@ -179,7 +179,7 @@ int Run(int argc, char** argv) {
   s.threads = 1;
   int neighbours = -1;
   std::string out;
-  app.add_option("--data", data.path, "HDF5 file written by endocp simulate")->required()->check(CLI::ExistingFile);
+  app.add_option("--data", data.paths, "HDF5 file(s) written by endocp simulate, read as one")->required()->check(CLI::ExistingFile);
   app.add_option("--episodes", episodes, "Episodes A B (A ≤ e < B) for training and validation; "
                  "B = -1: to the end")->capture_default_str();
   app.add_option("--test-episodes", test, "Held-out episodes A B (disjoint from --episodes); "

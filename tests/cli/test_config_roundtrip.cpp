@@ -253,6 +253,7 @@ TEST_F(ConfigRoundTrip, SimulateKeysGiveTheSameOutputFileAsTheirOptions) {
              {"predictor", "\"lstm\""},
              {"model", "\"" + model + "\""},
              {"q-agent", "[\"1=0.3\"]"},
+             {"episode-range", "\"1:2\""},
              {"out", "\"" + Path("other.h5") + "\""}},
             {{"predictor", {{"--model", model}}}, {"solver", {{"--max-time", "0.5"}}}}};
   Check(c);

@@ -196,7 +196,7 @@ void Calibrate(const std::string& path, const std::string& group = "/") {
 
 void LoadTrainingData(const std::string& path, const std::string& group = "/") {
   TrainingDataSettings s;
-  s.path = path;
+  s.paths = {path};
   s.groups = {group};
   H5TrajectorySource source(s);
   Trajectory tr;

@@ -76,7 +76,7 @@ TEST(NonFiniteState, AnOverflowingEpisodeStopsIsWrittenAndReadsBack) {
   EXPECT_EQ(back.num_rows, rec.num_rows);
 
   TrainingDataSettings ts;
-  ts.path = path;
+  ts.paths = {path};
   H5TrajectorySource source(ts);
   ASSERT_EQ(source.size(), 1);
   Trajectory tr;

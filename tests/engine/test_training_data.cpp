@@ -83,7 +83,7 @@ class TrainingData : public ::testing::Test {
 
   TrainingDataSettings Settings(std::vector<std::string> groups) const {
     TrainingDataSettings s;
-    s.path = path_;
+    s.paths = {path_};
     s.groups = std::move(groups);
     return s;
   }
@@ -134,7 +134,7 @@ TEST_F(TrainingData, NonFiniteStateEpisodesLoseTheirLastRowOtherNaNsAreRefused) 
     out->Commit();
   }
   TrainingDataSettings s = Settings({"/ok"});
-  s.path = path;
+  s.paths = {path};
   H5TrajectorySource source(s);
   ASSERT_EQ(source.size(), 2);  // the 1-row episode has nothing left
   EXPECT_EQ(source.num_rows(0), 9);
@@ -201,7 +201,7 @@ TEST_F(TrainingData, BadInputsGiveClearErrors) {
   s.episode_end = 2;
   EXPECT_THROW(H5TrajectorySource{s}, std::invalid_argument);
   s = Settings({"/a"});
-  s.path = TempPath("absent.h5");
+  s.paths = {TempPath("absent.h5")};
   EXPECT_THROW(H5TrajectorySource{s}, std::runtime_error);
 }
 

@@ -57,7 +57,7 @@ void CheckEpisodeSet(const std::string& path, const std::string& group) {
 
 void CheckTrainingSource(const std::string& path, const std::string& group) {
   TrainingDataSettings t;
-  t.path = path;
+  t.paths = {path};
   t.groups = {group};
   t.episode_begin = 0;
   t.episode_end = kEpisodesRead;

@@ -12,7 +12,7 @@ namespace endocp::cli {
 namespace {
 
 struct CalibrateOptions {
-  std::string in;
+  std::vector<std::string> in;
   std::string group = "/";
   ConformalSettings conformal;
   ScoreMode score = ScoreMode::kPerAgent;
@@ -33,7 +33,11 @@ std::function<int()> RegisterCalibrate(CLI::App& app) {
       "(the dataset-conditional guarantee). q is infinite when K is too small for (eps, delta).\n"
       "Example: endocp calibrate --in run.h5 --eps 0.15 --delta 0.01 --json");
   CalibrateOptions& o = *opts;
-  reg->Add("in", o.in, "HDF5 file written by endocp simulate")->required()->check(CLI::ExistingFile);
+  reg->Add("in", o.in, "HDF5 file written by endocp simulate; repeat it (or give several files "
+           "after one --in) to calibrate on their episodes as one set, in order, e.g. the "
+           "shards of a sharded run: the same q as from their merged file")
+      ->required()
+      ->check(CLI::ExistingFile);
   reg->Add("group", o.group, "Episode-set group in the file ('/' for simulate output)");
   reg->Add("eps", o.conformal.epsilon, ConformalSettings::kProbabilityBounds,
            "Target misdetection probability epsilon");
@@ -51,7 +55,7 @@ std::function<int()> RegisterCalibrate(CLI::App& app) {
       fmt::print("{}", reg->ToToml("calibrate", false));
       return 0;
     }
-    const CalibrationResult r = CalibrateFromFile(o.in, o.group, o.conformal, o.score);
+    const CalibrationResult r = CalibrateFromFiles(o.in, o.group, o.conformal, o.score);
     const int n = r.num_agents, h = r.horizon;
     if (o.json) {
       std::string q = "[";
@@ -68,7 +72,7 @@ std::function<int()> RegisterCalibrate(CLI::App& app) {
       return 0;
     }
     fmt::print("endocp calibrate: {} ({} episodes, {} agents, H = {}), eps = {}, delta = {}, {}\n",
-               o.in, r.rank.k, n, h, o.conformal.epsilon, o.conformal.delta, ToString(o.score));
+               o.in.size() == 1 ? o.in[0] : fmt::format("{} files", o.in.size()), r.rank.k, n, h, o.conformal.epsilon, o.conformal.delta, ToString(o.score));
     fmt::print("  K = {}, v = {}, p = {}, effective eps' = {:.4f}\n", r.rank.k, r.rank.v,
                r.rank.p, r.rank.epsilon_effective);
     if (r.rank.too_small())

@@ -28,8 +28,14 @@ std::function<int()> RegisterBench(CLI::App& app);
 std::function<int()> RegisterCalibrate(CLI::App& app);
 std::function<int()> RegisterReproduce(CLI::App& app);
 std::function<int()> RegisterVerify(CLI::App& app);
+std::function<int()> RegisterMerge(CLI::App& app);
 
 std::string LibraryVersions();
+
+// "A:B", "A:" (to the end) or "" (everything) → [begin, end), end = −1 for "to the end".
+// A malformed or empty range is a UsageError naming `option`.
+void ParseEpisodeRange(const std::string& text, const char* option, int64_t& begin,
+                       int64_t& end);
 
 // "endocp <version> (<commit>)": what a resumed run must have been made by.
 std::string CodeVersion();
@@ -42,8 +48,10 @@ std::unique_ptr<RunJournal> OpenJournal(const std::string& out, const std::strin
                                         const std::vector<RunJournal::InputFile>& inputs = {});
 
 // Creates the output file (an unwritable path is a UsageError: exit 2) and writes the run
-// provenance: version, commit, the effective configuration, library versions and seed.
+// provenance: version, commit, the effective configuration, library versions and seed, and
+// for a shard (`shard` not null) its episode range.
 std::unique_ptr<H5Output> CreateOutput(const std::string& path, const H5Settings& settings,
-                                       const std::string& config_toml, uint64_t seed);
+                                       const std::string& config_toml, uint64_t seed,
+                                       const RunProvenance* shard = nullptr);
 
 }  // namespace endocp::cli

@@ -67,6 +67,7 @@ int main(int argc, char** argv) {
   const auto calibrate = endocp::cli::RegisterCalibrate(app);
   const auto reproduce = endocp::cli::RegisterReproduce(app);
   const auto verify = endocp::cli::RegisterVerify(app);
+  const auto merge = endocp::cli::RegisterMerge(app);
 
   struct sigaction sa {};
   sa.sa_handler = OnSignal;
@@ -87,6 +88,7 @@ int main(int argc, char** argv) {
     if (app.got_subcommand("calibrate")) return calibrate();
     if (app.got_subcommand("reproduce")) return reproduce();
     if (app.got_subcommand("verify")) return verify();
+    if (app.got_subcommand("merge")) return merge();
     return 2;
   } catch (const CLI::ParseError& e) {
     // --help/--version exit 0; every usage error exits 2, like the checks below.
@@ -106,7 +108,7 @@ int main(int argc, char** argv) {
     return 1;
   } catch (const endocp::WriteFailure& e) {
     fmt::print(stderr, "{}: failed: {}\n", command, e.what());
-    if (command != "endocp calibrate" && command != "endocp bench") {
+    if (command != "endocp calibrate" && command != "endocp bench" && command != "endocp merge") {
       fmt::print(stderr, "{}: the completed work is kept in <out>.parts/; once there is room, "
                          "run the same command again with --resume to continue\n", command);
     }

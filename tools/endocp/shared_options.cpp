@@ -1,5 +1,11 @@
 #include "tools/endocp/shared_options.h"
 
+#include <cstdlib>
+
+#include <fmt/format.h>
+
+#include "tools/endocp/commands.h"
+
 namespace endocp::cli {
 
 void RegisterWorldOptions(ConfigRegistry& reg, EpisodeSettings& episode, SolverSettings& solver) {
@@ -78,6 +84,26 @@ void RegisterChecksumOption(ConfigRegistry& reg, bool& no_checksum) {
               "Store no Fletcher-32 checksums (default: every dataset has one, every read "
               "checks it, and a damaged file fails with 'checksum mismatch' instead of giving "
               "wrong numbers; 'endocp verify' checks a whole file)");
+}
+
+void ParseEpisodeRange(const std::string& text, const char* option, int64_t& begin, int64_t& end) {
+  begin = 0;
+  end = -1;
+  if (text.empty()) return;
+  const size_t colon = text.find(':');
+  auto number = [&](const std::string& s) {
+    char* stop = nullptr;
+    const long long v = std::strtoll(s.c_str(), &stop, 10);
+    if (s.empty() || *stop != '\0' || v < 0)
+      throw UsageError(fmt::format("{} '{}': expected A:B with episode numbers >= 0", option, text));
+    return static_cast<int64_t>(v);
+  };
+  if (colon == std::string::npos)
+    throw UsageError(fmt::format("{} '{}': expected A:B (or A: for 'to the end')", option, text));
+  begin = number(text.substr(0, colon));
+  if (colon + 1 < text.size()) end = number(text.substr(colon + 1));
+  if (end >= 0 && end <= begin)
+    throw UsageError(fmt::format("{} '{}': the range is empty", option, text));
 }
 
 }  // namespace endocp::cli

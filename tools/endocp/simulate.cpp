@@ -33,6 +33,7 @@ struct SimulateOptions {
   std::vector<double> q{0.0};          // --q: 1 or H radii of every predicted agent [m]
   std::vector<std::string> q_agent;    // --q-agent: "J=R" or "J=R1,...,RH" for agent J
   std::string out = "simulate.h5";     // output file
+  std::string episode_range;           // --episode-range "A:B": a shard of the run; "" = all
   int64_t checkpoint_episodes = 500;   // episodes per crash-safe checkpoint
   bool no_progress = false;
   bool no_checksum = false;            // h5.checksum = !no_checksum
@@ -82,12 +83,16 @@ std::vector<double> BuildRadii(const SimulateOptions& o, const ConfigRegistry& r
   return q;
 }
 
-void PrintSummary(const SimulateOptions& o, const BatchResult& r, const std::string& out) {
+void PrintSummary(const SimulateOptions& o, const BatchResult& r, const std::string& out,
+                  const RunProvenance& shard) {
   const AggregateMetrics& m = r.metrics;
   const double eps = r.wall_time_s > 0 ? r.episodes_done / r.wall_time_s : 0.0;
   const double sps = r.wall_time_s > 0 ? m.solves / r.wall_time_s : 0.0;
-  fmt::print("\nendocp simulate: {} episodes{}, {} agents, solver {}, predictor {}, {} threads\n",
+  fmt::print("\nendocp simulate: {} episodes{}{}, {} agents, solver {}, predictor {}, {} threads\n",
              m.episodes,
+             shard.is_shard() ? fmt::format(" (the shard [{}, {}) of a run of {})", shard.shard_begin,
+                                            shard.shard_end, shard.shard_run_episodes)
+                              : "",
              m.episodes != r.episodes_done
                  ? fmt::format(" ({} simulated now, the rest resumed)", r.episodes_done)
                  : "",
@@ -134,7 +139,8 @@ std::string LibraryVersions() {
 }
 
 std::unique_ptr<H5Output> CreateOutput(const std::string& path, const H5Settings& settings,
-                                       const std::string& config_toml, uint64_t seed) {
+                                       const std::string& config_toml, uint64_t seed,
+                                       const RunProvenance* shard) {
   std::unique_ptr<H5Output> output;
   try {
     output = H5Output::Create(path, settings);
@@ -147,6 +153,11 @@ std::unique_ptr<H5Output> CreateOutput(const std::string& path, const H5Settings
   prov.config_text = config_toml;
   prov.library_versions = LibraryVersions();
   prov.seed = seed;
+  if (shard != nullptr) {
+    prov.shard_begin = shard->shard_begin;
+    prov.shard_end = shard->shard_end;
+    prov.shard_run_episodes = shard->shard_run_episodes;
+  }
   output->WriteProvenance(prov);
   return output;
 }
@@ -212,6 +223,10 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
            "HDF5 gzip level 0..9", true);
   RegisterChecksumOption(*reg, o.no_checksum);
   reg->AddFlag("no-progress", o.no_progress, "Do not print progress", false);
+  reg->Add("episode-range", o.episode_range,
+           "Run only episodes A..B-1 of the run's E = --episodes episodes, as a shard: the same "
+           "episodes, bit for bit, as in the whole run; 'endocp merge' joins the shards into "
+           "the whole run's file (e.g. 0:250, 250:500, ... for a job array)", false);
   reg->Add("checkpoint-episodes", o.checkpoint_episodes, "Episodes per crash-safe checkpoint in "
            "<out>.parts/ (a kill loses at most this many)", false)
       ->check(Within(Bounds::Above(0)));
@@ -244,36 +259,60 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
       // A missing, hostile or damaged model file: one line naming it, exit 1.
       throw std::runtime_error(std::string("--model: ") + e.what());
     }
+    // A shard runs episodes [begin, end) of the run's E: the batch counts from 0 to end and
+    // starts at begin, so every episode keeps its global index, and with it its seed.
+    BatchSettings& batch = o.batch;
+    const int64_t run_episodes = batch.num_episodes;
+    RunProvenance shard;
+    if (!o.episode_range.empty()) {
+      ParseEpisodeRange(o.episode_range, "--episode-range", shard.shard_begin, shard.shard_end);
+      if (shard.shard_end < 0) shard.shard_end = run_episodes;
+      if (shard.shard_end > run_episodes || shard.shard_begin >= shard.shard_end)
+        reg->Refuse(&o.episode_range,
+                    fmt::format("'{}' is not inside the run's episodes [0, {}) (--episodes {})",
+                                o.episode_range, run_episodes, run_episodes));
+      shard.shard_run_episodes = run_episodes;
+    }
+    const int64_t begin = shard.is_shard() ? shard.shard_begin : 0;
+    const int64_t end = shard.is_shard() ? shard.shard_end : run_episodes;
+    const int64_t episodes = end - begin;
+
     const std::string config = reg->ToToml("simulate", true);
     std::vector<RunJournal::InputFile> inputs;
     if (o.predictor.kind == PredictorKind::kLstm) inputs.push_back({"--model", o.predictor.model_path});
-    std::unique_ptr<RunJournal> journal = OpenJournal(o.out, config, o.resume, inputs);
-    std::unique_ptr<H5Output> output = CreateOutput(o.out, o.h5, config, es.seed);
-    const EpisodeSetInfo info = MakeSetInfo(es, "endocp simulate");
+    // The range is not in the stored config (a merged file must have the whole run's), but a
+    // resume must be of the same shard.
+    const std::string journal_config =
+        shard.is_shard() ? config + fmt::format("# episode-range {}:{}\n", begin, end) : config;
+    std::unique_ptr<RunJournal> journal = OpenJournal(o.out, journal_config, o.resume, inputs);
+    std::unique_ptr<H5Output> output =
+        CreateOutput(o.out, o.h5, config, es.seed, shard.is_shard() ? &shard : nullptr);
+    EpisodeSetInfo info = MakeSetInfo(es, "endocp simulate");
+    info.first_episode_index = begin;
     std::unique_ptr<EpisodeSetWriter> writer = output->BeginSet("/", info);
 
     // Completed checkpoints of an interrupted run go into the output first, unchanged.
     AggregateMetrics totals;
-    BatchSettings& batch = o.batch;
-    const int64_t episodes = batch.num_episodes;
     std::string damaged;
-    batch.first_episode = ReplayCheckpoints(*journal, info, episodes, *writer, totals, &damaged);
+    const int64_t replayed = ReplayCheckpoints(*journal, info, episodes, *writer, totals, &damaged);
+    batch.num_episodes = end;
+    batch.first_episode = begin + replayed;
     // A unit damaged after its commit is never replayed: say so, and simulate it again.
     if (!damaged.empty())
       fmt::print(stderr, "endocp simulate: warning: {}; that unit and the ones after it are "
                          "simulated again\n", damaged);
     if (journal->resumed())
-      fmt::print("resuming: {} of {} episodes read back from {}\n", batch.first_episode,
-                 episodes, journal->directory());
-    CheckpointedSetWriter checkpointed(*writer, *journal, info, o.checkpoint_episodes,
-                                       batch.first_episode, &totals);
+      fmt::print("resuming: {} of {} episodes read back from {}\n", replayed, episodes,
+                 journal->directory());
+    CheckpointedSetWriter checkpointed(*writer, *journal, info, o.checkpoint_episodes, replayed,
+                                       &totals);
     BatchResult result;
-    if (batch.first_episode < episodes) {
+    if (replayed < episodes) {
       Progress progress("episodes", episodes, !o.no_progress);
       result = RunBatch(
           es, o.solver, o.predictor, batch, &checkpointed,
           [&](int64_t done, int64_t, const AggregateMetrics&) {
-            progress.Update(done, ProgressDetail(totals));
+            progress.Update(done - begin, ProgressDetail(totals));
           },
           &g_cancel);
       progress.Finish();
@@ -283,7 +322,7 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
                  "endocp simulate: interrupted after {} of {} episodes; nothing written to {}; "
                  "the completed checkpoints are kept in {}: add --resume to the same command "
                  "to continue\n",
-                 batch.first_episode + result.episodes_done, episodes, o.out,
+                 replayed + result.episodes_done, episodes, o.out,
                  journal->directory());
       return 130;  // `output` is destroyed uncommitted: its temporary file is removed
     }
@@ -291,7 +330,7 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
     output->Commit();
     journal->Remove();
     result.metrics = totals;  // every episode of the file; throughput stays this invocation's
-    PrintSummary(o, result, o.out);
+    PrintSummary(o, result, o.out, shard);
     return 0;
   };
 }

@@ -37,25 +37,11 @@ struct TrainOptions {
   bool print_config = false;
 };
 
-// "A:B", "A:" (to the end) or "" (everything) → [begin, end), end = −1 for "to the end".
-void ParseRange(const std::string& text, const char* option, int64_t& begin, int64_t& end) {
-  begin = 0;
-  end = -1;
-  if (text.empty()) return;
-  const size_t colon = text.find(':');
-  auto number = [&](const std::string& s) {
-    char* stop = nullptr;
-    const long long v = std::strtoll(s.c_str(), &stop, 10);
-    if (s.empty() || *stop != '\0' || v < 0)
-      throw UsageError(fmt::format("{} '{}': expected A:B with episode numbers >= 0", option, text));
-    return static_cast<int64_t>(v);
-  };
-  if (colon == std::string::npos)
-    throw UsageError(fmt::format("{} '{}': expected A:B (or A: for 'to the end')", option, text));
-  begin = number(text.substr(0, colon));
-  if (colon + 1 < text.size()) end = number(text.substr(colon + 1));
-  if (end >= 0 && end <= begin)
-    throw UsageError(fmt::format("{} '{}': the range is empty", option, text));
+// Each --data file, which a resume must find unchanged.
+std::vector<RunJournal::InputFile> DataInputs(const std::vector<std::string>& paths) {
+  std::vector<RunJournal::InputFile> inputs;
+  for (const std::string& p : paths) inputs.push_back({"--data", p});
+  return inputs;
 }
 
 struct Row {
@@ -107,7 +93,10 @@ std::function<int()> RegisterTrain(CLI::App& app) {
       "Example: endocp train --data run.h5 --episodes 0:1000 --test-episodes 1000: --out lstm.h5");
   TrainOptions& o = *opts;
   LstmTrainSettings& train = o.train;
-  reg->Add("data", o.data.path, "HDF5 file written by endocp simulate")->required();
+  reg->Add("data", o.data.paths, "HDF5 file written by endocp simulate; repeat it (or give "
+           "several files after one --data) to read several files as one, in order, e.g. the "
+           "shards of a sharded run: the same model as from their merged file")
+      ->required();
   reg->Add("group", o.data.groups, "Episode sets (groups) in --data to train on; repeatable");
   reg->Add("episodes", o.episodes, "Episode range A:B of every group for training and validation "
            "(empty = all)");
@@ -140,11 +129,11 @@ std::function<int()> RegisterTrain(CLI::App& app) {
     }
     TrainingDataSettings& data = o.data;
     data.cache_bytes = o.cache_mb << 20;
-    ParseRange(o.episodes, "--episodes", data.episode_begin, data.episode_end);
+    ParseEpisodeRange(o.episodes, "--episodes", data.episode_begin, data.episode_end);
     TrainingDataSettings test = data;
     const bool has_test = !o.test_episodes.empty();
     if (has_test) {
-      ParseRange(o.test_episodes, "--test-episodes", test.episode_begin, test.episode_end);
+      ParseEpisodeRange(o.test_episodes, "--test-episodes", test.episode_begin, test.episode_end);
       const bool disjoint = (data.episode_end >= 0 && test.episode_begin >= data.episode_end) ||
                             (test.episode_end >= 0 && data.episode_begin >= test.episode_end);
       if (!disjoint)
@@ -160,7 +149,10 @@ std::function<int()> RegisterTrain(CLI::App& app) {
 
     fmt::print("endocp train: {} episodes from {} ({} group{}), dt {} s, {} layer(s) x {} hidden, "
                "{} neighbour(s), H = {}\n",
-               source.size(), data.path, data.groups.size(), data.groups.size() == 1 ? "" : "s",
+               source.size(),
+               data.paths.size() == 1 ? data.paths[0]
+                                      : fmt::format("{} files", data.paths.size()),
+               data.groups.size(), data.groups.size() == 1 ? "" : "s",
                source.dt(), s.model.num_layers, s.model.hidden, s.model.neighbours, s.horizon);
     std::unique_ptr<Progress> progress;
     int epoch_now = 1;
@@ -182,7 +174,7 @@ std::function<int()> RegisterTrain(CLI::App& app) {
     // loses at most the epoch in flight and --resume continues it.
     const std::string config = reg->ToToml("train", true);
     std::unique_ptr<RunJournal> journal =
-        OpenJournal(o.out, config, o.resume, {{"--data", data.path}});
+        OpenJournal(o.out, config, o.resume, DataInputs(data.paths));
     const std::string checkpoint_path = journal->UnitPath("checkpoint");
     std::unique_ptr<LstmTrainCheckpoint> resume_from;
     if (journal->Has("checkpoint")) {

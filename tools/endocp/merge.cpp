@@ -1,0 +1,76 @@
+// endocp merge: join the shards of one sharded `endocp simulate` run into the file the
+// whole run writes on one machine, byte for byte.
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <fmt/format.h>
+
+#include "engine/shard_merge.h"
+#include "tools/endocp/commands.h"
+#include "tools/endocp/progress.h"
+
+namespace endocp::cli {
+namespace {
+
+struct MergeOptions {
+  std::vector<std::string> shards;
+  std::string out;
+  bool no_progress = false;
+};
+
+}  // namespace
+
+std::function<int()> RegisterMerge(CLI::App& app) {
+  auto opts = std::make_shared<MergeOptions>();
+  CLI::App* sub = app.add_subcommand(
+      "merge",
+      "Join the shards of one sharded simulate run into one file. A shard is the output of\n"
+      "'endocp simulate ... --episode-range A:B' (a job-array task, or a run on another\n"
+      "machine); the shards of a run share every option but --episode-range, --out and\n"
+      "--threads, and their ranges tile [0, E) for E = --episodes. The merged file is the\n"
+      "file 'endocp simulate' writes for the whole run on one machine, byte for byte.\n"
+      "The shards are checked first, from their attributes: a gap, an overlap, or a shard\n"
+      "of another run (configuration, seed, build, storage) is refused with a message\n"
+      "naming the shards, and nothing is written. The shards may be given in any order.\n"
+      "A simulate file written without --episode-range counts as the shard [0, E).\n"
+      "Example: endocp merge shard-*.h5 --out run.h5");
+  sub->add_option("shards", opts->shards, "Shard files (any order)")
+      ->required()
+      ->check(CLI::ExistingFile);
+  sub->add_option("--out", opts->out, "Merged HDF5 file; written to a temporary name, renamed "
+                  "when complete")->required();
+  sub->add_flag("--no-progress", opts->no_progress, "Do not print progress");
+
+  return [opts]() -> int {
+    const MergeOptions& o = *opts;
+    ShardMergePlan plan;
+    try {
+      plan = PlanShardMerge(o.shards);
+    } catch (const ShardSetError& e) {
+      throw UsageError(fmt::format("{}; nothing written", e.what()));
+    }
+    ShardMergeResult result;
+    {
+      Progress progress("episodes", plan.episodes, !o.no_progress);
+      try {
+        result = MergeShards(
+            plan, o.out, [&](int64_t done, int64_t) { progress.Update(done, ""); }, &g_cancel);
+      } catch (const std::invalid_argument& e) {
+        throw UsageError(e.what());
+      }
+      progress.Finish();
+    }
+    if (result.cancelled) {
+      fmt::print(stderr, "endocp merge: interrupted; nothing written to {}\n", o.out);
+      return 130;
+    }
+    fmt::print("endocp merge: {} episodes from {} shard{} -> {}\n", plan.episodes,
+               plan.shards.size(), plan.shards.size() == 1 ? "" : "s", o.out);
+    for (const ShardInput& s : plan.shards)
+      fmt::print("  [{}, {})  {}\n", s.begin, s.end, s.path);
+    return 0;
+  };
+}
+
+}  // namespace endocp::cli

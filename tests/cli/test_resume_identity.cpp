@@ -166,6 +166,18 @@ TEST_F(ResumeIdentity, SimulateRefusesEveryChangedOptionAndAcceptsOtherThreads) 
                            {{"--threads", "2"}, {"--checkpoint-episodes", "7"}});
 }
 
+TEST_F(ResumeIdentity, AShardRefusesAnotherRangeAndAcceptsOtherThreads) {
+  const Options base = {{"--episodes", "200"},          {"--episode-range", "40:150"},
+                        {"--seed", "5"},                {"--checkpoint-episodes", "10"},
+                        {"--threads", "1"},             {"--no-progress", ""}};
+  const std::vector<Change> changes = {
+      {"--episode-range", "40:140", "episode-range"},
+      {"--episode-range", "30:150", "episode-range"},
+      {"--episodes", "201", "episodes"},
+  };
+  ExpectRefusalsThenResume("simulate", base, changes, {{"--threads", "2"}});
+}
+
 TEST_F(ResumeIdentity, SimulateRefusesAnotherModelFileUnderTheSamePath) {
   const std::string model = Path("model.h5");
   ASSERT_NO_FATAL_FAILURE(MakeDataAndModel(Path("data.h5"), model, 1));

@@ -41,10 +41,17 @@ class Shards : public ScratchDirTest {
     Simulate("--threads 1 --episode-range 31: --out '" + S("s2.h5") + "'");
   }
   static void TearDownTestSuite() { fs::remove_all(dir_s_); }
+  // A failed simulate in SetUpTestSuite fails every test.
+  void SetUp() override {
+    ScratchDirTest::SetUp();
+    ASSERT_TRUE(setup_error_.empty()) << setup_error_;
+  }
   static std::string S(const std::string& name) { return (dir_s_ / name).string(); }
-  static void Simulate(const std::string& args, int seed = 11) {
+  // No ASSERT here: one in SetUpTestSuite would skip the tests, not fail them.
+  static bool Simulate(const std::string& args, int seed = 11) {
     const CommandResult r = Endocp(kRun + " --seed " + std::to_string(seed) + " " + args);
-    ASSERT_EQ(r.code, 0) << r.output;
+    if (r.code != 0) setup_error_ += "simulate " + args + " failed:\n" + r.output;
+    return r.code == 0;
   }
   static std::string Quoted(const std::vector<std::string>& names) {
     std::string s;
@@ -60,8 +67,10 @@ class Shards : public ScratchDirTest {
     EXPECT_TRUE(fs::is_empty(dir_)) << "the refused merge left files in " << dir_;
   }
   static fs::path dir_s_;
+  static std::string setup_error_;
 };
 fs::path Shards::dir_s_;
+std::string Shards::setup_error_;
 
 TEST_F(Shards, MergedInAnyOrderTheyGiveTheWholeRunsFileByteForByte) {
   const std::string whole = ReadFile(S("whole.h5"));
@@ -105,9 +114,13 @@ TEST_F(Shards, AShardHoldsTheWholeRunsEpisodesUnderTheirGlobalIndices) {
 }
 
 TEST_F(Shards, MergeRefusesABadSetNamingTheShardsAndWritesNothing) {
-  Simulate("--threads 2 --episode-range 5:20 --out '" + S("overlap.h5") + "'");
-  Simulate("--threads 2 --episode-range 10:31 --out '" + S("seed12.h5") + "'", 12);
-  Simulate("--threads 2 --episode-range 10:31 --deflate 1 --out '" + S("deflate1.h5") + "'");
+  ASSERT_TRUE(Simulate("--threads 2 --episode-range 5:20 --out '" + S("overlap.h5") + "'"))
+      << setup_error_;
+  ASSERT_TRUE(Simulate("--threads 2 --episode-range 10:31 --out '" + S("seed12.h5") + "'", 12))
+      << setup_error_;
+  ASSERT_TRUE(Simulate("--threads 2 --episode-range 10:31 --deflate 1 --out '" +
+                       S("deflate1.h5") + "'"))
+      << setup_error_;
   struct Case {
     std::vector<std::string> shards;
     std::vector<std::string> message;  // parts the error must contain

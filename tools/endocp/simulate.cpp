@@ -283,7 +283,7 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
     // The range is not in the stored config (a merged file must have the whole run's), but a
     // resume must be of the same shard.
     const std::string journal_config =
-        shard.is_shard() ? config + fmt::format("# episode-range {}:{}\n", begin, end) : config;
+        shard.is_shard() ? config + fmt::format("episode-range = \"{}:{}\"\n", begin, end) : config;
     std::unique_ptr<RunJournal> journal = OpenJournal(o.out, journal_config, o.resume, inputs);
     std::unique_ptr<H5Output> output =
         CreateOutput(o.out, o.h5, config, es.seed, shard.is_shard() ? &shard : nullptr);

@@ -8,6 +8,9 @@
 #include <system_error>
 
 #include <fmt/format.h>
+#include <oneapi/tbb/info.h>
+#include <oneapi/tbb/parallel_pipeline.h>
+#include <oneapi/tbb/task_arena.h>
 
 #include "engine/episode_set_reader.h"
 #include "engine/h5_schema.h"
@@ -213,36 +216,82 @@ ShardMergePlan PlanShardMerge(const std::vector<std::string>& paths) {
 }
 
 ShardMergeResult MergeShards(const ShardMergePlan& plan, const std::string& out,
-                             const MergeProgress& progress, const std::atomic<bool>* cancel) {
+                             const MergeProgress& progress, const std::atomic<bool>* cancel,
+                             int threads) {
   for (const ShardInput& s : plan.shards) {
     std::error_code ec;
     if (std::filesystem::equivalent(s.path, out, ec))
       throw std::invalid_argument(fmt::format("--out {} is one of the shards", out));
   }
+  if (threads < 0) throw std::invalid_argument("merge: threads must be >= 0");
+  if (threads == 0) threads = tbb::info::default_concurrency();
   ShardMergeResult result;
   std::unique_ptr<H5Output> output = H5Output::Create(out, plan.storage);
   output->WriteProvenance(plan.provenance);
   std::unique_ptr<EpisodeSetWriter> writer = output->BeginSet("/", plan.info);
-  EpisodeRecord rec;
-  int64_t next = 0;
-  for (const ShardInput& s : plan.shards) {
-    const std::unique_ptr<EpisodeSetReader> reader = EpisodeSetReader::Open(s.path, "/");
-    for (int64_t e = 0; e < s.end - s.begin; ++e) {
-      if (cancel != nullptr && cancel->load()) {
-        result.cancelled = true;
-        return result;  // `output` is destroyed uncommitted: its temporary file is removed
-      }
-      reader->ReadEpisode(e, rec);
-      if (rec.episode_index != next) {
-        throw std::runtime_error(fmt::format(
-            "{}: dataset 'episode_index': episode {} of the shard {} holds index {}, expected {}",
-            s.path, e, Range(s), rec.episode_index, next));
-      }
-      writer->Append(rec);
-      result.metrics.Add(rec);
-      ++next;
-      if (progress) progress(next, plan.episodes);
+
+  // read + stage (in order) -> compress (parallel) -> store (in order). Item k uses slot
+  // k mod live: the last stage is in order, so item k has left the pipeline before item
+  // k + live enters it.
+  struct Slot {
+    EpisodeRecord record;
+    std::unique_ptr<EpisodeChunks> chunks;
+  };
+  const int live = 2 * threads;
+  std::vector<Slot> slots(static_cast<size_t>(live));
+  for (Slot& slot : slots) slot.chunks = writer->NewChunks();
+  size_t shard = 0;
+  std::unique_ptr<EpisodeSetReader> reader;
+  int64_t next = 0, in_shard = 0;
+  auto read = [&](tbb::flow_control& fc) -> Slot* {
+    if (next == plan.episodes || (cancel != nullptr && cancel->load())) {
+      fc.stop();
+      return nullptr;
     }
+    const ShardInput& s = plan.shards[shard];
+    if (!reader) reader = EpisodeSetReader::Open(s.path, "/");
+    Slot& slot = slots[static_cast<size_t>(next % live)];
+    reader->ReadEpisode(in_shard, slot.record);
+    if (slot.record.episode_index != next) {
+      throw std::runtime_error(fmt::format(
+          "{}: dataset 'episode_index': episode {} of the shard {} holds index {}, expected {}",
+          s.path, in_shard, Range(s), slot.record.episode_index, next));
+    }
+    if (slot.chunks) writer->Stage(slot.record, *slot.chunks);
+    ++next;
+    if (++in_shard == s.end - s.begin) {
+      reader.reset();
+      ++shard;
+      in_shard = 0;
+    }
+    return &slot;
+  };
+  int64_t written = 0;
+  tbb::task_arena arena(threads);
+  arena.execute([&] {
+    using tbb::filter_mode;
+    tbb::parallel_pipeline(
+        static_cast<size_t>(live),
+        tbb::make_filter<void, Slot*>(filter_mode::serial_in_order, read) &
+            tbb::make_filter<Slot*, Slot*>(filter_mode::parallel,
+                                           [](Slot* slot) {
+                                             if (slot->chunks) slot->chunks->Encode();
+                                             return slot;
+                                           }) &
+            tbb::make_filter<Slot*, void>(filter_mode::serial_in_order, [&](Slot* slot) {
+              if (slot->chunks) {
+                writer->AppendStaged(slot->record, *slot->chunks);
+              } else {
+                writer->Append(slot->record);
+              }
+              result.metrics.Add(slot->record);
+              ++written;
+              if (progress) progress(written, plan.episodes);
+            }));
+  });
+  if (written < plan.episodes) {
+    result.cancelled = true;
+    return result;  // `output` is destroyed uncommitted: its temporary file is removed
   }
   writer->Finish();
   output->Commit();

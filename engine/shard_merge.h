@@ -57,11 +57,14 @@ struct ShardMergeResult {
   bool cancelled = false;    // `cancel` was set: nothing was written to `out`
 };
 
-// Writes the merged file to `out`. Every episode's stored index must be its global index
-// (std::runtime_error naming the shard otherwise). On any failure or cancel nothing is
-// left at `out` (an existing file there is untouched).
+// Writes the merged file to `out`: the episodes are read and staged in order, compressed
+// on `threads` threads (0 = all cores; the bytes do not depend on it) and stored in order.
+// Every episode's stored index must be its global index (std::runtime_error naming the
+// shard otherwise). On any failure or cancel nothing is left at `out` (an existing file
+// there is untouched).
 ShardMergeResult MergeShards(const ShardMergePlan& plan, const std::string& out,
-                             const MergeProgress& progress, const std::atomic<bool>* cancel);
+                             const MergeProgress& progress, const std::atomic<bool>* cancel,
+                             int threads = 0);
 
 // The storage settings (chunk rows, deflate level, checksum) of the episode set `group` in
 // `path`, read from its datasets' creation properties.

@@ -9,6 +9,7 @@
 #include "engine/shard_merge.h"
 #include "tools/endocp/commands.h"
 #include "tools/endocp/progress.h"
+#include "tools/endocp/validators.h"
 
 namespace endocp::cli {
 namespace {
@@ -16,6 +17,7 @@ namespace {
 struct MergeOptions {
   std::vector<std::string> shards;
   std::string out;
+  int threads = 0;
   bool no_progress = false;
 };
 
@@ -40,6 +42,9 @@ std::function<int()> RegisterMerge(CLI::App& app) {
       ->check(CLI::ExistingFile);
   sub->add_option("--out", opts->out, "Merged HDF5 file; written to a temporary name, renamed "
                   "when complete")->required();
+  sub->add_option("--threads", opts->threads, "Threads that compress; 0 = all cores (the file "
+                  "does not depend on it)")
+      ->check(Within(Bounds::AtLeast(0)));
   sub->add_flag("--no-progress", opts->no_progress, "Do not print progress");
 
   return [opts]() -> int {
@@ -55,7 +60,8 @@ std::function<int()> RegisterMerge(CLI::App& app) {
       Progress progress("episodes", plan.episodes, !o.no_progress);
       try {
         result = MergeShards(
-            plan, o.out, [&](int64_t done, int64_t) { progress.Update(done, ""); }, &g_cancel);
+            plan, o.out, [&](int64_t done, int64_t) { progress.Update(done, ""); }, &g_cancel,
+            o.threads);
       } catch (const std::invalid_argument& e) {
         throw UsageError(e.what());
       }

@@ -10,14 +10,14 @@ add_library(endocp_cli STATIC
   endocp/config_registry.cpp
   endocp/progress.cpp
   endocp/shared_options.cpp
-  endocp/toml_reader.cpp
   endocp/validators.cpp
   endocp/paper_tables.cpp
   endocp/reproduce.cpp
   endocp/verify.cpp
 )
 target_include_directories(endocp_cli PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(endocp_cli PUBLIC endocp_engine CLI11::CLI11 fmt::fmt TBB::tbb)
+target_link_libraries(endocp_cli PUBLIC endocp_engine CLI11::CLI11 fmt::fmt TBB::tbb
+  PRIVATE tomlplusplus::tomlplusplus)
 set(endocp_build_definitions
   ENDOCP_VERSION="${PROJECT_VERSION}" ENDOCP_GIT_COMMIT="${ENDOCP_GIT_COMMIT}"
   ENDOCP_REPORT_SCRIPT="${PROJECT_SOURCE_DIR}/tools/report/endocp_report.py")

@@ -2,7 +2,9 @@
 // ends values at a '#' inside quotes, does not unescape, accepts unterminated strings and
 // names neither the file nor the line in its errors; docs/fuzzing.md, C1-C7).
 //
-// The file is read with ParseToml (toml_reader.h). Every `key = value` must be in the
+// The file is standard TOML 1.0, read with toml++ (libtomlplusplus-dev), which refuses
+// anything that is not TOML: bytes that are not UTF-8, integers beyond 64-bit signed, NUL
+// and other control characters, duplicate keys. Every `key = value` must be in the
 // [section] of a command and name an option that ConfigRegistry declared there, with a
 // value of the option's type; it is then given to that option as the command line would
 // give it, unless the command line already set the option (the command line wins), and the
@@ -17,9 +19,18 @@
 
 #include <CLI/CLI.hpp>
 
-#include "tools/endocp/toml_reader.h"
-
 namespace endocp::cli {
+
+// `s` as a TOML basic string: " and \ escaped, control characters as \t, \n, ... or
+// \uXXXX, every other byte as it is. For UTF-8 text this is TOML that reads back to `s`.
+// A value that is not UTF-8 (only the command line can give one) keeps its bytes, so the
+// provenance stays exact; that line is then not TOML, and --config refuses it, naming the
+// key. (toml++'s writer would turn such bytes into other characters, \u00FF for 0xFF.)
+std::string TomlQuote(const std::string& s);
+
+// A key path as TOML writes it: bare keys as they are, others quoted, joined by '.'.
+std::string TomlPath(const std::vector<std::string>& path, size_t begin = 0,
+                     size_t end = std::string::npos);
 
 // The C++ type of an option, which decides the TOML values its key accepts.
 enum class ConfigType { kBool, kInt, kInt64, kUint64, kDouble, kString, kDoubleList, kStringList };
@@ -66,7 +77,8 @@ class ConfigFileReader : public CLI::Config {
     std::map<std::string, Key> keys;
   };
   std::string NextPath() const;
-  void Apply(const std::string& path, const TomlLine& line) const;
+  struct Item;  // one key or table of the document (config_file.cpp)
+  void Apply(const std::string& path, const std::string& text, const Item& item) const;
   std::string KnownSections() const;
 
   CLI::App* app_;

@@ -21,7 +21,6 @@
 
 #include "common/bounds.h"
 #include "tools/endocp/config_file.h"
-#include "tools/endocp/toml_reader.h"
 
 namespace endocp::cli {
 

@@ -6,6 +6,7 @@
 #include <cstdlib>
 #include <limits>
 #include <string>
+#include <type_traits>
 
 #include <fmt/format.h>
 
@@ -42,9 +43,10 @@ CLI::Validator FiniteNumber() {
 
 template <class T>
 CLI::Validator IntegerOf() {
-  const std::string expected = fmt::format("an integer from {} to {}",
-                                           std::numeric_limits<T>::min(),
-                                           std::numeric_limits<T>::max());
+  constexpr T kMax = std::is_unsigned_v<T> ? static_cast<T>(kMaxTomlInteger)
+                                           : std::numeric_limits<T>::max();
+  const std::string expected =
+      fmt::format("an integer from {} to {}", std::numeric_limits<T>::min(), kMax);
   return CLI::Validator(
       [expected](std::string& text) -> std::string {
         const char* begin = text.c_str();
@@ -52,7 +54,7 @@ CLI::Validator IntegerOf() {
         if (begin != end && *begin == '+') ++begin;  // from_chars takes '-' only
         T value{};
         const auto [stop, error] = std::from_chars(begin, end, value);
-        if (begin == end || error != std::errc() || stop != end)
+        if (begin == end || error != std::errc() || stop != end || value > kMax)
           return fmt::format("expected {}, got {}", expected, text);
         text = std::to_string(value);
         return "";

@@ -7,17 +7,24 @@
 // (ConfigRegistry::Validate); Within checks the few options that fill no settings field.
 #pragma once
 
+#include <cstdint>
+
 #include <CLI/CLI.hpp>
 
 #include "common/bounds.h"
 
 namespace endocp::cli {
 
+// The largest integer TOML holds (integers are 64-bit signed). Unsigned options stop there
+// too, from the command line as from a file, so every configuration --print-config writes
+// is TOML that any TOML tool reads.
+constexpr uint64_t kMaxTomlInteger = INT64_MAX;
+
 // A number that is not NaN or infinite.
 CLI::Validator FiniteNumber();
 
 // A decimal integer that fits in T (int, int64_t or uint64_t, so "-1" is refused for
-// uint64_t rather than wrapped). The text is rewritten without '+' and leading zeros, so
+// uint64_t rather than wrapped; uint64_t up to kMaxTomlInteger). The text is rewritten without '+' and leading zeros, so
 // that CLI11 (which reads "010" as octal) converts what was meant: add it with
 // Option::transform, as Option::check would discard the rewrite.
 template <class T>

@@ -1,6 +1,6 @@
-// Config files as `--config` reads them, through the endocp program: hostile TOML must get
-// a clear error naming the config file and the key, and `--print-config` output must read
-// back unchanged (docs/fuzzing.md, findings C1-C7).
+// Config files as `--config` reads them (standard TOML through toml++), through the endocp
+// program: hostile TOML must get a clear error naming the config file and the key, and
+// `--print-config` output must read back unchanged (docs/fuzzing.md, findings C1-C7).
 //
 // The independent reference for what a config value means is the command line: a value
 // read from a file must give the same effective configuration as the same value passed as
@@ -33,8 +33,24 @@ class TempDir : public test::NonUtf8TempDir {
   TempDir() : NonUtf8TempDir("endocp_config") {}
 };
 
+// A temporary directory whose path is UTF-8, for configs that name files in it: TOML
+// cannot hold the path of a TempDir.
+class Utf8TempDir {
+ public:
+  Utf8TempDir() {
+    std::string pattern = ::testing::TempDir() + "endocp_config_utf8_XXXXXX";
+    EXPECT_NE(mkdtemp(pattern.data()), nullptr) << "mkdtemp " << pattern;
+    path_ = pattern;
+  }
+  ~Utf8TempDir() {
+    std::error_code ec;
+    std::filesystem::remove_all(path_, ec);
+  }
+  std::string File(const std::string& name) const { return path_ + "/" + name; }
 
-
+ private:
+  std::string path_;
+};
 
 std::string WriteConfig(const TempDir& dir, const std::string& name, const std::string& text) {
   const std::string path = dir.File(name);
@@ -153,9 +169,9 @@ TEST(ConfigFile, C1ErrorsNameFileLineKeyAndWhatWasExpected) {
       {head + "solver = \"cplex\"\n", {"line 4", "solver", "cplex", "native"}},
       {head + "others-use-q = 1\n", {"line 4", "others-use-q = 1", "true or false"}},
       {head + "q = [0.1, \"x\"]\n", {"line 4", "q = [0.1, \"x\"]", "number", "string"}},
-      {head + "episodes = 4 5\n", {"line 4", "episodes", "after the value", "'5'"}},
-      {head + "seed = two\n", {"line 4", "seed", "'two'"}},
-      {head + "episodes =\n", {"line 4", "episodes", "expected a value"}},
+      {head + "episodes = 4 5\n", {"line 4", "[simulate] episodes", "expected a comment", "'5'"}},
+      {head + "seed = two\n", {"line 4", "[simulate] seed", "expected 'true'", "'tw'"}},
+      {head + "episodes =\n", {"line 4", "[simulate] episodes", "expected value"}},
       {head + "print-config = true\n", {"line 4", "print-config", "command-line option"}},
       {head + "[simulate.sub]\n", {"line 4", "unknown section [simulate.sub]", "[train]"}},
       {head + "[bogus]\n", {"line 4", "unknown section [bogus]"}},
@@ -195,7 +211,6 @@ lines.h5""")", "two\nlines.h5"},
       {R"("""joined \
       here.h5""")", "joined here.h5"},
       {R"('''raw \n ''' )", "raw \\n "},
-      {"\"bytes \xff\xfe.h5\"", "bytes \xff\xfe.h5"},  // not UTF-8: kept as they are
   };
   for (const Case& c : cases) {
     SCOPED_TRACE(c.toml);
@@ -211,25 +226,26 @@ lines.h5""")", "two\nlines.h5"},
   }
   std::string path;
   ExpectRefused(WithConfig(dir, "[simulate]\nout = \"a\x01z.h5\"\n", &path), path,
-                {"line 2", "out", "control character U+0001"});
+                {"line 2", "[simulate] out", "control characters"});
   ExpectRefused(WithConfig(dir, "[simulate]\nout = \"a\\qz.h5\"\n", &path), path,
-                {"line 2", "out", "invalid escape"});
+                {"line 2", "[simulate] out", "unknown escape sequence"});
   ExpectRefused(WithConfig(dir, "[simulate]\nout = \"a\\u12\"\n", &path), path,
-                {"line 2", "out", "4 hex digits"});
+                {"line 2", "[simulate] out", "expected hex digit"});
   ExpectRefused(WithConfig(dir, "[simulate]\nout = \"a\\uD800\"\n", &path), path,
-                {"line 2", "out", "not a Unicode scalar value"});
+                {"line 2", "[simulate] out", "surrogates"});
   ExpectRefused(WithConfig(dir, "[simulate]\nout = \"a\\u0000\"\n", &path), path,
-                {"line 2", "out", "NUL"});
+                {"line 2", "[simulate] out", "NUL"});
 }
 
 // C2, end to end: the file a config names is the file the run writes.
 TEST(ConfigFile, C2EscapedOutputPathIsThePathWritten) {
-  TempDir dir;
+  Utf8TempDir dir;
   const std::string name = "run \"1\"\t\\ #x.h5";
   const std::string toml_path = "\"" + dir.File("run \\\"1\\\"\\t\\\\ #x.h5") + "\"";
-  const CommandResult r = WithConfig(
-      dir, "[simulate]\nout = " + toml_path + "\nepisodes = 1\nmax-time = 0.5\nno-progress = true\n",
-      nullptr, "");
+  const std::string config = dir.File("c.toml");
+  std::ofstream(config, std::ios::binary)
+      << "[simulate]\nout = " + toml_path + "\nepisodes = 1\nmax-time = 0.5\nno-progress = true\n";
+  const CommandResult r = Endocp("simulate --config " + Q(config));
   ASSERT_EQ(r.code, 0) << r.output;
   EXPECT_TRUE(std::filesystem::exists(dir.File(name))) << r.output;
 }
@@ -271,24 +287,32 @@ TEST(ConfigFile, C4UnterminatedValuesAreRefused) {
 }
 
 // C5: a negative or too large value for an unsigned option is refused, from a file and from
-// the command line, instead of wrapping to 2^64 - 1; the largest value reads back.
+// the command line, instead of wrapping to 2^64 - 1. The largest is 2^63 - 1, the largest
+// TOML integer, so that every printed configuration is TOML; it reads back.
 TEST(ConfigFile, C5NegativeSeedIsRefused) {
   TempDir dir;
   for (const char* key : {"seed", "set-id", "fault-seed"}) {
     SCOPED_TRACE(key);
     std::string path;
     ExpectRefused(WithConfig(dir, std::string("[simulate]\n") + key + " = -1\n", &path), path,
-                  {"line 2", key, "-1", "from 0 to 18446744073709551615"});
+                  {"line 2", key, "-1", "from 0 to 9223372036854775807"});
     const CommandResult cli = Endocp(std::string("simulate --") + key + " -1 --print-config");
     EXPECT_EQ(cli.code, 2) << cli.output;
     EXPECT_THAT(cli.output, HasSubstr(std::string("--") + key));
   }
   std::string path;
-  ExpectRefused(WithConfig(dir, "[simulate]\nseed = 18446744073709551616\n", &path), path,
-                {"seed", "18446744073709551616"});
-  const CommandResult max = WithConfig(dir, "[simulate]\nseed = 18446744073709551615\n");
+  for (const char* big : {"9223372036854775808", "18446744073709551615", "0xffffffffffffffff"}) {
+    SCOPED_TRACE(big);
+    ExpectRefused(WithConfig(dir, std::string("[simulate]\nagents = 3\nseed = ") + big + "\n",
+                             &path),
+                  path, {"line 3", "[simulate] seed", big, "at most 9223372036854775807 (2^63 - 1)"});
+    const CommandResult cli = Endocp(std::string("simulate --seed ") + big + " --print-config");
+    EXPECT_EQ(cli.code, 2) << cli.output;
+    EXPECT_THAT(cli.output, HasSubstr("--seed: expected an integer from 0 to 9223372036854775807"));
+  }
+  const CommandResult max = WithConfig(dir, "[simulate]\nseed = 9223372036854775807\n");
   ASSERT_EQ(max.code, 0) << max.output;
-  EXPECT_EQ(LineOf(max.output, "seed"), "seed = 18446744073709551615");
+  EXPECT_EQ(LineOf(max.output, "seed"), "seed = 9223372036854775807");
   EXPECT_EQ(WithConfig(dir, max.output).output, max.output);
 }
 
@@ -381,13 +405,16 @@ TEST(ConfigFile, DuplicateKeysAreRefused) {
   TempDir dir;
   std::string path;
   ExpectRefused(WithConfig(dir, "[simulate]\nagents = 3\n\nagents = 3\n", &path), path,
-                {"line 4", "agents", "duplicate", "line 2"});
+                {"line 4", "[simulate] agents", "duplicate", "line 2"});
   ExpectRefused(WithConfig(dir, "[simulate]\nagents = 3\n[simulate]\nseed = 2\n", &path), path,
                 {"line 3", "[simulate]", "twice", "line 1"});
   ExpectRefused(WithConfig(dir, "simulate.agents = 3\n[simulate]\n", &path), path,
                 {"line 2", "[simulate]", "line 1"});
   ExpectRefused(WithConfig(dir, "[simulate]\nagents = 3\n\"agents\" = 4\n", &path), path,
-                {"line 3", "duplicate"});
+                {"line 3", "[simulate] agents", "duplicate", "line 2"});
+  // In a section opened after another, and with a multi-line value before it.
+  ExpectRefused(WithConfig(dir, "[train]\nepochs = 2\n[simulate]\nq = [\n0.1,\n]\nq = 0.2\n", &path),
+                path, {"line 7", "[simulate] q", "duplicate", "line 4"});
 }
 
 // Arrays set list options as repeating the option on the command line does: over several
@@ -419,13 +446,13 @@ TEST(ConfigFile, ArraysSetListOptions) {
 
   std::string path;
   ExpectRefused(WithConfig(dir, "[simulate]\nq = [[0.1]]\n", &path), path,
-                {"line 2", "q", "arrays of arrays"});
+                {"line 2", "q", "an array of arrays"});
   ExpectRefused(WithConfig(dir, "[simulate]\nq = []\n", &path), path,
                 {"line 2", "q", "at least one value"});
   ExpectRefused(WithConfig(dir, "[simulate]\nagents = [3]\n", &path), path,
                 {"line 2", "agents", "an array"});
   ExpectRefused(WithConfig(dir, "[simulate]\nq = [0.1 0.2]\n", &path), path,
-                {"line 2", "q", "',' or ']'"});
+                {"line 2", "[simulate] q", "expected comma or closing ']'"});
 }
 
 // The rest of TOML's scalar syntax that a user may write: integers with '_', '+', hex,
@@ -458,11 +485,78 @@ TEST(ConfigFile, OtherTomlFormsMeanWhatTheySay) {
                   path, {"line 2", "episodes"});
   }
   ExpectRefused(WithConfig(dir, "[[simulate]]\nagents = 3\n", &path), path,
-                {"line 1", "arrays of tables"});
+                {"line 1", "[[simulate]]", "an array of tables"});
   ExpectRefused(WithConfig(dir, "[simulate]\nagents = {a = 1}\n", &path), path,
-                {"line 2", "agents", "inline tables"});
+                {"line 2", "agents", "found an inline table"});
   ExpectRefused(WithConfig(dir, std::string("[simulate]\nagents = 3\0\n", 23), &path), path,
-                {"line 2", "U+0000"});
+                {"line 2", "[simulate] agents", "\\u0000"});
+  // TOML values endocp has no option for.
+  ExpectRefused(WithConfig(dir, "[simulate]\nepisodes = 1979-05-27\n", &path), path,
+                {"line 2", "[simulate] episodes = 1979-05-27", "expected an integer, found a date"});
+}
+
+// A path that is not UTF-8 cannot be written in TOML: from a file it is refused, naming the
+// key; from the command line it is taken, and the line --print-config writes for it keeps
+// its bytes (the provenance stays exact) and is refused in the same way when read back.
+TEST(ConfigFile, NonUtf8PathsAreRefusedFromFilesNamingTheKey) {
+  TempDir dir;
+  std::string path;
+  ExpectRefused(WithConfig(dir, "[simulate]\nagents = 3\nout = \"bytes \xff\xfe.h5\"\n", &path),
+                path, {"line 3", "[simulate] out", "UTF-8", "command line"});
+  ExpectRefused(WithConfig(dir, "[train]\nepochs = 2\n[simulate]\nmodel = 'm\xc3.h5'\n", &path),
+                path, {"line 4", "[simulate] model", "UTF-8"});
+  // A quoted key holding '=' and a dotted key: the key is still named.
+  ExpectRefused(WithConfig(dir, "simulate.\"o=ut\" = \"\xff\"\n", &path), path,
+                {"line 1", "[simulate] \"o=ut\"", "UTF-8"});
+  const CommandResult cli = Endocp("simulate --out " + Q("bytes \xff\xfe.h5") + " --print-config");
+  ASSERT_EQ(cli.code, 0) << cli.output;
+  EXPECT_EQ(LineOf(cli.output, "out"), "out = \"bytes \xff\xfe.h5\"");
+  ExpectRefused(WithConfig(dir, cli.output, &path), path, {"[simulate] out", "UTF-8"});
+}
+
+// A config is TOML that any TOML tool reads. The independent reader is Python's tomllib
+// (TOML 1.0): it reads every config in configs/ and every --print-config output, and
+// decodes each string endocp printed to the bytes that were given, and the largest seed
+// to its value.
+TEST(ConfigFile, ConfigsAndPrintedConfigsAreTomlThatPythonReads) {
+  if (std::system("/usr/bin/python3 -c 'import tomllib' >/dev/null 2>&1") != 0)
+    GTEST_SKIP() << "/usr/bin/python3 has no tomllib (Python 3.11)";
+  Utf8TempDir dir;
+  const std::string script = dir.File("read.py");
+  std::ofstream(script) << "import sys, tomllib\n"
+                           "with open(sys.argv[1], 'rb') as f:\n"
+                           "    value = tomllib.load(f)\n"
+                           "for key in sys.argv[2:]:\n"
+                           "    value = value[key]\n"
+                           "sys.stdout.buffer.write(str(value).encode('utf-8'))\n";
+  auto python = [&](const std::string& file, const std::string& keys) {
+    const std::string out = dir.File("python.out");
+    const int status = std::system(("/usr/bin/python3 " + Q(script) + " " + Q(file) + " " + keys +
+                                    " > " + Q(out) + " 2>&1").c_str());
+    EXPECT_EQ(status, 0) << file << ": " << test::ReadFile(out);
+    return test::ReadFile(out);
+  };
+  for (const auto& entry : std::filesystem::directory_iterator(ENDOCP_SOURCE_DIR "/configs"))
+    python(entry.path().string(), "");
+  auto printed = [&](const std::string& args) {
+    const CommandResult r = Endocp(args + " --print-config");
+    EXPECT_EQ(r.code, 0) << r.output;
+    const std::string file = dir.File("printed.toml");
+    std::ofstream(file, std::ios::binary) << r.output;
+    return file;
+  };
+  for (const char* command : {"simulate", "reproduce", "train --data x.h5"}) {
+    SCOPED_TRACE(command);
+    python(printed(command), "");
+  }
+  for (const std::string& out : {std::string("tab\there.h5"), std::string("say \"hi\" \\ #.h5"),
+                                 std::string("ctrl\x01\x1f\x7f.h5"), std::string("two\nlines\r.h5"),
+                                 std::string("caf\xc3\xa9 \xf0\x9f\x98\x80.h5")}) {
+    SCOPED_TRACE(out);
+    EXPECT_EQ(python(printed("simulate --out " + Q(out)), "simulate out"), out);
+  }
+  EXPECT_EQ(python(printed("simulate --seed 9223372036854775807"), "simulate seed"),
+            "9223372036854775807");
 }
 
 // A file too large to be a config (here an endless one) is refused instead of read into

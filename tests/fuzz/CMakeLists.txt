@@ -3,7 +3,7 @@
 #   episode_set  HDF5 episode sets (EpisodeSetReader, H5TrajectorySource, CalibrateFromFile,
 #                ReadRunProvenance)
 #   model_file   LSTM model files (LoadLstmModel(path), LoadLstmModel(path, group))
-#   config       TOML config files through the endocp command-line parser
+#   config       TOML config files through the endocp command-line parser (toml++)
 #
 # Any compiler: fuzz_corpus_<target> = the target + corpus_runner.cpp's main(), run on
 # corpus/<target>/ as the ctest `fuzz_corpus.<target>`.
@@ -50,6 +50,13 @@ elseif(ENDOCP_FUZZ)
   # the CLI). calibration and solvers only compute and are linked as they are (calibration's
   # Boost::headers target is local to its directory and could not be linked from here).
   set(endocp_fuzz_copies endocp_predictors endocp_engine endocp_cli)
+  # toml++ is a shared library in Debian, built without coverage; the config target reads
+  # configs with its header-only form instead (the same 3.3 sources), compiled into the
+  # instrumented endocp_cli_fuzz, so that libFuzzer sees the parser's branches.
+  get_target_property(endocp_toml_includes tomlplusplus::tomlplusplus INTERFACE_INCLUDE_DIRECTORIES)
+  add_library(endocp_toml_instrumented INTERFACE)
+  target_include_directories(endocp_toml_instrumented INTERFACE ${endocp_toml_includes})
+  target_compile_definitions(endocp_toml_instrumented INTERFACE TOML_HEADER_ONLY=1)
   function(endocp_fuzz_copy lib)
     get_target_property(sources ${lib} SOURCES)
     get_target_property(dir ${lib} SOURCE_DIR)
@@ -74,6 +81,8 @@ elseif(ENDOCP_FUZZ)
     foreach(l ${links})
       if(l IN_LIST endocp_fuzz_copies)
         list(APPEND mapped ${l}_fuzz)
+      elseif(l STREQUAL "tomlplusplus::tomlplusplus")
+        list(APPEND mapped endocp_toml_instrumented)
       else()
         list(APPEND mapped ${l})
       endif()

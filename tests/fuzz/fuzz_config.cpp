@@ -1,7 +1,7 @@
 // Fuzz target: TOML config files (`endocp <command> --config F`) through the real
-// command-line parser: endocp's config reader (tools/endocp/config_file.h, toml_reader.h)
-// with every option the Register* functions of tools/endocp/ add, their checks and
-// defaults.
+// command-line parser: endocp's config reader (tools/endocp/config_file.h, which reads
+// TOML with toml++) with every option the Register* functions of tools/endocp/ add, their
+// checks and defaults.
 //
 // tools/endocp/ is a program, not a library, so this target links its sources except
 // main.cpp (CMakeLists.txt) and builds the CLI::App with the same settings main() uses

@@ -1,7 +1,6 @@
 #include "tools/endocp/config_file.h"
 
 #include <algorithm>
-#include <charconv>
 #include <cstdint>
 #include <limits>
 #include <memory>
@@ -44,20 +43,6 @@ size_t EditDistance(const std::string& a, const std::string& b) {
     }
   }
   return row[b.size()];
-}
-
-template <class T>
-bool FitsIn(const std::string& decimal) {
-  T value{};
-  const char* end = decimal.data() + decimal.size();
-  const auto [stop, error] = std::from_chars(decimal.data(), end, value);
-  return error == std::errc() && stop == end;
-}
-
-template <class T>
-std::string IntegerRange() {
-  return fmt::format("an integer from {} to {}", std::numeric_limits<T>::min(),
-                     std::numeric_limits<T>::max());
 }
 
 bool IsList(ConfigType t) { return t == ConfigType::kDoubleList || t == ConfigType::kStringList; }
@@ -265,13 +250,19 @@ const char* TypeName(const toml::node& n) {
   return "a value";
 }
 
-// Every key of the document and every table the sections cannot hold, as Items.
+// Every key of `root` (parsed from `text`) and every table the sections cannot hold, as
+// Items.
 template <class Item, class Known>
-void Collect(const toml::table& root, const Known& known, std::vector<Item>& items) {
+void Collect(const toml::table& root, std::string_view text, const Known& known,
+             std::vector<Item>& items) {
+  const std::vector<size_t> starts = LineStarts(text);
   auto add = [&](const toml::node& node, std::vector<std::string> path, const toml::node* value,
                  std::string what) {
     const toml::source_position begin = node.source().begin;
-    items.push_back(Item{begin.line, begin.column, std::move(path), value, std::move(what)});
+    const size_t from = Offset(text, starts, begin);
+    const size_t to = std::max(from, Offset(text, starts, node.source().end));
+    items.push_back(Item{begin.line, begin.column, std::move(path), value,
+                         Shorten(text.substr(from, to - from)), std::move(what)});
   };
   for (const auto& [key, node] : root) {
     const std::string name(key.str());
@@ -393,6 +384,7 @@ struct ConfigFileReader::Item {
   uint32_t line = 0, column = 0;  // where it starts in the file, 1-based
   std::vector<std::string> path;  // from the document's root
   const toml::node* value = nullptr;  // a key of a known section; else a table or key
+  std::string source;                 // the value as written (Shorten)
   std::string what;                   // that the sections cannot hold: why, if not unknown
 };
 
@@ -415,17 +407,17 @@ std::vector<CLI::ConfigItem> ConfigFileReader::from_config(std::istream& input) 
     Fail(path, static_cast<int>(e.source().begin.line), ParseErrorMessage(e, text));
   }
   std::vector<Item> items;
-  Collect(document, [&](const std::string& name) { return sections_.count(name) > 0; }, items);
+  Collect(document, text, [&](const std::string& name) { return sections_.count(name) > 0; },
+          items);
   // In file order, so that the first error of the file is the one reported.
   std::sort(items.begin(), items.end(), [](const Item& a, const Item& b) {
     return std::tie(a.line, a.column) < std::tie(b.line, b.column);
   });
-  for (const Item& item : items) Apply(path, text, item);
+  for (const Item& item : items) Apply(path, item);
   return {};
 }
 
-void ConfigFileReader::Apply(const std::string& path, const std::string& text,
-                             const Item& item) const {
+void ConfigFileReader::Apply(const std::string& path, const Item& item) const {
   auto fail = [&](const std::string& what) { Fail(path, static_cast<int>(item.line), what); };
   if (!item.what.empty()) fail(item.what);
   const std::string table = TomlPath(item.path, 0, item.value == nullptr ? item.path.size() : 1);
@@ -463,10 +455,7 @@ void ConfigFileReader::Apply(const std::string& path, const std::string& text,
   }
   const Key& k = found->second;
   const toml::node& value = *item.value;
-  const std::vector<size_t> starts = LineStarts(text);
-  const size_t begin = Offset(text, starts, value.source().begin);
-  const size_t end = std::max(begin, Offset(text, starts, value.source().end));
-  const std::string written = name + " = " + Shorten(std::string_view(text).substr(begin, end - begin));
+  const std::string written = name + " = " + item.source;
 
   // The value as CLI11 inputs: the text of each element, as the command line would give it.
   auto input = [&](const toml::node& v, bool in_array) -> std::string {
@@ -485,15 +474,14 @@ void ConfigFileReader::Apply(const std::string& path, const std::string& text,
           break;
         }
         const int64_t i = *v.value<int64_t>();
+        const int64_t lo = k.type == ConfigType::kInt     ? std::numeric_limits<int>::min()
+                           : k.type == ConfigType::kInt64 ? std::numeric_limits<int64_t>::min()
+                                                          : 0;
+        const int64_t hi = k.type == ConfigType::kInt ? std::numeric_limits<int>::max()
+                                                      : static_cast<int64_t>(kMaxTomlInteger);
+        if (i < lo || i > hi)
+          fail(fmt::format("{}: expected an integer from {} to {}", written, lo, hi));
         out = std::to_string(i);
-        const bool fits = k.type == ConfigType::kInt     ? FitsIn<int>(out)
-                          : k.type == ConfigType::kInt64 ? true
-                                                         : i >= 0;
-        if (!fits)
-          fail(fmt::format("{}: expected {}", written,
-                           k.type == ConfigType::kInt ? IntegerRange<int>()
-                                                      : fmt::format("an integer from 0 to {}",
-                                                                    kMaxTomlInteger)));
         break;
       }
       case ConfigType::kDouble:

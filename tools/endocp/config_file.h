@@ -78,7 +78,7 @@ class ConfigFileReader : public CLI::Config {
   };
   std::string NextPath() const;
   struct Item;  // one key or table of the document (config_file.cpp)
-  void Apply(const std::string& path, const std::string& text, const Item& item) const;
+  void Apply(const std::string& path, const Item& item) const;
   std::string KnownSections() const;
 
   CLI::App* app_;

@@ -331,8 +331,9 @@ std::string TomlPath(const std::vector<std::string>& path, size_t begin, size_t 
 
 void AddConfigOption(CLI::App& app) {
   app.set_config("--config", "",
-                 "Read options from a TOML file; keys go in a section named after the "
-                 "subcommand, e.g. [simulate] (see configs/)",
+                 "Read options from a TOML 1.0 file; keys go in a section named after the "
+                 "subcommand, e.g. [simulate], and are the option names without -- "
+                 "(see configs/ and docs/file_format.md)",
                  false);
   app.config_formatter(std::make_shared<ConfigFileReader>(&app));
 }

@@ -15,6 +15,7 @@ set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
 set(CMAKE_CXX_EXTENSIONS OFF)
 set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+include(GNUInstallDirs)  # the install layout (README, "Installing")
 
 add_compile_options(-Wall -Wextra)
 
@@ -55,13 +56,8 @@ find_package(ZLIB REQUIRED)  # HDF5's deflate, done by the writer's workers (eng
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(IPOPT REQUIRED IMPORTED_TARGET ipopt)
 
-# Provenance: the git commit is baked into the binary and into every output file.
-execute_process(COMMAND git rev-parse --short=12 HEAD
-  WORKING_DIRECTORY ${CMAKE_SOURCE_DIR} OUTPUT_VARIABLE ENDOCP_GIT_COMMIT
-  OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
-if(NOT ENDOCP_GIT_COMMIT)
-  set(ENDOCP_GIT_COMMIT "unknown")
-endif()
+# Provenance: the git commit is read at build time, not here (tools/CMakeLists.txt,
+# cmake/write_build_info.cmake), so a rebuild after a commit records the new one.
 
 # Library DAG: common <- (nothing); calibration, predictors, solvers <- common;
 # engine <- solvers, predictors, calibration; tools/tests/bench <- engine.

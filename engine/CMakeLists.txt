@@ -24,5 +24,3 @@ target_include_directories(endocp_engine PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(endocp_engine
   PUBLIC endocp_common endocp_solvers endocp_predictors endocp_calibration TBB::tbb Eigen3::Eigen
   PRIVATE hdf5::hdf5 fmt::fmt ZLIB::ZLIB)
-target_compile_definitions(endocp_engine PRIVATE
-  ENDOCP_VERSION="${PROJECT_VERSION}" ENDOCP_GIT_COMMIT="${ENDOCP_GIT_COMMIT}")

@@ -455,6 +455,14 @@ RunProvenance ReadProvenance(const std::string& path) {
   p.library_versions = ReadStringAttribute(root.get(), path, "/", "library_versions");
   p.seed = ReadNumberAttribute<uint64_t>(root.get(), path, "/", "seed", H5T_INTEGER,
                                          H5T_NATIVE_UINT64);
+  // The build attributes came after format_version 2's first files; absent reads as "".
+  const auto optional = [&](const char* name) {
+    return H5Aexists(root.get(), name) > 0 ? ReadStringAttribute(root.get(), path, "/", name)
+                                           : std::string();
+  };
+  p.compiler = optional("compiler");
+  p.compile_flags = optional("compile_flags");
+  p.isa = optional("isa");
   return p;
 }
 

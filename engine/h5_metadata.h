@@ -16,10 +16,13 @@ inline constexpr int kH5FormatVersion = 2;
 // Root attributes (strings unless noted).
 struct RunProvenance {
   std::string version;           // endocp version
-  std::string git_commit;        // source commit the binary was built from
+  std::string git_commit;        // source commit the binary was built from, "-dirty" if changed
   std::string config_text;       // effective configuration (TOML), thread count excluded
   std::string library_versions;  // "tbb=…, eigen=…, ipopt=…, hdf5=…, fmt=…"
   uint64_t seed = 0;             // run seed (uint64 attribute)
+  std::string compiler;          // compiler of the binary, e.g. "GNU 12.2.0"
+  std::string compile_flags;     // flags it compiled every source with
+  std::string isa;               // instruction-set level (CMake option ENDOCP_ISA)
 };
 
 // Per-set static description, written as datasets/attributes of the set's group.

@@ -60,6 +60,9 @@ class H5OutputImpl : public H5Output {
     WriteStringAttribute(g, final_path_, "/", "config", p.config_text);
     WriteStringAttribute(g, final_path_, "/", "library_versions", p.library_versions);
     WriteAttribute(g, final_path_, "/", "seed", H5T_STD_U64LE, H5T_NATIVE_UINT64, &p.seed);
+    WriteStringAttribute(g, final_path_, "/", "compiler", p.compiler);
+    WriteStringAttribute(g, final_path_, "/", "compile_flags", p.compile_flags);
+    WriteStringAttribute(g, final_path_, "/", "isa", p.isa);
     WriteIntAttribute(g, final_path_, "/", "format_version", kH5FormatVersion);
   }
 

@@ -1,6 +1,33 @@
 # tools: the endocp command-line program, the only code that parses a command line.
 # endocp_cli holds every command and the config reader; the program adds main(). The fuzz
 # target tests/fuzz/fuzz_config.cpp links endocp_cli to drive the real parser.
+
+# Build provenance (tools/endocp/build_info.h). The commit is read at every build, and the
+# generated .cpp changes only when a string in it does: a new commit recompiles that one
+# file and relinks the programs, nothing else.
+string(TOUPPER "${CMAKE_BUILD_TYPE}" endocp_build_type_upper)
+get_directory_property(endocp_dir_options COMPILE_OPTIONS)
+string(JOIN " " endocp_compile_flags ${CMAKE_CXX_FLAGS} ${CMAKE_CXX_FLAGS_${endocp_build_type_upper}}
+       ${endocp_dir_options})
+string(STRIP "${endocp_compile_flags}" endocp_compile_flags)
+set(endocp_build_info_cpp ${CMAKE_CURRENT_BINARY_DIR}/generated/build_info.cpp)
+add_custom_target(endocp_build_info_write
+  COMMAND ${CMAKE_COMMAND}
+          -DOUT=${endocp_build_info_cpp}
+          -DSOURCE_DIR=${PROJECT_SOURCE_DIR}
+          -DVERSION=${PROJECT_VERSION}
+          "-DCOMPILER=${CMAKE_CXX_COMPILER_ID} ${CMAKE_CXX_COMPILER_VERSION}"
+          "-DFLAGS=${endocp_compile_flags}"
+          -DISA=${ENDOCP_ISA}
+          -DBUILD_TYPE=${CMAKE_BUILD_TYPE}
+          -P ${PROJECT_SOURCE_DIR}/cmake/write_build_info.cmake
+  BYPRODUCTS ${endocp_build_info_cpp}
+  COMMENT "Reading the git commit for the build provenance"
+  VERBATIM)
+add_library(endocp_build_info STATIC ${endocp_build_info_cpp})
+target_include_directories(endocp_build_info PRIVATE ${PROJECT_SOURCE_DIR})
+add_dependencies(endocp_build_info endocp_build_info_write)
+
 add_library(endocp_cli STATIC
   endocp/simulate.cpp
   endocp/train.cpp
@@ -15,13 +42,29 @@ add_library(endocp_cli STATIC
   endocp/paper_tables.cpp
   endocp/reproduce.cpp
   endocp/verify.cpp
+  endocp/version.cpp
+  endocp/report_tool.cpp
 )
 target_include_directories(endocp_cli PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(endocp_cli PUBLIC endocp_engine CLI11::CLI11 fmt::fmt TBB::tbb)
-set(endocp_build_definitions
-  ENDOCP_VERSION="${PROJECT_VERSION}" ENDOCP_GIT_COMMIT="${ENDOCP_GIT_COMMIT}"
-  ENDOCP_REPORT_SCRIPT="${PROJECT_SOURCE_DIR}/tools/report/endocp_report.py")
-target_compile_definitions(endocp_cli PRIVATE ${endocp_build_definitions})
+target_link_libraries(endocp_cli PRIVATE endocp_build_info)
+
+# The report tool is found relative to the binary (tools/endocp/report_tool.h): the data
+# directory relative to the bin directory, which the build tree mirrors by staging the
+# tool at <binary dir>/<that path>/report.
+file(RELATIVE_PATH endocp_data_reldir ${CMAKE_INSTALL_FULL_BINDIR} ${CMAKE_INSTALL_FULL_DATADIR}/endocp)
+set_source_files_properties(endocp/report_tool.cpp PROPERTIES
+  COMPILE_DEFINITIONS "ENDOCP_DATA_RELDIR=\"${endocp_data_reldir}\"")
+file(GLOB endocp_report_files CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/report/*.py)
+set(endocp_staged_report "")
+foreach(f ${endocp_report_files})
+  get_filename_component(name ${f} NAME)
+  set(staged ${CMAKE_CURRENT_BINARY_DIR}/${endocp_data_reldir}/report/${name})
+  add_custom_command(OUTPUT ${staged} COMMAND ${CMAKE_COMMAND} -E copy ${f} ${staged}
+                     DEPENDS ${f} VERBATIM)
+  list(APPEND endocp_staged_report ${staged})
+endforeach()
+add_custom_target(endocp_report_tool ALL DEPENDS ${endocp_staged_report})
 
 add_executable(endocp endocp/main.cpp endocp/cpu_check.cpp)
 # The CPU check must itself run on any x86-64 CPU: the later -march wins.
@@ -35,4 +78,3 @@ set_source_files_properties(endocp/cpu_check.cpp PROPERTIES
   COMPILE_OPTIONS "-march=x86-64"
   COMPILE_DEFINITIONS "ENDOCP_ISA_LEVEL=${endocp_isa_level};ENDOCP_ISA_NAME=\"${ENDOCP_ISA}\"")
 target_link_libraries(endocp PRIVATE endocp_cli)
-target_compile_definitions(endocp PRIVATE ${endocp_build_definitions})

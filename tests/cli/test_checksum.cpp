@@ -152,7 +152,7 @@ TEST_F(Checksum, RunFileArraysCarryChecksums) {
   const std::string path = Path("run.h5");
   {
     auto out = endocp::H5Output::Create(path, endocp::H5Settings{});
-    out->WriteProvenance({"v", "c", "[reproduce]\n", "libs", 7});
+    out->WriteProvenance({"v", "c", "[reproduce]\n", "libs", 7, "", "", ""});
     out->SetStringAttr("/", "format", "endocp-run");
     out->WriteDoubles("/methods/icp/q", {3, 2, 5}, std::vector<double>(30, 0.25));
     out->WriteInts("/methods/icp/rank_k", {3}, {10, 20, 30});

@@ -73,7 +73,7 @@ std::map<std::string, std::string> Keys(const std::string& printed) {
   return keys;
 }
 
-// The long options `--help` lists, without --help and --print-config.
+// The long options `--help` lists, without --help, --version and --print-config.
 std::set<std::string> HelpOptions(const std::string& help) {
   std::set<std::string> names;
   std::istringstream in(help);
@@ -84,7 +84,7 @@ std::set<std::string> HelpOptions(const std::string& help) {
     if (dashes == std::string::npos || (dashes != first && line[first] != '-')) continue;
     const size_t end = line.find_first_of(" =\t", dashes);
     const std::string name = line.substr(dashes + 2, end == std::string::npos ? end : end - dashes - 2);
-    if (name != "help" && name != "print-config") names.insert(name);
+    if (name != "help" && name != "version" && name != "print-config") names.insert(name);
   }
   return names;
 }
@@ -293,7 +293,8 @@ TEST_F(ConfigRoundTrip, ReproduceKeysGiveTheSameConfigurationAsTheirOptions) {
              {"score", "\"joint\""},
              {"methods", "[\"ncp\"]"},
              {"out", "\"x.h5\""},
-             {"report-dir", "\"figures\""}},
+             {"report-dir", "\"figures\""},
+             {"python", "\"/usr/bin/python3\""}},
             {}};
   Check(c);
 }

@@ -722,7 +722,7 @@ TEST(HostilePaths, EveryReaderReadsFilesAtNonUtf8Paths) {
     info.uses_cp = {1, 0};
     info.description = "hostile paths";
     auto out = H5Output::Create(set, H5Settings{});
-    out->WriteProvenance(RunProvenance{"0.1.0", "test", "[simulate]\n", "hdf5", 5});
+    out->WriteProvenance(RunProvenance{"0.1.0", "test", "[simulate]\n", "hdf5", 5, "", "", ""});
     auto writer = out->BeginSet("/", info);
     for (int e = 0; e < 3; ++e) {
       EpisodeRecord rec;

@@ -346,7 +346,7 @@ TEST_F(Protocol, AnInterruptedRunResumesToTheSameBytes) {
     auto journal = RunJournal::Open(path, {"test", "config"}, attempt > 0);
     EXPECT_EQ(journal->resumed(), attempt > 0);
     auto output = H5Output::Create(path, H5Settings{});
-    output->WriteProvenance(RunProvenance{"test", "", "", "", s.episode.seed});
+    output->WriteProvenance(RunProvenance{"test", "", "", "", s.episode.seed, "", "", ""});
     std::atomic<bool> cancel{false};
     int reports = 0;
     ProtocolObserver obs;

@@ -180,7 +180,7 @@ TEST_F(WriteFailureCleanup, EpisodeSetWriter) {
   OneEpisode();  // simulated once, before any fork
   ExpectCleanFailures([](const std::string& path) {
     std::unique_ptr<H5Output> out = H5Output::Create(path, H5Settings{});
-    out->WriteProvenance(RunProvenance{"test", "none", "a = 1\n", "none", 7});
+    out->WriteProvenance(RunProvenance{"test", "none", "a = 1\n", "none", 7, "", "", ""});
     WriteEpisodeSet(*out, "/", 60);
     out->Commit();
   });

@@ -31,8 +31,20 @@ std::function<int()> RegisterVerify(CLI::App& app);
 
 std::string LibraryVersions();
 
-// "endocp <version> (<commit>)": what a resumed run must have been made by.
+// "endocp <version> (<commit>, <ISA>, <compiler>)": what a resumed run must have been made by.
 std::string CodeVersion();
+
+// The text of `--version` (every command): version, commit, compiler, build type, ISA
+// level, compile flags and library versions, one line each.
+std::string VersionText();
+
+// The build on one line (version, commit, compiler, build type, ISA, flags): the
+// provenance of files without root attributes for it (the `training` text of a model file).
+std::string BuildSummary();
+
+// Sets the build's part of a file's provenance: version, commit, library versions,
+// compiler, flags and ISA level (the run's own part, config and seed, is the caller's).
+void FillBuildProvenance(RunProvenance& provenance);
 
 // The crash-safety journal of `out` (engine/journal.h) for a command whose effective
 // configuration is `config_toml` and which reads `inputs` (each must hold the same bytes on

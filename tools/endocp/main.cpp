@@ -56,7 +56,8 @@ int main(int argc, char** argv) {
       "of the others' predicted positions, tightened by conformal radii q) in parallel, and\n"
       "streams every trajectory and prediction into one HDF5 file.",
       "endocp"};
-  app.set_version_flag("--version", std::string(ENDOCP_VERSION) + " (" ENDOCP_GIT_COMMIT ")");
+  const std::string version = endocp::cli::VersionText();
+  app.set_version_flag("--version", version);
   endocp::cli::AddConfigOption(app);  // before the subcommands, which share its reader
   app.require_subcommand(1);
   app.footer("Run 'endocp <command> --help' for the options of a command.");
@@ -67,6 +68,7 @@ int main(int argc, char** argv) {
   const auto calibrate = endocp::cli::RegisterCalibrate(app);
   const auto reproduce = endocp::cli::RegisterReproduce(app);
   const auto verify = endocp::cli::RegisterVerify(app);
+  for (CLI::App* sub : app.get_subcommands({})) sub->set_version_flag("--version", version);
 
   struct sigaction sa {};
   sa.sa_handler = OnSignal;

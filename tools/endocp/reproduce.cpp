@@ -1,11 +1,8 @@
 // endocp reproduce: the paper's protocol end to end (engine/protocol.h), its tables beside
 // the published ones, and the figures (tools/report/endocp_report.py).
-#include <spawn.h>
-#include <sys/wait.h>
-#include <unistd.h>
-
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
 #include <memory>
 
 #include <fmt/format.h>
@@ -18,9 +15,8 @@
 #include "tools/endocp/config_registry.h"
 #include "tools/endocp/paper_tables.h"
 #include "tools/endocp/progress.h"
+#include "tools/endocp/report_tool.h"
 #include "tools/endocp/shared_options.h"
-
-extern char** environ;
 
 namespace endocp::cli {
 namespace {
@@ -53,6 +49,7 @@ struct ReproduceOptions {
   std::string out = "reproduce.h5";
   std::string report_dir;  // empty = <out stem>_report
   bool no_report = false;
+  std::string python;      // empty = $ENDOCP_PYTHON, else python3 on PATH
   bool no_progress = false;
   bool no_checksum = false;  // protocol.storage.checksum = !no_checksum
   bool resume = false;
@@ -189,39 +186,37 @@ void PrintTables(const ProtocolResult& r, const ReproduceOptions& o) {
   }
 }
 
-// Runs the report tool with Debian's Python when it has h5py and matplotlib.
-void RunReport(const std::string& run, const std::string& dir) {
-  const char* python = "/usr/bin/python3";
-  const std::string script = ENDOCP_REPORT_SCRIPT;
-  const std::string manual = fmt::format("{} {} {} --out {}", python, script, run, dir);
-  auto spawn = [&](std::vector<std::string> args) {
-    std::vector<char*> argv;
-    for (std::string& a : args) argv.push_back(a.data());
-    argv.push_back(nullptr);
-    pid_t pid = 0;
-    if (posix_spawn(&pid, python, nullptr, nullptr, argv.data(), environ) != 0) return -1;
-    int status = 0;
-    while (waitpid(pid, &status, 0) < 0) {
-      if (errno != EINTR) return -1;
-    }
-    return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  };
-  if (access(python, X_OK) != 0 || access(script.c_str(), R_OK) != 0 ||
-      spawn({python, "-c", "import h5py, matplotlib, numpy"}) != 0) {
-    fmt::print("\nfigures: skipped ({} with h5py, numpy and matplotlib is needed: apt-get install "
-               "python3-h5py python3-matplotlib); to draw them later run\n  {}\n",
-               python, manual);
+// Runs the report tool when the chosen Python has h5py, numpy and matplotlib; otherwise
+// says in one line what is missing and how to draw the figures later.
+void RunReport(const std::string& run, const std::string& dir, const std::string& python_flag) {
+  const std::string script = FindDataFile("report/endocp_report.py");
+  if (script.empty()) {
+    fmt::print("\nfigures: skipped: the report tool (share/endocp/report/endocp_report.py beside "
+               "this binary) is missing\n");
+    return;
+  }
+  const PythonChoice python = FindPython(python_flag, std::getenv("ENDOCP_PYTHON"),
+                                         std::getenv("PATH"));
+  const std::string manual =
+      fmt::format("{} {} {} --out {}", python.path.empty() ? "python3" : python.path, script, run, dir);
+  if (python.path.empty()) {
+    fmt::print("\nfigures: skipped: {}; to draw them later run: {}\n", python.error, manual);
+    return;
+  }
+  const std::string missing = MissingReportModule(python.path);
+  if (!missing.empty()) {
+    fmt::print("\nfigures: skipped: {} (from {}) cannot import {} (apt-get install python3-{}, or "
+               "choose another Python with --python or ENDOCP_PYTHON); to draw them later run: {}\n",
+               python.path, python.source, missing, missing, manual);
     return;
   }
   fmt::print("\nfigures: {}\n", dir);
   std::fflush(stdout);
-  if (spawn({python, script, run, "--out", dir, "--quiet"}) != 0)
+  if (RunProgram({python.path, script, run, "--out", dir, "--quiet"}) != 0)
     fmt::print("figures: the report tool failed; run it by hand to see why:\n  {}\n", manual);
 }
 
 }  // namespace
-
-std::string CodeVersion() { return fmt::format("endocp {} ({})", ENDOCP_VERSION, ENDOCP_GIT_COMMIT); }
 
 std::function<int()> RegisterReproduce(CLI::App& app) {
   auto [opts, sub, reg] = AddSubcommand<ReproduceOptions>(
@@ -283,6 +278,10 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
   reg->Add("report-dir", o.report_dir, "Directory for the figures; empty = <out without .h5>_report",
            false);
   reg->AddFlag("no-report", o.no_report, "Do not draw the figures", false);
+  reg->Add("python", o.python,
+           "Python interpreter for the figures (needs h5py, numpy, matplotlib); empty = "
+           "$ENDOCP_PYTHON if set, else python3 on PATH",
+           false);
   reg->AddFlag("no-progress", o.no_progress, "Do not print progress", false);
   reg->AddFlag("resume", o.resume, "Continue an interrupted run with this --out from its last "
                "completed episode set or predictor (same options required); the result is "
@@ -363,7 +362,7 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
         if (dir.size() > 3 && dir.compare(dir.size() - 3, 3, ".h5") == 0) dir.resize(dir.size() - 3);
         dir += "_report";
       }
-      RunReport(o.out, dir);
+      RunReport(o.out, dir, o.python);
     }
     return 0;
   };

@@ -142,10 +142,8 @@ std::unique_ptr<H5Output> CreateOutput(const std::string& path, const H5Settings
     throw UsageError(std::string("--out: ") + e.what());  // an unwritable path, exit 2
   }
   RunProvenance prov;
-  prov.version = ENDOCP_VERSION;
-  prov.git_commit = ENDOCP_GIT_COMMIT;
+  FillBuildProvenance(prov);
   prov.config_text = config_toml;
-  prov.library_versions = LibraryVersions();
   prov.seed = seed;
   output->WriteProvenance(prov);
   return output;

@@ -209,7 +209,8 @@ std::function<int()> RegisterTrain(CLI::App& app) {
     result.model->training_info =
         config +
         fmt::format("# result: best_epoch = {}, best_validation_loss = {}, epochs = {}\n",
-                    result.best_epoch, result.best_validation_loss, result.epochs.size());
+                    result.best_epoch, result.best_validation_loss, result.epochs.size()) +
+        "# build: " + BuildSummary() + "\n";
     SaveLstmModel(*result.model, o.out, !o.no_checksum);
     journal->Remove();
     fmt::print("model written to {}\n", o.out);

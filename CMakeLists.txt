@@ -67,6 +67,7 @@ add_subdirectory(predictors)
 add_subdirectory(solvers)
 add_subdirectory(engine)
 add_subdirectory(tools)
+include(cmake/install.cmake)  # install rules, the CMake package, pkg-config, man pages
 
 if(ENDOCP_BUILD_TESTS)
   enable_testing()

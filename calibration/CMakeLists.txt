@@ -3,5 +3,5 @@
 # Boost.Math (header-only, libboost-math-dev) provides the Beta quantile.
 find_package(Boost 1.74 REQUIRED)
 add_library(endocp_calibration scores.cpp conformal.cpp wasserstein.cpp)
-target_include_directories(endocp_calibration PUBLIC ${PROJECT_SOURCE_DIR})
+target_include_directories(endocp_calibration PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}>)
 target_link_libraries(endocp_calibration PUBLIC endocp_common PRIVATE Boost::headers)

@@ -7,5 +7,5 @@ add_library(endocp_common
   bounds.cpp
   hdf5_write_driver.cpp
 )
-target_include_directories(endocp_common PUBLIC ${PROJECT_SOURCE_DIR})
+target_include_directories(endocp_common PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}>)
 target_link_libraries(endocp_common PRIVATE fmt::fmt hdf5::hdf5)

@@ -10,7 +10,7 @@ add_library(endocp_predictors
   lstm_sequence_graph.cpp
   lstm_trainer.cpp
 )
-target_include_directories(endocp_predictors PUBLIC ${PROJECT_SOURCE_DIR})
+target_include_directories(endocp_predictors PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}>)
 # HDF5 is public so tests can build malformed model files with the raw C API.
 target_link_libraries(endocp_predictors
   PUBLIC endocp_common Eigen3::Eigen hdf5::hdf5

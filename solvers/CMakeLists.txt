@@ -22,5 +22,5 @@ add_library(endocp_solvers
   native_solver.cpp
   ${native_core_sources}
 )
-target_include_directories(endocp_solvers PUBLIC ${PROJECT_SOURCE_DIR})
+target_include_directories(endocp_solvers PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}>)
 target_link_libraries(endocp_solvers PUBLIC endocp_common Eigen3::Eigen PRIVATE PkgConfig::IPOPT)

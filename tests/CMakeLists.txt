@@ -54,3 +54,34 @@ endforeach()
 
 # Fuzz targets and the seed corpus they replay as tests (docs/fuzzing.md).
 add_subdirectory(fuzz)
+
+# The installed package as a user's project sees it: `cmake --install` into a temporary
+# prefix, then a tiny outside project (tests/downstream/) finds endocp, links
+# endocp::calibration and checks a quantile; also the pkg-config file, the man pages and
+# the installed files (tests/downstream/run.cmake).
+find_program(ENDOCP_PKG_CONFIG pkg-config)
+set(endocp_man_commands "")
+if(ENDOCP_HELP2MAN)
+  string(JOIN "," endocp_man_commands ${ENDOCP_MAN_COMMANDS})
+endif()
+add_test(NAME Downstream.FindPackageLinksCalibration
+  COMMAND ${CMAKE_COMMAND}
+          -DBUILD_DIR=${PROJECT_BINARY_DIR}
+          -DSOURCE=${CMAKE_CURRENT_SOURCE_DIR}/downstream
+          -DWORK=${CMAKE_CURRENT_BINARY_DIR}/downstream
+          -DCXX=${CMAKE_CXX_COMPILER}
+          -DLAUNCHER=${CMAKE_CXX_COMPILER_LAUNCHER}
+          -DPKG_CONFIG=${ENDOCP_PKG_CONFIG}
+          -DLIBDIR=${CMAKE_INSTALL_LIBDIR}
+          -DMANDIR=${CMAKE_INSTALL_MANDIR}
+          "-DMAN_COMMANDS=${endocp_man_commands}"
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/downstream/run.cmake)
+set_tests_properties(Downstream.FindPackageLinksCalibration PROPERTIES TIMEOUT 300)
+
+# The bash completion script parses and completes subcommands and options.
+add_test(NAME Completion.ParsesAndCompletesSubcommandsAndOptions
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/completion/test_completion.sh
+          ${PROJECT_SOURCE_DIR}/tools/completion/endocp.bash $<TARGET_FILE:endocp>)
+
+# The report tool's lookup functions live in the CLI library.
+target_link_libraries(test_report_tool PRIVATE endocp_cli)

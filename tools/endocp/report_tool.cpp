@@ -9,6 +9,7 @@
 
 #include <cerrno>
 #include <climits>
+#include <cstdlib>
 
 #include <fmt/format.h>
 
@@ -65,7 +66,10 @@ std::string FindDataFile(const std::string& relative) {
   std::string dir(exe, static_cast<size_t>(n));
   dir.resize(dir.rfind('/') + 1);
   const std::string candidate = dir + ENDOCP_DATA_RELDIR "/" + relative;
-  return access(candidate.c_str(), R_OK) == 0 ? candidate : std::string();
+  char resolved[PATH_MAX];
+  if (access(candidate.c_str(), R_OK) != 0 || realpath(candidate.c_str(), resolved) == nullptr)
+    return {};
+  return resolved;
 }
 
 PythonChoice FindPython(const std::string& flag, const char* env, const char* path) {

@@ -48,7 +48,7 @@ endocp_add_tests(cli endocp_engine)
 # Tests that build or inspect files with the raw HDF5 C API.
 foreach(t test_h5_output test_chunk_filters test_protocol test_hostile_inputs test_cli
           test_config_roundtrip test_write_failure test_checksum test_crash_safety
-          test_hdf5_write_driver)
+          test_hdf5_write_driver test_provenance)
   target_link_libraries(${t} PRIVATE hdf5::hdf5)
 endforeach()
 

@@ -1,0 +1,104 @@
+// Provenance: --version on every command, and the build's identity in every output file's
+// root attributes, against independent sources (git itself, the file read with HDF5's C
+// API, the train model's text).
+#include <cstdio>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+#include <hdf5.h>
+
+#include "tests/scratch.h"
+
+namespace {
+
+using ::testing::HasSubstr;
+using ::testing::StartsWith;
+using endocp::test::CommandResult;
+using endocp::test::Endocp;
+
+class Provenance : public endocp::test::ScratchDirTest {};
+
+// The value of the line of `text` that starts with `key` (e.g. "commit "), without it.
+std::string Line(const std::string& text, const std::string& key) {
+  std::istringstream in(text);
+  for (std::string line; std::getline(in, line);)
+    if (line.rfind(key, 0) == 0) return line.substr(key.size());
+  return "<no line '" + key + "'>";
+}
+
+std::string RootStringAttr(const std::string& file, const char* name) {
+  std::string value = "<missing>";
+  const hid_t f = H5Fopen(file.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+  if (f < 0) return value;
+  const hid_t a = H5Aopen(f, name, H5P_DEFAULT);
+  if (a >= 0) {
+    const hid_t t = H5Aget_type(a);
+    std::vector<char> buf(H5Tget_size(t) + 1, '\0');
+    if (H5Aread(a, t, buf.data()) >= 0) value = buf.data();  // NUL-padded
+    H5Tclose(t);
+    H5Aclose(a);
+  }
+  H5Fclose(f);
+  return value;
+}
+
+TEST_F(Provenance, EveryCommandPrintsTheVersion) {
+  const CommandResult top = Endocp("--version");
+  ASSERT_EQ(top.code, 0) << top.output;
+  EXPECT_THAT(top.output, StartsWith("endocp 0."));
+  for (const char* line : {"\ncommit ", "\ncompiler ", " build, ISA ", "\nflags ", "\nlibraries tbb="})
+    EXPECT_THAT(top.output, HasSubstr(line));
+  for (const char* command : {"simulate", "train", "bench", "calibrate", "reproduce", "verify"}) {
+    const CommandResult r = Endocp(std::string(command) + " --version");
+    EXPECT_EQ(r.code, 0) << command << ": " << r.output;
+    EXPECT_EQ(r.output, top.output) << command;
+  }
+}
+
+// The commit is the one built (this test runs on the build it tests), "-dirty" exactly when
+// tracked files differ from it, as git itself says.
+TEST_F(Provenance, TheCommitIsGitsHeadWithADirtyMark) {
+  const std::string git = std::string("git -C '") + ENDOCP_SOURCE_DIR + "' ";
+  const CommandResult head = endocp::test::Run(git + "rev-parse --short=12 HEAD");
+  if (head.code != 0) GTEST_SKIP() << "no git checkout: " << head.output;
+  const CommandResult status =
+      endocp::test::Run(git + "--no-optional-locks status --porcelain --untracked-files=no");
+  ASSERT_EQ(status.code, 0) << status.output;
+  const std::string want = head.output.substr(0, head.output.find('\n')) +
+                           (status.output.empty() ? "" : "-dirty");
+  EXPECT_EQ(Line(Endocp("--version").output, "commit "), want)
+      << "rebuild after a commit or an edit: the commit is read at build time";
+}
+
+TEST_F(Provenance, EveryOutputFileCarriesTheBuild) {
+  const std::string version = Endocp("--version").output;
+  const std::string run = Path("run.h5");
+  CommandResult r = Endocp("simulate --episodes 3 --threads 1 --no-progress --out " + run);
+  ASSERT_EQ(r.code, 0) << r.output;
+  EXPECT_EQ(RootStringAttr(run, "version"), Line(version, "endocp "));
+  EXPECT_EQ(RootStringAttr(run, "git_commit"), Line(version, "commit "));
+  EXPECT_EQ(RootStringAttr(run, "compile_flags"), Line(version, "flags "));
+  const std::string compiler_line = Line(version, "compiler ");  // "<compiler>, <type> build, ISA <isa>"
+  EXPECT_EQ(RootStringAttr(run, "compiler"), compiler_line.substr(0, compiler_line.find(',')));
+  const std::string isa = RootStringAttr(run, "isa");
+  EXPECT_EQ(isa, compiler_line.substr(compiler_line.rfind("ISA ") + 4));
+  if (isa != "none") {
+    EXPECT_THAT(RootStringAttr(run, "compile_flags"), HasSubstr("-march=" + isa));
+  }
+  EXPECT_THAT(RootStringAttr(run, "compiler"), HasSubstr(".")) << "a compiler and its version";
+
+  // A model file has no root provenance attributes: its `training` text carries the build.
+  const std::string model = Path("model.h5");
+  r = Endocp("train --data " + run + " --episodes 0:3 --epochs 1 --hidden 4 --layers 1 "
+             "--no-progress --out " + model);
+  ASSERT_EQ(r.code, 0) << r.output;
+  const std::string training = RootStringAttr(model, "training");
+  EXPECT_THAT(training, HasSubstr("# build: endocp " + Line(version, "endocp ") + ", commit " +
+                                  Line(version, "commit ") + ", "));
+  EXPECT_THAT(training, HasSubstr(", ISA " + isa + ", flags " + Line(version, "flags ")));
+}
+
+}  // namespace

@@ -7,6 +7,7 @@ packages=(
   libtbb-dev libeigen3-dev coinor-libipopt-dev libhdf5-dev hdf5-tools zlib1g-dev
   libcli11-dev libfmt-dev libgtest-dev libgmock-dev libbenchmark-dev libboost-math-dev
   python3-h5py python3-numpy python3-matplotlib
+  help2man bash-completion
 )
 missing=()
 for p in "${packages[@]}"; do

@@ -301,7 +301,8 @@ bool PythonHasReportModules() {
 TEST_F(Cli, ReproducePrintsThePapersTablesAndWritesTheRunFileAndFigures) {
   const std::string out = Path("run.h5");
   const CommandResult r =
-      Endocp(std::string(kTinyProtocol) + " --out " + out + " --report-dir " + Path("fig"));
+      Endocp(std::string(kTinyProtocol) + " --out " + out + " --report-dir " + Path("fig") +
+             " --python /usr/bin/python3");  // the interpreter PythonHasReportModules asks
   ASSERT_EQ(r.code, 0) << r.output;
   for (const char* s :
        {"Performance metrics comparison for 2 agents", "ours | paper",

@@ -46,7 +46,8 @@ std::string RunDifference(const RunProvenance& a, const RunProvenance& b) {
   if (a.shard_run_episodes != b.shard_run_episodes)
     return fmt::format("the run length differs: {} against {} episodes", a.shard_run_episodes,
                        b.shard_run_episodes);
-  if (a.version != b.version || a.git_commit != b.git_commit)
+  if (a.version != b.version || a.git_commit != b.git_commit || a.compiler != b.compiler ||
+      a.compile_flags != b.compile_flags || a.isa != b.isa)
     return fmt::format("the endocp build differs: {} ({}) against {} ({})", a.version,
                        a.git_commit, b.version, b.git_commit);
   if (a.library_versions != b.library_versions)

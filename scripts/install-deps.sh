@@ -6,6 +6,7 @@ packages=(
   build-essential cmake pkg-config git
   libtbb-dev libeigen3-dev coinor-libipopt-dev libhdf5-dev hdf5-tools zlib1g-dev
   libcli11-dev libfmt-dev libgtest-dev libgmock-dev libbenchmark-dev libboost-math-dev
+  nlohmann-json3-dev
   python3-h5py python3-numpy python3-matplotlib
 )
 missing=()

@@ -1,6 +1,7 @@
 # tools: the endocp command-line program, the only code that parses a command line.
 # endocp_cli holds every command and the config reader; the program adds main(). The fuzz
 # target tests/fuzz/fuzz_config.cpp links endocp_cli to drive the real parser.
+find_package(nlohmann_json 3.11 REQUIRED)  # --json documents (tools/endocp/output_mode.h)
 add_library(endocp_cli STATIC
   endocp/simulate.cpp
   endocp/train.cpp
@@ -8,8 +9,10 @@ add_library(endocp_cli STATIC
   endocp/calibrate.cpp
   endocp/config_file.cpp
   endocp/config_registry.cpp
+  endocp/output_mode.cpp
   endocp/progress.cpp
   endocp/shared_options.cpp
+  endocp/summary_json.cpp
   endocp/toml_reader.cpp
   endocp/validators.cpp
   endocp/paper_tables.cpp
@@ -17,7 +20,8 @@ add_library(endocp_cli STATIC
   endocp/verify.cpp
 )
 target_include_directories(endocp_cli PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(endocp_cli PUBLIC endocp_engine CLI11::CLI11 fmt::fmt TBB::tbb)
+target_link_libraries(endocp_cli PUBLIC endocp_engine CLI11::CLI11 fmt::fmt TBB::tbb
+  nlohmann_json::nlohmann_json)
 set(endocp_build_definitions
   ENDOCP_VERSION="${PROJECT_VERSION}" ENDOCP_GIT_COMMIT="${ENDOCP_GIT_COMMIT}"
   ENDOCP_REPORT_SCRIPT="${PROJECT_SOURCE_DIR}/tools/report/endocp_report.py")

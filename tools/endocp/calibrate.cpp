@@ -7,6 +7,7 @@
 #include "engine/calibration_reduce.h"
 #include "tools/endocp/commands.h"
 #include "tools/endocp/config_registry.h"
+#include "tools/endocp/output_mode.h"
 
 namespace endocp::cli {
 namespace {
@@ -16,11 +17,27 @@ struct CalibrateOptions {
   std::string group = "/";
   ConformalSettings conformal;
   ScoreMode score = ScoreMode::kPerAgent;
-  bool json = false;
+  OutputSettings output;
   bool print_config = false;
 };
 
-std::string Number(double x) { return std::isfinite(x) ? fmt::format("{}", x) : "null"; }
+// The --json document (docs/json.md): the rank, the radii (infinite as null) and the inputs.
+nlohmann::ordered_json CalibrationJson(const CalibrateOptions& o, const CalibrationResult& r) {
+  nlohmann::ordered_json q = nlohmann::ordered_json::array();
+  for (int j = 0; j < r.num_agents; ++j) {
+    nlohmann::ordered_json row = nlohmann::ordered_json::array();
+    for (int k = 0; k < r.horizon; ++k) {
+      const double v = r.q[static_cast<size_t>(j) * r.horizon + k];
+      row.push_back(std::isfinite(v) ? nlohmann::ordered_json(v) : nlohmann::ordered_json(nullptr));
+    }
+    q.push_back(std::move(row));
+  }
+  return {{"K", r.rank.k}, {"v", r.rank.v}, {"p", r.rank.p},
+          {"eps_effective", r.rank.epsilon_effective}, {"too_small", r.rank.too_small()},
+          {"q", std::move(q)}, {"in", o.in}, {"group", o.group}, {"agents", r.num_agents},
+          {"horizon", r.horizon}, {"eps", o.conformal.epsilon}, {"delta", o.conformal.delta},
+          {"score", ToString(o.score)}};
+}
 
 }  // namespace
 
@@ -41,7 +58,9 @@ std::function<int()> RegisterCalibrate(CLI::App& app) {
            "Probability delta that the calibration set is unlucky");
   reg->AddChoice("score", o.score, {ScoreMode::kPerAgent, ScoreMode::kJoint},
                  "per-agent (q per predicted agent) or joint (max over agents)");
-  reg->AddFlag("json", o.json, "Print {K, v, p, eps_effective, q} as JSON (infinite q as null)");
+  RegisterOutputOptions(*reg, o.output,
+                        "Print {K, v, p, eps_effective, too_small, q, ...} as JSON (infinite q "
+                        "as null)");
   AddPrintConfigFlag(sub, o.print_config);
 
   return [opts = opts, reg = reg]() -> int {
@@ -51,22 +70,11 @@ std::function<int()> RegisterCalibrate(CLI::App& app) {
       fmt::print("{}", reg->ToToml("calibrate", false));
       return 0;
     }
+    const CommandOutput out(o.output);
     const CalibrationResult r = CalibrateFromFile(o.in, o.group, o.conformal, o.score);
+    out.Emit(CalibrationJson(o, r));
+    if (!out.tables()) return 0;
     const int n = r.num_agents, h = r.horizon;
-    if (o.json) {
-      std::string q = "[";
-      for (int j = 0; j < n; ++j) {
-        q += j ? ", [" : "[";
-        for (int k = 0; k < h; ++k) q += (k ? ", " : "") + Number(r.q[j * h + k]);
-        q += "]";
-      }
-      q += "]";
-      fmt::print("{{\"K\": {}, \"v\": {}, \"p\": {}, \"eps_effective\": {}, \"too_small\": {}, "
-                 "\"q\": {}}}\n",
-                 r.rank.k, r.rank.v, r.rank.p, r.rank.epsilon_effective,
-                 r.rank.too_small() ? "true" : "false", q);
-      return 0;
-    }
     fmt::print("endocp calibrate: {} ({} episodes, {} agents, H = {}), eps = {}, delta = {}, {}\n",
                o.in, r.rank.k, n, h, o.conformal.epsilon, o.conformal.delta, ToString(o.score));
     fmt::print("  K = {}, v = {}, p = {}, effective eps' = {:.4f}\n", r.rank.k, r.rank.v,

@@ -15,8 +15,10 @@
 #include "engine/h5_output.h"
 #include "tools/endocp/commands.h"
 #include "tools/endocp/config_registry.h"
+#include "tools/endocp/output_mode.h"
 #include "tools/endocp/progress.h"
 #include "tools/endocp/shared_options.h"
+#include "tools/endocp/summary_json.h"
 #include "tools/endocp/validators.h"
 
 namespace endocp::cli {
@@ -35,6 +37,7 @@ struct SimulateOptions {
   std::string out = "simulate.h5";     // output file
   int64_t checkpoint_episodes = 500;   // episodes per crash-safe checkpoint
   bool no_progress = false;
+  OutputSettings output;
   bool no_checksum = false;            // h5.checksum = !no_checksum
   bool resume = false;
   bool print_config = false;
@@ -212,6 +215,7 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
            "HDF5 gzip level 0..9", true);
   RegisterChecksumOption(*reg, o.no_checksum);
   reg->AddFlag("no-progress", o.no_progress, "Do not print progress", false);
+  RegisterOutputOptions(*reg, o.output, "Print the summary (metrics, throughput) as JSON");
   reg->Add("checkpoint-episodes", o.checkpoint_episodes, "Episodes per crash-safe checkpoint in "
            "<out>.parts/ (a kill loses at most this many)", false)
       ->check(Within(Bounds::Above(0)));
@@ -236,6 +240,7 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
       return 0;
     }
 
+    const CommandOutput out(o.output);
     try {
       LoadPredictorModel(o.predictor);  // once; every worker shares the weights
     } catch (const std::invalid_argument& e) {
@@ -269,7 +274,7 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
                                        batch.first_episode, &totals);
     BatchResult result;
     if (batch.first_episode < episodes) {
-      Progress progress("episodes", episodes, !o.no_progress);
+      Progress progress("episodes", episodes, !o.no_progress && out.progress());
       result = RunBatch(
           es, o.solver, o.predictor, batch, &checkpointed,
           [&](int64_t done, int64_t, const AggregateMetrics&) {
@@ -291,7 +296,9 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
     output->Commit();
     journal->Remove();
     result.metrics = totals;  // every episode of the file; throughput stays this invocation's
-    PrintSummary(o, result, o.out);
+    if (out.tables()) PrintSummary(o, result, o.out);
+    out.Emit(SimulateJson(result, es.num_agents(), ToString(o.solver.kind),
+                          ToString(o.predictor.kind), o.out));
     return 0;
   };
 }

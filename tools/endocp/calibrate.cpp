@@ -70,10 +70,10 @@ std::function<int()> RegisterCalibrate(CLI::App& app) {
       fmt::print("{}", reg->ToToml("calibrate", false));
       return 0;
     }
-    const CommandOutput out(o.output);
+    const CommandOutput console(o.output);
     const CalibrationResult r = CalibrateFromFile(o.in, o.group, o.conformal, o.score);
-    out.Emit(CalibrationJson(o, r));
-    if (!out.tables()) return 0;
+    console.Emit(CalibrationJson(o, r));
+    if (!console.tables()) return 0;
     const int n = r.num_agents, h = r.horizon;
     fmt::print("endocp calibrate: {} ({} episodes, {} agents, H = {}), eps = {}, delta = {}, {}\n",
                o.in, r.rank.k, n, h, o.conformal.epsilon, o.conformal.delta, ToString(o.score));

@@ -24,6 +24,11 @@ std::string Toml(const std::vector<double>& v) {
   for (size_t i = 0; i < v.size(); ++i) s += (i ? ", " : "") + Toml(v[i]);
   return s + "]";
 }
+std::string Toml(const std::vector<int>& v) {
+  std::string s = "[";
+  for (size_t i = 0; i < v.size(); ++i) s += (i ? ", " : "") + Toml(v[i]);
+  return s + "]";
+}
 std::string Toml(const std::vector<std::string>& v) {
   std::string s = "[";
   for (size_t i = 0; i < v.size(); ++i) s += (i ? ", " : "") + TomlQuote(v[i]);
@@ -40,12 +45,15 @@ ConfigType TypeOf(const double&) { return ConfigType::kDouble; }
 ConfigType TypeOf(const std::string&) { return ConfigType::kString; }
 ConfigType TypeOf(const std::vector<double>&) { return ConfigType::kDoubleList; }
 ConfigType TypeOf(const std::vector<std::string>&) { return ConfigType::kStringList; }
+// A file's numbers reach the option's own integer check, which names the key on 1.5.
+ConfigType TypeOf(const std::vector<int>&) { return ConfigType::kDoubleList; }
 
 void AddTypeCheck(CLI::Option* opt, const int&) { opt->transform(IntegerOf<int>()); }
 void AddTypeCheck(CLI::Option* opt, const int64_t&) { opt->transform(IntegerOf<int64_t>()); }
 void AddTypeCheck(CLI::Option* opt, const uint64_t&) { opt->transform(IntegerOf<uint64_t>()); }
 void AddTypeCheck(CLI::Option* opt, const double&) { opt->check(FiniteNumber()); }
 void AddTypeCheck(CLI::Option* opt, const std::vector<double>&) { opt->check(FiniteNumber()); }
+void AddTypeCheck(CLI::Option* opt, const std::vector<int>&) { opt->transform(IntegerOf<int>()); }
 void AddTypeCheck(CLI::Option*, const std::string&) {}
 void AddTypeCheck(CLI::Option*, const std::vector<std::string>&) {}
 
@@ -72,6 +80,8 @@ template CLI::Option* ConfigRegistry::Add(const std::string&, uint64_t&, const s
 template CLI::Option* ConfigRegistry::Add(const std::string&, double&, const std::string&, bool);
 template CLI::Option* ConfigRegistry::Add(const std::string&, std::string&, const std::string&, bool);
 template CLI::Option* ConfigRegistry::Add(const std::string&, std::vector<double>&,
+                                          const std::string&, bool);
+template CLI::Option* ConfigRegistry::Add(const std::string&, std::vector<int>&,
                                           const std::string&, bool);
 template CLI::Option* ConfigRegistry::Add(const std::string&, std::vector<std::string>&,
                                           const std::string&, bool);

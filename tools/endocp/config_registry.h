@@ -47,7 +47,7 @@ class ConfigRegistry {
   explicit ConfigRegistry(CLI::App* app) : app_(app) {}
 
   // Binds --name to `v`: int, int64_t, uint64_t, double, std::string or a std::vector of
-  // double or std::string. `provenance` = false keeps an option (such as --threads) out of
+  // int, double or std::string. `provenance` = false keeps an option (such as --threads) out of
   // the stored config, because it cannot change results.
   template <class T>
   CLI::Option* Add(const std::string& name, T& v, const std::string& help,

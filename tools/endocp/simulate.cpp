@@ -240,7 +240,7 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
       return 0;
     }
 
-    const CommandOutput out(o.output);
+    const CommandOutput console(o.output);
     try {
       LoadPredictorModel(o.predictor);  // once; every worker shares the weights
     } catch (const std::invalid_argument& e) {
@@ -274,7 +274,7 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
                                        batch.first_episode, &totals);
     BatchResult result;
     if (batch.first_episode < episodes) {
-      Progress progress("episodes", episodes, !o.no_progress && out.progress());
+      Progress progress("episodes", episodes, !o.no_progress && console.progress());
       result = RunBatch(
           es, o.solver, o.predictor, batch, &checkpointed,
           [&](int64_t done, int64_t, const AggregateMetrics&) {
@@ -296,8 +296,8 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
     output->Commit();
     journal->Remove();
     result.metrics = totals;  // every episode of the file; throughput stays this invocation's
-    if (out.tables()) PrintSummary(o, result, o.out);
-    out.Emit(SimulateJson(result, es.num_agents(), ToString(o.solver.kind),
+    if (console.tables()) PrintSummary(o, result, o.out);
+    console.Emit(SimulateJson(result, es.num_agents(), ToString(o.solver.kind),
                           ToString(o.predictor.kind), o.out));
     return 0;
   };

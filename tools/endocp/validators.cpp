@@ -52,8 +52,14 @@ CLI::Validator IntegerOf() {
         if (begin != end && *begin == '+') ++begin;  // from_chars takes '-' only
         T value{};
         const auto [stop, error] = std::from_chars(begin, end, value);
-        if (begin == end || error != std::errc() || stop != end)
+        if (begin == end || error != std::errc() || stop != end) {
+          // A number with a fraction (1.5, 2e-1) is not rounded: say that a whole number
+          // was expected, without a range it may well be inside.
+          double number = 0;
+          if (ParseNumber(text, number) && std::isfinite(number) && number != std::trunc(number))
+            return fmt::format("expected an integer, got {}", text);
           return fmt::format("expected {}, got {}", expected, text);
+        }
         text = std::to_string(value);
         return "";
       },

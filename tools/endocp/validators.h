@@ -17,7 +17,7 @@ namespace endocp::cli {
 CLI::Validator FiniteNumber();
 
 // A decimal integer that fits in T (int, int64_t or uint64_t, so "-1" is refused for
-// uint64_t rather than wrapped). The text is rewritten without '+' and leading zeros, so
+// uint64_t rather than wrapped; "1.5" is refused, never truncated). The text is rewritten without '+' and leading zeros, so
 // that CLI11 (which reads "010" as octal) converts what was meant: add it with
 // Option::transform, as Option::check would discard the rewrite.
 template <class T>

@@ -16,9 +16,11 @@
 #include "engine/protocol.h"
 #include "tools/endocp/commands.h"
 #include "tools/endocp/config_registry.h"
+#include "tools/endocp/output_mode.h"
 #include "tools/endocp/paper_tables.h"
 #include "tools/endocp/progress.h"
 #include "tools/endocp/shared_options.h"
+#include "tools/endocp/summary_json.h"
 
 extern char** environ;
 
@@ -54,6 +56,7 @@ struct ReproduceOptions {
   std::string report_dir;  // empty = <out stem>_report
   bool no_report = false;
   bool no_progress = false;
+  OutputSettings output;
   bool no_checksum = false;  // protocol.storage.checksum = !no_checksum
   bool resume = false;
   bool print_config = false;
@@ -284,6 +287,8 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
            false);
   reg->AddFlag("no-report", o.no_report, "Do not draw the figures", false);
   reg->AddFlag("no-progress", o.no_progress, "Do not print progress", false);
+  RegisterOutputOptions(*reg, o.output, "Print every method's rows (metrics beside the paper's, "
+                        "radii, convergence) and the run's totals as JSON");
   reg->AddFlag("resume", o.resume, "Continue an interrupted run with this --out from its last "
                "completed episode set or predictor (same options required); the result is "
                "identical to an uninterrupted run", false);
@@ -305,6 +310,7 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
       return 0;
     }
 
+    const CommandOutput console(o.output);
     const std::string config = reg->ToToml("reproduce", true);
     std::unique_ptr<RunJournal> journal =
         OpenJournal(o.out, config, o.resume);
@@ -325,7 +331,7 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
       const double t = clock.Seconds();
       stage = what;
       progress = std::make_unique<Progress>(fmt::format("[{:3.0f}s] {}", t, what), total,
-                                            !o.no_progress);
+                                            !o.no_progress && console.progress());
     };
     obs.progress = [&](int64_t done, int64_t, const std::string& detail) {
       if (progress) progress->Update(done, detail);
@@ -349,15 +355,16 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
     }
     output->Commit();
     journal->Remove();
-    PrintTables(result, o);
+    if (console.tables()) PrintTables(result, o);
     fmt::print("\n{} episodes simulated, {:.0f} s training, {:.0f} s wall{}; run file {}\n",
                result.episodes_simulated, result.training_time_s, result.wall_time_s,
                result.units_resumed > 0
                    ? fmt::format(" ({} units read back from the interrupted run)", result.units_resumed)
                    : "",
                o.out);
+    std::string report_dir;  // where the figures were asked for; empty with --no-report
     if (!o.no_report) {
-      std::string dir = o.report_dir;
+      std::string& dir = report_dir = o.report_dir;
       if (dir.empty()) {
         dir = o.out;
         if (dir.size() > 3 && dir.compare(dir.size() - 3, 3, ".h5") == 0) dir.resize(dir.size() - 3);
@@ -365,6 +372,10 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
       }
       RunReport(o.out, dir);
     }
+    nlohmann::ordered_json doc = ReproduceJson(result, o.out);
+    doc["report_dir"] = report_dir.empty() ? nlohmann::ordered_json(nullptr)
+                                           : nlohmann::ordered_json(report_dir);
+    console.Emit(doc);
     return 0;
   };
 }

@@ -103,7 +103,7 @@ json SimulateJson(const BatchResult& r, int agents, const std::string& solver,
           {"mean_solve_ms", m.solves ? 1e3 * m.solve_time_s / m.solves : 0.0}};
 }
 
-json DisplacementTableJson(const std::string& episodes, int64_t count,
+json DisplacementTableJson(const std::string& range, int64_t count,
                            const std::vector<PredictorRow>& rows) {
   json predictors = json::array();
   for (const PredictorRow& row : rows) {
@@ -113,7 +113,7 @@ json DisplacementTableJson(const std::string& episodes, int64_t count,
                           {"windows", row.errors.windows},
                           {"failed", row.errors.failed}});
   }
-  return {{"episodes", episodes}, {"episode_count", count}, {"predictors", std::move(predictors)}};
+  return {{"range", range}, {"episodes", count}, {"predictors", std::move(predictors)}};
 }
 
 json TrainJson(const LstmTrainResult& r, const std::string& model_file, json tables) {

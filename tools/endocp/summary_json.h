@@ -22,12 +22,13 @@ nlohmann::ordered_json JsonNumber(double v);
 nlohmann::ordered_json SimulateJson(const BatchResult& r, int agents, const std::string& solver,
                             const std::string& predictor, const std::string& out);
 
-// One ADE/FDE table of train: the rows in order ("cv", "cv-kinematic", "lstm").
+// One ADE/FDE table of train: `range` names its episodes ("validation split" or the
+// --test-episodes range), `count` counts them; rows in order ("cv", "cv-kinematic", "lstm").
 struct PredictorRow {
   std::string name;
   DisplacementErrors errors;
 };
-nlohmann::ordered_json DisplacementTableJson(const std::string& episodes, int64_t count,
+nlohmann::ordered_json DisplacementTableJson(const std::string& range, int64_t count,
                                      const std::vector<PredictorRow>& rows);
 
 // train: every epoch, the outcome and the model file; `tables` holds the validation and

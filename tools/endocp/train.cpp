@@ -14,8 +14,10 @@
 #include "predictors/predictor.h"
 #include "tools/endocp/commands.h"
 #include "tools/endocp/config_registry.h"
+#include "tools/endocp/output_mode.h"
 #include "tools/endocp/progress.h"
 #include "tools/endocp/shared_options.h"
+#include "tools/endocp/summary_json.h"
 #include "tools/endocp/validators.h"
 
 namespace endocp::cli {
@@ -32,6 +34,7 @@ struct TrainOptions {
   int neighbours = -1;         // -1 = N − 1 of the data
   int64_t cache_mb = TrainingDataSettings{}.cache_bytes >> 20;  // data.cache_bytes [MiB]
   bool no_progress = false;
+  OutputSettings output;
   bool no_checksum = false;    // the model file's weights carry no Fletcher-32 checksums
   bool resume = false;
   bool print_config = false;
@@ -58,22 +61,20 @@ void ParseRange(const std::string& text, const char* option, int64_t& begin, int
     throw UsageError(fmt::format("{} '{}': the range is empty", option, text));
 }
 
-struct Row {
-  std::string name;
-  DisplacementErrors e;
-};
+using Row = PredictorRow;
 
 void PrintTable(const std::string& title, const std::vector<Row>& rows, int horizon) {
   fmt::print("\n{} (H = {}, {} windows = episode x agent x t)\n", title, horizon,
-             rows.empty() ? 0 : rows[0].e.windows);
+             rows.empty() ? 0 : rows[0].errors.windows);
   fmt::print("  {:<14}{:>10}{:>10}{:>14}{:>14}\n", "predictor", "ADE [m]", "FDE [m]",
              "ADE vs cv", "FDE vs cv");
-  const DisplacementErrors& cv = rows[0].e;
-  for (const Row& r : rows) {
-    const double da = cv.ade > 0 ? 100.0 * (r.e.ade - cv.ade) / cv.ade : 0.0;
-    const double df = cv.fde > 0 ? 100.0 * (r.e.fde - cv.fde) / cv.fde : 0.0;
-    fmt::print("  {:<14}{:>10.4f}{:>10.4f}{:>13.1f}%{:>13.1f}%{}\n", r.name, r.e.ade, r.e.fde, da,
-               df, r.e.failed ? fmt::format("  ({} failed predictions)", r.e.failed) : "");
+  const DisplacementErrors& cv = rows[0].errors;
+  for (const Row& row : rows) {
+    const DisplacementErrors& e = row.errors;
+    const double da = cv.ade > 0 ? 100.0 * (e.ade - cv.ade) / cv.ade : 0.0;
+    const double df = cv.fde > 0 ? 100.0 * (e.fde - cv.fde) / cv.fde : 0.0;
+    fmt::print("  {:<14}{:>10.4f}{:>10.4f}{:>13.1f}%{:>13.1f}%{}\n", row.name, e.ade, e.fde, da,
+               df, e.failed ? fmt::format("  ({} failed predictions)", e.failed) : "");
   }
 }
 
@@ -125,6 +126,8 @@ std::function<int()> RegisterTrain(CLI::App& app) {
       ->check(Within(Bounds::AtLeast(0)));
   RegisterChecksumOption(*reg, o.no_checksum);
   reg->AddFlag("no-progress", o.no_progress, "Do not print the progress line", false);
+  RegisterOutputOptions(*reg, o.output, "Print every epoch, the outcome and the ADE/FDE tables "
+                        "as JSON");
   reg->AddFlag("resume", o.resume, "Continue an interrupted training with this --out from its "
                "last completed epoch (same options and data required); the model file is "
                "identical to an uninterrupted run's", false);
@@ -138,6 +141,7 @@ std::function<int()> RegisterTrain(CLI::App& app) {
       fmt::print("{}", reg->ToToml("train", false));
       return 0;
     }
+    const CommandOutput console(o.output);
     TrainingDataSettings& data = o.data;
     data.cache_bytes = o.cache_mb << 20;
     ParseRange(o.episodes, "--episodes", data.episode_begin, data.episode_end);
@@ -166,7 +170,8 @@ std::function<int()> RegisterTrain(CLI::App& app) {
     int epoch_now = 1;
     auto on_batch = [&](int64_t done, int64_t total) {
       if (!progress)
-        progress = std::make_unique<Progress>(fmt::format("epoch {}", epoch_now), total, !o.no_progress);
+        progress = std::make_unique<Progress>(fmt::format("epoch {}", epoch_now), total,
+                                              !o.no_progress && console.progress());
       progress->Update(done, "agent-episodes");
     };
     auto on_epoch = [&](const LstmEpochReport& r) {
@@ -215,17 +220,36 @@ std::function<int()> RegisterTrain(CLI::App& app) {
     fmt::print("model written to {}\n", o.out);
 
     const std::shared_ptr<const LstmModel> model = result.model;
+    nlohmann::ordered_json tables = {{"validation", nullptr}, {"test", nullptr}};
     if (!result.validation_episodes.empty()) {
-      PrintTable(fmt::format("Validation split: {} episodes", result.validation_episodes.size()),
-                 Compare(model, source, result.validation_episodes, s.horizon, s.threads), s.horizon);
+      const std::vector<Row> rows =
+          Compare(model, source, result.validation_episodes, s.horizon, s.threads);
+      if (console.tables())
+        PrintTable(fmt::format("Validation split: {} episodes", result.validation_episodes.size()),
+                   rows, s.horizon);
+      tables["validation"] = DisplacementTableJson("validation split",
+                                                   result.validation_episodes.size(), rows);
     }
     if (has_test) {
       H5TrajectorySource held_out(test);
       std::vector<int64_t> all(held_out.size());
       for (int64_t i = 0; i < held_out.size(); ++i) all[i] = i;
-      PrintTable(fmt::format("Held-out episodes {}: {} episodes", o.test_episodes, all.size()),
-                 Compare(model, held_out, all, s.horizon, s.threads), s.horizon);
+      const std::vector<Row> rows = Compare(model, held_out, all, s.horizon, s.threads);
+      if (console.tables())
+        PrintTable(fmt::format("Held-out episodes {}: {} episodes", o.test_episodes, all.size()),
+                   rows, s.horizon);
+      tables["test"] = DisplacementTableJson(o.test_episodes, held_out.size(), rows);
     }
+    nlohmann::ordered_json doc = {{"data", data.path},
+                                  {"groups", data.groups},
+                                  {"episodes", source.size()},
+                                  {"dt_s", source.dt()},
+                                  {"layers", s.model.num_layers},
+                                  {"hidden", s.model.hidden},
+                                  {"neighbours", s.model.neighbours},
+                                  {"horizon", s.horizon}};
+    doc.update(TrainJson(result, o.out, std::move(tables)));
+    console.Emit(doc);
     return 0;
   };
 }

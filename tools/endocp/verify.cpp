@@ -16,6 +16,7 @@ namespace {
 
 struct VerifyOptions {
   std::vector<std::string> files;
+  bool quiet = false;  // print only the problems (on stderr)
 };
 
 std::string ChecksumWord(const FileCheck& c) {
@@ -42,19 +43,24 @@ std::function<int()> RegisterVerify(CLI::App& app) {
           "Example: endocp verify run.h5 lstm.h5 run.h5.parts/*.h5",
           fmt::join(CheckedFileKinds(), ", ")));
   sub->add_option("files", opts->files, "Files to check (any number)")->required();
+  sub->add_flag("--quiet", opts->quiet,
+                "Print nothing for a clean file, and each problem on stderr: the exit status "
+                "tells");
 
   return [opts]() -> int {
     bool all_ok = true;
     for (const std::string& path : opts->files) {
       const FileCheck c = VerifyFile(path);
       if (c.problems.empty()) {
+        if (opts->quiet) continue;
         fmt::print("{}: OK ({}, {} datasets, checksummed {})\n", path, c.kind, c.datasets,
                    ChecksumWord(c));
         continue;
       }
       all_ok = false;
-      for (const std::string& line : c.problems) fmt::print("{}\n", line);
-      fmt::print("{}: DAMAGED ({}, {} problem{})\n", path, c.kind, c.problems.size(),
+      std::FILE* to = opts->quiet ? stderr : stdout;
+      for (const std::string& line : c.problems) fmt::print(to, "{}\n", line);
+      fmt::print(to, "{}: DAMAGED ({}, {} problem{})\n", path, c.kind, c.problems.size(),
                  c.problems.size() == 1 ? "" : "s");
     }
     std::fflush(stdout);

@@ -52,5 +52,9 @@ foreach(t test_h5_output test_chunk_filters test_protocol test_hostile_inputs te
   target_link_libraries(${t} PRIVATE hdf5::hdf5)
 endforeach()
 
+# The --json documents, parsed as a script would (tools/endocp/output_mode.h).
+find_package(nlohmann_json 3.11 REQUIRED)
+target_link_libraries(test_json_output PRIVATE nlohmann_json::nlohmann_json hdf5::hdf5)
+
 # Fuzz targets and the seed corpus they replay as tests (docs/fuzzing.md).
 add_subdirectory(fuzz)

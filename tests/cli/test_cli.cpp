@@ -214,7 +214,7 @@ TEST_F(Cli, CalibratePrintsRadiiAsJson) {
   ASSERT_EQ(sim.code, 0) << sim.output;
   const CommandResult r = Endocp("calibrate --in " + Path("cal.h5") + " --eps 0.2 --delta 0.1 --json");
   ASSERT_EQ(r.code, 0) << r.output;
-  for (const char* key : {"\"K\": 40", "\"v\": ", "\"p\": ", "\"eps_effective\": ", "\"q\": [["})
+  for (const char* key : {"\"K\": 40", "\"v\": ", "\"p\": ", "\"eps_effective\": ", "\"q\": ["})
     EXPECT_THAT(r.output, HasSubstr(key));
   const CommandResult tiny = Endocp("calibrate --in " + Path("cal.h5") + " --eps 0.01 --json");
   ASSERT_EQ(tiny.code, 0) << tiny.output;

@@ -281,7 +281,7 @@ TEST_F(ConfigRoundTrip, CalibrateKeysPrintTheSameRadiiAsTheirOptions) {
             {{"--in", Path("data.h5")}, {"--eps", "0.4"}, {"--delta", "0.3"}},
             Result::kStdout,
             {{"in", "\"" + Path("other.h5") + "\""}, {"group", "\"/g\""}, {"score", "\"joint\""}},
-            {{"group", {{"--in", Path("grouped.h5")}}}}};
+            {{"group", {{"--in", Path("grouped.h5")}}}, {"quiet", {{"--json", ""}}}}};
   Check(c);
 }
 

@@ -1,10 +1,7 @@
 // --json and --quiet as a script uses them: stdout parsed whole by nlohmann-json (one
 // document, nothing else), its values checked against the files the command wrote and
 // against independent computations, stderr kept apart; --quiet prints nothing.
-#include <sys/wait.h>
-
 #include <cmath>
-#include <cstdio>
 #include <cstdlib>
 #include <fstream>
 #include <numeric>
@@ -36,19 +33,12 @@ class JsonOutput : public endocp::test::ScratchDirTest {
   SplitResult Run(const std::string& args) const {
     return RunCommand(std::string(ENDOCP_BINARY) + " " + args);
   }
-  // Runs `command` through the shell with stdout and stderr apart.
+  // Runs `command` through the shell with stdout and stderr apart: the group sends its
+  // stderr to a file, so the helper's own 2>&1 finds nothing left to merge.
   SplitResult RunCommand(const std::string& command) const {
     const std::string err = Path("stderr.txt");
-    SplitResult r;
-    FILE* p = popen((command + " 2>'" + err + "'").c_str(), "r");
-    if (p == nullptr) return r;
-    char buf[4096];
-    size_t got;
-    while ((got = fread(buf, 1, sizeof buf, p)) > 0) r.out.append(buf, got);
-    const int status = pclose(p);
-    r.code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
-    r.err = ReadFile(err);
-    return r;
+    const endocp::test::CommandResult r = endocp::test::Run("{ " + command + " 2>'" + err + "'; }");
+    return {r.code, r.output, ReadFile(err)};
   }
   // The whole of stdout as one JSON document (parse fails on anything before or after it).
   static json Document(const SplitResult& r) {

@@ -108,10 +108,10 @@ json DisplacementTableJson(const std::string& range, int64_t count,
   json predictors = json::array();
   for (const PredictorRow& row : rows) {
     predictors.push_back({{"name", row.name},
-                          {"ade_m", JsonNumber(row.errors.ade)},
-                          {"fde_m", JsonNumber(row.errors.fde)},
-                          {"windows", row.errors.windows},
-                          {"failed", row.errors.failed}});
+                          {"ade_m", JsonNumber(row.e.ade)},
+                          {"fde_m", JsonNumber(row.e.fde)},
+                          {"windows", row.e.windows},
+                          {"failed", row.e.failed}});
   }
   return {{"range", range}, {"episodes", count}, {"predictors", std::move(predictors)}};
 }

@@ -26,7 +26,7 @@ nlohmann::ordered_json SimulateJson(const BatchResult& r, int agents, const std:
 // --test-episodes range), `count` counts them; rows in order ("cv", "cv-kinematic", "lstm").
 struct PredictorRow {
   std::string name;
-  DisplacementErrors errors;
+  DisplacementErrors e;
 };
 nlohmann::ordered_json DisplacementTableJson(const std::string& range, int64_t count,
                                      const std::vector<PredictorRow>& rows);

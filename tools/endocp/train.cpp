@@ -65,16 +65,15 @@ using Row = PredictorRow;
 
 void PrintTable(const std::string& title, const std::vector<Row>& rows, int horizon) {
   fmt::print("\n{} (H = {}, {} windows = episode x agent x t)\n", title, horizon,
-             rows.empty() ? 0 : rows[0].errors.windows);
+             rows.empty() ? 0 : rows[0].e.windows);
   fmt::print("  {:<14}{:>10}{:>10}{:>14}{:>14}\n", "predictor", "ADE [m]", "FDE [m]",
              "ADE vs cv", "FDE vs cv");
-  const DisplacementErrors& cv = rows[0].errors;
-  for (const Row& row : rows) {
-    const DisplacementErrors& e = row.errors;
-    const double da = cv.ade > 0 ? 100.0 * (e.ade - cv.ade) / cv.ade : 0.0;
-    const double df = cv.fde > 0 ? 100.0 * (e.fde - cv.fde) / cv.fde : 0.0;
-    fmt::print("  {:<14}{:>10.4f}{:>10.4f}{:>13.1f}%{:>13.1f}%{}\n", row.name, e.ade, e.fde, da,
-               df, e.failed ? fmt::format("  ({} failed predictions)", e.failed) : "");
+  const DisplacementErrors& cv = rows[0].e;
+  for (const Row& r : rows) {
+    const double da = cv.ade > 0 ? 100.0 * (r.e.ade - cv.ade) / cv.ade : 0.0;
+    const double df = cv.fde > 0 ? 100.0 * (r.e.fde - cv.fde) / cv.fde : 0.0;
+    fmt::print("  {:<14}{:>10.4f}{:>10.4f}{:>13.1f}%{:>13.1f}%{}\n", r.name, r.e.ade, r.e.fde, da,
+               df, r.e.failed ? fmt::format("  ({} failed predictions)", r.e.failed) : "");
   }
 }
 

@@ -28,6 +28,7 @@ add_library(endocp_build_info STATIC ${endocp_build_info_cpp})
 target_include_directories(endocp_build_info PRIVATE ${PROJECT_SOURCE_DIR})
 add_dependencies(endocp_build_info endocp_build_info_write)
 
+find_package(nlohmann_json 3.11 REQUIRED)  # --json documents (tools/endocp/output_mode.h)
 add_library(endocp_cli STATIC
   endocp/simulate.cpp
   endocp/train.cpp
@@ -35,8 +36,10 @@ add_library(endocp_cli STATIC
   endocp/calibrate.cpp
   endocp/config_file.cpp
   endocp/config_registry.cpp
+  endocp/output_mode.cpp
   endocp/progress.cpp
   endocp/shared_options.cpp
+  endocp/summary_json.cpp
   endocp/validators.cpp
   endocp/paper_tables.cpp
   endocp/reproduce.cpp
@@ -46,7 +49,8 @@ add_library(endocp_cli STATIC
   endocp/report_tool.cpp
 )
 target_include_directories(endocp_cli PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(endocp_cli PUBLIC endocp_engine CLI11::CLI11 fmt::fmt TBB::tbb)
+target_link_libraries(endocp_cli PUBLIC endocp_engine CLI11::CLI11 fmt::fmt TBB::tbb
+  nlohmann_json::nlohmann_json)
 target_link_libraries(endocp_cli PRIVATE endocp_build_info tomlplusplus::tomlplusplus)
 
 # The report tool is found relative to the binary (tools/endocp/report_tool.h): the data

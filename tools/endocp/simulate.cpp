@@ -15,8 +15,10 @@
 #include "engine/h5_output.h"
 #include "tools/endocp/commands.h"
 #include "tools/endocp/config_registry.h"
+#include "tools/endocp/output_mode.h"
 #include "tools/endocp/progress.h"
 #include "tools/endocp/shared_options.h"
+#include "tools/endocp/summary_json.h"
 #include "tools/endocp/validators.h"
 
 namespace endocp::cli {
@@ -36,6 +38,7 @@ struct SimulateOptions {
   std::string episode_range;           // --episode-range "A:B": a shard of the run; "" = all
   int64_t checkpoint_episodes = 500;   // episodes per crash-safe checkpoint
   bool no_progress = false;
+  OutputSettings output;
   bool no_checksum = false;            // h5.checksum = !no_checksum
   bool resume = false;
   bool print_config = false;
@@ -225,6 +228,7 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
            "Run only episodes A..B-1 of the run's E = --episodes episodes, as a shard: the same "
            "episodes, bit for bit, as in the whole run; 'endocp merge' joins the shards into "
            "the whole run's file (e.g. 0:250, 250:500, ... for a job array)", false);
+  RegisterOutputOptions(*reg, o.output, "Print the summary (metrics, throughput) as JSON");
   reg->Add("checkpoint-episodes", o.checkpoint_episodes, "Episodes per crash-safe checkpoint in "
            "<out>.parts/ (a kill loses at most this many)", false)
       ->check(Within(Bounds::Above(0)));
@@ -249,6 +253,7 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
       return 0;
     }
 
+    const CommandOutput console(o.output);
     try {
       LoadPredictorModel(o.predictor);  // once; every worker shares the weights
     } catch (const std::invalid_argument& e) {
@@ -306,7 +311,7 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
                                        &totals);
     BatchResult result;
     if (replayed < episodes) {
-      Progress progress("episodes", episodes, !o.no_progress);
+      Progress progress("episodes", episodes, !o.no_progress && console.progress());
       result = RunBatch(
           es, o.solver, o.predictor, batch, &checkpointed,
           [&](int64_t done, int64_t, const AggregateMetrics&) {
@@ -328,7 +333,14 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
     output->Commit();
     journal->Remove();
     result.metrics = totals;  // every episode of the file; throughput stays this invocation's
-    PrintSummary(o, result, o.out, shard);
+    if (console.tables()) PrintSummary(o, result, o.out, shard);
+    nlohmann::ordered_json doc = SimulateJson(result, es.num_agents(), ToString(o.solver.kind),
+                                              ToString(o.predictor.kind), o.out);
+    if (shard.is_shard()) {
+      doc["episode_range"] = {shard.shard_begin, shard.shard_end};
+      doc["run_episodes"] = shard.shard_run_episodes;
+    }
+    console.Emit(doc);
     return 0;
   };
 }

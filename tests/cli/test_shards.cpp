@@ -163,12 +163,16 @@ TEST_F(Shards, CalibrateReadsTheShardsAsTheMergedFile) {
       Endocp("calibrate --json --eps 0.2 --delta 0.1 --in" + Quoted({"s0.h5", "s1.h5", "s2.h5"}));
   ASSERT_EQ(shards.code, 0) << shards.output;
   EXPECT_THAT(whole.output, HasSubstr("\"K\": 45"));
-  EXPECT_EQ(shards.output, whole.output);
+  // The documents differ only in the `in` list.
+  const auto radii = [](const std::string& doc) { return doc.substr(0, doc.find("\"in\"")); };
+  EXPECT_THAT(shards.output, HasSubstr("s2.h5"));
+  EXPECT_EQ(radii(shards.output), radii(whole.output));
   // The order matters only as it would in a merged file: q is an order statistic, the same.
   const CommandResult two = Endocp("calibrate --json --eps 0.2 --delta 0.1 --in '" + S("s0.h5") +
                                    "' --in '" + S("s1.h5") + "'");
   ASSERT_EQ(two.code, 0) << two.output;
   EXPECT_THAT(two.output, HasSubstr("\"K\": 31"));
+  EXPECT_NE(two.output.substr(0, two.output.find("\"in\"")), radii(whole.output));
 }
 
 TEST_F(Shards, TrainReadsTheShardsAsTheMergedFile) {

@@ -231,14 +231,16 @@ ShardMergeResult MergeShards(const ShardMergePlan& plan, const std::string& out,
   output->WriteProvenance(plan.provenance);
   std::unique_ptr<EpisodeSetWriter> writer = output->BeginSet("/", plan.info);
 
-  // read + stage (in order) -> compress (parallel) -> store (in order). Item k uses slot
+  // read + stage (in order) -> compress (parallel) -> store (in order). Only about one
+  // episode in 13 completes a chunk (1024 rows) and carries its compression, so the
+  // pipeline holds 16 episodes per thread for two of them to overlap. Item k uses slot
   // k mod live: the last stage is in order, so item k has left the pipeline before item
   // k + live enters it.
   struct Slot {
     EpisodeRecord record;
     std::unique_ptr<EpisodeChunks> chunks;
   };
-  const int live = 2 * threads;
+  const int live = 16 * threads;
   std::vector<Slot> slots(static_cast<size_t>(live));
   for (Slot& slot : slots) slot.chunks = writer->NewChunks();
   size_t shard = 0;

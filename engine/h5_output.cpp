@@ -51,6 +51,11 @@ class H5OutputImpl : public H5Output {
   void WriteProvenance(const RunProvenance& p) override {
     QuietHdf5();
     RequireOpen("WriteProvenance");
+    if (p.is_shard() && !(p.shard_begin < p.shard_end && p.shard_end <= p.shard_run_episodes)) {
+      throw std::invalid_argument(fmt::format(
+          "{}: shard range [{}, {}) of a run of {} episodes is not 0 <= A < B <= E", final_path_,
+          p.shard_begin, p.shard_end, p.shard_run_episodes));
+    }
     const std::string what = "group '/'";
     Handle root(CheckId(H5Gopen2(file_.get(), "/", H5P_DEFAULT), final_path_, what, "H5Gopen2"),
                 H5Gclose);
@@ -65,10 +70,6 @@ class H5OutputImpl : public H5Output {
     WriteStringAttribute(g, final_path_, "/", "isa", p.isa);
     WriteIntAttribute(g, final_path_, "/", "format_version", kH5FormatVersion);
     if (p.is_shard()) {
-      if (!(p.shard_begin < p.shard_end && p.shard_end <= p.shard_run_episodes))
-        throw std::invalid_argument(fmt::format(
-            "{}: shard range [{}, {}) of a run of {} episodes is not 0 <= A < B <= E",
-            final_path_, p.shard_begin, p.shard_end, p.shard_run_episodes));
       SetIntArrayAttr("/", kShardRangeAttr, {p.shard_begin, p.shard_end});
       WriteAttribute(g, final_path_, "/", kShardRunEpisodesAttr, H5T_STD_I64LE,
                      H5T_NATIVE_INT64, &p.shard_run_episodes);

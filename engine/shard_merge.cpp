@@ -12,6 +12,7 @@
 #include <oneapi/tbb/parallel_pipeline.h>
 #include <oneapi/tbb/task_arena.h>
 
+#include "common/tsan_annotations.h"
 #include "engine/episode_set_reader.h"
 #include "engine/h5_schema.h"
 #include "engine/h5_util.h"
@@ -246,9 +247,17 @@ ShardMergeResult MergeShards(const ShardMergePlan& plan, const std::string& out,
   size_t shard = 0;
   std::unique_ptr<EpisodeSetReader> reader;
   int64_t next = 0, in_shard = 0;
+  // TSan marks (common/tsan_annotations.h): libtbb's hand-offs are invisible to TSan, so
+  // each stage receives the state set up before the pipeline, its serial state and its
+  // item, and hands them on.
+  [[maybe_unused]] int setup = 0, done = 0;
   auto read = [&](tbb::flow_control& fc) -> Slot* {
+    ENDOCP_RECEIVE(&setup);
+    ENDOCP_RECEIVE(&next);
     if (next == plan.episodes || (cancel != nullptr && cancel->load())) {
       fc.stop();
+      ENDOCP_HAND_OFF(&next);
+      ENDOCP_HAND_OFF(&done);
       return nullptr;
     }
     const ShardInput& s = plan.shards[shard];
@@ -267,31 +276,47 @@ ShardMergeResult MergeShards(const ShardMergePlan& plan, const std::string& out,
       ++shard;
       in_shard = 0;
     }
+    ENDOCP_HAND_OFF(&next);
+    ENDOCP_HAND_OFF(&slot);
+    ENDOCP_HAND_OFF(&done);
     return &slot;
   };
+  auto encode = [&](Slot* slot) {
+    ENDOCP_RECEIVE(&setup);
+    ENDOCP_RECEIVE(slot);
+    if (slot->chunks) slot->chunks->Encode();
+    ENDOCP_HAND_OFF(slot);
+    ENDOCP_HAND_OFF(&done);
+    return slot;
+  };
   int64_t written = 0;
+  auto store = [&](Slot* slot) {
+    ENDOCP_RECEIVE(&setup);
+    ENDOCP_RECEIVE(slot);
+    ENDOCP_RECEIVE(&written);
+    if (slot->chunks) {
+      writer->AppendStaged(slot->record, *slot->chunks);
+    } else {
+      writer->Append(slot->record);
+    }
+    result.metrics.Add(slot->record);
+    ++written;
+    if (progress) progress(written, plan.episodes);
+    ENDOCP_HAND_OFF(&written);
+    ENDOCP_HAND_OFF(slot);
+    ENDOCP_HAND_OFF(&done);
+  };
   tbb::task_arena arena(threads);
+  ENDOCP_HAND_OFF(&setup);
   arena.execute([&] {
     using tbb::filter_mode;
     tbb::parallel_pipeline(
         static_cast<size_t>(live),
-        tbb::make_filter<void, Slot*>(filter_mode::serial_in_order, read) &
-            tbb::make_filter<Slot*, Slot*>(filter_mode::parallel,
-                                           [](Slot* slot) {
-                                             if (slot->chunks) slot->chunks->Encode();
-                                             return slot;
-                                           }) &
-            tbb::make_filter<Slot*, void>(filter_mode::serial_in_order, [&](Slot* slot) {
-              if (slot->chunks) {
-                writer->AppendStaged(slot->record, *slot->chunks);
-              } else {
-                writer->Append(slot->record);
-              }
-              result.metrics.Add(slot->record);
-              ++written;
-              if (progress) progress(written, plan.episodes);
-            }));
+        tbb::make_filter<void, Slot*>(filter_mode::serial_in_order, TbbBody(read)) &
+            tbb::make_filter<Slot*, Slot*>(filter_mode::parallel, TbbBody(encode)) &
+            tbb::make_filter<Slot*, void>(filter_mode::serial_in_order, TbbBody(store)));
   });
+  ENDOCP_RECEIVE(&done);
   if (written < plan.episodes) {
     result.cancelled = true;
     return result;  // `output` is destroyed uncommitted: its temporary file is removed

@@ -2,11 +2,7 @@
 // by RunBatch as `simulate --episode-range` writes them. The reference is the whole run
 // written in one batch: the merged file must have its bytes, whatever the merge's thread
 // count. Also run under TSan (scripts/test.sh): the merge compresses on worker threads.
-#include <unistd.h>
-
 #include <filesystem>
-#include <fstream>
-#include <sstream>
 #include <string>
 #include <vector>
 
@@ -16,27 +12,18 @@
 #include "engine/episode_sets.h"
 #include "engine/h5_output.h"
 #include "engine/shard_merge.h"
+#include "tests/scratch.h"
 
 namespace endocp {
 namespace {
 
 namespace fs = std::filesystem;
+using test::ReadFile;
 
-std::string Bytes(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  std::ostringstream out;
-  out << in.rdbuf();
-  return out.str();
-}
-
-class ShardMerge : public ::testing::Test {
+class ShardMerge : public test::ScratchDirTest {
  protected:
   void SetUp() override {
-    dir_ = fs::temp_directory_path() /
-           ("endocp_shard_merge_" + std::to_string(getpid()) + "_" +
-            ::testing::UnitTest::GetInstance()->current_test_info()->name());
-    fs::remove_all(dir_);
-    fs::create_directories(dir_);
+    ScratchDirTest::SetUp();
     settings_.scenario.num_agents = 2;
     settings_.q.assign(2 * settings_.mpc.horizon, 0.2);
     settings_.seed = 23;
@@ -44,8 +31,6 @@ class ShardMerge : public ::testing::Test {
     // Small chunks, so that the 40 episodes fill many of them.
     storage_.chunk_rows = 64;
   }
-  void TearDown() override { fs::remove_all(dir_); }
-  std::string Path(const std::string& name) const { return (dir_ / name).string(); }
 
   // Episodes [begin, end) of a run of kEpisodes, as a shard (or the whole run when
   // begin = 0 and end = kEpisodes and whole is true).
@@ -75,7 +60,6 @@ class ShardMerge : public ::testing::Test {
   }
 
   static constexpr int64_t kEpisodes = 40;
-  fs::path dir_;
   EpisodeSettings settings_;
   H5Settings storage_;
 };
@@ -84,7 +68,7 @@ TEST_F(ShardMerge, AnyThreadCountGivesTheWholeRunsBytes) {
   Write(Path("whole.h5"), 0, kEpisodes, true, 2);
   Write(Path("b.h5"), 17, kEpisodes, false, 2);
   Write(Path("a.h5"), 0, 17, false, 1);
-  const std::string whole = Bytes(Path("whole.h5"));
+  const std::string whole = ReadFile(Path("whole.h5"));
   const ShardMergePlan plan = PlanShardMerge({Path("b.h5"), Path("a.h5")});
   ASSERT_EQ(plan.episodes, kEpisodes);
   ASSERT_EQ(plan.shards.size(), 2u);
@@ -100,7 +84,7 @@ TEST_F(ShardMerge, AnyThreadCountGivesTheWholeRunsBytes) {
     EXPECT_FALSE(r.cancelled);
     EXPECT_EQ(r.metrics.episodes, kEpisodes);
     EXPECT_EQ(last, kEpisodes);
-    EXPECT_TRUE(Bytes(merged) == whole) << threads << " threads: not the whole run's bytes";
+    EXPECT_TRUE(ReadFile(merged) == whole) << threads << " threads: not the whole run's bytes";
   }
 }
 

@@ -10,6 +10,11 @@ set(ENDOCP_SANITIZE "" CACHE STRING "Sanitizer build: empty, 'address' (ASan+UBS
 option(ENDOCP_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(ENDOCP_BUILD_BENCH "Build the Google Benchmark programs" ON)
 option(ENDOCP_WERROR "Treat warnings as errors" OFF)
+# MPI (cluster/): AUTO builds with it when CMake's FindMPI finds one (Open MPI from
+# scripts/install-deps.sh), ON requires it, OFF builds without (a run under mpirun is then
+# refused with a message). A run without mpirun never starts MPI either way.
+set(ENDOCP_MPI "AUTO" CACHE STRING "Build with MPI: AUTO (default), ON or OFF")
+set_property(CACHE ENDOCP_MPI PROPERTY STRINGS AUTO ON OFF)
 
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -56,17 +61,30 @@ find_package(HDF5 REQUIRED COMPONENTS C)
 find_package(ZLIB REQUIRED)  # HDF5's deflate, done by the writer's workers (engine/chunk_filters.cpp)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(IPOPT REQUIRED IMPORTED_TARGET ipopt)
+set(ENDOCP_HAVE_MPI OFF)
+if(ENDOCP_MPI STREQUAL "ON")
+  find_package(MPI REQUIRED COMPONENTS C)
+  set(ENDOCP_HAVE_MPI ON)
+elseif(ENDOCP_MPI STREQUAL "AUTO")
+  find_package(MPI COMPONENTS C)
+  set(ENDOCP_HAVE_MPI ${MPI_C_FOUND})
+elseif(NOT ENDOCP_MPI STREQUAL "OFF")
+  message(FATAL_ERROR "ENDOCP_MPI must be AUTO, ON or OFF, got '${ENDOCP_MPI}'")
+endif()
+message(STATUS "endocp: MPI ${ENDOCP_HAVE_MPI}")
 
 # Provenance: the git commit is read at build time, not here (tools/CMakeLists.txt,
 # cmake/write_build_info.cmake), so a rebuild after a commit records the new one.
 
 # Library DAG: common <- (nothing); calibration, predictors, solvers <- common;
-# engine <- solvers, predictors, calibration; tools/tests/bench <- engine.
+# engine <- solvers, predictors, calibration; cluster <- common; tools/tests/bench <- engine,
+# cluster.
 add_subdirectory(common)
 add_subdirectory(calibration)
 add_subdirectory(predictors)
 add_subdirectory(solvers)
 add_subdirectory(engine)
+add_subdirectory(cluster)
 add_subdirectory(tools)
 include(cmake/install.cmake)  # install rules, the CMake package, pkg-config, man pages
 

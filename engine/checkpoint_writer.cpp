@@ -51,12 +51,15 @@ void CheckpointedSetWriter::AppendToUnit(const EpisodeRecord& record) {
   copy.episode_index = unit_count_;
   unit_set_->Append(copy);
   ++next_index_;
-  if (++unit_count_ == chunk_) {
-    unit_set_->Finish();
-    unit_->Commit();
-    unit_set_.reset();
-    unit_.reset();
-  }
+  if (++unit_count_ == chunk_) CommitUnit();  // full: commit it
+}
+
+void CheckpointedSetWriter::CommitUnit() {
+  if (!unit_) return;
+  unit_set_->Finish();
+  unit_->Commit();
+  unit_set_.reset();
+  unit_.reset();
 }
 
 void CheckpointedSetWriter::Finish() {

@@ -35,6 +35,10 @@ class CheckpointedSetWriter final : public EpisodeSetWriter {
   void AppendStaged(const EpisodeRecord& record, EpisodeChunks& chunks) override;
   // Finishes the final set; a partly filled unit is dropped (the run is complete anyway).
   void Finish() override;
+  // Commits the unit being filled, if any. Full units are committed as they fill; call it
+  // for the set's last unit, shorter than `chunk`, when the units are all the output there
+  // is (a rank of a distributed run).
+  void CommitUnit();
   int64_t num_episodes() const override { return final_.num_episodes(); }
 
  private:

@@ -24,6 +24,7 @@ namespace fs = std::filesystem;
 
 constexpr char kManifest[] = "manifest.txt";
 constexpr char kOwner[] = "owner.txt";
+constexpr char kToken[] = "ranks.txt";
 constexpr char kMagic[] = "endocp-journal 1";
 
 constexpr char kInputsHeader[] = "--- input files ---\n";
@@ -143,7 +144,7 @@ uint64_t RunJournal::FileDigest(const std::string& path) {
 std::unique_ptr<RunJournal> RunJournal::Open(const std::string& output_path,
                                              const Identity& identity, bool resume) {
   std::unique_ptr<RunJournal> j(new RunJournal());
-  j->dir_ = output_path + ".parts";
+  j->dir_ = DirectoryFor(output_path);
   std::error_code ec;
   // Two passes at most: a journal another run creates between our look and our rename is
   // handled as an existing one.
@@ -268,7 +269,31 @@ bool RunJournal::Has(const std::string& name) const {
   return fs::is_regular_file(UnitPath(name), ec);
 }
 
+void RunJournal::WriteToken(const std::string& token) const {
+  WriteAtomically(dir_ + "/" + kToken, token + "\n");
+}
+
+bool RunJournal::ShowsToken(const std::string& token) const {
+  std::ifstream in(dir_ + "/" + kToken, std::ios::binary);
+  if (!in) return false;
+  std::stringstream text;
+  text << in.rdbuf();
+  return text.str() == token + "\n";
+}
+
+std::string RunJournal::DirectoryFor(const std::string& output_path) {
+  return output_path + ".parts";
+}
+
+std::unique_ptr<RunJournal> RunJournal::Attach(const std::string& output_path) {
+  std::unique_ptr<RunJournal> j(new RunJournal());
+  j->dir_ = DirectoryFor(output_path);
+  j->attached_ = true;
+  return j;
+}
+
 void RunJournal::Remove() {
+  if (attached_) throw std::logic_error("RunJournal::Remove: the journal is another process's");
   std::error_code ec;
   fs::remove_all(dir_, ec);
   if (ec) throw std::runtime_error(fmt::format("{}: cannot remove: {}", dir_, ec.message()));

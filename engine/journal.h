@@ -56,6 +56,12 @@ class RunJournal {
   // I/O failures.
   static std::unique_ptr<RunJournal> Open(const std::string& output_path,
                                           const Identity& identity, bool resume);
+  // The journal of `output_path` that another process of the same run (MPI rank 0) holds:
+  // no lock, no identity check, nothing created; UnitPath and Has work, and units written
+  // through it are committed as the holder's are. Remove is the holder's, so it is refused.
+  static std::unique_ptr<RunJournal> Attach(const std::string& output_path);
+  // "<output_path>.parts", the directory of the journal of `output_path`.
+  static std::string DirectoryFor(const std::string& output_path);
   ~RunJournal();  // releases the lock
   RunJournal(const RunJournal&) = delete;
   RunJournal& operator=(const RunJournal&) = delete;
@@ -65,7 +71,13 @@ class RunJournal {
   // Path of unit `name` ("[A-Za-z0-9_.-]+"); the unit is complete iff the file exists.
   std::string UnitPath(const std::string& name) const;
   bool Has(const std::string& name) const;
-  // Deletes the directory once the final output is committed.
+  // For a run whose processes share the journal: the holder writes `token` (one line) to
+  // the journal's file "ranks.txt" (atomically), and every process checks that it reads
+  // the same token there, which it cannot if the directory it sees is not the holder's.
+  void WriteToken(const std::string& token) const;
+  bool ShowsToken(const std::string& token) const;
+  // Deletes the directory once the final output is committed (std::logic_error on an
+  // attached journal).
   void Remove();
 
  private:
@@ -78,6 +90,7 @@ class RunJournal {
   int lock_fd_ = -1;  // open descriptor of the directory, holding the flock
   bool resumed_ = false;
   bool removed_ = false;
+  bool attached_ = false;
 };
 
 }  // namespace endocp

@@ -45,6 +45,7 @@ add_library(endocp_cli STATIC
   endocp/reproduce.cpp
   endocp/verify.cpp
   endocp/merge.cpp
+  endocp/processes.cpp
   endocp/version.cpp
   endocp/report_tool.cpp
 )
@@ -81,4 +82,12 @@ endif()
 set_source_files_properties(endocp/cpu_check.cpp PROPERTIES
   COMPILE_OPTIONS "-march=x86-64"
   COMPILE_DEFINITIONS "ENDOCP_ISA_LEVEL=${endocp_isa_level};ENDOCP_ISA_NAME=\"${ENDOCP_ISA}\"")
-target_link_libraries(endocp PRIVATE endocp_cli)
+target_link_libraries(endocp PRIVATE endocp_cli endocp_cluster)
+if(ENDOCP_HAVE_MPI)
+  # MUMPS's sequential build (libdmumps_seq, which Ipopt links) defines MPI_* stubs of its
+  # own; the dynamic linker binds each symbol to the first library that has it, so libmpi
+  # must come first in the program's list (MUMPS itself calls only the Fortran names,
+  # mpi_*_, which libmpi does not define). cluster/mpi_collective.cpp checks it at start-up.
+  # Link options precede every library on the link line.
+  target_link_options(endocp PRIVATE LINKER:--no-as-needed ${MPI_C_LIBRARIES})
+endif()

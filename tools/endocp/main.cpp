@@ -4,15 +4,18 @@
 #include <cstring>
 #include <unistd.h>
 
+#include <memory>
 #include <string>
 #include <vector>
 
 #include <fmt/format.h>
 
+#include "cluster/launch.h"
 #include "common/atomic_file.h"
 #include "engine/h5_output.h"
 #include "tools/endocp/commands.h"
 #include "tools/endocp/config_file.h"
+#include "tools/endocp/processes.h"
 
 namespace endocp::cli {
 std::atomic<bool> g_cancel{false};
@@ -48,8 +51,36 @@ std::vector<std::string> HoistConfig(int argc, char** argv) {
 
 }  // namespace
 
+// Under mpirun, an error every rank met alike (the same command line, or shared through
+// AgreedError) is printed by rank 0 and every rank exits with its code; any other error is
+// one rank's, which the others, waiting in a collective, cannot see: it is printed with the
+// rank's name and ends the whole run (MPI_Abort, which mpirun reports naming the rank).
+int Fail(const endocp::Collective& ranks, const std::string& command, const char* kind,
+         const char* what, int code, bool agreed) {
+  if (!ranks.distributed()) {
+    fmt::print(stderr, "{}: {}: {}\n", command, kind, what);
+    return code;
+  }
+  if (agreed || ranks.operations() == 0) {
+    if (ranks.rank() == 0) fmt::print(stderr, "{}: {}: {}\n", command, kind, what);
+    return code;
+  }
+  fmt::print(stderr, "{} ({}): {}: {}\n", command, ranks.Describe(), kind, what);
+  std::fflush(stderr);
+  endocp::AbortProcesses(ranks, code);
+}
+
 int main(int argc, char** argv) {
   endocp::DisableHdf5CloseAtExit();
+  std::unique_ptr<endocp::Collective> processes;
+  try {
+    processes = endocp::StartProcesses(&argc, &argv);
+  } catch (const std::exception& e) {
+    fmt::print(stderr, "endocp: error: {}\n", e.what());
+    return 2;
+  }
+  endocp::cli::SetProcesses(processes.get());
+  const endocp::Collective& ranks = *processes;
   CLI::App app{
       "endocp: safe multi-agent planning under endogenous distribution shift.\n"
       "Runs batches of interactive bicycle-agent episodes (each agent an MPC that keeps clear\n"
@@ -93,15 +124,18 @@ int main(int argc, char** argv) {
     if (app.got_subcommand("merge")) return merge();
     return 2;
   } catch (const CLI::ParseError& e) {
-    // --help/--version exit 0; every usage error exits 2, like the checks below.
+    // --help/--version exit 0; every usage error exits 2, like the checks below. Every
+    // rank parses the same line: rank 0 prints.
+    if (ranks.rank() != 0) return e.get_exit_code() == 0 ? 0 : 2;
     return app.exit(e) == 0 ? 0 : 2;
+  } catch (const endocp::cli::AgreedError& e) {
+    return Fail(ranks, command, e.code == 2 ? "error" : "failed", e.what(), e.code, true);
   } catch (const endocp::cli::UsageError& e) {
-    fmt::print(stderr, "{}: error: {}\n", command, e.what());
-    return 2;
+    return Fail(ranks, command, "error", e.what(), 2, false);
   } catch (const std::invalid_argument& e) {
-    fmt::print(stderr, "{}: error: {}\n", command, e.what());
-    return 2;
+    return Fail(ranks, command, "error", e.what(), 2, false);
   } catch (const endocp::DamagedData& e) {
+    if (ranks.distributed()) return Fail(ranks, command, "failed", e.what(), 1, false);
     fmt::print(stderr, "{}: failed: {}\n", command, e.what());
     if (std::strstr(e.what(), ".parts/") != nullptr) {
       fmt::print(stderr, "{}: that unit of the journal is damaged: delete it, then run the same "
@@ -109,6 +143,7 @@ int main(int argc, char** argv) {
     }
     return 1;
   } catch (const endocp::WriteFailure& e) {
+    if (ranks.distributed()) return Fail(ranks, command, "failed", e.what(), 1, false);
     fmt::print(stderr, "{}: failed: {}\n", command, e.what());
     if (command != "endocp calibrate" && command != "endocp bench" && command != "endocp merge") {
       fmt::print(stderr, "{}: the completed work is kept in <out>.parts/; once there is room, "
@@ -116,7 +151,6 @@ int main(int argc, char** argv) {
     }
     return 1;
   } catch (const std::exception& e) {
-    fmt::print(stderr, "{}: failed: {}\n", command, e.what());
-    return 1;
+    return Fail(ranks, command, "failed", e.what(), 1, false);
   }
 }

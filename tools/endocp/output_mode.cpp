@@ -1,5 +1,7 @@
 #include "tools/endocp/output_mode.h"
 
+#include "tools/endocp/processes.h"
+
 #include <fcntl.h>
 #include <unistd.h>
 
@@ -19,6 +21,8 @@ void RegisterOutputOptions(ConfigRegistry& reg, OutputSettings& out, const std::
 }
 
 CommandOutput::CommandOutput(const OutputSettings& settings) : settings_(settings) {
+  // Under mpirun only rank 0 reports; the others print errors alone.
+  if (Processes().rank() != 0) settings_ = {false, true};
   if (!settings_.json && !settings_.quiet) return;
   std::fflush(stdout);
   const int target = settings_.json ? dup(STDERR_FILENO) : open("/dev/null", O_WRONLY | O_CLOEXEC);

@@ -3,11 +3,14 @@
 #include <cstdlib>
 #include <memory>
 #include <sstream>
+#include <vector>
 
 #include <Eigen/Core>
 #include <fmt/format.h>
 #include <oneapi/tbb/version.h>
 
+#include "common/atomic_file.h"
+#include "common/stopwatch.h"
 #include "engine/batch.h"
 #include "engine/checkpoint_writer.h"
 #include "engine/episode_sets.h"
@@ -16,6 +19,7 @@
 #include "tools/endocp/commands.h"
 #include "tools/endocp/config_registry.h"
 #include "tools/endocp/output_mode.h"
+#include "tools/endocp/processes.h"
 #include "tools/endocp/progress.h"
 #include "tools/endocp/shared_options.h"
 #include "tools/endocp/summary_json.h"
@@ -91,7 +95,8 @@ void PrintSummary(const SimulateOptions& o, const BatchResult& r, const std::str
   const AggregateMetrics& m = r.metrics;
   const double eps = r.wall_time_s > 0 ? r.episodes_done / r.wall_time_s : 0.0;
   const double sps = r.wall_time_s > 0 ? m.solves / r.wall_time_s : 0.0;
-  fmt::print("\nendocp simulate: {} episodes{}{}, {} agents, solver {}, predictor {}, {} threads\n",
+  const int ranks = Processes().size();
+  fmt::print("\nendocp simulate: {} episodes{}{}, {} agents, solver {}, predictor {}, {} threads{}\n",
              m.episodes,
              shard.is_shard() ? fmt::format(" (the shard [{}, {}) of a run of {})", shard.shard_begin,
                                             shard.shard_end, shard.shard_run_episodes)
@@ -100,7 +105,7 @@ void PrintSummary(const SimulateOptions& o, const BatchResult& r, const std::str
                  ? fmt::format(" ({} simulated now, the rest resumed)", r.episodes_done)
                  : "",
              o.episode.num_agents(), ToString(o.solver.kind), ToString(o.predictor.kind),
-             r.threads);
+             r.threads, ranks > 1 ? fmt::format(" on each of {} ranks", ranks) : "");
   fmt::print("  {:<28}{:>10.2f} %   ({} of {} episodes)\n", "collision", 100 * m.CollisionRate(),
              m.collisions, m.episodes);
   fmt::print("  {:<28}{:>10.2f} %   ({} of {} agent-episodes)\n", "collision (per agent)",
@@ -130,6 +135,159 @@ void PrintSummary(const SimulateOptions& o, const BatchResult& r, const std::str
              "throughput", eps, sps, m.solves ? 1e3 * m.solve_time_s / m.solves : 0.0,
              r.wall_time_s);
   fmt::print("  {:<28}{}\n", "output", out);
+}
+
+
+// An episode-set writer that keeps nothing: a rank of a distributed run writes only the
+// journal's units (CheckpointedSetWriter), and rank 0 builds the file from them.
+class DiscardingSetWriter final : public EpisodeSetWriter {
+ public:
+  void Append(const EpisodeRecord&) override { ++count_; }
+  void Finish() override {}
+  int64_t num_episodes() const override { return count_; }
+
+ private:
+  int64_t count_ = 0;
+};
+
+// simulate under mpirun. The set's units (--checkpoint-episodes episodes each; the last
+// may be shorter) that the journal does not hold yet are split into R contiguous blocks,
+// rank r taking block r; each rank simulates its units into the shared journal, and rank 0
+// then builds the file from every unit, exactly as a resume does, so the file is the
+// one-process run's, byte for byte, for any R and thread count. Returns the exit code.
+int SimulateDistributed(SimulateOptions& o, RunJournal& journal, EpisodeSetInfo info,
+                        int64_t begin, int64_t end, const std::string& config,
+                        const RunProvenance& shard, const CommandOutput& console) {
+  Collective& ranks = Processes();
+  const int64_t episodes = end - begin, chunk = o.checkpoint_episodes;
+  const int64_t units = (episodes + chunk - 1) / chunk;
+  // Rank 0 lists the missing units, so every rank acts on one listing.
+  std::string missing_text;
+  if (ranks.rank() == 0) {
+    int64_t held = 0;
+    for (int64_t u = 0; u < units; ++u) {
+      if (journal.Has(fmt::format("episodes.{}", u * chunk))) {
+        ++held;
+      } else {
+        missing_text += fmt::format("{} ", u);
+      }
+    }
+    if (journal.resumed())
+      fmt::print("resuming: {} of {} units of {} episodes are in {}; {} ranks simulate the "
+                 "other {}\n",
+                 held, units, chunk, journal.directory(), ranks.size(), units - held);
+  }
+  ranks.Broadcast(missing_text, 0);
+  std::vector<int64_t> missing;
+  {
+    std::istringstream in(missing_text);
+    for (int64_t u; in >> u;) missing.push_back(u);
+  }
+  const Block mine = BlockOf(static_cast<int64_t>(missing.size()), ranks.rank(), ranks.size());
+  int64_t my_episodes = 0;
+  for (int64_t i = mine.first; i < mine.last; ++i)
+    my_episodes += std::min(chunk, episodes - missing[i] * chunk);
+
+  // This rank's units, in runs of consecutive units, each one batch.
+  std::string failure;
+  bool cancelled = false;
+  BatchResult mine_result;
+  double solve_time = 0.0;  // [s] of this rank's solves (the units do not store it)
+  const Stopwatch clock;
+  try {
+    Progress progress(ranks.rank() == 0 ? fmt::format("episodes (rank 0 of {})", ranks.size())
+                                        : "episodes",
+                      my_episodes, !o.no_progress && console.progress());
+    int64_t done_before = 0;
+    for (int64_t i = mine.first; i < mine.last && !cancelled;) {
+      int64_t j = i + 1;
+      while (j < mine.last && missing[j] == missing[j - 1] + 1) ++j;
+      const int64_t first = missing[i] * chunk;                      // in the set
+      const int64_t last = std::min(episodes, (missing[j - 1] + 1) * chunk);
+      DiscardingSetWriter discard;
+      AggregateMetrics totals;
+      CheckpointedSetWriter units_writer(discard, journal, info, chunk, first, &totals);
+      BatchSettings batch = o.batch;
+      batch.first_episode = begin + first;
+      batch.num_episodes = begin + last;
+      const BatchResult r = RunBatch(
+          o.episode, o.solver, o.predictor, batch, &units_writer,
+          [&](int64_t done, int64_t, const AggregateMetrics&) {
+            progress.Update(done_before + done - batch.first_episode, ProgressDetail(totals));
+          },
+          &g_cancel);
+      cancelled = r.cancelled;
+      if (!cancelled && last == episodes) units_writer.CommitUnit();  // the short last one
+      units_writer.Finish();
+      done_before += r.episodes_done;
+      mine_result.episodes_done += r.episodes_done;
+      solve_time += totals.solve_time_s;
+      mine_result.threads = r.threads;
+      i = j;
+    }
+    progress.Finish();
+  } catch (const std::exception& e) {
+    failure = e.what();
+  }
+  if (AgreeOnOutcome(failure, cancelled)) {
+    if (ranks.rank() == 0)
+      fmt::print(stderr,
+                 "endocp simulate: interrupted; nothing written to {}; the completed units are "
+                 "kept in {}: run the same mpirun command with --resume to continue\n",
+                 o.out, journal.directory());
+    return 130;
+  }
+  const double wall = clock.Seconds();
+  const std::vector<std::string> counts = GatherStrings(
+      ranks, fmt::format("{} {:a}", mine_result.episodes_done, solve_time));
+  BatchResult result = mine_result;
+  result.episodes_done = 0;
+  solve_time = 0.0;
+  for (const std::string& c : counts) {  // in rank order
+    std::istringstream in(c);
+    int64_t n = 0;
+    std::string t;
+    in >> n >> t;
+    result.episodes_done += n;
+    solve_time += std::strtod(t.c_str(), nullptr);
+  }
+  result.wall_time_s = wall;
+
+  // Rank 0 builds the file from the units, in order; the others wait for its outcome.
+  failure.clear();
+  if (ranks.rank() == 0) {
+    try {
+      std::unique_ptr<H5Output> output =
+          CreateOutput(o.out, o.h5, config, o.episode.seed, shard.is_shard() ? &shard : nullptr);
+      std::unique_ptr<EpisodeSetWriter> writer = output->BeginSet("/", info);
+      AggregateMetrics totals;
+      std::string damaged;
+      const int64_t replayed = ReplayCheckpoints(journal, info, episodes, *writer, totals, &damaged);
+      if (replayed != episodes)
+        throw DamagedData(fmt::format(
+            "{}: the units hold {} of the {} episodes{}{}", journal.directory(), replayed,
+            episodes, damaged.empty() ? "" : "; ", damaged));
+      writer->Finish();
+      output->Commit();
+      journal.Remove();
+      result.metrics = totals;
+      result.metrics.solve_time_s = solve_time;
+    } catch (const std::exception& e) {
+      failure = e.what();
+    }
+  }
+  AgreeOnOutcome(failure, false);
+  if (ranks.rank() != 0) return 0;
+  if (console.tables()) PrintSummary(o, result, o.out, shard);
+  nlohmann::ordered_json doc = SimulateJson(result, o.episode.num_agents(),
+                                            ToString(o.solver.kind), ToString(o.predictor.kind), o.out);
+  doc["ranks"] = ranks.size();
+  if (shard.is_shard()) {
+    doc["episode_range"] = {shard.shard_begin, shard.shard_end};
+    doc["run_episodes"] = shard.shard_run_episodes;
+  }
+  console.Emit(doc);
+  return 0;
 }
 
 }  // namespace
@@ -287,7 +445,12 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
     // resume must be of the same shard.
     const std::string journal_config =
         shard.is_shard() ? config + fmt::format("episode-range = \"{}:{}\"\n", begin, end) : config;
-    std::unique_ptr<RunJournal> journal = OpenJournal(o.out, journal_config, o.resume, inputs);
+    std::unique_ptr<RunJournal> journal = OpenRunJournal(o.out, journal_config, o.resume, inputs);
+    if (Processes().distributed()) {
+      EpisodeSetInfo set = MakeSetInfo(es, "endocp simulate");
+      set.first_episode_index = begin;
+      return SimulateDistributed(o, *journal, set, begin, end, config, shard, console);
+    }
     std::unique_ptr<H5Output> output =
         CreateOutput(o.out, o.h5, config, es.seed, shard.is_shard() ? &shard : nullptr);
     EpisodeSetInfo info = MakeSetInfo(es, "endocp simulate");

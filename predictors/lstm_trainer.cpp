@@ -208,8 +208,9 @@ void LstmTrainSettings::Validate() const {
 }
 
 struct LstmTrainer::Impl {
-  Impl(TrajectorySource& source, const LstmTrainSettings& st)
-      : s(st), arena(st.threads > 0 ? st.threads : tbb::task_arena::automatic), episodes(source) {}
+  Impl(TrajectorySource& source, const LstmTrainSettings& st, Collective* processes)
+      : s(st), arena(st.threads > 0 ? st.threads : tbb::task_arena::automatic), episodes(source),
+        ranks(processes != nullptr ? *processes : serial) {}
 
   // Sizes Adam's moments (zero) and the batch-gradient buffers for num_params values.
   void InitOptimizer(int64_t num_params) {
@@ -219,23 +220,45 @@ struct LstmTrainer::Impl {
     grad = Eigen::VectorXd::Zero(num_params);
     const int chunks = std::min(s.gradient_chunks, s.batch_size);
     if (s.single_precision) {
-      chunk_grad_f.assign(chunks, Eigen::VectorXf::Zero(num_params));
+      chunk_grad_f = Eigen::MatrixXf::Zero(num_params, chunks);
     } else {
-      chunk_grad.assign(chunks, Eigen::VectorXd::Zero(num_params));
+      chunk_grad = Eigen::MatrixXd::Zero(num_params, chunks);
     }
     chunk_loss.assign(chunks, 0.0);
     sequences.resize(s.batch_size);
   }
 
-  // The sequences of items [b0, b0 + count) into sequences[0, count); returns their windows.
-  int64_t LoadSequences(const std::vector<AgentEpisode>& items, int64_t b0, int count, double dt) {
+  // The sequences of items b0 + [lo, hi) into sequences[lo, hi) (the part of the block
+  // [b0, b0 + count) this process computes); returns the windows of the whole block.
+  int64_t LoadSequences(const std::vector<AgentEpisode>& items, int64_t b0, int count, int lo,
+                        int hi, double dt) {
     int64_t windows = 0;
     for (int i = 0; i < count; ++i) {
       const AgentEpisode& it = items[b0 + i];
-      MakeAgentSequence(episodes.Get(it.episode), it.agent, dt, sequences[i]);
+      if (i >= lo && i < hi) MakeAgentSequence(episodes.Get(it.episode), it.agent, dt, sequences[i]);
       windows += it.windows;
     }
     return windows;
+  }
+
+  // The chunks of a batch of `count` items (min(C, count)), the block of them this process
+  // computes, and the items that block holds.
+  int Chunks(int count) const { return std::min(s.gradient_chunks, count); }
+  Block MyChunks(int count) const { return BlockOf(Chunks(count), ranks.rank(), ranks.size()); }
+  Block ItemsOfChunks(int count, Block chunks) const {
+    const int c = Chunks(count);
+    return {chunks.first * count / c, chunks.last * count / c};
+  }
+
+  // Every process's part of `values` (rows = one item each, `row_bytes` each), in place:
+  // process r computed the rows of BlockOf(n, r, R) for n = the row count it is given.
+  void ShareRows(void* values, int64_t rows, int64_t row_bytes,
+                 const std::function<Block(int)>& block_of) {
+    if (!ranks.distributed()) return;
+    std::vector<int64_t> offsets(ranks.size() + 1);
+    for (int r = 0; r < ranks.size(); ++r) offsets[r] = block_of(r).first * row_bytes;
+    offsets[ranks.size()] = rows * row_bytes;
+    ranks.AllGather(values, offsets);
   }
 
   // Runs body(graph, i) for every i in [0, n) in the arena, with the running thread's graph.
@@ -267,44 +290,62 @@ struct LstmTrainer::Impl {
     }
     return BatchGradient(graphs, m.params().data(), m, count, scale, chunk_grad, out);
   }
+  // Over several processes, each computes its block of the chunks (MyChunks), the chunk
+  // gradients and losses are gathered, and every process adds all of them in chunk order:
+  // the same sum, bit for bit, as one process.
   template <class T>
   double BatchGradient(tbb::enumerable_thread_specific<LstmSequenceGraphT<T>>& g, const T* params,
                        const LstmModel& m, int count, double scale,
-                       std::vector<Eigen::Matrix<T, Eigen::Dynamic, 1>>& chunk, Eigen::VectorXd& out) {
-    const int chunks = std::min<int>(static_cast<int>(chunk.size()), count);
-    ParallelFor(g, chunks, [&](LstmSequenceGraphT<T>& graph, int c) {
-      chunk[c].setZero();
+                       Eigen::Matrix<T, Eigen::Dynamic, Eigen::Dynamic>& chunk, Eigen::VectorXd& out) {
+    const int chunks = Chunks(count);
+    const Block mine = MyChunks(count);
+    ParallelFor(g, static_cast<int>(mine.last - mine.first), [&](LstmSequenceGraphT<T>& graph, int i) {
+      const int c = static_cast<int>(mine.first) + i;
+      chunk.col(c).setZero();
       double l = 0.0;
       const int begin = c * count / chunks, end = (c + 1) * count / chunks;
-      for (int i = begin; i < end; ++i)
-        l += graph.Run(m, params, sequences[i], s.horizon, s.history, s.window_stride, scale,
-                       chunk[c].data());
+      for (int k = begin; k < end; ++k)
+        l += graph.Run(m, params, sequences[k], s.horizon, s.history, s.window_stride, scale,
+                       chunk.col(c).data());
       chunk_loss[c] = l;
     });
+    const auto block_of = [&](int r) { return BlockOf(chunks, r, ranks.size()); };
+    ShareRows(chunk.data(), chunks, chunk.rows() * static_cast<int64_t>(sizeof(T)), block_of);
+    ShareRows(chunk_loss.data(), chunks, sizeof(double), block_of);
     out.setZero();
     double batch_loss = 0.0;
     for (int c = 0; c < chunks; ++c) {
-      out += chunk[c].template cast<double>();
+      out += chunk.col(c).template cast<double>();
       batch_loss += chunk_loss[c];
     }
     return batch_loss;
   }
 
-  // The loss of each of sequences[0, count) (all windows, stride 1), computed in parallel;
-  // returns item_loss, of which [0, count) hold them.
-  const std::vector<double>& SequenceLosses(const LstmModel& m, int count) {
+  // The loss of each of sequences[0, count) (all windows, stride 1), computed in parallel,
+  // each process its block `mine` of them (then gathered); returns item_loss, of which
+  // [0, count) hold them.
+  const std::vector<double>& SequenceLosses(const LstmModel& m, int count, Block mine) {
     item_loss.resize(sequences.size());
+    const int first = static_cast<int>(mine.first), n = static_cast<int>(mine.last - mine.first);
     if (s.single_precision) {
       params_f = m.params().cast<float>();
-      ParallelFor(graphs_f, count, [&](LstmSequenceGraphF& graph, int i) {
-        item_loss[i] = graph.Run(m, params_f.data(), sequences[i], s.horizon, 0, 1, 1.0, nullptr);
+      ParallelFor(graphs_f, n, [&](LstmSequenceGraphF& graph, int i) {
+        item_loss[first + i] =
+            graph.Run(m, params_f.data(), sequences[first + i], s.horizon, 0, 1, 1.0, nullptr);
       });
     } else {
-      ParallelFor(graphs, count, [&](LstmSequenceGraph& graph, int i) {
-        item_loss[i] = graph.Run(m, sequences[i], s.horizon, 0, 1, 1.0, nullptr);
+      ParallelFor(graphs, n, [&](LstmSequenceGraph& graph, int i) {
+        item_loss[first + i] = graph.Run(m, sequences[first + i], s.horizon, 0, 1, 1.0, nullptr);
       });
     }
+    ShareRows(item_loss.data(), count, sizeof(double),
+              [&](int r) { return BlockOf(count, r, ranks.size()); });
     return item_loss;
+  }
+
+  // Whether any process was asked to stop (collective: every process calls it alike).
+  bool Cancelled(const std::atomic<bool>* cancel) {
+    return ranks.AnyOf(cancel != nullptr && cancel->load());
   }
 
   LstmTrainSettings s;
@@ -315,16 +356,19 @@ struct LstmTrainer::Impl {
   Eigen::VectorXf params_f;                  // (num_params) θ rounded to float, per batch
   std::vector<AgentEpisode> train_items, validation_items;
   std::vector<AgentSequence> sequences;      // one mini-batch
-  std::vector<Eigen::VectorXd> chunk_grad;  // [chunk] (num_params), double arithmetic
-  std::vector<Eigen::VectorXf> chunk_grad_f;  // [chunk] (num_params), single precision
+  Eigen::MatrixXd chunk_grad;    // (num_params, chunks): column c = chunk c, double arithmetic
+  Eigen::MatrixXf chunk_grad_f;  // the same, single precision
   std::vector<double> chunk_loss;           // [chunk]
   std::vector<double> item_loss;            // [sequence]
   Eigen::VectorXd grad;                     // (num_params) the batch gradient
   AdamState adam;
+  SerialCollective serial;  // the processes when none are given
+  Collective& ranks;        // the processes that share each batch
 };
 
-LstmTrainer::LstmTrainer(TrajectorySource& source, const LstmTrainSettings& settings)
-    : impl_((settings.Validate(), std::make_unique<Impl>(source, settings))) {
+LstmTrainer::LstmTrainer(TrajectorySource& source, const LstmTrainSettings& settings,
+                         Collective* processes)
+    : impl_((settings.Validate(), std::make_unique<Impl>(source, settings, processes))) {
   Impl& im = *impl_;
   const int64_t episodes = source.size();
   if (episodes < 1) throw std::invalid_argument("LSTM training: no episodes");
@@ -365,9 +409,11 @@ double LstmTrainer::TrainEpoch(const std::function<void(int64_t, int64_t)>& prog
   double loss_sum = 0.0;
   int64_t windows_sum = 0;
   for (int64_t b0 = 0; b0 < total; b0 += s.batch_size) {
-    if (cancel != nullptr && cancel->load()) break;
+    if (im.Cancelled(cancel)) break;
     const int count = static_cast<int>(std::min<int64_t>(s.batch_size, total - b0));
-    const int64_t windows = im.LoadSequences(items, b0, count, m.config().dt);
+    const Block mine = im.ItemsOfChunks(count, im.MyChunks(count));
+    const int64_t windows = im.LoadSequences(items, b0, count, static_cast<int>(mine.first),
+                                             static_cast<int>(mine.last), m.config().dt);
     loss_sum += im.BatchGradient(m, count, 1.0 / static_cast<double>(windows), im.grad);
     windows_sum += windows;
     ClipAndAdamStep(s, lr, im.grad, im.adam, m.params());
@@ -375,6 +421,8 @@ double LstmTrainer::TrainEpoch(const std::function<void(int64_t, int64_t)>& prog
   }
   return windows_sum > 0 ? loss_sum / windows_sum : 0.0;
 }
+
+bool LstmTrainer::Cancelled(const std::atomic<bool>* cancel) { return impl_->Cancelled(cancel); }
 
 LstmTrainer::OptimizerState LstmTrainer::SaveState() const {
   return {epoch_, model_->params(), impl_->adam.m, impl_->adam.v, impl_->adam.step};
@@ -405,8 +453,10 @@ double LstmTrainer::ValidationLoss() {
   const int block = static_cast<int>(im.sequences.size());
   for (int64_t b0 = 0; b0 < total; b0 += block) {
     const int count = static_cast<int>(std::min<int64_t>(block, total - b0));
-    windows += im.LoadSequences(im.validation_items, b0, count, m.config().dt);
-    const std::vector<double>& item_loss = im.SequenceLosses(m, count);
+    const Block mine = BlockOf(count, im.ranks.rank(), im.ranks.size());
+    windows += im.LoadSequences(im.validation_items, b0, count, static_cast<int>(mine.first),
+                                static_cast<int>(mine.last), m.config().dt);
+    const std::vector<double>& item_loss = im.SequenceLosses(m, count, mine);
     for (int i = 0; i < count; ++i) loss += item_loss[i];
   }
   return windows > 0 ? loss / windows : std::numeric_limits<double>::quiet_NaN();
@@ -416,9 +466,10 @@ LstmTrainResult TrainLstm(TrajectorySource& source, const LstmTrainSettings& set
                           const std::function<void(const LstmEpochReport&)>& on_epoch,
                           const std::function<void(int64_t, int64_t)>& on_batch,
                           const std::atomic<bool>* cancel, const LstmTrainCheckpoint* resume_from,
-                          const std::function<void(const LstmTrainCheckpoint&)>& on_checkpoint) {
+                          const std::function<void(const LstmTrainCheckpoint&)>& on_checkpoint,
+                          Collective* processes) {
   const Stopwatch total;
-  LstmTrainer trainer(source, settings);
+  LstmTrainer trainer(source, settings, processes);
   LstmTrainResult result;
   result.validation_episodes = trainer.validation_episodes();
   LstmTrainCheckpoint state;
@@ -437,7 +488,7 @@ LstmTrainResult TrainLstm(TrajectorySource& source, const LstmTrainSettings& set
     LstmEpochReport r;
     r.epoch = epoch;
     r.train_loss = trainer.TrainEpoch(on_batch, cancel);
-    if (cancel != nullptr && cancel->load()) {
+    if (trainer.Cancelled(cancel)) {
       result.cancelled = true;
       break;
     }

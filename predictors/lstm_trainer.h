@@ -18,6 +18,7 @@
 #include <Eigen/Core>
 
 #include "common/bounds.h"
+#include "common/collective.h"
 #include "predictors/lstm_features.h"
 #include "predictors/lstm_model.h"
 #include "predictors/predictor.h"
@@ -68,7 +69,12 @@ class LstmTrainer {
  public:
   // Splits the episodes (seeded), fits the normalisation on the training split and
   // initialises the weights. Throws std::invalid_argument for bad settings or no data.
-  LstmTrainer(TrajectorySource& source, const LstmTrainSettings& settings);
+  // With `processes` (several MPI ranks, each constructing its trainer on the same data and
+  // settings), every batch gradient and validation loss is computed data-parallel over
+  // them: each computes its block of the chunks, and all add every chunk in chunk order, so
+  // the weights are bit-identical to one process's. Every call below is then collective.
+  LstmTrainer(TrajectorySource& source, const LstmTrainSettings& settings,
+              Collective* processes = nullptr);
   ~LstmTrainer();
 
   // One pass over the training split in a seeded order; returns the mean window loss
@@ -76,6 +82,8 @@ class LstmTrainer {
   double TrainEpoch(const std::function<void(int64_t, int64_t)>& progress = {},
                     const std::atomic<bool>* cancel = nullptr);
   double ValidationLoss();  // mean window loss on the validation split [m²] (stride 1)
+  // Whether *cancel is set on any of the processes (false for a null cancel everywhere).
+  bool Cancelled(const std::atomic<bool>* cancel);
 
   const LstmModel& model() const { return *model_; }
   LstmModel& mutable_model() { return *model_; }
@@ -136,12 +144,15 @@ struct LstmTrainCheckpoint {
 // The loop: epochs with early stopping on the validation loss (patience), keeping the
 // best weights. `on_epoch` runs after each epoch, `on_batch` as in TrainEpoch. With
 // `resume_from`, training continues from that checkpoint (made with the same data and
-// settings); `on_checkpoint` receives the state after every completed epoch.
+// settings); `on_checkpoint` receives the state after every completed epoch. With
+// `processes`, the training is data-parallel over them (LstmTrainer), every process gets
+// the same result, and each must call TrainLstm alike.
 LstmTrainResult TrainLstm(TrajectorySource& source, const LstmTrainSettings& settings,
                           const std::function<void(const LstmEpochReport&)>& on_epoch = {},
                           const std::function<void(int64_t, int64_t)>& on_batch = {},
                           const std::atomic<bool>* cancel = nullptr,
                           const LstmTrainCheckpoint* resume_from = nullptr,
-                          const std::function<void(const LstmTrainCheckpoint&)>& on_checkpoint = {});
+                          const std::function<void(const LstmTrainCheckpoint&)>& on_checkpoint = {},
+                          Collective* processes = nullptr);
 
 }  // namespace endocp

@@ -15,6 +15,7 @@
 #include "tools/endocp/commands.h"
 #include "tools/endocp/config_registry.h"
 #include "tools/endocp/output_mode.h"
+#include "tools/endocp/processes.h"
 #include "tools/endocp/progress.h"
 #include "tools/endocp/shared_options.h"
 #include "tools/endocp/summary_json.h"
@@ -177,21 +178,37 @@ std::function<int()> RegisterTrain(CLI::App& app) {
     // Every completed epoch is checkpointed in <out>.parts/ (atomically), so a killed run
     // loses at most the epoch in flight and --resume continues it.
     const std::string config = reg->ToToml("train", true);
+    // Under mpirun every rank trains on the same data, each its block of every batch's
+    // gradient chunks; rank 0 holds the journal, saves the checkpoints and writes the model.
+    Collective& ranks = Processes();
     std::unique_ptr<RunJournal> journal =
-        OpenJournal(o.out, config, o.resume, DataInputs(data.paths));
+        OpenRunJournal(o.out, config, o.resume, DataInputs(data.paths));
     const std::string checkpoint_path = journal->UnitPath("checkpoint");
+    std::string has_checkpoint = journal->Has("checkpoint") ? "1" : "0";
+    ranks.Broadcast(has_checkpoint, 0);  // one decision for every rank
     std::unique_ptr<LstmTrainCheckpoint> resume_from;
-    if (journal->Has("checkpoint")) {
-      resume_from = std::make_unique<LstmTrainCheckpoint>(LoadTrainCheckpoint(checkpoint_path));
+    if (has_checkpoint == "1") {
+      std::string failure;
+      try {
+        resume_from = std::make_unique<LstmTrainCheckpoint>(LoadTrainCheckpoint(checkpoint_path));
+      } catch (const std::exception& e) {
+        if (!ranks.distributed()) throw;
+        failure = e.what();
+      }
+      AgreeOnOutcome(failure, false);
       epoch_now = resume_from->optimizer.epoch + 1;
       fmt::print("resuming after epoch {} (best so far: epoch {}, val {:.6f} m^2)\n",
                  resume_from->optimizer.epoch, resume_from->best_epoch, resume_from->best_loss);
     }
-    LstmTrainResult result =
-        TrainLstm(source, s, on_epoch, on_batch, &g_cancel, resume_from.get(),
-                  [&](const LstmTrainCheckpoint& c) { SaveTrainCheckpoint(c, checkpoint_path); });
+    LstmTrainResult result = TrainLstm(
+        source, s, on_epoch, on_batch, &g_cancel, resume_from.get(),
+        [&](const LstmTrainCheckpoint& c) {
+          if (ranks.rank() == 0) SaveTrainCheckpoint(c, checkpoint_path);
+        },
+        &ranks);
     if (progress) progress->Finish();
     if (result.cancelled) {
+      if (ranks.rank() != 0) return 130;
       fmt::print(stderr,
                  "endocp train: interrupted after {} epochs; no model written to {}; add "
                  "--resume to the same command to continue from the last completed epoch\n",
@@ -207,8 +224,23 @@ std::function<int()> RegisterTrain(CLI::App& app) {
         fmt::format("# result: best_epoch = {}, best_validation_loss = {}, epochs = {}\n",
                     result.best_epoch, result.best_validation_loss, result.epochs.size()) +
         "# build: " + BuildSummary() + "\n";
-    SaveLstmModel(*result.model, o.out, !o.no_checksum);
-    journal->Remove();
+    if (ranks.distributed()) {
+      // The other ranks wait for rank 0's write, so that every rank ends alike.
+      std::string failure;
+      if (ranks.rank() == 0) {
+        try {
+          SaveLstmModel(*result.model, o.out, !o.no_checksum);
+          journal->Remove();
+        } catch (const std::exception& e) {
+          failure = e.what();
+        }
+      }
+      AgreeOnOutcome(failure, false);
+      if (ranks.rank() != 0) return 0;  // the tables are rank 0's
+    } else {
+      SaveLstmModel(*result.model, o.out, !o.no_checksum);
+      journal->Remove();
+    }
     fmt::print("model written to {}\n", o.out);
 
     const std::shared_ptr<const LstmModel> model = result.model;

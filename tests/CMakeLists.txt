@@ -24,7 +24,7 @@ endfunction()
 
 # Programs whose tests kill processes or measure a whole machine's worth of work: ctest
 # runs each of their tests alone (RUN_SERIAL), so a parallel neighbour cannot skew them.
-set(ENDOCP_SERIAL_TESTS test_crash_safety test_memory)
+set(ENDOCP_SERIAL_TESTS test_crash_safety test_memory test_mpi)
 
 endocp_add_tests(common endocp_common)
 endocp_add_tests(calibration endocp_calibration)
@@ -44,6 +44,13 @@ target_link_libraries(endocp_native_nomalloc PUBLIC endocp_solvers)
 target_link_libraries(test_native_solver PRIVATE endocp_native_nomalloc)
 endocp_add_tests(engine endocp_engine)
 endocp_add_tests(cli endocp_engine)
+
+# mpirun for tests/cli/test_mpi.cpp ("" without MPI: the tests skip, saying so).
+set(endocp_mpirun "")
+if(ENDOCP_HAVE_MPI AND MPIEXEC_EXECUTABLE)
+  set(endocp_mpirun "${MPIEXEC_EXECUTABLE}")
+endif()
+target_compile_definitions(test_mpi PRIVATE ENDOCP_MPIRUN="${endocp_mpirun}")
 
 # Tests that build or inspect files with the raw HDF5 C API.
 foreach(t test_h5_output test_chunk_filters test_protocol test_hostile_inputs test_cli

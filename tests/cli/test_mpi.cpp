@@ -1,0 +1,173 @@
+// The same endocp binary under mpirun (docs/scaling.md): simulate and train on 2 and 3
+// ranks (3 splits the work unevenly) against the one-process run, byte for byte; a rank
+// killed with SIGKILL, then --resume; ranks that do not share the journal; an error every
+// rank meets, printed once. The reference is always the run without mpirun.
+#include <signal.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <regex>
+#include <sstream>
+#include <string>
+#include <thread>
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include "tests/scratch.h"
+
+namespace {
+
+using namespace endocp::test;  // Endocp, Run, ReadFile, ScratchDirTest
+using ::testing::HasSubstr;
+namespace fs = std::filesystem;
+
+// mpirun for R ranks on this 2-core machine: more ranks than cores (--oversubscribe), no
+// binding (TBB in a rank may use every core), and root allowed (CI containers run as root).
+std::string Mpirun(int ranks) {
+  std::string cmd = std::string(ENDOCP_MPIRUN) + " --oversubscribe --bind-to none -np " +
+                    std::to_string(ranks);
+  if (geteuid() == 0) cmd += " --allow-run-as-root";
+  return cmd;
+}
+
+class Mpi : public ScratchDirTest {
+ protected:
+  void SetUp() override {
+    ScratchDirTest::SetUp();
+    if (std::string(ENDOCP_MPIRUN).empty())
+      GTEST_SKIP() << "this build has no MPI (ENDOCP_MPI=OFF or none found): nothing to test";
+  }
+  CommandResult OnRanks(int ranks, const std::string& args) {
+    return endocp::test::Run(Mpirun(ranks) + " " + ENDOCP_BINARY + " " + args);
+  }
+  std::string Sim(int episodes, const std::string& out) const {
+    return "simulate --agents 2 --episodes " + std::to_string(episodes) +
+           " --seed 5 --no-progress --checkpoint-episodes 7 --out '" + Path(out) + "'";
+  }
+  // The committed units in the journal of `out` (temporary files excluded).
+  int Units(const std::string& out) const {
+    int n = 0;
+    std::error_code ec;
+    for (const auto& e : fs::directory_iterator(Path(out) + ".parts", ec)) {
+      const std::string name = e.path().filename().string();
+      if (std::regex_match(name, std::regex(R"(episodes\.[0-9]+\.h5)"))) ++n;
+    }
+    return n;
+  }
+};
+
+TEST_F(Mpi, SimulateOnTwoAndThreeRanksGivesTheOneProcessFileByteForByte) {
+  // 45 episodes in units of 7: 7 units, the last one of 3 episodes; on 3 ranks 2 + 2 + 3.
+  ASSERT_EQ(Endocp(Sim(45, "one.h5") + " --threads 2").code, 0);
+  const std::string one = ReadFile(Path("one.h5"));
+  ASSERT_FALSE(one.empty());
+  for (int ranks : {2, 3}) {
+    const std::string out = "r" + std::to_string(ranks) + ".h5";
+    const CommandResult r = OnRanks(ranks, Sim(45, out) + " --threads 1 --json");
+    ASSERT_EQ(r.code, 0) << r.output;
+    EXPECT_TRUE(ReadFile(Path(out)) == one) << ranks << " ranks gave other bytes";
+    EXPECT_THAT(r.output, HasSubstr("\"ranks\": " + std::to_string(ranks)));
+    EXPECT_THAT(r.output, HasSubstr("\"episodes_simulated\": 45"));
+    EXPECT_FALSE(fs::exists(Path(out) + ".parts")) << "the journal was left behind";
+  }
+}
+
+TEST_F(Mpi, TrainOnTwoAndThreeRanksGivesTheOneProcessModelByteForByte) {
+  ASSERT_EQ(Endocp(Sim(40, "data.h5")).code, 0);
+  // Batches of 16 in 8 gradient chunks: 3 ranks take 2, 3 and 3 chunks of each batch.
+  const std::string train = "train --data '" + Path("data.h5") +
+                            "' --epochs 3 --hidden 12 --layers 1 --no-progress --out ";
+  ASSERT_EQ(Endocp(train + "'" + Path("one.h5") + "' --threads 2").code, 0);
+  const std::string one = ReadFile(Path("one.h5"));
+  ASSERT_FALSE(one.empty());
+  for (int ranks : {2, 3}) {
+    const std::string out = Path("m" + std::to_string(ranks) + ".h5");
+    const CommandResult r = OnRanks(ranks, train + "'" + out + "' --threads 1");
+    ASSERT_EQ(r.code, 0) << r.output;
+    EXPECT_TRUE(ReadFile(out) == one) << ranks << " ranks gave another model";
+  }
+}
+
+// The pid of rank `rank` of the run writing `out`, from the environment mpirun gives it.
+pid_t FindRank(int rank, const std::string& out) {
+  for (const auto& e : fs::directory_iterator("/proc")) {
+    const std::string pid = e.path().filename().string();
+    if (pid.find_first_not_of("0123456789") != std::string::npos) continue;
+    std::ifstream cmdline(e.path() / "cmdline"), environ(e.path() / "environ");
+    const std::string args((std::istreambuf_iterator<char>(cmdline)), {});
+    const std::string env((std::istreambuf_iterator<char>(environ)), {});
+    if (args.find(out) == std::string::npos || args.find("simulate") == std::string::npos)
+      continue;
+    if (env.find("OMPI_COMM_WORLD_RANK=" + std::to_string(rank) + '\0') != std::string::npos)
+      return static_cast<pid_t>(std::stol(pid));
+  }
+  return -1;
+}
+
+TEST_F(Mpi, AKilledRankStopsTheRunNamingItAndResumeRedoesNoUnit) {
+  const int episodes = 700;  // 100 units of 7
+  ASSERT_EQ(Endocp(Sim(episodes, "one.h5") + " --threads 2").code, 0);
+  const std::string out = Path("run.h5");
+  // Rank 1 takes units 50…99 (episodes 350…699); kill it once its first unit is committed.
+  std::thread killer([&] {
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(300);
+    while (std::chrono::steady_clock::now() < deadline) {
+      if (fs::exists(Path("run.h5.parts/episodes.357.h5"))) {
+        const pid_t pid = FindRank(1, out);
+        if (pid > 0) kill(pid, SIGKILL);
+        return;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    }
+  });
+  const CommandResult killed = OnRanks(2, Sim(episodes, "run.h5") + " --threads 1");
+  killer.join();
+  ASSERT_NE(killed.code, 0) << "the run finished before rank 1 was killed:\n" << killed.output;
+  EXPECT_THAT(killed.output, HasSubstr("rank 1")) << killed.output;
+  EXPECT_FALSE(fs::exists(out)) << "a killed run left an output file";
+  const int units = Units("run.h5");
+  ASSERT_GE(units, 2) << killed.output;
+  ASSERT_LT(units, 100);
+
+  const CommandResult resumed = OnRanks(2, Sim(episodes, "run.h5") + " --threads 1 --resume --json");
+  ASSERT_EQ(resumed.code, 0) << resumed.output;
+  // Only the missing units were simulated: none twice, none lost (the bytes say so too).
+  EXPECT_THAT(resumed.output,
+              HasSubstr("\"episodes_simulated\": " + std::to_string(episodes - 7 * units)));
+  EXPECT_TRUE(ReadFile(out) == ReadFile(Path("one.h5"))) << "the resumed file differs";
+}
+
+TEST_F(Mpi, RanksThatDoNotShareTheJournalAreRefusedAndNothingIsLeft) {
+  // Two working directories and a relative --out: each rank sees another "<out>.parts",
+  // as ranks on nodes without a shared filesystem would.
+  const fs::path a = dir_ / "a", b = dir_ / "b";
+  fs::create_directories(a);
+  fs::create_directories(b);
+  std::string cmd = Mpirun(1) + " -wdir '" + a.string() + "' " + ENDOCP_BINARY +
+                    " simulate --episodes 20 --no-progress --out x.h5 : -np 1 -wdir '" +
+                    b.string() + "' " + ENDOCP_BINARY +
+                    " simulate --episodes 20 --no-progress --out x.h5";
+  const CommandResult r = endocp::test::Run(cmd);
+  EXPECT_EQ(r.code, 2) << r.output;
+  EXPECT_THAT(r.output, HasSubstr("do not share the journal directory"));
+  EXPECT_THAT(r.output, HasSubstr("rank(s) 1 of 2"));
+  EXPECT_TRUE(fs::is_empty(a)) << "files were left in " << a;
+  EXPECT_TRUE(fs::is_empty(b)) << "files were left in " << b;
+}
+
+TEST_F(Mpi, AnErrorEveryRankMeetsIsPrintedOnceWithTheUsualExitCode) {
+  const CommandResult r = OnRanks(3, "simulate --episodes 0 --no-progress --out '" +
+                                         Path("x.h5") + "'");
+  EXPECT_EQ(r.code, 2) << r.output;
+  int lines = 0;  // "--episodes: expected a value > 0, got 0", once, not once per rank
+  std::istringstream in(r.output);
+  for (std::string line; std::getline(in, line);)
+    if (line.find("--episodes") != std::string::npos && line.find("> 0") != std::string::npos)
+      ++lines;
+  EXPECT_EQ(lines, 1) << r.output;
+}
+
+}  // namespace

@@ -10,6 +10,7 @@
 #pragma once
 
 #include <cstdint>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -75,6 +76,34 @@ struct Block {
 };
 inline Block BlockOf(int64_t count, int rank, int size) {
   return {count * rank / size, count * (rank + 1) / size};
+}
+
+// An error every process of a distributed run throws at once (one rank's failure shared
+// with all by AgreeOnOutcome, or rank 0's refusal broadcast): every process exits with
+// `code` and only rank 0 prints it.
+struct AgreedError : std::runtime_error {
+  AgreedError(int exit_code, const std::string& what) : std::runtime_error(what), code(exit_code) {}
+  int code;
+};
+
+// The outcome every process must agree on after its share of some work: `failure` is this
+// process's error ("" if none), `cancelled` whether it was interrupted. Throws AgreedError
+// (exit 1) on every process if any failed, naming each failed rank and its message; returns
+// whether any process was cancelled. With one process it throws nothing and returns
+// `cancelled` (a serial caller rethrows its own error itself).
+inline bool AgreeOnOutcome(Collective& c, const std::string& failure, bool cancelled) {
+  if (!c.distributed()) return cancelled;
+  const std::vector<std::string> all = GatherStrings(c, (cancelled ? "c" : "-") + failure);
+  std::string failures;
+  bool any_cancelled = false;
+  for (int r = 0; r < c.size(); ++r) {
+    any_cancelled = any_cancelled || all[r][0] == 'c';
+    if (all[r].size() > 1)
+      failures += (failures.empty() ? "" : "; ") + std::string("rank ") + std::to_string(r) +
+                  " of " + std::to_string(c.size()) + ": " + all[r].substr(1);
+  }
+  if (!failures.empty()) throw AgreedError(1, failures);
+  return any_cancelled;
 }
 
 }  // namespace endocp

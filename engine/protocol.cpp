@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <limits>
 #include <stdexcept>
 #include <type_traits>
@@ -207,11 +208,18 @@ void WriteMethod(H5Output& out, const MethodResult& m, int n, int h) {
   WriteMetrics(out, g + "/metrics", m.rows, h);
 }
 
+// The processes when RunProtocol is given none.
+Collective& OneProcess() {
+  static SerialCollective one;
+  return one;
+}
+
 class Runner {
  public:
-  Runner(const ProtocolSettings& s, RunJournal& journal, H5Output& out,
-         const ProtocolObserver& obs, const std::atomic<bool>* cancel)
-      : s_(s), journal_(journal), out_(out), obs_(obs), cancel_(cancel), n_(s.episode.num_agents()),
+  Runner(const ProtocolSettings& s, RunJournal& journal, H5Output* out,
+         const ProtocolObserver& obs, const std::atomic<bool>* cancel, Collective* processes)
+      : s_(s), journal_(journal), out_(out), obs_(obs), cancel_(cancel),
+        ranks_(processes != nullptr ? *processes : OneProcess()), n_(s.episode.num_agents()),
         h_(s.episode.horizon()) {
     for (int i = 0; i < n_; ++i)
       if (s.episode.UsesCp(i)) cp_agents_.push_back(i);
@@ -234,7 +242,15 @@ class Runner {
       PredictorSettings cv;  // constant velocity: the predictor before anything is learned
       if (s_.run_ncp || s_.run_bcp || s_.run_icp) RunWithBcpPredictor(cv);
       if (s_.run_iscp) RunIscp(cv);
-      Assemble();
+      // Rank 0 writes the run file; every rank learns whether it could.
+      std::string failure;
+      try {
+        if (out_ != nullptr) Assemble();
+      } catch (const std::exception& e) {
+        if (!ranks_.distributed()) throw;
+        failure = e.what();
+      }
+      AgreeOnOutcome(ranks_, failure, false);
     } catch (const Cancelled&) {
       result_.cancelled = true;
     }
@@ -441,16 +457,30 @@ class Runner {
     const std::string file = journal_.UnitPath(unit);
     copies_.push_back({file, "/set", data.path});
     const bool keep_states = spec.role == SetRole::kTraining;
-    if (journal_.Has(unit)) return ReadSet(file, std::move(data), keep_states);
+    if (Held(unit)) return ReadSet(file, std::move(data), keep_states);
+    if (ranks_.distributed()) return SimulateSetInBlocks(spec, unit, file, std::move(data), keep_states);
     return SimulateSet(spec, file, std::move(data), keep_states);
   }
 
-  SetData SimulateSet(const SetSpec& spec, const std::string& file, SetData data,
-                      bool keep_states) {
+  // Whether the journal holds `unit`, as rank 0 sees it (one answer for every rank).
+  bool Held(const std::string& unit) {
+    std::string held = journal_.Has(unit) ? "1" : "0";
+    ranks_.Broadcast(held, 0);
+    return held == "1";
+  }
+
+  // The episodes of set `spec` (its q, predictor mode and scenarios).
+  EpisodeSettings SetEpisodes(const SetSpec& spec) const {
     EpisodeSettings es = s_.episode;
     es.q = spec.q;
     es.ignore_others = spec.ignore_others;
     es.set_id = SetId(spec.role == SetRole::kTest ? kTestScenarios : spec.name);
+    return es;
+  }
+
+  SetData SimulateSet(const SetSpec& spec, const std::string& file, SetData data,
+                      bool keep_states) {
+    const EpisodeSettings es = SetEpisodes(spec);
     std::unique_ptr<H5Output> part = H5Output::Create(file, s_.storage);
     std::unique_ptr<EpisodeSetWriter> writer =
         part->BeginSet("/set", MakeSetInfo(es, spec.description));
@@ -473,8 +503,86 @@ class Runner {
     return Collected(std::move(data), tee);
   }
 
-  // A set the journal already holds, read back episode by episode.
-  SetData ReadSet(const std::string& file, SetData data, bool keep_states) {
+  // A set simulated by every rank, each its block of the episodes (BlockOf), into a unit
+  // "<unit>.part.<first>-<last>" of its own (uncompressed; a resumed run keeps the blocks
+  // that were committed); rank 0 then joins the blocks, in order, into the set's unit,
+  // which thus holds the bytes one process writes, and every rank reads the set back.
+  SetData SimulateSetInBlocks(const SetSpec& spec, const std::string& unit,
+                              const std::string& file, SetData data, bool keep_states) {
+    const EpisodeSettings es = SetEpisodes(spec);
+    const EpisodeSetInfo info = MakeSetInfo(es, spec.description);
+    const auto block_unit = [&](Block b) {
+      return fmt::format("{}.part.{}-{}", unit, b.first, b.last);
+    };
+    const Block mine = BlockOf(spec.episodes, ranks_.rank(), ranks_.size());
+    std::string failure;
+    bool cancelled = false;
+    int64_t simulated = 0;
+    try {
+      if (mine.last > mine.first && !journal_.Has(block_unit(mine))) {
+        H5Settings raw = s_.storage;
+        raw.deflate_level = 0;  // temporary, like every checkpoint unit
+        std::unique_ptr<H5Output> part = H5Output::Create(journal_.UnitPath(block_unit(mine)), raw);
+        EpisodeSetInfo block_info = info;
+        block_info.first_episode_index = mine.first;
+        std::unique_ptr<EpisodeSetWriter> writer = part->BeginSet("/set", block_info);
+        BatchSettings batch;
+        batch.first_episode = mine.first;
+        batch.num_episodes = mine.last;
+        batch.threads = s_.threads;
+        if (obs_.begin) obs_.begin(spec.name, mine.last - mine.first);
+        const BatchResult r = RunBatch(
+            es, s_.solver, spec.predictor, batch, writer.get(),
+            [&](int64_t done, int64_t, const AggregateMetrics& m) {
+              if (obs_.progress) obs_.progress(done - mine.first, mine.last - mine.first, ProgressDetail(m));
+            },
+            cancel_);
+        if (obs_.end) obs_.end();
+        cancelled = r.cancelled;
+        if (!cancelled) {
+          writer->Finish();
+          part->Commit();
+        }
+        simulated = r.episodes_done;
+      }
+    } catch (const std::exception& e) {
+      failure = e.what();
+    }
+    if (AgreeOnOutcome(ranks_, failure, cancelled)) throw Cancelled{};
+    for (const std::string& n : GatherStrings(ranks_, std::to_string(simulated)))
+      result_.episodes_simulated += std::stoll(n);
+    failure.clear();
+    if (ranks_.rank() == 0) {
+      try {
+        std::unique_ptr<H5Output> joined = H5Output::Create(file, s_.storage);
+        std::unique_ptr<EpisodeSetWriter> writer = joined->BeginSet("/set", info);
+        EpisodeRecord rec;
+        std::vector<std::string> blocks;
+        for (int r = 0; r < ranks_.size(); ++r) {
+          const Block b = BlockOf(spec.episodes, r, ranks_.size());
+          if (b.last == b.first) continue;
+          blocks.push_back(journal_.UnitPath(block_unit(b)));
+          std::unique_ptr<EpisodeSetReader> reader = EpisodeSetReader::Open(blocks.back(), "/set");
+          for (int64_t e = 0; e < b.last - b.first; ++e) {
+            reader->ReadEpisode(e, rec);
+            rec.episode_index = b.first + e;
+            writer->Append(rec);
+          }
+        }
+        writer->Finish();
+        joined->Commit();
+        for (const std::string& b : blocks) std::remove(b.c_str());  // the unit holds them now
+      } catch (const std::exception& e) {
+        failure = e.what();
+      }
+    }
+    AgreeOnOutcome(ranks_, failure, false);
+    return ReadSet(file, std::move(data), keep_states, false);
+  }
+
+  // A set the journal holds, read back episode by episode (`resumed`: it was there before
+  // this run, so it counts and is logged as resumed).
+  SetData ReadSet(const std::string& file, SetData data, bool keep_states, bool resumed = true) {
     std::unique_ptr<EpisodeSetReader> reader = EpisodeSetReader::Open(file, "/set");
     EpisodeRecord rec;
     NullSetWriter null;
@@ -484,6 +592,7 @@ class Runner {
       tee.Append(rec);
     }
     data = Collected(std::move(data), tee);
+    if (!resumed) return data;
     ++result_.units_resumed;
     Log(fmt::format("  {}: {} episodes read back from the journal", data.path, data.episodes.size()));
     return data;
@@ -498,7 +607,7 @@ class Runner {
     copies_.push_back({file, "/model", group});
     PredictorSettings p;
     p.kind = PredictorKind::kLstm;
-    if (journal_.Has(unit)) {
+    if (Held(unit)) {
       p.lstm_model = LoadLstmModel(file, "/model");
       ++result_.units_resumed;
       Log(fmt::format("  predictor {}: read back from the journal", name));
@@ -529,7 +638,7 @@ class Runner {
             obs_.progress(e.epoch, ts.epochs,
                           fmt::format("val {:.5f} m^2{}", e.validation_loss, e.improved ? " *" : ""));
         },
-        {}, cancel_);
+        {}, cancel_, nullptr, {}, &ranks_);
     if (obs_.end) obs_.end();
     if (r.cancelled) throw Cancelled{};
     const double secs = clock.Seconds();
@@ -538,11 +647,21 @@ class Runner {
         "endocp reproduce: predictor {} trained on {} episodes; seed {}; best epoch {} of {}, "
         "validation loss {} m^2",
         name, count, ts.seed, r.best_epoch, r.epochs.size(), r.best_validation_loss);
-    std::unique_ptr<H5Output> part = H5Output::Create(file, s_.storage);
-    part->WithGroup("/model", [&](int64_t id) {
-      WriteLstmModel(*r.model, id, file + ":/model", s_.storage.checksum);
-    });
-    part->Commit();
+    // Every rank has the same model; rank 0 commits it.
+    std::string failure;
+    try {
+      if (ranks_.rank() == 0) {
+        std::unique_ptr<H5Output> part = H5Output::Create(file, s_.storage);
+        part->WithGroup("/model", [&](int64_t id) {
+          WriteLstmModel(*r.model, id, file + ":/model", s_.storage.checksum);
+        });
+        part->Commit();
+      }
+    } catch (const std::exception& e) {
+      if (!ranks_.distributed()) throw;
+      failure = e.what();
+    }
+    AgreeOnOutcome(ranks_, failure, false);
     Log(fmt::format("  predictor {}: {} episodes, {} epochs (best {}), validation loss {:.5f} m^2, "
                     "{:.1f} s",
                     name, count, r.epochs.size(), r.best_epoch, r.best_validation_loss, secs));
@@ -559,27 +678,27 @@ class Runner {
   // it, then the methods.
   void Assemble() {
     WriteRootAttributes();
-    for (const Copy& c : copies_) out_.CopyGroup(c.file, c.src, c.dst);
-    for (const MethodResult& m : result_.methods) WriteMethod(out_, m, n_, h_);
+    for (const Copy& c : copies_) out_->CopyGroup(c.file, c.src, c.dst);
+    for (const MethodResult& m : result_.methods) WriteMethod(*out_, m, n_, h_);
   }
 
   void WriteRootAttributes() {
-    out_.SetStringAttr("/", "format", kRunFileFormat);
-    out_.SetIntAttr("/", "num_agents", n_);
-    out_.SetIntAttr("/", "horizon", h_);
-    out_.SetDoubleAttr("/", "epsilon", s_.conformal.epsilon);
-    out_.SetDoubleAttr("/", "delta", s_.conformal.delta);
-    out_.SetDoubleAttr("/", "phi", s_.phi);
-    out_.SetStringAttr("/", "score_mode", s_.score_mode == ScoreMode::kJoint ? "joint" : "per-agent");
-    out_.SetIntArrayAttr("/", "calibrated_agents",
+    out_->SetStringAttr("/", "format", kRunFileFormat);
+    out_->SetIntAttr("/", "num_agents", n_);
+    out_->SetIntAttr("/", "horizon", h_);
+    out_->SetDoubleAttr("/", "epsilon", s_.conformal.epsilon);
+    out_->SetDoubleAttr("/", "delta", s_.conformal.delta);
+    out_->SetDoubleAttr("/", "phi", s_.phi);
+    out_->SetStringAttr("/", "score_mode", s_.score_mode == ScoreMode::kJoint ? "joint" : "per-agent");
+    out_->SetIntArrayAttr("/", "calibrated_agents",
                          std::vector<int64_t>(calibrated_.begin(), calibrated_.end()));
-    out_.SetStringAttr("/", "collision_unit", n_ > 2 ? "agent-episode" : "episode");
+    out_->SetStringAttr("/", "collision_unit", n_ > 2 ? "agent-episode" : "episode");
     std::string methods;
     for (auto [on, name] : {std::pair{s_.run_ncp, "ncp"}, std::pair{s_.run_bcp, "bcp"},
                             std::pair{s_.run_icp, "icp"}, std::pair{s_.run_iscp, "iscp"}}) {
       if (on) methods += (methods.empty() ? "" : ",") + std::string(name);
     }
-    out_.SetStringAttr("/", "methods", methods);
+    out_->SetStringAttr("/", "methods", methods);
   }
 
   void Finish(MethodResult m) {
@@ -605,9 +724,10 @@ class Runner {
 
   const ProtocolSettings& s_;
   RunJournal& journal_;
-  H5Output& out_;
+  H5Output* out_;  // null but on rank 0
   const ProtocolObserver& obs_;
   const std::atomic<bool>* cancel_;
+  Collective& ranks_;
   const int n_, h_;
   std::vector<int> cp_agents_, calibrated_;
   std::vector<Copy> copies_;  // journal units to copy into the run file, in protocol order
@@ -676,10 +796,10 @@ EvaluationMetrics Evaluate(const std::vector<EpisodeSummary>& episodes, int num_
 }
 
 ProtocolResult RunProtocol(const ProtocolSettings& settings, RunJournal& journal,
-                           H5Output& output, const ProtocolObserver& observer,
-                           const std::atomic<bool>* cancel) {
+                           H5Output* output, const ProtocolObserver& observer,
+                           const std::atomic<bool>* cancel, Collective* processes) {
   settings.Validate();
-  Runner runner(settings, journal, output, observer, cancel);
+  Runner runner(settings, journal, output, observer, cancel, processes);
   return runner.Run();
 }
 

@@ -13,6 +13,7 @@
 
 #include "calibration/conformal.h"
 #include "common/bounds.h"
+#include "common/collective.h"
 #include "engine/calibration_reduce.h"
 #include "engine/episode.h"
 #include "engine/episode_sets.h"
@@ -138,9 +139,21 @@ struct ProtocolObserver {
 // cancelled = true, `output` holds nothing and must not be committed, and the journal keeps
 // the completed units. Throws std::invalid_argument for bad settings, std::runtime_error
 // for I/O failures.
+// With `processes` (several MPI ranks, each calling RunProtocol alike with its view of the
+// journal), every episode set is simulated in blocks, one per rank, and every training is
+// data-parallel over the ranks (LstmTrainer); rank 0 joins each set's blocks into its unit,
+// and only rank 0 is given `output` (the others pass null). The result is the one-process
+// run's, byte for byte. A failure on any rank is thrown on all as AgreedError.
 ProtocolResult RunProtocol(const ProtocolSettings& settings, RunJournal& journal,
-                           H5Output& output, const ProtocolObserver& observer,
-                           const std::atomic<bool>* cancel);
+                           H5Output* output, const ProtocolObserver& observer,
+                           const std::atomic<bool>* cancel,
+                           Collective* processes = nullptr);
+// The one-process form.
+inline ProtocolResult RunProtocol(const ProtocolSettings& settings, RunJournal& journal,
+                                  H5Output& output, const ProtocolObserver& observer,
+                                  const std::atomic<bool>* cancel) {
+  return RunProtocol(settings, journal, &output, observer, cancel, nullptr);
+}
 
 // Evaluation metrics of one set from its per-episode records' summaries; exposed for tests.
 EvaluationMetrics Evaluate(const std::vector<EpisodeSummary>& episodes, int num_agents,

@@ -128,7 +128,7 @@ int main(int argc, char** argv) {
     // rank parses the same line: rank 0 prints.
     if (ranks.rank() != 0) return e.get_exit_code() == 0 ? 0 : 2;
     return app.exit(e) == 0 ? 0 : 2;
-  } catch (const endocp::cli::AgreedError& e) {
+  } catch (const endocp::AgreedError& e) {
     return Fail(ranks, command, e.code == 2 ? "error" : "failed", e.what(), e.code, true);
   } catch (const endocp::cli::UsageError& e) {
     return Fail(ranks, command, "error", e.what(), 2, false);

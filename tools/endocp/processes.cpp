@@ -68,21 +68,5 @@ std::unique_ptr<RunJournal> OpenRunJournal(const std::string& out, const std::st
                      journal->directory(), blind, ranks.size()));
 }
 
-bool AgreeOnOutcome(const std::string& failure, bool cancelled) {
-  Collective& ranks = Processes();
-  if (!ranks.distributed()) return cancelled;
-  const std::vector<std::string> all =
-      GatherStrings(ranks, (cancelled ? "c" : "-") + failure);
-  std::string failures;
-  bool any_cancelled = false;
-  for (int r = 0; r < ranks.size(); ++r) {
-    any_cancelled = any_cancelled || all[r][0] == 'c';
-    if (all[r].size() > 1)
-      failures += fmt::format("{}rank {} of {}: {}", failures.empty() ? "" : "; ", r, ranks.size(),
-                              all[r].substr(1));
-  }
-  if (!failures.empty()) throw AgreedError(1, failures);
-  return any_cancelled;
-}
 
 }  // namespace endocp::cli

@@ -15,6 +15,7 @@
 #include "tools/endocp/config_registry.h"
 #include "tools/endocp/output_mode.h"
 #include "tools/endocp/paper_tables.h"
+#include "tools/endocp/processes.h"
 #include "tools/endocp/progress.h"
 #include "tools/endocp/report_tool.h"
 #include "tools/endocp/shared_options.h"
@@ -311,9 +312,12 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
 
     const CommandOutput console(o.output);
     const std::string config = reg->ToToml("reproduce", true);
-    std::unique_ptr<RunJournal> journal =
-        OpenJournal(o.out, config, o.resume);
-    std::unique_ptr<H5Output> output = CreateOutput(o.out, ps.storage, config, ps.episode.seed);
+    // Under mpirun every rank runs the protocol alike, each set in blocks over the ranks and
+    // each training data-parallel over them; rank 0 alone writes the run file.
+    Collective& ranks = Processes();
+    std::unique_ptr<RunJournal> journal = OpenRunJournal(o.out, config, o.resume);
+    std::unique_ptr<H5Output> output;
+    if (ranks.rank() == 0) output = CreateOutput(o.out, ps.storage, config, ps.episode.seed);
     if (journal->resumed()) fmt::print("resuming the interrupted run in {}\n", journal->directory());
 
     fmt::print("endocp reproduce: {} agents ({}), eps = {}, delta = {}, phi = {}, methods {}, "
@@ -343,7 +347,8 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
       fmt::print("{}\n", line);
       std::fflush(stdout);
     };
-    const ProtocolResult result = RunProtocol(ps, *journal, *output, obs, &g_cancel);
+    const ProtocolResult result = RunProtocol(ps, *journal, output.get(), obs, &g_cancel, &ranks);
+    if (result.cancelled && ranks.rank() != 0) return 130;
     if (result.cancelled) {
       fmt::print(stderr,
                  "endocp reproduce: interrupted during {}; nothing written to {}; the completed "
@@ -352,8 +357,22 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
                  stage, o.out, journal->directory());
       return 130;  // `output` is destroyed uncommitted: its temporary file is removed
     }
-    output->Commit();
-    journal->Remove();
+    if (ranks.distributed()) {
+      std::string failure;  // the other ranks wait for rank 0's commit, so all end alike
+      if (ranks.rank() == 0) {
+        try {
+          output->Commit();
+          journal->Remove();
+        } catch (const std::exception& e) {
+          failure = e.what();
+        }
+      }
+      AgreeOnOutcome(failure, false);
+      if (ranks.rank() != 0) return 0;  // the tables and the report are rank 0's
+    } else {
+      output->Commit();
+      journal->Remove();
+    }
     if (console.tables()) PrintTables(result, o);
     fmt::print("\n{} episodes simulated, {:.0f} s training, {:.0f} s wall{}; run file {}\n",
                result.episodes_simulated, result.training_time_s, result.wall_time_s,

@@ -1,6 +1,7 @@
 // Conformal calibration of per-step radii (paper, "Prediction Region Construction" and
-// Algorithm 1): the dataset-conditional Beta adjustment of eq. (CP_Prediction) and the
-// smoothing filter with its stopping rule. Pure arrays; nothing here knows the engine.
+// Algorithm 1): the order statistic (the dataset-conditional Beta adjustment of eq.
+// (CP_Prediction), or the marginal rank of the q̂ equation), and the smoothing filter with
+// its two readings of the stopping rule. Pure arrays; nothing here knows the engine.
 #pragma once
 
 #include <cstdint>
@@ -10,9 +11,17 @@
 
 namespace endocp {
 
+// Which order statistic q̂ is (docs/reproduction.md, "The open readings as switches").
+enum class RankRule {
+  kPac,       // dataset-conditional: P[coverage ≥ 1 − ε] ≥ 1 − δ over the calibration set
+  kMarginal,  // p = ⌈(K+1)(1−ε)⌉ (the paper's q̂ equation, Algorithm 1 line 1); δ unused
+};
+const char* ToString(RankRule r);  // "pac" | "marginal"
+
 struct ConformalSettings {
   double epsilon = 0.15;  // ε, target misdetection probability, in (0, 1)
   double delta = 0.01;    // δ, probability that the calibration set is unlucky, in (0, 1)
+  RankRule rank = RankRule::kPac;  // the order statistic behind q̂
 
   static constexpr Bounds kProbabilityBounds = Bounds::Open(0, 1);  // of ε and δ
 
@@ -33,8 +42,20 @@ struct ConformalRankChoice {
 };
 ConformalRankChoice DatasetConditionalRank(int64_t k, const ConformalSettings& settings);
 
+// The marginal rank p = ⌈(K+1)(1−ε)⌉ (ConformalRank of scores.h), v = K + 1 − p,
+// ε' = v / (K + 1); p > K (q = ∞) when K < 1/ε − 1.
+ConformalRankChoice MarginalRank(int64_t k, double epsilon);
+
+// The rank settings.rank selects: DatasetConditionalRank or MarginalRank.
+ConformalRankChoice ChooseRank(int64_t k, const ConformalSettings& settings);
+
 // U_(p) of `scores` (reordered) for the rank above; +∞ when too_small().
 double DatasetConditionalQuantile(std::vector<double>& scores, const ConformalSettings& settings);
+
+// max_j ‖a_j − b_j‖₂ over N agents × H steps (row-major (N, H)); equal entries (∞ = ∞
+// too) contribute 0. Throws std::invalid_argument unless both are (N, H).
+double RadiusChange(const std::vector<double>& a, const std::vector<double>& b, int num_agents,
+                    int horizon);
 
 // Algorithm 1's filter for N agents × H steps (row-major (N, H)):
 //   q⁽ʳ⁺¹⁾ = (1 − γ) q⁽ʳ⁾ + γ q̂⁽ʳ⁺¹⁾,   Δq = max_j ‖q̂⁽ʳ⁺¹⁾_j − q⁽ʳ⁾_j‖₂.
@@ -45,5 +66,18 @@ struct SmoothingStep {
 };
 SmoothingStep SmoothRadii(const std::vector<double>& q_prev, const std::vector<double>& q_hat,
                           int num_agents, int horizon, double gamma);
+
+// The two readings of "converged" at iteration r ≥ 1, both against a threshold φ.
+enum class StopRule {
+  kQHat,  // Δq = max_j ‖q̂⁽ʳ⁾_j − q⁽ʳ⁻¹⁾_j‖₂ ≤ φ (Algorithm 1)
+  kQ,     // max_j ‖q⁽ʳ⁾_j − q⁽ʳ⁻¹⁾_j‖₂ ≤ φ (the convergence equation)
+};
+const char* ToString(StopRule r);  // "qhat" | "q"
+
+// The first r in 1..R at which `rule` holds, for the deployed radii q[0..R] and the
+// estimates q_hat[0..R] (q_hat[0] is not read), each (N, H); −1 if it never does.
+int StopIteration(StopRule rule, const std::vector<std::vector<double>>& q,
+                  const std::vector<std::vector<double>>& q_hat, int num_agents, int horizon,
+                  double phi);
 
 }  // namespace endocp

@@ -32,7 +32,7 @@ CalibrationResult CalibrateScores(std::vector<double> scores, int n, int h,
   CalibrationResult r;
   r.num_agents = n;
   r.horizon = h;
-  r.rank = DatasetConditionalRank(k, settings);
+  r.rank = ChooseRank(k, settings);
   r.q.assign(cell, std::numeric_limits<double>::infinity());
   std::vector<double> column(static_cast<size_t>(k));
   for (int j = 0; j < (mode == ScoreMode::kJoint ? 1 : n); ++j) {

@@ -1,6 +1,7 @@
 #include "engine/episode.h"
 
 #include "calibration/scores.h"
+#include "common/enum_names.h"
 
 #include <algorithm>
 #include <cmath>
@@ -15,6 +16,9 @@ static_assert(kMaxPredictedAgents >= kMaxAgents, "predictor must hold every agen
 static_assert(kMaxObstacles >= kMaxAgents - 1, "MPC must hold every other agent");
 
 namespace {
+constexpr EnumName<OnCollision> kOnCollisionNames[] = {{OnCollision::kStop, "stop"},
+                                                       {OnCollision::kContinue, "continue"}};
+
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
 // Distance from p to the segment [a, b].
@@ -26,6 +30,8 @@ double SegmentDistance(const Eigen::Vector2d& p, const Eigen::Vector2d& a,
   return (p - (a + s * ab)).norm();
 }
 }  // namespace
+
+const char* ToString(OnCollision c) { return NameOf(c, kOnCollisionNames); }
 
 int EpisodeSettings::max_steps() const {
   return static_cast<int>(std::floor(max_time / mpc.model.dt + 1e-9));
@@ -135,7 +141,7 @@ void EpisodeWorker::Run(int64_t episode_index, EpisodeRecord& rec) {
       }
       all_in = all_in && in;
     }
-    if (collision) {
+    if (collision && s.on_collision == OnCollision::kStop) {
       rec.status = EpisodeStatus::kCollision;
       break;
     }
@@ -244,7 +250,8 @@ void EpisodeWorker::FinishMetrics(EpisodeRecord& rec) const {
     }
     rec.deviation[i] = sum / rec.num_rows;
   }
-  rec.success = rec.reached_goal[0] && rec.status != EpisodeStatus::kCollision &&
+  // "No collision at any time": with on_collision = continue the status does not say it.
+  rec.success = rec.reached_goal[0] && !AnyCollided(rec.collided.data(), n) &&
                 rec.status != EpisodeStatus::kNonFiniteState;
   EpisodeMaxScores(rec.num_rows, n, settings_.horizon(), rec.state.data(), rec.prediction.data(),
                    rec.scores.data());

@@ -17,12 +17,20 @@
 
 namespace endocp {
 
+// What a collision does to its episode (docs/reproduction.md, "The open readings as switches").
+enum class OnCollision {
+  kStop,      // the episode ends at its first collision (status `collision`)
+  kContinue,  // it runs on through contact to its normal end; `collided` keeps the contact
+};
+const char* ToString(OnCollision c);  // "stop" | "continue"
+
 struct EpisodeSettings {
   ScenarioSettings scenario;          // starts and goals
   MpcSettings mpc;                    // cost, bounds, horizon H, d_safe
   double max_time = 30.0;             // episode time limit [s]
   double goal_radius = 0.3;           // an agent is at its goal within this distance [m]
   double collision_distance = 1.0;    // centres closer than this collide [m] (= d_safe)
+  OnCollision on_collision = OnCollision::kStop;  // end the episode at a collision or run on
   bool others_use_q = false;          // agents 1..N−1 plan with q (true) or with q = 0
   bool ignore_others = false;         // no collision constraints at all (ISCP iteration 0)
   std::vector<double> q;              // (N, H) radius q_{j,k} per predicted agent j [m]

@@ -23,6 +23,14 @@ enum class EpisodeStatus : int8_t {
 inline constexpr int kNumEpisodeStatus = 4;
 const char* ToString(EpisodeStatus s);
 
+// Whether any of the n agents of `collided` (N) took part in a collision: the episode's
+// "collision at any time" (its status says so too only when collisions end episodes).
+inline bool AnyCollided(const int8_t* collided, int n) {
+  for (int i = 0; i < n; ++i)
+    if (collided[i] != 0) return true;
+  return false;
+}
+
 struct EpisodeRecord {
   int64_t episode_index = -1;
   int num_agents = 0;  // N

@@ -10,7 +10,7 @@ namespace endocp {
 void AggregateMetrics::Add(const EpisodeRecord& rec) {
   const int n = rec.num_agents;
   ++episodes;
-  collisions += rec.status == EpisodeStatus::kCollision;
+  collisions += AnyCollided(rec.collided.data(), n);
   for (int i = 0; i < n; ++i) agent_collisions += rec.collided[i] != 0;
   agent_episodes += n;
   if (rec.success) {

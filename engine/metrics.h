@@ -13,7 +13,7 @@ namespace endocp {
 
 struct AggregateMetrics {
   int64_t episodes = 0;
-  int64_t collisions = 0;            // episodes that ended in a collision
+  int64_t collisions = 0;            // episodes with a collision at any time
   int64_t agent_collisions = 0;      // (episode, agent) pairs that collided
   int64_t agent_episodes = 0;        // (episode, agent) pairs
   int64_t successes = 0;             // ego reached its goal without collision

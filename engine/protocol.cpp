@@ -10,6 +10,7 @@
 #include <fmt/format.h>
 
 #include "calibration/wasserstein.h"
+#include "common/enum_names.h"
 #include "common/stopwatch.h"
 #include "engine/batch.h"
 #include "engine/episode_set_reader.h"
@@ -19,6 +20,13 @@
 #include "predictors/lstm_model.h"
 
 namespace endocp {
+
+namespace {
+constexpr EnumName<IscpFirstCalibration> kIscpFirstCalibrationNames[] = {
+    {IscpFirstCalibration::kIgnore, "ignore"}, {IscpFirstCalibration::kInteractive, "interactive"}};
+}  // namespace
+
+const char* ToString(IscpFirstCalibration c) { return NameOf(c, kIscpFirstCalibrationNames); }
 
 void ProtocolSettings::Validate() const {
   episode.Validate();
@@ -203,8 +211,20 @@ void WriteMethod(H5Output& out, const MethodResult& m, int n, int h) {
   out.SetIntAttr(g, "iterations", static_cast<int64_t>(m.rows.size()) - 1);
   out.SetIntAttr(g, "stop_iteration", m.stop_iteration);
   out.SetIntAttr(g, "final_iteration", m.final_iteration);
+  out.SetIntAttr(g, "stop_iteration_qhat", m.stop_iteration_qhat);
+  out.SetIntAttr(g, "stop_iteration_q", m.stop_iteration_q);
   WriteIterations(out, g, m.rows, n, h);
   WriteMetrics(out, g + "/metrics", m.rows, h);
+}
+
+// The first row of `m` at which `rule` holds for threshold φ; −1 if none.
+int StopIterationOf(const MethodResult& m, StopRule rule, double phi, int n, int h) {
+  std::vector<std::vector<double>> q, q_hat;
+  for (const IterationResult& row : m.rows) {
+    q.push_back(row.q);
+    q_hat.push_back(row.q_hat);
+  }
+  return StopIteration(rule, q, q_hat, n, h, phi);
 }
 
 class Runner {
@@ -307,12 +327,14 @@ class Runner {
       std::vector<const SetData*> data;
       for (const SetData& d : tune) data.push_back(&d);
       current = Train(fmt::format("iscp_{}", r), data);
+      // Row 0's q is 0: the interactive reading of D_cal^(1) is π(0).
+      const bool ignore = r == 1 && s_.iscp_first_calibration == IscpFirstCalibration::kIgnore;
       SetSpec cal{fmt::format("iscp/iter_{}/cal", r), SetRole::kCalibration, s_.iteration_cal,
                   prev.q, current,
                   fmt::format("ISCP D_cal^({}): {}, predictor {}", r,
-                              r == 1 ? "agents ignore each other" : fmt::format("pi(q^({}))", r - 1),
+                              ignore ? "agents ignore each other" : fmt::format("pi(q^({}))", r - 1),
                               r)};
-      cal.ignore_others = r == 1;
+      cal.ignore_others = ignore;
       return std::make_pair(RunSet(cal), current);
     });
   }
@@ -332,8 +354,8 @@ class Runner {
       row.iteration = r;
       if (r >= 2 && m.rows.back().delta_q > 0) row.contraction = row.delta_q / m.rows.back().delta_q;
       Test(fmt::format("{}/iter_{}/test", name, r), predictor, row);
-      if (m.stop_iteration < 0 && row.delta_q <= s_.phi) m.stop_iteration = r;
       m.rows.push_back(std::move(row));
+      if (m.stop_iteration < 0) m.stop_iteration = StopIterationOf(m, s_.stop_rule, s_.phi, n_, h_);
       prev_scores = std::move(scores);
       const bool stopped = m.stop_iteration >= 0;
       if ((stopped && r >= m.stop_iteration + s_.extra_iterations) ||
@@ -341,6 +363,8 @@ class Runner {
         break;
     }
     m.final_iteration = m.stop_iteration >= 0 ? m.stop_iteration : m.rows.back().iteration;
+    m.stop_iteration_qhat = StopIterationOf(m, StopRule::kQHat, s_.phi, n_, h_);
+    m.stop_iteration_q = StopIterationOf(m, StopRule::kQ, s_.phi, n_, h_);
     Finish(std::move(m));
   }
 
@@ -571,6 +595,11 @@ class Runner {
     out_.SetDoubleAttr("/", "delta", s_.conformal.delta);
     out_.SetDoubleAttr("/", "phi", s_.phi);
     out_.SetStringAttr("/", "score_mode", s_.score_mode == ScoreMode::kJoint ? "joint" : "per-agent");
+    out_.SetStringAttr("/", "rank", ToString(s_.conformal.rank));
+    out_.SetStringAttr("/", "stop_rule", ToString(s_.stop_rule));
+    out_.SetStringAttr("/", "iscp_first_calibration", ToString(s_.iscp_first_calibration));
+    out_.SetStringAttr("/", "on_collision", ToString(s_.episode.on_collision));
+    out_.SetDoubleAttr("/", "collision_distance", s_.episode.collision_distance);
     out_.SetIntArrayAttr("/", "calibrated_agents",
                          std::vector<int64_t>(calibrated_.begin(), calibrated_.end()));
     out_.SetStringAttr("/", "collision_unit", n_ > 2 ? "agent-episode" : "episode");
@@ -631,7 +660,7 @@ EvaluationMetrics Evaluate(const std::vector<EpisodeSummary>& episodes, int num_
   std::vector<int64_t> miss(horizon, 0);
   for (const EpisodeSummary& e : episodes) {
     m.status_count[e.status] += 1;
-    coll_ep += e.status == static_cast<int8_t>(EpisodeStatus::kCollision);
+    coll_ep += AnyCollided(e.collided.data(), num_agents);
     for (int i = 0; i < num_agents; ++i) coll_agent += e.collided[i] != 0;
     if (e.success) {
       ++succ;

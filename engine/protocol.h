@@ -39,12 +39,21 @@ inline LstmTrainSettings ProtocolTrainSettings() {
   return s;
 }
 
+// The policy behind ISCP's r = 1 calibration set (docs/reproduction.md, "The open readings
+// as switches"): Algorithm 1 collects D_cal^(1) with π(q⁽⁰⁾), and ISCP's q⁽⁰⁾ policy is
+// the one that ignores the others.
+enum class IscpFirstCalibration {
+  kIgnore,       // the agents ignore each other, as in iteration 0's data
+  kInteractive,  // π(0): the agents avoid each other's predictions with q = 0
+};
+const char* ToString(IscpFirstCalibration c);  // "ignore" | "interactive"
+
 struct ProtocolSettings {
   EpisodeSettings episode;      // world, MPC, seed, others_use_q; q and ignore_others are per set
   SolverSettings solver;
   // Every predictor training (BCP and each ISCP iteration); horizon = episode's H.
   LstmTrainSettings train = ProtocolTrainSettings();
-  ConformalSettings conformal;  // ε, δ
+  ConformalSettings conformal;  // ε, δ and the rank rule
   ScoreMode score_mode = ScoreMode::kPerAgent;
   int64_t tune_episodes = 1000;   // |D_tune^BCP|
   int64_t cal_episodes = 1000;    // |D_cal^BCP|
@@ -54,6 +63,8 @@ struct ProtocolSettings {
   double gamma_icp = 0.8;         // smoothing γ of ICP
   double gamma_iscp = 0.9;        // smoothing γ of ISCP
   double phi = 0.1;               // stopping threshold φ on Δq
+  StopRule stop_rule = StopRule::kQHat;  // which change Δq is: q̂⁽ʳ⁾ − q⁽ʳ⁻¹⁾ or q⁽ʳ⁾ − q⁽ʳ⁻¹⁾
+  IscpFirstCalibration iscp_first_calibration = IscpFirstCalibration::kIgnore;  // ISCP's D_cal^(1)
   int max_iterations = 8;         // iteration cap per iterative method (rows 1..cap)
   int extra_iterations = 0;       // iterations run past the stop (the paper's γ study)
   double radius_cap = 10.0;       // deployed radii are clipped here when q̂ = ∞ (set too small) [m]
@@ -105,8 +116,12 @@ struct MethodResult {
   std::string name;             // "ncp", "bcp", "icp", "iscp"
   double gamma = 1.0;
   std::vector<IterationResult> rows;  // r = 0..R
-  int stop_iteration = -1;      // first r with Δq ≤ φ; −1 if never
+  int stop_iteration = -1;      // first r at which the stop rule in force holds; −1 if never
   int final_iteration = 0;      // the row reported in the comparison table
+  // Where each stop rule holds first among the rows run (−1 if it never does): one is
+  // stop_iteration, the other where the other reading would have stopped.
+  int stop_iteration_qhat = -1;  // ‖q̂⁽ʳ⁾ − q⁽ʳ⁻¹⁾‖ ≤ φ (Algorithm 1)
+  int stop_iteration_q = -1;     // ‖q⁽ʳ⁾ − q⁽ʳ⁻¹⁾‖ ≤ φ
 };
 
 struct ProtocolResult {

@@ -253,6 +253,7 @@ TEST_F(ConfigRoundTrip, SimulateKeysGiveTheSameOutputFileAsTheirOptions) {
              {"predictor", "\"lstm\""},
              {"model", "\"" + model + "\""},
              {"q-agent", "[\"1=0.3\"]"},
+             {"on-collision", "\"continue\""},
              {"episode-range", "\"1:2\""},
              {"out", "\"" + Path("other.h5") + "\""}},
             {{"predictor", {{"--model", model}}}, {"solver", {{"--max-time", "0.5"}}}}};
@@ -281,7 +282,8 @@ TEST_F(ConfigRoundTrip, CalibrateKeysPrintTheSameRadiiAsTheirOptions) {
   Command c{"calibrate",
             {{"--in", Path("data.h5")}, {"--eps", "0.4"}, {"--delta", "0.3"}},
             Result::kStdout,
-            {{"in", "\"" + Path("other.h5") + "\""}, {"group", "\"/g\""}, {"score", "\"joint\""}},
+            {{"in", "\"" + Path("other.h5") + "\""}, {"group", "\"/g\""}, {"score", "\"joint\""},
+             {"rank", "\"marginal\""}},
             {{"group", {{"--in", Path("grouped.h5")}}}, {"quiet", {{"--json", ""}}}}};
   Check(c);
 }
@@ -292,6 +294,10 @@ TEST_F(ConfigRoundTrip, ReproduceKeysGiveTheSameConfigurationAsTheirOptions) {
             Result::kPrintConfigOnly,
             {{"solver", "\"ipopt\""},
              {"score", "\"joint\""},
+             {"rank", "\"marginal\""},
+             {"stop-rule", "\"q\""},
+             {"iscp-first-calibration", "\"interactive\""},
+             {"on-collision", "\"continue\""},
              {"methods", "[\"ncp\"]"},
              {"out", "\"x.h5\""},
              {"report-dir", "\"figures\""},

@@ -8,6 +8,7 @@
 #include "tools/endocp/commands.h"
 #include "tools/endocp/config_registry.h"
 #include "tools/endocp/output_mode.h"
+#include "tools/endocp/shared_options.h"
 
 namespace endocp::cli {
 namespace {
@@ -60,6 +61,7 @@ std::function<int()> RegisterCalibrate(CLI::App& app) {
            "Target misdetection probability epsilon");
   reg->Add("delta", o.conformal.delta, ConformalSettings::kProbabilityBounds,
            "Probability delta that the calibration set is unlucky");
+  RegisterRankOption(*reg, o.conformal.rank);
   reg->AddChoice("score", o.score, {ScoreMode::kPerAgent, ScoreMode::kJoint},
                  "per-agent (q per predicted agent) or joint (max over agents)");
   RegisterOutputOptions(*reg, o.output,

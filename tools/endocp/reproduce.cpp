@@ -104,6 +104,15 @@ std::string Upper(std::string s) {
   return s;
 }
 
+std::string StopText(int r) { return r >= 0 ? std::to_string(r) : "never"; }
+
+// Where each reading of the stop rule holds first among the rows run.
+std::string StopRulesText(const MethodResult& m) {
+  return fmt::format("||q_hat^(r) - q^(r-1)|| <= phi first at r = {}, ||q^(r) - q^(r-1)|| <= phi "
+                     "at r = {}",
+                     StopText(m.stop_iteration_qhat), StopText(m.stop_iteration_q));
+}
+
 void PrintTables(const ProtocolResult& r, const ReproduceOptions& o) {
   const PaperTables* paper = PaperTablesFor(r.num_agents);
   const bool have = paper != nullptr;
@@ -133,10 +142,9 @@ void PrintTables(const ProtocolResult& r, const ReproduceOptions& o) {
     const std::vector<PaperStepRow>* psteps =
         have ? (std::string(name) == "icp" ? &paper->icp_steps : &paper->iscp_steps) : nullptr;
     fmt::print("\nPerformance metrics over iterations of the {} framework (gamma = {}; stop at "
-               "r = {}){}\n",
-               Upper(name), m->gamma,
-               m->stop_iteration >= 0 ? std::to_string(m->stop_iteration) : "never",
-               have ? "; ours | paper" : "");
+               "r = {} by the {} rule; {}){}\n",
+               Upper(name), m->gamma, StopText(m->stop_iteration), ToString(o.protocol.stop_rule),
+               StopRulesText(*m), have ? "; ours | paper" : "");
     MetricsHeader("r", have);
     for (const IterationResult& row : m->rows) {
       const PaperMetrics* p = nullptr;
@@ -244,6 +252,7 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
            "Target misdetection probability epsilon");
   reg->Add("delta", ps.conformal.delta, ConformalSettings::kProbabilityBounds,
            "Probability delta that a calibration set is unlucky (Beta adjustment)");
+  RegisterRankOption(*reg, ps.conformal.rank);
   reg->AddChoice("score", ps.score_mode, {ScoreMode::kPerAgent, ScoreMode::kJoint},
                  "Radii per predicted agent (per-agent) or one set for all (joint)");
   reg->Add("tune-episodes", ps.tune_episodes, Protocol::kEpisodeCountBounds,
@@ -260,6 +269,17 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
   reg->Add("gamma-icp", ps.gamma_icp, Protocol::kGammaBounds, "Smoothing gamma of ICP");
   reg->Add("gamma-iscp", ps.gamma_iscp, Protocol::kGammaBounds, "Smoothing gamma of ISCP");
   reg->Add("phi", ps.phi, Protocol::kPhiBounds, "Stop when dq <= phi [m]");
+  reg->AddChoice("stop-rule", ps.stop_rule, {StopRule::kQHat, StopRule::kQ},
+                 "What dq is: qhat = ||q_hat^(r) - q^(r-1)||, Algorithm 1's dq (the default); q "
+                 "= ||q^(r) - q^(r-1)||, the paper's convergence equation (= gamma times the "
+                 "former unless radii are capped, so it stops no later). The run file and the "
+                 "tables give the iteration at which each rule stops");
+  reg->AddChoice("iscp-first-calibration", ps.iscp_first_calibration,
+                 {IscpFirstCalibration::kIgnore, IscpFirstCalibration::kInteractive},
+                 "The policy of ISCP's r = 1 calibration set. Algorithm 1 collects D_cal^(r) "
+                 "with pi(q^(r-1)), and ISCP's iteration 0 is 'agents ignoring other agents': "
+                 "ignore = the agents ignore each other (the default, q^(0)'s policy as iteration "
+                 "0 runs it); interactive = pi(0), the agents avoid each other's predictions");
   reg->Add("max-iterations", ps.max_iterations, Protocol::kMaxIterationsBounds,
            "Iteration cap of ICP and ISCP when dq never reaches phi");
   reg->Add("extra-iterations", ps.extra_iterations, Protocol::kExtraIterationsBounds,
@@ -321,6 +341,11 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
                ps.episode.num_agents(),
                ps.episode.others_use_q ? "every agent uses CP" : "only the ego uses CP",
                ps.conformal.epsilon, ps.conformal.delta, ps.phi, fmt::join(o.methods, " "), o.out);
+    fmt::print("  open readings (docs/reproduction.md): rank = {}, stop-rule = {}, "
+               "iscp-first-calibration = {}, on-collision = {}, collision-distance = {} m\n",
+               ToString(ps.conformal.rank), ToString(ps.stop_rule),
+               ToString(ps.iscp_first_calibration), ToString(ps.episode.on_collision),
+               ps.episode.collision_distance);
     std::fflush(stdout);
     const Stopwatch clock;
     std::unique_ptr<Progress> progress;

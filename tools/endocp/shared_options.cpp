@@ -32,7 +32,15 @@ void RegisterWorldOptions(ConfigRegistry& reg, EpisodeSettings& episode, SolverS
           "Goal region radius [m]");
   reg.Add("collision-distance", episode.collision_distance,
           EpisodeSettings::kCollisionDistanceBounds,
-          "Centre distance below which two agents collide [m]");
+          "Centre distance below which two agents collide [m]. The paper names no collision "
+          "distance apart from the safe distance of its constraint; the default reads them as "
+          "one (= --safe-distance's default, 1 m)");
+  reg.AddChoice("on-collision", episode.on_collision, {OnCollision::kStop, OnCollision::kContinue},
+                "stop: an episode ends at its first collision (status collision; the default, "
+                "as before this option existed); continue: it runs on through contact to its "
+                "normal end (all_at_goal or timeout), its rows after the contact are stored and "
+                "scored, and 'collided' records the contact. The paper counts collisions 'at "
+                "any time' over 'the entire trajectory' and does not say which it did");
   reg.Add("horizon", mpc.horizon, MpcSettings::kHorizonBounds,
           "MPC and prediction horizon H [steps]");
   reg.Add("safe-distance", mpc.safe_distance, MpcSettings::kSafeDistanceBounds,
@@ -77,6 +85,15 @@ void RegisterLstmOptions(ConfigRegistry& reg, LstmTrainSettings& train, const st
   reg.Add(p + "gradient-chunks", train.gradient_chunks, Train::kGradientChunksBounds,
           "Fixed partition of each batch for the parallel gradient (changing it changes the "
           "rounding)");
+}
+
+void RegisterRankOption(ConfigRegistry& reg, RankRule& rank) {
+  reg.AddChoice("rank", rank, {RankRule::kPac, RankRule::kMarginal},
+                "Order statistic of q_hat: pac = the dataset-conditional rank p = K + 1 - v, v the "
+                "largest integer with Beta^-1_{K+1-v,v}(delta) >= 1 - eps (coverage >= 1 - eps "
+                "with probability >= 1 - delta over the calibration set; the default); marginal "
+                "= p = ceil((K+1)(1-eps)), the paper's q_hat equation and Algorithm 1 line 1 "
+                "(coverage >= 1 - eps on average; delta unused). p > K gives q = inf");
 }
 
 void RegisterChecksumOption(ConfigRegistry& reg, bool& no_checksum) {

@@ -6,6 +6,7 @@
 
 #include <string>
 
+#include "calibration/conformal.h"
 #include "engine/episode.h"
 #include "predictors/lstm_trainer.h"
 #include "solvers/mpc_solver.h"
@@ -20,6 +21,9 @@ void RegisterWorldOptions(ConfigRegistry& reg, EpisodeSettings& episode, SolverS
 // The LSTM and its training. `prefix` is put before every key ("train-" in reproduce).
 // model.neighbours, horizon and threads are the caller's.
 void RegisterLstmOptions(ConfigRegistry& reg, LstmTrainSettings& train, const std::string& prefix);
+
+// --rank, the order statistic of every calibration (`calibrate` and `reproduce`).
+void RegisterRankOption(ConfigRegistry& reg, RankRule& rank);
 
 // --no-checksum, bound to `no_checksum`; the caller sets its H5Settings.checksum (or the
 // model writer's) to its negation. A provenance key, so a resume must repeat it.

@@ -182,6 +182,8 @@ json ReproduceJson(const ProtocolResult& r, const std::string& run_file) {
                        {"gamma", m.gamma},
                        {"stop_iteration", m.stop_iteration >= 0 ? json(m.stop_iteration) : json(nullptr)},
                        {"final_iteration", m.final_iteration},
+                       {"stop_iteration_qhat", m.stop_iteration_qhat >= 0 ? json(m.stop_iteration_qhat) : json(nullptr)},
+                       {"stop_iteration_q", m.stop_iteration_q >= 0 ? json(m.stop_iteration_q) : json(nullptr)},
                        {"paper", std::move(method_paper)},
                        {"rows", std::move(rows)}});
   }

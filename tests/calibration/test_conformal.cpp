@@ -32,6 +32,48 @@ TEST(DatasetConditionalRank, IsTheLargestValidVByBruteForce) {
   }
 }
 
+// The smallest p with p ≥ (K+1)(1−ε) for ε = a/100, by counting up over the integers in
+// exact integer arithmetic: p·100 ≥ (K+1)(100−a).
+int64_t BruteForceMarginalRank(int64_t k, int a) {
+  int64_t p = 0;
+  while (p * 100 < (k + 1) * (100 - a)) ++p;
+  return p;
+}
+
+TEST(MarginalRank, IsTheSmallestIntegerAboveTheQuantileByCounting) {
+  for (int64_t k = 0; k <= 1200; k += (k < 300 ? 1 : 37)) {
+    for (int a = 1; a < 100; ++a) {
+      const double eps = a / 100.0;
+      const int64_t want = BruteForceMarginalRank(k, a);
+      for (const ConformalRankChoice& c :
+           {MarginalRank(k, eps), ChooseRank(k, {eps, 0.3, RankRule::kMarginal})}) {
+        ASSERT_EQ(c.p, want) << "K=" << k << " eps=" << eps;
+        ASSERT_EQ(c.k, k);
+        ASSERT_EQ(c.v, k + 1 - want);
+        ASSERT_DOUBLE_EQ(c.epsilon_effective, static_cast<double>(k + 1 - want) / (k + 1));
+        ASSERT_EQ(c.too_small(), want > k);
+      }
+    }
+  }
+  // δ plays no part in the marginal rank; the default rule is still the PAC one.
+  EXPECT_EQ(ChooseRank(250, {0.15, 0.01, RankRule::kMarginal}).p,
+            ChooseRank(250, {0.15, 0.4, RankRule::kMarginal}).p);
+  EXPECT_EQ(ChooseRank(250, {0.15, 0.01}).p, DatasetConditionalRank(250, {0.15, 0.01}).p);
+  EXPECT_EQ(ChooseRank(250, {0.15, 0.01}).p, 226);  // docs/protocol.md
+  EXPECT_EQ(ChooseRank(250, {0.15, 0.01, RankRule::kMarginal}).p, 214);  // ⌈251 · 0.85⌉
+  EXPECT_THROW(MarginalRank(-1, 0.1), std::invalid_argument);
+  EXPECT_THROW(ChooseRank(10, {1.5, 0.1, RankRule::kMarginal}), std::invalid_argument);
+}
+
+TEST(MarginalRank, NeverMoreConservativeThanThePacRank) {
+  for (int64_t k : {20, 100, 250, 1000}) {
+    for (double eps : {0.1, 0.15, 0.3}) {
+      EXPECT_LE(MarginalRank(k, eps).p, DatasetConditionalRank(k, {eps, 0.01}).p)
+          << "K=" << k << " eps=" << eps;
+    }
+  }
+}
+
 TEST(DatasetConditionalRank, MonotoneInDeltaAndK) {
   for (double eps : {0.1, 0.15}) {
     double prev = -1;
@@ -112,6 +154,41 @@ TEST(SmoothRadii, MaxOverAgentsAndInfiniteRadii) {
   EXPECT_TRUE(std::isinf(t.q[0]));
   EXPECT_EQ(t.q[1], 2.0);  // γ = 1 takes the estimate, no 0·∞
   EXPECT_THROW(SmoothRadii(prev, hat, 2, 2, 1.5), std::invalid_argument);
+}
+
+// The two readings of the stop rule on a hand-made run, N = 1, H = 1, γ = 0.5, φ = 0.2:
+//   r   q̂⁽ʳ⁾   q⁽ʳ⁾ = (q⁽ʳ⁻¹⁾ + q̂⁽ʳ⁾)/2   |q̂⁽ʳ⁾ − q⁽ʳ⁻¹⁾|   |q⁽ʳ⁾ − q⁽ʳ⁻¹⁾|
+//   0    –     0
+//   1   1.0    0.5                        1.0              0.5
+//   2   0.8    0.65                       0.3              0.15   ← q rule stops
+//   3   0.7    0.675                      0.05             0.025  ← q̂ rule stops
+TEST(StopIteration, TheTwoReadingsStopAtDifferentIterations) {
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  const std::vector<std::vector<double>> q{{0.0}, {0.5}, {0.65}, {0.675}};
+  const std::vector<std::vector<double>> q_hat{{nan}, {1.0}, {0.8}, {0.7}};
+  EXPECT_EQ(StopIteration(StopRule::kQHat, q, q_hat, 1, 1, 0.2), 3);
+  EXPECT_EQ(StopIteration(StopRule::kQ, q, q_hat, 1, 1, 0.2), 2);
+  // φ below every change: neither stops; φ at a change itself (0.5, exact in binary): ≤ holds there.
+  EXPECT_EQ(StopIteration(StopRule::kQHat, q, q_hat, 1, 1, 0.01), -1);
+  EXPECT_EQ(StopIteration(StopRule::kQ, q, q_hat, 1, 1, 0.01), -1);
+  EXPECT_EQ(StopIteration(StopRule::kQ, q, q_hat, 1, 1, 0.5), 1);
+  EXPECT_EQ(StopIteration(StopRule::kQHat, q, q_hat, 1, 1, 0.31), 2);
+  // The row-0 estimate (NaN) is never read, and a run of row 0 alone never stops.
+  EXPECT_EQ(StopIteration(StopRule::kQHat, {{0.0}}, {{nan}}, 1, 1, 1e9), -1);
+  EXPECT_THROW(StopIteration(StopRule::kQ, q, {{nan}}, 1, 1, 0.2), std::invalid_argument);
+}
+
+TEST(StopIteration, NormIsTheLargestAgentsEuclideanNorm) {
+  // N = 2, H = 2. r = 1: agent 0 changes by (3, 4) → 5 in q̂, (1.5, 2) → 2.5 in q; agent 1
+  // by (0.6, 0.8) → 1 in q̂ and 0.5 in q. The maximum over agents is agent 0's.
+  const std::vector<std::vector<double>> q{{0, 0, 1, 1}, {1.5, 2, 1.3, 1.4}};
+  const std::vector<std::vector<double>> q_hat{{0, 0, 0, 0}, {3, 4, 1.6, 1.8}};
+  EXPECT_EQ(StopIteration(StopRule::kQHat, q, q_hat, 2, 2, 5.0), 1);
+  EXPECT_EQ(StopIteration(StopRule::kQHat, q, q_hat, 2, 2, 4.99), -1);
+  EXPECT_EQ(StopIteration(StopRule::kQ, q, q_hat, 2, 2, 2.5), 1);
+  EXPECT_EQ(StopIteration(StopRule::kQ, q, q_hat, 2, 2, 2.49), -1);
+  EXPECT_DOUBLE_EQ(RadiusChange(q_hat[1], q[0], 2, 2), 5.0);
+  EXPECT_DOUBLE_EQ(RadiusChange(q[1], q[0], 2, 2), 2.5);
 }
 
 }  // namespace

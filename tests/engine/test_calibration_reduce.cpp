@@ -149,6 +149,33 @@ TEST(CalibrateScores, ReturnsThePthSmallestOfAKnownPermutation) {
   }
 }
 
+// rank = marginal: q is the p-th smallest score, p = the smallest integer with
+// p ≥ (K+1)(1−ε), found by counting (ε = a/20 exactly: p·20 ≥ (K+1)(20−a)), the scores
+// sorted by the test; p > K gives +∞, as for too-small PAC sets.
+TEST(CalibrateScores, MarginalRankIsThePthSmallestScoreByCountingAndSorting) {
+  std::mt19937_64 gen(23);
+  std::uniform_real_distribution<double> u(0.0, 3.0);
+  const int n = 2, h = 3;
+  for (int64_t k = 1; k <= 90; k += 7) {
+    std::vector<double> scores(static_cast<size_t>(k) * n * h);
+    for (double& x : scores) x = u(gen);
+    for (int a = 1; a < 20; a += 3) {
+      int64_t p = 1;
+      while (p * 20 < (k + 1) * (20 - a)) ++p;
+      const ConformalSettings cs{a / 20.0, 0.05, RankRule::kMarginal};
+      const CalibrationResult r = CalibrateScores(scores, n, h, cs, ScoreMode::kPerAgent);
+      ASSERT_EQ(r.rank.p, p) << "K=" << k << " eps=" << cs.epsilon;
+      for (int c = 0; c < n * h; ++c) {
+        std::vector<double> column(k);
+        for (int64_t i = 0; i < k; ++i) column[i] = scores[static_cast<size_t>(i) * n * h + c];
+        std::sort(column.begin(), column.end());
+        const double want = p > k ? INFINITY : column[p - 1];
+        ASSERT_EQ(r.q[c], want) << "K=" << k << " eps=" << cs.epsilon << " column " << c;
+      }
+    }
+  }
+}
+
 // With uniform scores the conditional coverage of a radius q is q itself, so "coverage
 // ≥ 1 − ε" happens with the exact probability P[Binomial(K, 1 − ε) ≤ p − 1] for rank p.
 // The observed frequency must lie within 4σ of it on both sides, and the test is sized so

@@ -1,9 +1,12 @@
 // Closed-loop episodes against physical facts and exact references.
+#include <algorithm>
 #include <cmath>
+#include <vector>
 
 #include <gtest/gtest.h>
 
 #include "engine/episode.h"
+#include "engine/metrics.h"
 
 namespace endocp {
 namespace {
@@ -122,6 +125,134 @@ TEST(Episode, PerfectPredictionOfANonReactiveAgentNeverCollides) {
     EXPECT_TRUE(reached) << ToString(kind) << " offset " << offset;
   }
   }
+}
+
+// Smallest centre distance between any two agents at row t of `rec`.
+double RowDistance(const EpisodeRecord& rec, int t) {
+  double d = INFINITY;
+  const double* x = rec.StateRow(t);
+  for (int i = 0; i < rec.num_agents; ++i)
+    for (int j = i + 1; j < rec.num_agents; ++j)
+      d = std::min(d, std::hypot(x[4 * i] - x[4 * j], x[4 * i + 1] - x[4 * j + 1]));
+  return d;
+}
+
+// U_{j,k} = max over every row t of the episode with t + k stored and a finite prediction
+// at t, by a plain loop over the stored rows.
+std::vector<double> NaiveScores(const EpisodeRecord& rec) {
+  const int n = rec.num_agents, h = rec.horizon;
+  std::vector<double> u(static_cast<size_t>(n) * h, 0.0);
+  for (int t = 0; t < rec.num_rows; ++t) {
+    for (int j = 0; j < n; ++j) {
+      for (int k = 1; k <= h && t + k < rec.num_rows; ++k) {
+        const double* pred = rec.PredictionRow(t) + (j * h + k - 1) * 2;
+        if (!std::isfinite(pred[0])) continue;
+        const double* y = rec.StateRow(t + k) + 4 * j;
+        u[j * h + k - 1] = std::max(u[j * h + k - 1], std::hypot(y[0] - pred[0], y[1] - pred[1]));
+      }
+    }
+  }
+  return u;
+}
+
+// Agents that ignore each other drive straight across the circle and meet near its centre.
+// With on_collision = stop the episode ends there; with continue it runs on through the
+// contact to its normal end, keeps every row and scores them, and `collided` says so.
+TEST(Episode, ContinuedEpisodesHoldTheRowsAfterTheirCollision) {
+  EpisodeSettings stop = TwoAgents();
+  stop.ignore_others = true;
+  EpisodeSettings cont = stop;
+  cont.on_collision = OnCollision::kContinue;
+  EpisodeWorker ws(stop, SolverSettings{}, PredictorSettings{});
+  EpisodeWorker wc(cont, SolverSettings{}, PredictorSettings{});
+  EpisodeRecord a, b;
+  EpisodeWorker::AllocateRecord(stop, a);
+  EpisodeWorker::AllocateRecord(cont, b);
+  int collided_episodes = 0;
+  for (int64_t e = 0; e < 12; ++e) {
+    ws.Run(e, a);
+    wc.Run(e, b);
+    // The contact, found in the continued episode's rows: the first row closer than the
+    // collision distance.
+    int contact = -1;
+    for (int t = 0; t < b.num_rows && contact < 0; ++t)
+      if (RowDistance(b, t) < stop.collision_distance) contact = t;
+    AggregateMetrics m;
+    m.Add(b);
+    if (contact < 0) {
+      EXPECT_NE(a.status, EpisodeStatus::kCollision) << "episode " << e;
+      EXPECT_EQ(a.num_rows, b.num_rows) << "episode " << e;
+      EXPECT_EQ(m.collisions, 0);
+      continue;
+    }
+    ++collided_episodes;
+    SCOPED_TRACE("episode " + std::to_string(e) + ", contact at row " + std::to_string(contact));
+    EXPECT_EQ(a.status, EpisodeStatus::kCollision);
+    EXPECT_EQ(a.num_rows, contact + 1) << "stop ends at the contact";
+    EXPECT_GT(b.num_rows, contact + 1) << "continue runs past it";
+    EXPECT_TRUE(b.status == EpisodeStatus::kAllAtGoal || b.status == EpisodeStatus::kTimeout)
+        << ToString(b.status);
+    EXPECT_TRUE(b.collided[0] && b.collided[1]);
+    EXPECT_FALSE(b.success) << "no collision at any time is part of success";
+    EXPECT_TRUE(b.reached_goal[0]) << "agents that ignore each other pass through and arrive";
+    EXPECT_EQ(m.collisions, 1);
+    EXPECT_EQ(m.successes, 0);
+    // Up to the contact both runs are the same episode.
+    for (int t = 0; t <= contact; ++t)
+      for (int c = 0; c < 8; ++c) ASSERT_EQ(a.StateRow(t)[c], b.StateRow(t)[c]) << "t=" << t;
+    for (int t = contact + 1; t < b.num_rows; ++t)
+      for (int c = 0; c < 8; ++c) ASSERT_TRUE(std::isfinite(b.StateRow(t)[c])) << "t=" << t;
+    // The scores are over every stored row, those after the contact too.
+    const std::vector<double> want = NaiveScores(b);
+    for (size_t i = 0; i < want.size(); ++i) EXPECT_DOUBLE_EQ(b.scores[i], want[i]) << i;
+    EXPECT_EQ(std::vector<double>(a.scores.begin(), a.scores.begin() + want.size()), NaiveScores(a));
+  }
+  EXPECT_GE(collided_episodes, 3) << "the scenario must collide for this test to mean anything";
+}
+
+// The collision distance only decides what counts as a collision, never how agents plan.
+// So an episode collides at distance d exactly when the closest approach of its
+// uninterrupted trajectory (collision distance 0, run on) is below d: the collision count
+// on a fixed set grows with d, by precisely the episodes whose approach lies in between.
+TEST(Episode, CollisionDistanceCountsTheApproachesBelowIt) {
+  constexpr int kEpisodes = 30;
+  EpisodeSettings ref = TwoAgents();  // interacting agents, q = 0, constant velocity
+  ref.collision_distance = 0.0;
+  ref.on_collision = OnCollision::kContinue;
+  EpisodeRecord rec;
+  EpisodeWorker::AllocateRecord(ref, rec);
+  std::vector<double> approach(kEpisodes);
+  {
+    EpisodeWorker w(ref, SolverSettings{}, PredictorSettings{});
+    for (int e = 0; e < kEpisodes; ++e) {
+      w.Run(e, rec);
+      double d = INFINITY;
+      for (int t = 0; t < rec.num_rows; ++t) d = std::min(d, RowDistance(rec, t));
+      approach[e] = d;
+      EXPECT_FALSE(rec.collided[0]) << "nothing is closer than 0";
+    }
+  }
+  std::vector<int> counts;
+  for (double d : {0.8, 0.9, 1.0, 1.1, 1.2}) {
+    EpisodeSettings s = TwoAgents();
+    s.collision_distance = d;
+    EpisodeWorker w(s, SolverSettings{}, PredictorSettings{});
+    int count = 0;
+    for (int e = 0; e < kEpisodes; ++e) {
+      w.Run(e, rec);
+      const bool collided = rec.status == EpisodeStatus::kCollision;
+      EXPECT_EQ(collided, approach[e] < d) << "d=" << d << " episode " << e << " approach "
+                                           << approach[e];
+      count += collided;
+    }
+    if (!counts.empty()) {
+      EXPECT_GE(count, counts.back()) << "d=" << d;
+    }
+    counts.push_back(count);
+  }
+  RecordProperty("collisions_at_0.8_0.9_1.0_1.1_1.2", ::testing::PrintToString(counts));
+  EXPECT_LT(counts.front(), counts.back()) << "the set must contain approaches between 0.8 and "
+                                              "1.2 m for this test to mean anything";
 }
 
 TEST(Episode, BadSettingsAreRejectedWithTheirName) {

@@ -19,6 +19,7 @@
 #include <gtest/gtest.h>
 
 #include "calibration/conformal.h"
+#include "engine/episode_sets.h"
 #include "engine/h5_output.h"
 #include "engine/journal.h"
 #include "predictors/lstm_model.h"
@@ -411,6 +412,202 @@ TEST_F(Protocol, TooSmallCalibrationSetsDeployTheCapAndSayWhy) {
   bool said = false;
   for (const std::string& l : log) said |= l.find("calibration set too small") != std::string::npos;
   EXPECT_TRUE(said);
+}
+
+// max_j ‖a_j − b_j‖₂ of rows ra and rb of (rows, N, H) radii, by a plain loop.
+double RowChange(const std::vector<double>& a, size_t ra, const std::vector<double>& b, size_t rb,
+                 int n, int h) {
+  double worst = 0;
+  for (int j = 0; j < n; ++j) {
+    double sq = 0;
+    for (int k = 0; k < h; ++k) {
+      const double d = a[(ra * n + j) * h + k] - b[(rb * n + j) * h + k];
+      sq += d * d;
+    }
+    worst = std::max(worst, std::sqrt(sq));
+  }
+  return worst;
+}
+
+// The stop rules, recomputed from the radii the run file stores: a run that never stops
+// gives the changes ‖q̂⁽ʳ⁾ − q⁽ʳ⁻¹⁾‖ and ‖q⁽ʳ⁾ − q⁽ʳ⁻¹⁾‖ = γ‖q̂⁽ʳ⁾ − q⁽ʳ⁻¹⁾‖; a φ between the
+// two at r = 1 makes the q rule stop there and the q̂ rule later (or never).
+TEST_F(Protocol, EachStopRuleStopsWhereItsChangeFirstReachesPhi) {
+  ProtocolSettings s = Small();
+  s.run_ncp = s.run_bcp = s.run_iscp = false;
+  const int n = 2, h = s.episode.horizon(), rows = s.max_iterations + 1;
+  std::vector<double> dq_hat(rows, NAN), dq(rows, NAN);
+  std::vector<double> q_all;
+  {
+    const std::string path = RunToFile(s, Path("never.h5"), nullptr);  // φ = 0
+    hid_t f = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+    q_all = Doubles(f, "/methods/icp/q");
+    const std::vector<double> q_hat = Doubles(f, "/methods/icp/q_hat");
+    ASSERT_EQ(q_all.size(), static_cast<size_t>(rows) * n * h);
+    for (int r = 1; r < rows; ++r) {
+      dq_hat[r] = RowChange(q_hat, r, q_all, r - 1, n, h);
+      dq[r] = RowChange(q_all, r, q_all, r - 1, n, h);
+    }
+    EXPECT_EQ(IntAttr(f, "/methods/icp", "stop_iteration_qhat"), -1);
+    EXPECT_EQ(IntAttr(f, "/methods/icp", "stop_iteration_q"), -1);
+    EXPECT_EQ(StringAttr(f, "/", "stop_rule"), "qhat");
+    H5Fclose(f);
+  }
+  ASSERT_LT(dq[1], dq_hat[1]) << "gamma < 1 must make the smoothed change the smaller";
+  s.phi = 0.5 * (dq[1] + dq_hat[1]);
+  int qhat_stop = -1;  // where the q̂ rule first holds, among the rows of the run above
+  for (int r = 1; r < rows && qhat_stop < 0; ++r)
+    if (dq_hat[r] <= s.phi) qhat_stop = r;
+
+  s.stop_rule = StopRule::kQ;
+  {
+    ProtocolResult result;
+    const std::string path = RunToFile(s, Path("q.h5"), &result);
+    hid_t f = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+    EXPECT_EQ(StringAttr(f, "/", "stop_rule"), "q");
+    EXPECT_EQ(IntAttr(f, "/methods/icp", "stop_iteration"), 1);
+    EXPECT_EQ(IntAttr(f, "/methods/icp", "final_iteration"), 1);
+    EXPECT_EQ(IntAttr(f, "/methods/icp", "stop_iteration_q"), 1);
+    EXPECT_EQ(IntAttr(f, "/methods/icp", "stop_iteration_qhat"), -1) << "not reached by r = 1";
+    std::vector<hsize_t> dims;
+    const std::vector<double> q = Doubles(f, "/methods/icp/q", &dims);
+    EXPECT_EQ(dims[0], 2u) << "the run ends at its stop";
+    EXPECT_EQ(q, std::vector<double>(q_all.begin(), q_all.begin() + 2 * n * h));
+    H5Fclose(f);
+    EXPECT_EQ(result.methods.at(0).stop_iteration_q, 1);
+  }
+  s.stop_rule = StopRule::kQHat;
+  {
+    const std::string path = RunToFile(s, Path("qhat.h5"), nullptr);
+    hid_t f = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+    EXPECT_EQ(IntAttr(f, "/methods/icp", "stop_iteration"), qhat_stop);
+    EXPECT_EQ(IntAttr(f, "/methods/icp", "stop_iteration_qhat"), qhat_stop);
+    EXPECT_EQ(IntAttr(f, "/methods/icp", "stop_iteration_q"), 1) << "the other reading's stop";
+    H5Fclose(f);
+  }
+}
+
+// The rank rule reaches every calibration: with rank = marginal each q̂ is the p-th
+// smallest stored score, p the smallest integer with p ≥ (K+1)(1−ε), by counting.
+TEST_F(Protocol, MarginalRankCalibratesWithTheCountedOrderStatistic) {
+  ProtocolSettings s = Small();
+  s.run_ncp = s.run_iscp = false;
+  s.max_iterations = 1;
+  s.conformal.epsilon = 0.25;  // ε = 1/4: p·4 ≥ (K+1)·3 in integers
+  s.conformal.rank = RankRule::kMarginal;
+  const std::string path = RunToFile(s, Path("marginal.h5"), nullptr);
+  const int n = 2, h = s.episode.horizon();
+  hid_t f = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+  EXPECT_EQ(StringAttr(f, "/", "rank"), "marginal");
+  for (const std::string m : {"bcp", "icp"}) {
+    const std::string cal = m == "bcp" ? "/sets/bcp/cal" : "/sets/icp/iter_1/cal";
+    std::vector<hsize_t> sd;
+    const std::vector<double> scores = Doubles(f, cal + "/scores", &sd);
+    const int64_t k = static_cast<int64_t>(sd[0]);
+    int64_t p = 1;
+    while (p * 4 < (k + 1) * 3) ++p;
+    EXPECT_EQ(Ints(f, "/methods/" + m + "/rank_p")[1], p) << m;
+    EXPECT_NE(p, DatasetConditionalRank(k, s.conformal).p) << "the readings must differ here";
+    const std::vector<double> q_hat = Doubles(f, "/methods/" + m + "/q_hat");
+    for (int step = 0; step < h; ++step) {
+      std::vector<double> col;
+      for (int64_t e = 0; e < k; ++e) col.push_back(scores[(e * n + 1) * h + step]);
+      std::sort(col.begin(), col.end());
+      EXPECT_EQ(q_hat[(1 * n + 1) * h + step], col[p - 1]) << m << " k=" << step;
+    }
+  }
+  H5Fclose(f);
+}
+
+// ISCP's r = 1 calibration set under each reading, rebuilt episode by episode outside the
+// protocol: the predictor iscp_1 stored in the run, q = 0, the set's own scenarios, and
+// the agents ignoring each other (ignore) or avoiding each other's predictions
+// (interactive). The two readings give different sets.
+TEST_F(Protocol, IscpFirstCalibrationCollectsThePolicyOfItsReading) {
+  std::vector<double> states[2];
+  int which = 0;
+  for (IscpFirstCalibration reading :
+       {IscpFirstCalibration::kIgnore, IscpFirstCalibration::kInteractive}) {
+    SCOPED_TRACE(ToString(reading));
+    ProtocolSettings s = Small();
+    s.run_ncp = s.run_bcp = s.run_icp = false;
+    s.max_iterations = 1;
+    s.iscp_first_calibration = reading;
+    const std::string path = RunToFile(s, Path(std::string(ToString(reading)) + ".h5"), nullptr);
+    hid_t f = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+    const std::string set = "/sets/iscp/iter_1/cal";
+    EXPECT_EQ(StringAttr(f, "/", "iscp_first_calibration"), ToString(reading));
+    const std::string description = StringAttr(f, set, "description");
+    const bool ignore = reading == IscpFirstCalibration::kIgnore;
+    EXPECT_NE(description.find(ignore ? "agents ignore each other" : "pi(q^(0))"),
+              std::string::npos) << description;
+    states[which] = Doubles(f, set + "/state");
+    const std::vector<double> prediction = Doubles(f, set + "/prediction");
+    H5Fclose(f);
+
+    EpisodeSettings es = s.episode;
+    es.ignore_others = ignore;
+    es.set_id = SetId("iscp/iter_1/cal");
+    PredictorSettings lstm;
+    lstm.kind = PredictorKind::kLstm;
+    lstm.lstm_model = LoadLstmModel(path, "/predictors/iscp_1");
+    EpisodeWorker worker(es, s.solver, lstm);
+    EpisodeRecord rec;
+    EpisodeWorker::AllocateRecord(es, rec);
+    std::vector<double> want_states, want_prediction;
+    for (int64_t e = 0; e < s.iteration_cal; ++e) {
+      worker.Run(e, rec);
+      want_states.insert(want_states.end(), rec.state.begin(),
+                         rec.state.begin() + static_cast<size_t>(rec.num_rows) * 2 * 4);
+      want_prediction.insert(want_prediction.end(), rec.prediction.begin(),
+                             rec.prediction.begin() + static_cast<size_t>(rec.num_rows) * 2 * es.horizon() * 2);
+    }
+    EXPECT_EQ(states[which], want_states);
+    ASSERT_EQ(prediction.size(), want_prediction.size());
+    for (size_t i = 0; i < prediction.size(); ++i) {
+      if (std::isnan(want_prediction[i])) {
+        ASSERT_TRUE(std::isnan(prediction[i])) << i;
+      } else {
+        ASSERT_EQ(prediction[i], want_prediction[i]) << i;
+      }
+    }
+    ++which;
+  }
+  EXPECT_NE(states[0], states[1]);
+}
+
+// Every switch away from its default at once: the run finishes and records each one.
+// With on_collision = continue the collision figures count the episodes whose agents
+// collided at any time (the `collided` flags), not the episodes that ended in one.
+TEST_F(Protocol, EveryNonDefaultReadingRunsAndIsRecorded) {
+  ProtocolSettings s = Small();
+  s.max_iterations = 2;
+  s.conformal.rank = RankRule::kMarginal;
+  s.stop_rule = StopRule::kQ;
+  s.iscp_first_calibration = IscpFirstCalibration::kInteractive;
+  s.episode.on_collision = OnCollision::kContinue;
+  s.episode.collision_distance = 0.9;
+  const std::string path = RunToFile(s, Path("all.h5"), nullptr);
+  hid_t f = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+  EXPECT_EQ(StringAttr(f, "/", "rank"), "marginal");
+  EXPECT_EQ(StringAttr(f, "/", "stop_rule"), "q");
+  EXPECT_EQ(StringAttr(f, "/", "iscp_first_calibration"), "interactive");
+  EXPECT_EQ(StringAttr(f, "/", "on_collision"), "continue");
+  EXPECT_EQ(DoubleAttr(f, "/", "collision_distance"), 0.9);
+  // ISCP's row 0 (agents ignoring each other) collides in most episodes, none of which ends
+  // with status `collision` (1) now.
+  const std::string test0 = "/sets/iscp/iter_0/test";
+  const std::vector<int64_t> collided = Ints(f, test0 + "/collided");  // (E, N)
+  const std::vector<int64_t> status = Ints(f, test0 + "/status");
+  int episodes_collided = 0;
+  for (size_t e = 0; e < status.size(); ++e) {
+    EXPECT_NE(status[e], 1) << "episode " << e;
+    episodes_collided += collided[2 * e] || collided[2 * e + 1];
+  }
+  EXPECT_GT(episodes_collided, 0);
+  const std::vector<double> collision = Doubles(f, "/methods/iscp/metrics/collision");
+  EXPECT_DOUBLE_EQ(collision[0], 100.0 * episodes_collided / static_cast<double>(status.size()));
+  H5Fclose(f);
 }
 
 TEST(ProtocolSettings, RejectsBadValues) {

@@ -101,4 +101,52 @@ TEST_F(Provenance, EveryOutputFileCarriesTheBuild) {
   EXPECT_THAT(training, HasSubstr(", ISA " + isa + ", flags " + Line(version, "flags ")));
 }
 
+// The paper's open readings, each set away from its default on the command line: the run
+// finishes, prints them, and its stored config (the provenance, read back with HDF5's C
+// API) holds each key, so --config of that text gives the same configuration again.
+TEST_F(Provenance, ReproduceStoresEveryOpenReadingInItsConfig) {
+  const std::string run = Path("run.h5");
+  const std::string readings =
+      " --rank marginal --stop-rule q --iscp-first-calibration interactive --on-collision "
+      "continue --collision-distance 0.9";
+  const std::string tiny =
+      "reproduce --tune-episodes 16 --cal-episodes 20 --iteration-cal 16 --iteration-tune 8 "
+      "--test-episodes 8 --train-epochs 1 --train-hidden 6 --train-layers 1 --eps 0.3 "
+      "--delta 0.2 --max-iterations 2 --no-progress --no-report --threads 1";
+  const CommandResult r = Endocp(tiny + readings + " --out " + run);
+  ASSERT_EQ(r.code, 0) << r.output;
+  EXPECT_THAT(r.output, HasSubstr("rank = marginal, stop-rule = q, iscp-first-calibration = "
+                                  "interactive, on-collision = continue, collision-distance = "
+                                  "0.9 m"));
+  EXPECT_THAT(r.output, HasSubstr("by the q rule; ||q_hat^(r) - q^(r-1)|| <= phi first at r = "));
+  const std::string config = RootStringAttr(run, "config");
+  for (const char* line : {"rank = \"marginal\"\n", "stop-rule = \"q\"\n",
+                           "iscp-first-calibration = \"interactive\"\n",
+                           "on-collision = \"continue\"\n", "collision-distance = 0.9\n"}) {
+    EXPECT_THAT(config, HasSubstr(line));
+  }
+  const std::string file = Path("stored.toml");
+  std::FILE* out = std::fopen(file.c_str(), "w");
+  ASSERT_NE(out, nullptr);
+  std::fputs(config.c_str(), out);
+  std::fclose(out);
+  const CommandResult again = Endocp("reproduce --config " + file + " --print-config");
+  ASSERT_EQ(again.code, 0) << again.output;
+  const CommandResult direct = Endocp(tiny + readings + " --out " + run + " --print-config");
+  EXPECT_EQ(again.output.substr(0, again.output.find("threads =")),
+            direct.output.substr(0, direct.output.find("threads =")));
+  // A value that is no reading is refused, naming the option or the key (exit 2).
+  const CommandResult bad = Endocp("reproduce --stop-rule delta --print-config");
+  EXPECT_EQ(bad.code, 2);
+  EXPECT_THAT(bad.output, HasSubstr("--stop-rule"));
+  const std::string bad_file = Path("bad.toml");
+  out = std::fopen(bad_file.c_str(), "w");
+  std::fputs("[calibrate]\nrank = \"median\"\n", out);
+  std::fclose(out);
+  const CommandResult bad_key = Endocp("calibrate --in " + run + " --config " + bad_file);
+  EXPECT_EQ(bad_key.code, 2);
+  EXPECT_THAT(bad_key.output, HasSubstr("line 2: [calibrate] rank = \"median\": median not in "
+                                        "{pac,marginal}"));
+}
+
 }  // namespace

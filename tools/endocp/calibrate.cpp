@@ -37,7 +37,7 @@ nlohmann::ordered_json CalibrationJson(const CalibrateOptions& o, const Calibrat
           {"eps_effective", r.rank.epsilon_effective}, {"too_small", r.rank.too_small()},
           {"q", std::move(q)}, {"in", o.in}, {"group", o.group}, {"agents", r.num_agents},
           {"horizon", r.horizon}, {"eps", o.conformal.epsilon}, {"delta", o.conformal.delta},
-          {"score", ToString(o.score)}};
+          {"rank", ToString(o.conformal.rank)}, {"score", ToString(o.score)}};
 }
 
 }  // namespace
@@ -48,7 +48,8 @@ std::function<int()> RegisterCalibrate(CLI::App& app) {
       "Compute conformal radii q[j,k] from an episode set: for every episode, predicted agent\n"
       "j and step k the score U = max_t |Y_{t+k,j} - Yhat_{t+k|t,j}|, then the order statistic\n"
       "p = K + 1 - v with v the largest integer such that Beta^-1_{K+1-v,v}(delta) >= 1 - eps\n"
-      "(the dataset-conditional guarantee). q is infinite when K is too small for (eps, delta).\n"
+      "(the dataset-conditional guarantee; --rank marginal: p = ceil((K+1)(1-eps)), the paper's\n"
+      "formula). q is infinite when K is too small (p > K).\n"
       "Example: endocp calibrate --in run.h5 --eps 0.15 --delta 0.01 --json");
   CalibrateOptions& o = *opts;
   reg->Add("in", o.in, "HDF5 file written by endocp simulate; repeat it (or give several files "
@@ -81,8 +82,11 @@ std::function<int()> RegisterCalibrate(CLI::App& app) {
     console.Emit(CalibrationJson(o, r));
     if (!console.tables()) return 0;
     const int n = r.num_agents, h = r.horizon;
-    fmt::print("endocp calibrate: {} ({} episodes, {} agents, H = {}), eps = {}, delta = {}, {}\n",
-               o.in.size() == 1 ? o.in[0] : fmt::format("{} files", o.in.size()), r.rank.k, n, h, o.conformal.epsilon, o.conformal.delta, ToString(o.score));
+    fmt::print("endocp calibrate: {} ({} episodes, {} agents, H = {}), eps = {}, delta = {}, "
+               "rank {}, {}\n",
+               o.in.size() == 1 ? o.in[0] : fmt::format("{} files", o.in.size()), r.rank.k, n, h,
+               o.conformal.epsilon, o.conformal.delta, ToString(o.conformal.rank),
+               ToString(o.score));
     fmt::print("  K = {}, v = {}, p = {}, effective eps' = {:.4f}\n", r.rank.k, r.rank.v,
                r.rank.p, r.rank.epsilon_effective);
     if (r.rank.too_small())

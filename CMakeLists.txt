@@ -10,6 +10,7 @@ set(ENDOCP_SANITIZE "" CACHE STRING "Sanitizer build: empty, 'address' (ASan+UBS
 option(ENDOCP_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(ENDOCP_BUILD_BENCH "Build the Google Benchmark programs" ON)
 option(ENDOCP_WERROR "Treat warnings as errors" OFF)
+option(ENDOCP_BUILD_PYTHON "Build the endocp Python module (python/; needs pybind11-dev and python3-dev)" ON)
 
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -76,4 +77,8 @@ if(ENDOCP_BUILD_TESTS)
 endif()
 if(ENDOCP_BUILD_BENCH)
   add_subdirectory(bench)
+endif()
+# After enable_testing(): the module adds its pytest suite to ctest.
+if(ENDOCP_BUILD_PYTHON)
+  add_subdirectory(python)
 endif()

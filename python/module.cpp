@@ -175,6 +175,12 @@ py::dict Calibrate(const DoubleArray& scores, double eps, double delta, const st
   ConformalSettings settings;
   settings.epsilon = eps;
   settings.delta = delta;
+  try {
+    settings.Validate();
+  } catch (const InvalidSetting& e) {  // named as the parameter, as the CLI names --eps
+    throw py::value_error(std::string(e.field() == &settings.epsilon ? "eps" : "delta") + ": " +
+                          e.problem());
+  }
   CalibrationResult r;
   {
     py::gil_scoped_release release;

@@ -44,13 +44,17 @@ endif()
 install(TARGETS endocp_python LIBRARY DESTINATION ${ENDOCP_PYTHON_INSTALL_DIR} COMPONENT python)
 
 if(ENDOCP_BUILD_TESTS)
-  # The pytest suite, with the module's directory on PYTHONPATH and the endocp program for
-  # the independent side of the comparisons. Without pytest it reports itself skipped.
+  # The pytest suite, with the module's directory on PYTHONPATH, the endocp program for the
+  # independent side of the comparisons, and the build tree for an install of the module
+  # (test_install.py). Without pytest or numpy it reports itself skipped.
   add_test(NAME python_module
            COMMAND ${CMAKE_COMMAND} -E env
                    PYTHONPATH=$<TARGET_FILE_DIR:endocp_python>
                    ENDOCP_BINARY=$<TARGET_FILE:endocp>
                    ENDOCP_SOURCE_DIR=${PROJECT_SOURCE_DIR}
+                   ENDOCP_BUILD_DIR=${PROJECT_BINARY_DIR}
+                   ENDOCP_PYTHON_INSTALL_DIR=${ENDOCP_PYTHON_INSTALL_DIR}
+                   ENDOCP_CMAKE=${CMAKE_COMMAND}
                    ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/tests/run_pytest.py
                    ${CMAKE_CURRENT_SOURCE_DIR}/tests)
   set_tests_properties(python_module PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 900)

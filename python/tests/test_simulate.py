@@ -1,0 +1,178 @@
+"""endocp.simulate against the endocp program: the same file byte for byte, the same
+messages for bad input, nothing left behind; progress, Ctrl-C and the GIL."""
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+import endocp
+from conftest import BINARY, cli_message, run_cli
+
+
+def test_returns_the_path_and_writes_the_programs_bytes(tmp_path):
+    status, _, err = run_cli("simulate", "--agents", "2", "--episodes", "15", "--seed", "11",
+                             "--q", "0.3", "--threads", "1", "--no-progress", "--quiet",
+                             "--out", tmp_path / "cli.h5")
+    assert status == 0, err
+    out = str(tmp_path / "module.h5")
+    got = endocp.simulate({"agents": 2, "episodes": 15, "seed": 11, "q": 0.3, "threads": 2,
+                           "quiet": True, "out": out}, progress=False)
+    assert got == out
+    assert (tmp_path / "cli.h5").read_bytes() == (tmp_path / "module.h5").read_bytes()
+
+
+def test_list_values_keywords_and_underscores(tmp_path):
+    q = [0.1 * k for k in range(1, 11)]
+    status, _, err = run_cli("simulate", "--agents", "3", "--episodes", "6", "--q",
+                             *map(repr, q), "--q-agent", "2=0.25", "--others-use-q",
+                             "--no-progress", "--quiet", "--out", tmp_path / "cli.h5")
+    assert status == 0, err
+    endocp.simulate({"agents": 3, "q": q, "q_agent": ["2=0.25"], "others-use-q": True,
+                     "ignore_others": False, "model": None},
+                    episodes=6, quiet=True, out=tmp_path / "module.h5", progress=False)
+    assert (tmp_path / "cli.h5").read_bytes() == (tmp_path / "module.h5").read_bytes()
+
+
+def test_toml_config_file_with_keyword_overrides(tmp_path):
+    config = tmp_path / "run.toml"
+    config.write_text('[simulate]\nagents = 2\nepisodes = 9\nseed = 5\nquiet = true\n'
+                      f'out = "{tmp_path / "from_file.h5"}"\n')
+    status, _, err = run_cli("--config", config, "simulate", "--episodes", "4", "--no-progress",
+                             "--out", tmp_path / "cli.h5")
+    assert status == 0, err
+    got = endocp.simulate(config, episodes=4, out=str(tmp_path / "module.h5"), progress=False)
+    assert got == str(tmp_path / "module.h5")
+    assert (tmp_path / "cli.h5").read_bytes() == (tmp_path / "module.h5").read_bytes()
+    assert not (tmp_path / "from_file.h5").exists()
+    assert endocp.simulate(config, progress=False) == str(tmp_path / "from_file.h5")
+    assert (tmp_path / "from_file.h5").exists()
+
+
+def test_print_config_and_help_print_the_programs_text_and_return_none(capfd, tmp_path):
+    status, want, _ = run_cli("simulate", "--agents", "4", "--print-config")
+    assert status == 0
+    assert endocp.simulate({"agents": 4, "print_config": True}) is None
+    assert capfd.readouterr().out == want
+    assert endocp.simulate({"help": True}) is None
+    assert "--episodes" in capfd.readouterr().out
+    assert os.listdir(tmp_path) == []
+
+
+@pytest.mark.parametrize("options,error", [
+    ({"agents": 0}, ValueError),                         # a bound
+    ({"bogus": 1}, ValueError),                          # an unknown option
+    ({"q": [0.1, 0.2]}, ValueError),                     # neither 1 nor H radii
+    ({"q_agent": ["5=0.1"]}, ValueError),                # no agent 5
+    ({"episode_range": "8:2"}, ValueError),              # a malformed range
+    ({"predictor": "lstm"}, ValueError),                 # no --model
+    ({"predictor": "lstm", "model": "missing.h5"}, OSError),  # the model file cannot be read
+    ({"out": "no/such/dir/x.h5"}, ValueError),           # an unwritable output
+])
+def test_bad_input_raises_with_the_programs_message(options, error, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    args = ["simulate", "--episodes", "3"]
+    for key, value in options.items():
+        args += [f"--{key.replace('_', '-')}", *(map(str, value) if isinstance(value, list)
+                                                 else [str(value)])]
+    status, want = cli_message(*args)
+    assert status == (2 if error is ValueError else 1)
+    with pytest.raises(error) as e:
+        endocp.simulate(dict(options, episodes=3), progress=False)
+    pid = re.compile(r"tmp-[0-9]+")  # a temporary name holds the process id
+    assert pid.sub("tmp-PID", str(e.value)) == pid.sub("tmp-PID", want)
+    assert os.listdir(tmp_path) == []  # nothing half-written, by either
+
+
+def test_bad_config_file_raises_with_the_programs_message(tmp_path):
+    config = tmp_path / "bad.toml"
+    config.write_text("[simulate]\nagents = 2\nepisodez = 3\n")
+    status, want = cli_message("--config", config, "simulate")
+    assert status == 2 and "episodez" in want
+    with pytest.raises(ValueError) as e:
+        endocp.simulate(config)
+    assert str(e.value) == want
+    status, want = cli_message("--config", tmp_path / "missing.toml", "simulate")
+    assert status == 2
+    with pytest.raises(ValueError) as e:
+        endocp.simulate(tmp_path / "missing.toml")
+    assert str(e.value) == want
+
+
+def test_values_the_module_cannot_pass_raise_value_error():
+    with pytest.raises(ValueError, match="--agents: expected a number, string, path, bool or list"):
+        endocp.simulate({"agents": object()})
+    with pytest.raises(ValueError, match="both in the dict and as a keyword"):
+        endocp.simulate({"episodes": 3}, episodes=4)
+    with pytest.raises(ValueError, match="config must be a dict"):
+        endocp.simulate(42)
+    with pytest.raises(ValueError, match="must not be empty or start with '-'"):
+        endocp.simulate({"--agents": 2})
+    with pytest.raises(ValueError, match="a list item cannot be True or False"):
+        endocp.simulate({"q": [True]})
+
+
+@pytest.mark.parametrize("progress", [True, False])
+def test_progress_flag(progress, tmp_path, capfd):
+    endocp.simulate({"episodes": 5, "out": str(tmp_path / "p.h5")}, progress=progress)
+    captured = capfd.readouterr()
+    assert ("[progress] episodes 5/5" in captured.err) == progress
+    assert "endocp simulate: 5 episodes" in captured.out  # the summary table, on stdout
+
+
+def test_gil_is_released_while_simulate_runs(tmp_path):
+    beats = []
+    stop = threading.Event()
+
+    def heartbeat():
+        while not stop.is_set():
+            beats.append(time.monotonic())
+            time.sleep(0.005)
+
+    thread = threading.Thread(target=heartbeat)
+    thread.start()
+    try:
+        start = time.monotonic()
+        endocp.simulate({"agents": 3, "episodes": 150, "threads": 1, "quiet": True,
+                         "out": str(tmp_path / "gil.h5")}, progress=False)
+        end = time.monotonic()
+    finally:
+        stop.set()
+        thread.join()
+    assert end - start > 0.3, "the run is too short to tell"
+    inside = [t for t in beats if start + 0.1 < t < end - 0.1]
+    # A thread holding the GIL would let no beat through; a free one beats every ~5 ms.
+    assert len(inside) > 0.25 * (end - start - 0.2) / 0.005, (len(inside), end - start)
+
+
+CTRL_C_SCRIPT = """
+import sys, endocp
+try:
+    endocp.simulate({"agents": 3, "episodes": 100000, "threads": 1, "checkpoint_episodes": 20,
+                     "quiet": True, "out": sys.argv[1]}, progress=False)
+except KeyboardInterrupt as e:
+    print("KeyboardInterrupt:", e)
+    sys.exit(5)
+print("finished")
+"""
+
+
+def test_ctrl_c_stops_the_run_and_raises_keyboard_interrupt(tmp_path):
+    out = tmp_path / "long.h5"
+    child = subprocess.Popen([sys.executable, "-c", CTRL_C_SCRIPT, str(out)],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    parts = tmp_path / "long.h5.parts"
+    deadline = time.monotonic() + 60
+    while not (parts.exists() and len(os.listdir(parts)) > 1) and time.monotonic() < deadline:
+        time.sleep(0.05)  # wait for a committed checkpoint
+    child.send_signal(signal.SIGINT)
+    stdout, stderr = child.communicate(timeout=60)
+    assert child.returncode == 5, (stdout, stderr)
+    assert "KeyboardInterrupt: endocp simulate: interrupted" in stdout
+    assert "stopping after the episodes in flight" in stderr
+    assert not out.exists()  # nothing written to --out
+    assert parts.is_dir()    # the checkpoints are kept for resume=True

@@ -5,6 +5,12 @@
 # The interpreter is Python3_EXECUTABLE when given (-DPython3_EXECUTABLE=...); otherwise
 # Debian's /usr/bin/python3, whose python3-numpy and python3-pytest the tests use, if it
 # exists, and FindPython's choice if not.
+if(NOT ENDOCP_SANITIZE STREQUAL "")
+  # An instrumented module cannot be loaded by an uninstrumented interpreter (the sanitizer
+  # runtime must come first in the process), so a sanitizer build has none.
+  message(STATUS "endocp Python module: not built in a sanitizer build")
+  return()
+endif()
 if(NOT DEFINED Python3_EXECUTABLE AND EXISTS /usr/bin/python3)
   set(Python3_EXECUTABLE /usr/bin/python3 CACHE FILEPATH "Python interpreter the endocp module is built for")
 endif()

@@ -152,7 +152,7 @@ def test_gil_is_released_while_simulate_runs(tmp_path):
 CTRL_C_SCRIPT = """
 import sys, endocp
 try:
-    endocp.simulate({"agents": 3, "episodes": 100000, "threads": 1, "checkpoint_episodes": 20,
+    endocp.simulate({"agents": 2, "episodes": 400, "threads": 1, "checkpoint_episodes": 20,
                      "quiet": True, "out": sys.argv[1]}, progress=False)
 except KeyboardInterrupt as e:
     print("KeyboardInterrupt:", e)
@@ -161,7 +161,7 @@ print("finished")
 """
 
 
-def test_ctrl_c_stops_the_run_and_raises_keyboard_interrupt(tmp_path):
+def test_ctrl_c_stops_the_run_and_resume_finishes_it(tmp_path):
     out = tmp_path / "long.h5"
     child = subprocess.Popen([sys.executable, "-c", CTRL_C_SCRIPT, str(out)],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -170,9 +170,21 @@ def test_ctrl_c_stops_the_run_and_raises_keyboard_interrupt(tmp_path):
     while not (parts.exists() and len(os.listdir(parts)) > 1) and time.monotonic() < deadline:
         time.sleep(0.05)  # wait for a committed checkpoint
     child.send_signal(signal.SIGINT)
-    stdout, stderr = child.communicate(timeout=60)
+    try:
+        stdout, stderr = child.communicate(timeout=60)
+    finally:
+        if child.poll() is None:  # the signal did not stop it
+            child.kill()
+            child.wait()
     assert child.returncode == 5, (stdout, stderr)
     assert "KeyboardInterrupt: endocp simulate: interrupted" in stdout
     assert "stopping after the episodes in flight" in stderr
     assert not out.exists()  # nothing written to --out
     assert parts.is_dir()    # the checkpoints are kept for resume=True
+    endocp.simulate({"agents": 2, "episodes": 400, "threads": 1, "checkpoint_episodes": 20,
+                     "quiet": True, "out": str(out), "resume": True}, progress=False)
+    assert not parts.exists()
+    status, _, err = run_cli("simulate", "--agents", "2", "--episodes", "400", "--quiet",
+                             "--no-progress", "--out", tmp_path / "whole.h5")
+    assert status == 0, err
+    assert out.read_bytes() == (tmp_path / "whole.h5").read_bytes()

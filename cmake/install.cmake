@@ -2,6 +2,7 @@
 # tool under share/endocp, the configs and docs, the man pages and bash completion, and
 # the libraries with their headers as a CMake package (endocp::<library>) and a pkg-config
 # file. Paths come from GNUInstallDirs, relative to the prefix, so any --prefix works.
+# The Python module's rule is in python/CMakeLists.txt, beside its target (component python).
 include(CMakePackageConfigHelpers)
 
 set(endocp_libraries common calibration predictors solvers engine)

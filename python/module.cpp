@@ -3,6 +3,7 @@
 // Every call releases the GIL while the engine works. C++ exceptions become Python ones
 // with the same message: usage errors ValueError, file and I/O failures OSError, anything
 // else RuntimeError (Translate below).
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 #include <limits>
@@ -59,8 +60,11 @@ void Translate(std::exception_ptr p) {
 // a list or tuple one word per item; True is the bare flag, False and None leave the
 // option out (every endocp flag defaults to off).
 void AppendOption(std::vector<std::string>& args, const std::string& key, const py::handle& value) {
-  if (key.empty() || key.rfind("-", 0) == 0)
-    throw py::value_error("simulate: option name '" + key + "' must not be empty or start with '-'");
+  const bool word_chars = key.find_first_not_of("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ"
+                                                "0123456789_-") == std::string::npos;
+  if (key.empty() || key[0] == '-' || key[0] == '_' || !word_chars)
+    throw py::value_error("simulate: option name '" + key + "' is not an option's long name "
+                          "(letters, digits, '-' and '_', as 'q_agent' or 'q-agent')");
   std::string flag = "--" + key;
   for (char& c : flag)
     if (c == '_') c = '-';
@@ -109,6 +113,15 @@ py::object Simulate(const py::object& config, bool progress, const py::kwargs& o
       throw py::value_error("simulate: option '" + std::string(py::str(key)) +
                             "' is given both in the dict and as a keyword");
     AppendOption(args, py::str(key), value);
+  }
+  // A "config" option is the main program's --config, read before the command's name (as
+  // main() moves it there).
+  const auto config_flag = std::find(args.begin(), args.end(), "--config");
+  if (config_flag != args.end() && config_flag + 1 != args.end() &&
+      config_flag != args.begin()) {
+    const std::vector<std::string> pair(config_flag, config_flag + 2);
+    args.erase(config_flag, config_flag + 2);
+    args.insert(args.begin(), pair.begin(), pair.end());
   }
   if (!progress) args.push_back("--no-progress");
 

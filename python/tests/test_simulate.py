@@ -11,7 +11,24 @@ import time
 import pytest
 
 import endocp
-from conftest import BINARY, cli_message, run_cli
+from conftest import cli_message, run_cli
+
+
+def assert_same_file(made_by_program, made_by_module):
+    """The two files hold the same bytes. Their provenance names the build, so a module and
+    a program built from different commits (one target rebuilt alone) differ there first."""
+    a, b = made_by_program.read_bytes(), made_by_module.read_bytes()
+    if a == b:
+        return
+    try:
+        import h5py
+        with h5py.File(made_by_program, "r") as f, h5py.File(made_by_module, "r") as g:
+            builds = f.attrs["git_commit"], g.attrs["git_commit"]
+    except (ImportError, KeyError):
+        builds = None
+    assert builds is None or builds[0] == builds[1], (
+        f"the program and the module are from different builds {builds}: rebuild both")
+    assert a == b
 
 
 def test_returns_the_path_and_writes_the_programs_bytes(tmp_path):
@@ -23,7 +40,7 @@ def test_returns_the_path_and_writes_the_programs_bytes(tmp_path):
     got = endocp.simulate({"agents": 2, "episodes": 15, "seed": 11, "q": 0.3, "threads": 2,
                            "quiet": True, "out": out}, progress=False)
     assert got == out
-    assert (tmp_path / "cli.h5").read_bytes() == (tmp_path / "module.h5").read_bytes()
+    assert_same_file(tmp_path / "cli.h5", tmp_path / "module.h5")
 
 
 def test_list_values_keywords_and_underscores(tmp_path):
@@ -35,7 +52,7 @@ def test_list_values_keywords_and_underscores(tmp_path):
     endocp.simulate({"agents": 3, "q": q, "q_agent": ["2=0.25"], "others-use-q": True,
                      "ignore_others": False, "model": None},
                     episodes=6, quiet=True, out=tmp_path / "module.h5", progress=False)
-    assert (tmp_path / "cli.h5").read_bytes() == (tmp_path / "module.h5").read_bytes()
+    assert_same_file(tmp_path / "cli.h5", tmp_path / "module.h5")
 
 
 def test_toml_config_file_with_keyword_overrides(tmp_path):
@@ -47,8 +64,12 @@ def test_toml_config_file_with_keyword_overrides(tmp_path):
     assert status == 0, err
     got = endocp.simulate(config, episodes=4, out=str(tmp_path / "module.h5"), progress=False)
     assert got == str(tmp_path / "module.h5")
-    assert (tmp_path / "cli.h5").read_bytes() == (tmp_path / "module.h5").read_bytes()
+    assert_same_file(tmp_path / "cli.h5", tmp_path / "module.h5")
     assert not (tmp_path / "from_file.h5").exists()
+    # The file as an option, as the program takes --config after the command's name too.
+    endocp.simulate({"config": config, "episodes": 4, "out": str(tmp_path / "option.h5")},
+                    progress=False)
+    assert_same_file(tmp_path / "cli.h5", tmp_path / "option.h5")
     assert endocp.simulate(config, progress=False) == str(tmp_path / "from_file.h5")
     assert (tmp_path / "from_file.h5").exists()
 
@@ -110,8 +131,9 @@ def test_values_the_module_cannot_pass_raise_value_error():
         endocp.simulate({"episodes": 3}, episodes=4)
     with pytest.raises(ValueError, match="config must be a dict"):
         endocp.simulate(42)
-    with pytest.raises(ValueError, match="must not be empty or start with '-'"):
-        endocp.simulate({"--agents": 2})
+    for name in ("--agents", "agents=2", "", "_agents"):
+        with pytest.raises(ValueError, match="is not an option's long name"):
+            endocp.simulate({name: 2})
     with pytest.raises(ValueError, match="a list item cannot be True or False"):
         endocp.simulate({"q": [True]})
 
@@ -187,4 +209,4 @@ def test_ctrl_c_stops_the_run_and_resume_finishes_it(tmp_path):
     status, _, err = run_cli("simulate", "--agents", "2", "--episodes", "400", "--quiet",
                              "--no-progress", "--out", tmp_path / "whole.h5")
     assert status == 0, err
-    assert out.read_bytes() == (tmp_path / "whole.h5").read_bytes()
+    assert_same_file(tmp_path / "whole.h5", out)

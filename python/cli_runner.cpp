@@ -1,10 +1,12 @@
 #include "python/cli_runner.h"
 
+#include <signal.h>
 #include <unistd.h>
 
 #include <atomic>
 #include <cstdio>
 #include <mutex>
+#include <optional>
 
 #include <CLI/CLI.hpp>
 
@@ -27,20 +29,29 @@ void OnSigint(int) {
   (void)ignored;
 }
 
+// While alive, SIGINT runs OnSigint; the previous handler is put back on destruction.
+class CancelOnSigint {
+ public:
+  CancelOnSigint() {
+    struct sigaction sa {};
+    sa.sa_handler = OnSigint;
+    sigemptyset(&sa.sa_mask);
+    installed_ = sigaction(SIGINT, &sa, &previous_) == 0;
+  }
+  ~CancelOnSigint() {
+    if (installed_) sigaction(SIGINT, &previous_, nullptr);
+  }
+  CancelOnSigint(const CancelOnSigint&) = delete;
+  CancelOnSigint& operator=(const CancelOnSigint&) = delete;
+
+ private:
+  struct sigaction previous_ {};
+  bool installed_ = false;
+};
+
 }  // namespace
 
-CancelOnSigint::CancelOnSigint() {
-  struct sigaction sa {};
-  sa.sa_handler = OnSigint;
-  sigemptyset(&sa.sa_mask);
-  installed_ = sigaction(SIGINT, &sa, &previous_) == 0;
-}
-
-CancelOnSigint::~CancelOnSigint() {
-  if (installed_) sigaction(SIGINT, &previous_, nullptr);
-}
-
-CliRun RunSimulate(const std::vector<std::string>& args) {
+CliRun RunSimulate(const std::vector<std::string>& args, bool cancel_on_sigint) {
   const std::lock_guard<std::mutex> lock(g_run_mutex);
   // The command prints with C stdio; flush it so that its lines come before whatever the
   // caller prints next, even after an exception.
@@ -68,6 +79,8 @@ CliRun RunSimulate(const std::vector<std::string>& args) {
   }
   const CLI::App* sub = app.get_subcommand("simulate");
   run.out = sub->get_option("--out")->as<std::string>();
+  std::optional<CancelOnSigint> sigint;
+  if (cancel_on_sigint) sigint.emplace();
   run.status = simulate();
   run.ran = sub->get_option("--print-config")->count() == 0;
   return run;

@@ -4,7 +4,6 @@
 // main(), which also installs signal handlers and maps errors to exit codes.
 #pragma once
 
-#include <csignal>
 #include <string>
 #include <vector>
 
@@ -18,25 +17,13 @@ struct CliRun {
 
 // Runs `endocp simulate` with `args` (the words after "endocp", "simulate" among them; a
 // "--config FILE" pair must come first, as main() moves it). One call at a time runs
-// (calls from several threads queue); each starts with endocp::cli::g_cancel false.
+// (calls from several threads queue); each starts with endocp::cli::g_cancel false. With
+// `cancel_on_sigint` (call it so only on the thread that handles signals), SIGINT sets
+// g_cancel while the command runs, instead of calling the previous handler, which is put
+// back afterwards: the command stops after the episodes in flight and returns 130.
 // Throws what the command throws: CLI::ParseError (other than --help) and
 // endocp::cli::UsageError and std::invalid_argument for usage errors, other exceptions for
 // failures; main() would exit 2 for the first three and 1 for the others.
-CliRun RunSimulate(const std::vector<std::string>& args);
-
-// While alive, SIGINT sets endocp::cli::g_cancel (the running command stops after the
-// episodes in flight, and returns 130) instead of calling the previous handler, which is
-// put back on destruction. Construct it only on the thread that handles signals.
-class CancelOnSigint {
- public:
-  CancelOnSigint();
-  ~CancelOnSigint();
-  CancelOnSigint(const CancelOnSigint&) = delete;
-  CancelOnSigint& operator=(const CancelOnSigint&) = delete;
-
- private:
-  struct sigaction previous_ {};
-  bool installed_ = false;
-};
+CliRun RunSimulate(const std::vector<std::string>& args, bool cancel_on_sigint);
 
 }  // namespace endocp::python

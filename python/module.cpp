@@ -131,9 +131,7 @@ py::object Simulate(const py::object& config, bool progress, const py::kwargs& o
   CliRun run;
   {
     py::gil_scoped_release release;
-    std::unique_ptr<CancelOnSigint> sigint;
-    if (main_thread) sigint = std::make_unique<CancelOnSigint>();
-    run = RunSimulate(args);
+    run = RunSimulate(args, main_thread);
   }
   if (run.status == 130) {
     PyErr_SetString(PyExc_KeyboardInterrupt, ("endocp simulate: interrupted; nothing written to " +

@@ -210,3 +210,26 @@ def test_ctrl_c_stops_the_run_and_resume_finishes_it(tmp_path):
                              "--no-progress", "--out", tmp_path / "whole.h5")
     assert status == 0, err
     assert_same_file(tmp_path / "whole.h5", out)
+
+
+def test_calls_from_two_threads_both_finish_with_the_programs_bytes(tmp_path):
+    status, _, err = run_cli("simulate", "--agents", "2", "--episodes", "30", "--seed", "4",
+                             "--quiet", "--no-progress", "--out", tmp_path / "cli.h5")
+    assert status == 0, err
+    errors = []
+
+    def run(name):
+        try:
+            endocp.simulate({"agents": 2, "episodes": 30, "seed": 4, "quiet": True,
+                             "out": str(tmp_path / name)}, progress=False)
+        except Exception as e:  # reported below, on the test's thread
+            errors.append(e)
+
+    threads = [threading.Thread(target=run, args=(f"t{i}.h5",)) for i in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert errors == []
+    for i in range(2):
+        assert_same_file(tmp_path / "cli.h5", tmp_path / f"t{i}.h5")

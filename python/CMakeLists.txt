@@ -30,6 +30,9 @@ pybind11_add_module(endocp_python NO_EXTRAS module.cpp cli_runner.cpp)
 set_target_properties(endocp_python PROPERTIES OUTPUT_NAME endocp)  # import endocp
 target_include_directories(endocp_python PRIVATE ${PROJECT_SOURCE_DIR})
 target_link_libraries(endocp_python PRIVATE endocp_cli endocp_engine)
+# Export only PyInit_endocp: the static libraries' symbols (endocp's, fmt's) stay inside,
+# so they cannot clash with another extension module's in the same process.
+target_link_options(endocp_python PRIVATE -Wl,--exclude-libs,ALL)
 
 # Where `cmake --install` puts the module, relative to the prefix: lib/python3.X/
 # site-packages (the posix_prefix scheme), or on Debian lib/python3.X/dist-packages, the

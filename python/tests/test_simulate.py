@@ -167,8 +167,9 @@ def test_gil_is_released_while_simulate_runs(tmp_path):
         thread.join()
     assert end - start > 0.3, "the run is too short to tell"
     inside = [t for t in beats if start + 0.1 < t < end - 0.1]
-    # A thread holding the GIL would let no beat through; a free one beats every ~5 ms.
-    assert len(inside) > 0.25 * (end - start - 0.2) / 0.005, (len(inside), end - start)
+    # While the call held the GIL no beat could be recorded (appending needs it): 0 beats.
+    # Released, the thread beats every ~5 ms; a loaded machine (ctest -j) may slow it.
+    assert len(inside) >= 5, (len(inside), end - start)
 
 
 CTRL_C_SCRIPT = """

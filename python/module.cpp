@@ -56,6 +56,16 @@ void Translate(std::exception_ptr p) {
   }
 }
 
+// A str, bytes or os.PathLike as the bytes the program would get in argv: os.fsencode, so
+// a file name that is not UTF-8 (str with surrogate escapes, or bytes) keeps its bytes.
+std::string FsBytes(const py::handle& v) {
+  return py::bytes(py::module_::import("os").attr("fsencode")(v));
+}
+
+bool IsPath(const py::handle& v) {
+  return py::isinstance<py::str>(v) || py::isinstance<py::bytes>(v) || py::hasattr(v, "__fspath__");
+}
+
 // A Python value as command-line words after "--<key>": a number or string is one word,
 // a list or tuple one word per item; True is the bare flag, False and None leave the
 // option out (every endocp flag defaults to off).
@@ -71,10 +81,9 @@ void AppendOption(std::vector<std::string>& args, const std::string& key, const 
   auto word = [&](const py::handle& v) -> std::string {
     if (py::isinstance<py::bool_>(v))
       throw py::value_error("simulate: " + flag + ": a list item cannot be True or False");
-    if (py::isinstance<py::int_>(v) || py::isinstance<py::str>(v)) return py::str(v);
+    if (py::isinstance<py::int_>(v)) return py::str(v);
     if (py::isinstance<py::float_>(v)) return py::repr(v);  // the shortest exact decimal
-    if (py::hasattr(v, "__fspath__"))
-      return py::str(py::module_::import("os").attr("fspath")(v));
+    if (IsPath(v)) return FsBytes(v);
     throw py::value_error("simulate: " + flag + ": expected a number, string, path, bool or list, got " +
                           std::string(py::str(py::type::of(v).attr("__name__"))));
   };
@@ -100,11 +109,11 @@ py::object Simulate(const py::object& config, bool progress, const py::kwargs& o
   if (py::isinstance<py::dict>(config)) {
     merged = py::reinterpret_borrow<py::dict>(config);
   } else if (!config.is_none()) {
-    if (!py::isinstance<py::str>(config) && !py::hasattr(config, "__fspath__"))
+    if (!IsPath(config))
       throw py::value_error("simulate: config must be a dict of options or the path of a TOML "
                             "config file, got " +
                             std::string(py::str(py::type::of(config).attr("__name__"))));
-    args = {"--config", py::str(py::module_::import("os").attr("fspath")(config))};
+    args = {"--config", FsBytes(config)};
   }
   args.push_back("simulate");
   for (const auto& [key, value] : merged) AppendOption(args, py::str(key), value);
@@ -141,10 +150,11 @@ py::object Simulate(const py::object& config, bool progress, const py::kwargs& o
   if (run.status != 0)
     throw std::runtime_error("endocp simulate: exit status " + std::to_string(run.status));
   if (!run.ran) return py::none();
-  return py::str(run.out);
+  return py::module_::import("os").attr("fsdecode")(py::bytes(run.out));
 }
 
-py::array_t<double> Scores(const std::string& path, const std::string& group) {
+py::array_t<double> Scores(const py::object& file, const std::string& group) {
+  const std::string path = FsBytes(file);
   std::vector<double> scores;  // (E, N, H)
   EpisodeSetSummary summary;
   {
@@ -335,12 +345,14 @@ PYBIND11_MODULE(endocp, m) {
            "episode). Row t of the result is every agent's predicted positions at t+1..t+H "
            "after observing rows 0..t: what simulate stores as `prediction` at row t. NaN "
            "where the network's output is not finite.")
-      .def_property_readonly("path", &Predictor::path)
+      .def_property_readonly("path", [](const Predictor& p) {
+        return py::module_::import("os").attr("fsdecode")(py::bytes(p.path()));
+      })
       .def_property_readonly("layers", [](const Predictor& p) { return p.config().num_layers; })
       .def_property_readonly("hidden", [](const Predictor& p) { return p.config().hidden; })
       .def_property_readonly("neighbours", [](const Predictor& p) { return p.config().neighbours; })
       .def_property_readonly("dt", [](const Predictor& p) { return p.config().dt; });
-  m.def("load_predictor", [](const std::string& file) { return Predictor(file); },
+  m.def("load_predictor", [](const py::object& file) { return Predictor(FsBytes(file)); },
         py::arg("file"),
         "load_predictor(file) -> Predictor\n\nLoads and checks an LSTM model file.");
   m.attr("__version__") = endocp::cli::CodeVersion();

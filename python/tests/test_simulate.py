@@ -234,3 +234,13 @@ def test_calls_from_two_threads_both_finish_with_the_programs_bytes(tmp_path):
     assert errors == []
     for i in range(2):
         assert_same_file(tmp_path / "cli.h5", tmp_path / f"t{i}.h5")
+
+
+def test_a_file_name_that_is_not_utf8_keeps_its_bytes(tmp_path):
+    name = os.fsdecode(b"run-\xff.h5")  # a str with a surrogate escape, as os.listdir gives
+    got = endocp.simulate({"episodes": 3, "quiet": True, "out": str(tmp_path / name)},
+                          progress=False)
+    assert got == str(tmp_path / name)
+    assert os.listdir(tmp_path) == [name]
+    assert os.fsencode(name) in os.listdir(os.fsencode(tmp_path))
+    assert endocp.scores(os.fsencode(got)).shape == (3, 2, 10)  # bytes paths too

@@ -15,6 +15,7 @@ option(ENDOCP_WERROR "Treat warnings as errors" OFF)
 # refused with a message). A run without mpirun never starts MPI either way.
 set(ENDOCP_MPI "AUTO" CACHE STRING "Build with MPI: AUTO (default), ON or OFF")
 set_property(CACHE ENDOCP_MPI PROPERTY STRINGS AUTO ON OFF)
+option(ENDOCP_BUILD_PYTHON "Build the endocp Python module (python/; needs pybind11-dev and python3-dev)" ON)
 
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -94,4 +95,8 @@ if(ENDOCP_BUILD_TESTS)
 endif()
 if(ENDOCP_BUILD_BENCH)
   add_subdirectory(bench)
+endif()
+# After enable_testing(): the module adds its pytest suite to ctest.
+if(ENDOCP_BUILD_PYTHON)
+  add_subdirectory(python)
 endif()

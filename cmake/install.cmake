@@ -58,6 +58,7 @@ install(FILES ${PROJECT_BINARY_DIR}/endocp.pc DESTINATION ${CMAKE_INSTALL_LIBDIR
 # Data beside the program: the report tool (found relative to the binary,
 # tools/endocp/report_tool.h), the configs, the docs.
 install(PROGRAMS ${PROJECT_SOURCE_DIR}/tools/report/endocp_report.py
+                 ${PROJECT_SOURCE_DIR}/tools/report/endocp_plot.py
         DESTINATION ${CMAKE_INSTALL_DATADIR}/endocp/report)
 install(FILES ${PROJECT_SOURCE_DIR}/tools/report/make_synthetic_run.py
         DESTINATION ${CMAKE_INSTALL_DATADIR}/endocp/report)
@@ -77,7 +78,7 @@ install(FILES ${PROJECT_SOURCE_DIR}/tools/completion/endocp.bash
 # subcommand, endocp-<command>(1), each from that command's --help (the page's title and
 # version line given, as help2man would name it "endocp" after --version's first line). Without
 # help2man the build says so once and installs no man page.
-set(ENDOCP_MAN_COMMANDS simulate train bench calibrate reproduce verify merge)
+set(ENDOCP_MAN_COMMANDS simulate train bench calibrate reproduce verify merge plot)
 find_program(ENDOCP_HELP2MAN help2man)
 if(ENDOCP_HELP2MAN)
   set(man_dir ${PROJECT_BINARY_DIR}/man)

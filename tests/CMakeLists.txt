@@ -55,6 +55,7 @@ endforeach()
 # The --json documents, parsed as a script would (tools/endocp/output_mode.h).
 find_package(nlohmann_json 3.11 REQUIRED)
 target_link_libraries(test_json_output PRIVATE nlohmann_json::nlohmann_json hdf5::hdf5)
+target_link_libraries(test_plot PRIVATE nlohmann_json::nlohmann_json)
 
 # Fuzz targets and the seed corpus they replay as tests (docs/fuzzing.md).
 add_subdirectory(fuzz)

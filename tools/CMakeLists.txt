@@ -45,6 +45,7 @@ add_library(endocp_cli STATIC
   endocp/reproduce.cpp
   endocp/verify.cpp
   endocp/merge.cpp
+  endocp/plot.cpp
   endocp/version.cpp
   endocp/report_tool.cpp
 )

@@ -26,13 +26,14 @@ expect "simulate" "$endocp" si
 expect "reproduce" "$endocp" --config x.toml rep
 # An empty word lists the subcommands (commands added later may follow).
 all=" $(complete_words "$endocp" "" | tr '\n' ' ')"
-for c in simulate train bench calibrate reproduce verify merge; do
+for c in simulate train bench calibrate reproduce verify merge plot; do
   [[ $all == *" $c "* ]] || { echo "FAIL: '$c' missing from the subcommands:$all"; fail=1; }
 done
 [[ $all != *" --"* ]] || { echo "FAIL: options offered as subcommands:$all"; fail=1; }
 expect "--agents" "$endocp" simulate --episodes 3 --agen
 expect "--python" "$endocp" reproduce --pyth
 # Every subcommand completes --version (a sample of the options each has).
-for c in simulate train bench calibrate reproduce verify merge; do expect "--version" "$endocp" "$c" --vers; done
+expect "--animation" "$endocp" plot run.h5 --animati
+for c in simulate train bench calibrate reproduce verify merge plot; do expect "--version" "$endocp" "$c" --vers; done
 [[ $fail == 0 ]] && echo "completion: OK"
 exit $fail

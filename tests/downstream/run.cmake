@@ -15,7 +15,8 @@ file(REMOVE_RECURSE ${WORK})
 set(prefix ${WORK}/prefix)
 run(${CMAKE_COMMAND} --install ${BUILD_DIR} --prefix ${prefix})
 
-foreach(f bin/endocp share/endocp/report/endocp_report.py share/endocp/configs/paper-2agent.toml
+foreach(f bin/endocp share/endocp/report/endocp_report.py share/endocp/report/endocp_plot.py
+          share/endocp/configs/paper-2agent.toml
           share/doc/endocp/README.md share/doc/endocp/file_format.md
           share/bash-completion/completions/endocp include/endocp/calibration/conformal.h
           ${LIBDIR}/cmake/endocp/endocpConfig.cmake ${LIBDIR}/pkgconfig/endocp.pc)

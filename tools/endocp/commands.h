@@ -29,6 +29,7 @@ std::function<int()> RegisterCalibrate(CLI::App& app);
 std::function<int()> RegisterReproduce(CLI::App& app);
 std::function<int()> RegisterVerify(CLI::App& app);
 std::function<int()> RegisterMerge(CLI::App& app);
+std::function<int()> RegisterPlot(CLI::App& app);
 
 std::string LibraryVersions();
 

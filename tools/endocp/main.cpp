@@ -69,6 +69,7 @@ int main(int argc, char** argv) {
   const auto reproduce = endocp::cli::RegisterReproduce(app);
   const auto verify = endocp::cli::RegisterVerify(app);
   const auto merge = endocp::cli::RegisterMerge(app);
+  const auto plot = endocp::cli::RegisterPlot(app);
   for (CLI::App* sub : app.get_subcommands({})) sub->set_version_flag("--version", version);
 
   struct sigaction sa {};
@@ -91,6 +92,7 @@ int main(int argc, char** argv) {
     if (app.got_subcommand("reproduce")) return reproduce();
     if (app.got_subcommand("verify")) return verify();
     if (app.got_subcommand("merge")) return merge();
+    if (app.got_subcommand("plot")) return plot();
     return 2;
   } catch (const CLI::ParseError& e) {
     // --help/--version exit 0; every usage error exits 2, like the checks below.

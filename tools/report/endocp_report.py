@@ -330,9 +330,17 @@ def inf_legend_handle():
                   markeredgecolor="black", label="+inf (drawn at the top edge)")
 
 
-def save(fig: Figure, out_dir: str, name: str) -> str:
+def save(fig: Figure, out_dir: str, name: str, dpi: int = DPI) -> str:
+    """Write fig as out_dir/name (PNG): under a temporary name, renamed when complete, so a
+    failure never leaves a partial figure under the final name."""
     path = os.path.join(out_dir, name)
-    fig.savefig(path, dpi=DPI)
+    tmp = os.path.join(out_dir, f".{name}.tmp-{os.getpid()}")
+    try:
+        fig.savefig(tmp, dpi=dpi, format="png")
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
     return path
 
 

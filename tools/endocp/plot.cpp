@@ -145,8 +145,7 @@ std::function<int()> RegisterPlot(CLI::App& app) {
   sub->add_option("--set", o.sets, "Run files only: a set to draw, named as under /sets "
                   "(e.g. icp/iter_2/test; repeat it), or 'all'; default: each method's final "
                   "test set")
-      ->expected(1)
-      ->multi_option_policy(CLI::MultiOptionPolicy::TakeAll);
+      ->allow_extra_args(false);  // one set per --set, so FILE may follow it
   sub->add_option("--animate", o.animate, "Episode of the animation; default: the first "
                   "chosen episode")
       ->check(CLI::NonNegativeNumber);

@@ -53,7 +53,9 @@ class Plot : public endocp::test::ScratchDirTest {
   }
 
   // A PNG by its bytes (signature, IHDR) and by Pillow's decoding: width and height at
-  // least `min_side`, and more than 20 distinct colours (a blank or one-colour image has 1).
+  // least `min_side`, more than 20 distinct colours (a blank image has 1), and at least
+  // 0.2 % of the pixels in colour, not grey (axes, grid and titles alone are black on white:
+  // the data of every figure are drawn in colour).
   void ExpectPicture(const std::string& path, int min_side = 300) {
     SCOPED_TRACE(path);
     const std::string bytes = ReadFile(path);
@@ -70,9 +72,15 @@ class Plot : public endocp::test::ScratchDirTest {
     EXPECT_GE(be32(20), static_cast<unsigned>(min_side));
     const CommandResult r = endocp::test::Run(
         std::string(kPython) + " -c 'import sys; from PIL import Image; im = Image.open(sys.argv[1]); "
-        "im.load(); print(len(im.convert(\"RGB\").getcolors(1 << 24)))' '" + path + "'");
+        "rgb = im.convert(\"RGB\"); px = list(rgb.getdata()); "
+        "coloured = sum(1 for p in px if max(p) - min(p) > 60); "
+        "print(len(rgb.getcolors(1 << 24)), coloured / len(px))' '" + path + "'");
     ASSERT_EQ(r.code, 0) << r.output;
-    EXPECT_GT(std::stoi(r.output), 20) << "distinct colours";
+    int colours = 0;
+    double coloured = 0.0;
+    ASSERT_EQ(std::sscanf(r.output.c_str(), "%d %lf", &colours, &coloured), 2) << r.output;
+    EXPECT_GT(colours, 20) << "distinct colours";
+    EXPECT_GT(coloured, 0.002) << "share of pixels in colour";
   }
 
   // A GIF with several frames that are not all the same.

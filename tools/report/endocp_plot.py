@@ -50,6 +50,7 @@ import os
 import re
 import shutil
 import sys
+import textwrap
 from typing import Dict, List, Optional
 
 import h5py
@@ -515,7 +516,7 @@ def figure_trajectories(pf: PlotFile, index: int, steps_opt, warnings) -> Figure
         Line2D([], [], linestyle="--", marker=".", color="grey",
                label="prediction made at t (k = 1..H)"),
         Patch(facecolor=(0.5, 0.5, 0.5, 0.1), edgecolor=(0.3, 0.3, 0.3, 0.6),
-              label=tightening_label(pf, s0).replace(" (", "\n(")),
+              label=textwrap.fill(tightening_label(pf, s0), 34)),
     ]
     axes[ncols - 1].legend(handles=handles, loc="upper left", bbox_to_anchor=(1.03, 1.0),
                            fontsize=8, borderaxespad=0.0)
@@ -618,13 +619,15 @@ def figure_outcomes(pf: PlotFile) -> Figure:
         pos = x - 0.4 + width * (n + 0.5)
         ax.bar(pos, values, width=width * 0.92, color=palette(n % 10),
                label=f"{s.label} ({s.num_episodes} episodes)")
+        crowded = len(pf.sets) > 2  # labels upright would overlap: turn them
         for p, name, v in zip(pos, names, values):
             if name in rates:
-                ax.text(p, v + 1.0, f"{v:.1f}%\n{rates[name][2].split()[0]}", ha="center",
-                        va="bottom", fontsize=7 if len(pf.sets) > 2 else 8)
+                label = f"{v:.1f}% ({rates[name][2]})" if crowded else f"{v:.1f}%\n{rates[name][2]}"
+                ax.text(p, v + 1.0, label, ha="center", va="bottom", fontsize=7 if crowded else 8,
+                        rotation=90 if crowded else 0)
     ax.set_xticks(x)
     ax.set_xticklabels([n.replace(" ", "\n", 1) if len(n) > 10 else n for n in names])
-    ax.set_ylim(0.0, 118.0)
+    ax.set_ylim(0.0, 135.0 if len(pf.sets) > 2 else 118.0)
     ax.set_ylabel("rate [%]")
     ax.grid(True, axis="y", alpha=0.3)
     ax.legend(fontsize=8, loc="upper right")

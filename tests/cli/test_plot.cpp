@@ -159,7 +159,10 @@ class Plot : public endocp::test::ScratchDirTest {
 
 TEST_F(Plot, ASimulateFileGetsEveryFigureAndItsCounts) {
   const std::string sim = Path("sim.h5");
-  ASSERT_EQ(Endocp("simulate --episodes 6 --q 0.3 --max-time 6 --quiet --out " + sim).code, 0);
+  // Agents that ignore each other: collisions beside successes; radii growing over k, so
+  // the share of scores above q differs from step to step.
+  ASSERT_EQ(Endocp("simulate --episodes 16 --ignore-others --max-time 4.8 --q 0 0.02 0.05 0.1 "
+                   "0.15 0.2 0.25 0.3 0.35 0.4 --quiet --out " + sim).code, 0);
   const Json doc = PlotJson(sim + " --out " + Path("figs"));
   EXPECT_EQ(doc["kind"], "simulate file");
   EXPECT_EQ(Listing(Path("figs")),

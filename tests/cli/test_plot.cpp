@@ -285,6 +285,45 @@ TEST_F(Plot, BadInputIsRefusedNamingTheFileOrTheOptionAndLeavesNothing) {
   for (const auto& name : Listing(Path("out"))) EXPECT_EQ(name.find(".tmp-"), std::string::npos) << name;
 }
 
+// The program as installed: bin/endocp and share/endocp/report/ in a prefix of its own. plot
+// runs the tools of that prefix with ENDOCP_PYTHON's interpreter when --python is not
+// given; an interpreter without matplotlib, or no tool beside the binary, is one line.
+TEST_F(Plot, AnInstalledBinaryRunsTheToolBesideItWithTheChosenPython) {
+  const std::string sim = Path("sim.h5");
+  ASSERT_EQ(Endocp("simulate --episodes 2 --max-time 3 --quiet --out " + sim).code, 0);
+  fs::create_directories(Path("prefix/bin"));
+  fs::create_directories(Path("prefix/share/endocp/report"));
+  fs::copy_file(ENDOCP_BINARY, Path("prefix/bin/endocp"));
+  for (const char* tool : {"endocp_plot.py", "endocp_report.py"})
+    fs::copy_file(std::string(ENDOCP_SOURCE_DIR) + "/tools/report/" + tool,
+                  Path("prefix/share/endocp/report/") + tool);
+  const std::string endocp = Path("prefix/bin/endocp");
+  CommandResult r = endocp::test::Run("ENDOCP_PYTHON=" + std::string(kPython) + " " + endocp +
+                                      " plot " + sim + " --animation none --out " + Path("figs"));
+  ASSERT_EQ(r.code, 0) << r.output;
+  EXPECT_THAT(r.output, HasSubstr(Path("figs/outcomes.png")));
+  ExpectPicture(Path("figs/outcomes.png"));
+
+  // An interpreter that cannot import matplotlib: named with where it came from; exit 1.
+  fs::create_directories(Path("py"));
+  std::ofstream(Path("py/python3")) << "#!/bin/sh\n[ \"$2\" = \"import matplotlib\" ] && exit 1\n"
+                                       "exec " << kPython << " \"$@\"\n";
+  fs::permissions(Path("py/python3"), fs::perms::owner_all);
+  r = endocp::test::Run("ENDOCP_PYTHON=" + Path("py/python3") + " " + endocp + " plot " + sim +
+                        " --out " + Path("figs2"));
+  EXPECT_EQ(r.code, 1) << r.output;
+  EXPECT_THAT(r.output, HasSubstr(Path("py/python3") + " (from ENDOCP_PYTHON) cannot import "
+                                  "matplotlib (apt-get install python3-matplotlib"));
+  EXPECT_FALSE(fs::exists(Path("figs2")));
+
+  fs::remove(Path("prefix/share/endocp/report/endocp_plot.py"));
+  r = endocp::test::Run(endocp + " plot " + sim + " --python " + kPython + " --out " +
+                        Path("figs3"));
+  EXPECT_EQ(r.code, 1) << r.output;
+  EXPECT_THAT(r.output, HasSubstr("the plot tool (share/endocp/report/endocp_plot.py beside this "
+                                  "binary) is missing"));
+}
+
 TEST_F(Plot, WithoutAnAnimationWriterTheAnimationIsSkippedByName) {
   const std::string sim = Path("sim.h5");
   ASSERT_EQ(Endocp("simulate --episodes 2 --max-time 3 --quiet --out " + sim).code, 0);

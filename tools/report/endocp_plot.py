@@ -134,8 +134,10 @@ class PlotFile:
     chosen: List[int]        # episode numbers of the trajectory figures
 
 
-def dataset(group: h5py.Group, name: str, shape: tuple, optional: bool = False):
-    """group/name read whole after checking its shape (None: any length) and size."""
+def dataset(group: h5py.Group, name: str, shape: tuple, optional: bool = False,
+            read: bool = True):
+    """group/name read whole (or, without `read`, the dataset itself) after checking its
+    shape (None: any length) and size."""
     node = group.get(name)
     full = f"{group.name.rstrip('/')}/{name}"
     if not isinstance(node, h5py.Dataset):
@@ -150,7 +152,7 @@ def dataset(group: h5py.Group, name: str, shape: tuple, optional: bool = False):
     if node.size * node.dtype.itemsize > MAX_READ_BYTES:
         raise RunDataError(f"dataset '{full}' holds {node.size * node.dtype.itemsize} bytes, "
                            f"more than the {MAX_READ_BYTES} this tool reads")
-    return node[()]
+    return node[()] if read else node
 
 
 def int_attr(obj, name: str, lo: int, hi: int) -> int:
@@ -182,6 +184,8 @@ def read_set(f: h5py.File, path: str, label: str, name: str) -> EpisodeSet:
                                f"({offsets[-1]}, {', '.join(map(str, shape[1:]))})")
     e = len(offsets) - 1
     status_ds = g.get("status")
+    for name in ("start", "goal"):  # read per episode by read_episode
+        dataset(g, name, (e, n, 2), read=False)
     labels = dict(report.DEFAULT_STATUS_LABELS)
     if isinstance(status_ds, h5py.Dataset):
         enum = h5py.check_enum_dtype(status_ds.dtype)
@@ -213,8 +217,8 @@ def read_episode(f: h5py.File, s: EpisodeSet, position: int) -> Episode:
         index=int(s.index[position]),
         xy=g["state"][begin:end, :, 0:2].astype(float),
         prediction=g["prediction"][begin:end].astype(float),
-        start=dataset(g, "start", (s.num_episodes, s.num_agents, 2))[position],
-        goal=dataset(g, "goal", (s.num_episodes, s.num_agents, 2))[position],
+        start=g["start"][position].astype(float),
+        goal=g["goal"][position].astype(float),
         collided=s.collided[position],
         status=s.status_labels.get(int(s.status[position]), f"status {int(s.status[position])}"))
 

@@ -184,8 +184,8 @@ def read_set(f: h5py.File, path: str, label: str, name: str) -> EpisodeSet:
                                f"({offsets[-1]}, {', '.join(map(str, shape[1:]))})")
     e = len(offsets) - 1
     status_ds = g.get("status")
-    for name in ("start", "goal"):  # read per episode by read_episode
-        dataset(g, name, (e, n, 2), read=False)
+    for where in ("start", "goal"):  # read per episode by read_episode
+        dataset(g, where, (e, n, 2), read=False)
     labels = dict(report.DEFAULT_STATUS_LABELS)
     if isinstance(status_ds, h5py.Dataset):
         enum = h5py.check_enum_dtype(status_ds.dtype)

@@ -46,6 +46,7 @@ add_library(endocp_cli STATIC
   endocp/verify.cpp
   endocp/merge.cpp
   endocp/processes.cpp
+  endocp/plot.cpp
   endocp/version.cpp
   endocp/report_tool.cpp
 )

@@ -13,6 +13,7 @@
 #include <mutex>
 #include <string>
 #include <type_traits>
+#include <vector>
 
 #include "common/atomic_file.h"
 
@@ -195,6 +196,42 @@ herr_t Read(H5FD_t* pub, H5FD_mem_t /*type*/, hid_t /*dxpl*/, haddr_t addr, size
   return 0;
 }
 
+}  // namespace
+
+// Layout (HDF5 file format spec, "Global Heap"): "GCOL", version 1, 3 reserved bytes, the
+// collection size (8 bytes, little-endian); then objects, each a 16-byte header (index 2,
+// reference count 2, reserved 4, size 8) and its data padded to 8 bytes; index 0 is the
+// free space, which runs to the end.
+bool IsGlobalHeapCollection(const unsigned char* buf, size_t size) {
+  if (size < 32 || std::memcmp(buf, "GCOL", 4) != 0 || buf[4] != 1) return false;
+  uint64_t encoded = 0;
+  for (int i = 7; i >= 0; --i) encoded = (encoded << 8) | buf[8 + i];
+  return encoded == size;
+}
+
+void ZeroGlobalHeapSlack(unsigned char* buf, size_t size) {
+  auto read_le = [&](size_t at, int bytes) {
+    uint64_t v = 0;
+    for (int i = bytes - 1; i >= 0; --i) v = (v << 8) | buf[at + static_cast<size_t>(i)];
+    return v;
+  };
+  size_t at = 16;
+  while (at + 16 <= size) {
+    const uint64_t index = read_le(at, 2);
+    const uint64_t length = read_le(at + 8, 8);
+    if (index == 0) {  // the free space: keep its header, clear the rest
+      std::memset(buf + at + 16, 0, size - at - 16);
+      return;
+    }
+    const uint64_t padded = (length + 7) / 8 * 8;
+    if (length > size || padded > size - at - 16) return;  // not a collection after all
+    std::memset(buf + at + 16 + length, 0, padded - length);
+    at += 16 + padded;
+  }
+}
+
+namespace {
+
 herr_t Write(H5FD_t* pub, H5FD_mem_t /*type*/, hid_t /*dxpl*/, haddr_t addr, size_t size,
              const void* buffer) {
   auto* file = reinterpret_cast<WriteFile*>(pub);
@@ -205,6 +242,12 @@ herr_t Write(H5FD_t* pub, H5FD_mem_t /*type*/, hid_t /*dxpl*/, haddr_t addr, siz
   const haddr_t end = addr + size;
   if (!file->refused) {
     const auto* in = static_cast<const unsigned char*>(buffer);
+    std::vector<unsigned char> heap;  // a global heap collection with its slack zeroed
+    if (IsGlobalHeapCollection(in, size)) {
+      heap.assign(in, in + size);
+      ZeroGlobalHeapSlack(heap.data(), heap.size());
+      in = heap.data();
+    }
     while (size > 0) {
       const ssize_t n = pwrite(file->fd, in, size, static_cast<off_t>(addr));
       if (n < 0) {

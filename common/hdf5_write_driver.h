@@ -7,13 +7,18 @@
 // (and remembers the refusal for ThrowIfWriteRefused).
 // libhdf5 1.10 can then finish closing the file and free everything it holds for it; with
 // sec2, the flush inside H5Fclose fails again, and the library keeps a half-closed file
-// with no identifier left to close it. The file's content after a refused write is
+// with no identifier left to close it.
+// And it writes a global heap collection (where libhdf5 keeps variable-length data, such
+// as the DIMENSION_LIST of a dimension scale) with its free space and padding zeroed:
+// libhdf5 1.10 leaves those bytes as it found them in memory, which would make two runs'
+// files differ. The file's content after a refused write is
 // meaningless; every endocp writer writes a temporary file and deletes it on failure.
 // Include it only from .cpp files: it pulls in <hdf5.h>.
 #pragma once
 
 #include <hdf5.h>
 
+#include <cstddef>
 #include <string>
 
 namespace endocp::h5 {
@@ -32,5 +37,13 @@ herr_t SetWriterAccess(hid_t fapl);
 // Each refusal is reported once.
 void ThrowIfWriteRefused(const std::string& opened_path, const std::string& file,
                          const std::string& what, const char* op);
+
+// Whether the `size` bytes at `buf` are one whole global heap collection ("GCOL",
+// version 1, its encoded size equal to `size`): how the driver recognises one, since
+// libhdf5 passes the heap to a driver as raw data.
+bool IsGlobalHeapCollection(const unsigned char* buf, size_t size);
+// Zeroes a collection's free space (after the free-space object's header) and the padding
+// after each object's data. Stops, leaving the rest, where the objects do not parse.
+void ZeroGlobalHeapSlack(unsigned char* buf, size_t size);
 
 }  // namespace endocp::h5

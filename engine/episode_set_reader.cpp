@@ -142,11 +142,14 @@ class H5EpisodeSetReader : public EpisodeSetReader {
     summary_.format_version = ReadNumberAttribute<int>(g, file_name_, group_name_,
                                                        "format_version", H5T_INTEGER,
                                                        H5T_NATIVE_INT);
-    if (summary_.format_version == 1) {
+    if (summary_.format_version == 1 || summary_.format_version == 2) {
       throw std::runtime_error(fmt::format(
-          "{}: attribute 'format_version' of '{}': expected {}, found 1 (a file from an older "
-          "endocp, without the 'scores' and 'predictor_failures' datasets; simulate it again)",
-          file_name_, group_name_, kH5FormatVersion));
+          "{}: attribute 'format_version' of '{}': expected {}, found {} (a file from an older "
+          "endocp, {}; simulate it again)",
+          file_name_, group_name_, kH5FormatVersion, summary_.format_version,
+          summary_.format_version == 1
+              ? "without the 'scores' and 'predictor_failures' datasets"
+              : "without the self-description: units, dimension scales and 'row_size'"));
     }
     if (summary_.format_version < 1 || summary_.format_version > kH5FormatVersion) {
       throw std::runtime_error(fmt::format(

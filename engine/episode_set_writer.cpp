@@ -185,6 +185,7 @@ class Column {
 
   size_t row_bytes() const { return row_bytes_; }
   hsize_t chunk_rows() const { return chunk_rows_; }
+  hid_t id() const { return dset_.get(); }
   const ChunkFilters& filters() const { return filters_; }
 
   // Extends the dataset to the chunk's last row and stores the chunk: its filtered bytes
@@ -245,6 +246,47 @@ namespace {
 
 constexpr size_t kFirstEpisodeColumn = kNumStepColumns;
 constexpr size_t kOffsetColumn = kNumStepColumns + kNumEpisodeColumns;
+constexpr size_t kRowSizeColumn = kOffsetColumn + 1;
+
+// The dimension scales of a set, in creation order. The first three have no data of their
+// own and are made at Finish, when S and E are known; the others hold their coordinates.
+struct ScaleSpec {
+  const char* dim;
+  const char* units;
+  const char* long_name;
+};
+constexpr ScaleSpec kScaleSpecs[] = {
+    {kRowDim, "1", "row: the state of every agent at one time of one episode"},
+    {kEpisodeDim, "1", "episode"},
+    {kBoundaryDim, "1", "episode boundary: the E + 1 ends of the episodes' row ranges"},
+    {kAgentDim, "1", "agent index i (0 is the ego agent)"},
+    {kStepDim, "1", "prediction step k: time t + k dt"},
+    {kStateDim, "1", "state component"},
+    {kControlDim, "1", "control component"},
+    {kPositionDim, "1", "position component"},
+};
+constexpr size_t kNumDatalessScales = 3;
+
+const std::vector<std::string> kStateLabels = {"x", "y", "theta", "v"};
+const std::vector<std::string> kControlLabels = {"steering", "acceleration"};
+const std::vector<std::string> kPositionLabels = {"x", "y"};
+
+// The CF discrete-sampling-geometry description of a set: contiguous ragged arrays of
+// trajectories (CF 1.8, section 9.3.3).
+constexpr char kConventions[] = "CF-1.8";
+constexpr char kFeatureType[] = "trajectory";
+
+// Every dataset of a set that has axes to describe: the columns in column order, then the
+// description's q and uses_cp.
+constexpr const DatasetSpec* kSetSpecs[] = {
+    &kStepSpecs[0],    &kStepSpecs[1],    &kStepSpecs[2],     &kStepSpecs[3],
+    &kStepSpecs[4],    &kStepSpecs[5],    &kEpisodeSpecs[0],  &kEpisodeSpecs[1],
+    &kEpisodeSpecs[2], &kEpisodeSpecs[3], &kEpisodeSpecs[4],  &kEpisodeSpecs[5],
+    &kEpisodeSpecs[6], &kEpisodeSpecs[7], &kEpisodeSpecs[8],  &kEpisodeSpecs[9],
+    &kEpisodeSpecs[10], &kEpisodeSpecs[11], &kEpisodeSpecs[12], &kEpisodeSpecs[13],
+    &kOffsetSpec,      &kRowSizeSpec,     &kQSpec,            &kUsesCpSpec,
+};
+static_assert(std::size(kSetSpecs) == kRowSizeColumn + 3, "every column, then q and uses_cp");
 
 }  // namespace
 
@@ -268,12 +310,15 @@ SetCore::SetCore(hid_t file_id, const std::string& file, const std::string& grou
   WriteAttribute(g, file_, group_name_, "dt", H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, &info.dt);
   WriteStringAttribute(g, file_, group_name_, "description", info.description);
   WriteIntAttribute(g, file_, group_name_, "format_version", kH5FormatVersion);
+  WriteStringAttribute(g, file_, group_name_, "Conventions", kConventions);
+  WriteStringAttribute(g, file_, group_name_, "featureType", kFeatureType);
 
-  WriteFixedDataset(g, file_, JoinPath(group_name_, "q"), "q", H5T_IEEE_F64LE,
+  WriteFixedDataset(g, file_, JoinPath(group_name_, kQSpec.name), kQSpec.name, H5T_IEEE_F64LE,
                     H5T_NATIVE_DOUBLE,
                     {static_cast<hsize_t>(n_), static_cast<hsize_t>(h_)}, info.q.data(),
                     settings.checksum);
-  WriteFixedDataset(g, file_, JoinPath(group_name_, "uses_cp"), "uses_cp", H5T_STD_I8LE,
+  WriteFixedDataset(g, file_, JoinPath(group_name_, kUsesCpSpec.name), kUsesCpSpec.name,
+                    H5T_STD_I8LE,
                     H5T_NATIVE_INT8, {static_cast<hsize_t>(n_)}, info.uses_cp.data(),
                     settings.checksum);
 
@@ -288,6 +333,9 @@ SetCore::SetCore(hid_t file_id, const std::string& file, const std::string& grou
                           episode_chunk, settings);
   }
   columns_.emplace_back(g, file_, offsets_name, kOffsetSpec, n_, h_, episode_chunk, settings);
+  columns_.emplace_back(g, file_, JoinPath(group_name_, kRowSizeSpec.name), kRowSizeSpec, n_, h_,
+                        episode_chunk, settings);
+  WriteCoordinates(settings.checksum);
   for (const Column& c : columns_) {
     stagers_.emplace_back(c.row_bytes(), c.chunk_rows());
     filters_.push_back(c.filters());
@@ -369,6 +417,8 @@ void SetCore::Stage(const EpisodeRecord& r, EpisodeChunks& chunks) {
   ColumnStager& offsets = stagers_[kOffsetColumn];
   offsets.Append(&end, 1, out, kOffsetColumn);
   if (out.count(kOffsetColumn) == 0) offsets.CopyPartial(out, kOffsetColumn);
+  const int64_t row_size = r.num_rows;
+  stagers_[kRowSizeColumn].Append(&row_size, 1, out, kRowSizeColumn);
   staged_rows_ = end;
   ++staged_episodes_;
 }
@@ -399,6 +449,119 @@ void SetCore::WriteStaged(const SetChunks& chunks) {
   }
 }
 
+// The coordinates of the axes whose length the set's description fixes: agents, steps and
+// the component labels, each a dimension scale.
+void SetCore::WriteCoordinates(bool checksum) {
+  const hid_t g = group_.get();
+  std::vector<int32_t> agents(static_cast<size_t>(n_)), steps(static_cast<size_t>(h_));
+  for (int i = 0; i < n_; ++i) agents[static_cast<size_t>(i)] = i;
+  for (int k = 0; k < h_; ++k) steps[static_cast<size_t>(k)] = k + 1;
+  WriteFixedDataset(g, file_, JoinPath(group_name_, kAgentDim), kAgentDim, H5T_STD_I32LE,
+                    H5T_NATIVE_INT32, {agents.size()}, agents.data(), checksum);
+  WriteFixedDataset(g, file_, JoinPath(group_name_, kStepDim), kStepDim, H5T_STD_I32LE,
+                    H5T_NATIVE_INT32, {steps.size()}, steps.data(), checksum);
+  WriteStringDataset(g, file_, JoinPath(group_name_, kStateDim), kStateDim, kStateLabels,
+                     checksum);
+  WriteStringDataset(g, file_, JoinPath(group_name_, kControlDim), kControlDim, kControlLabels,
+                     checksum);
+  WriteStringDataset(g, file_, JoinPath(group_name_, kPositionDim), kPositionDim,
+                     kPositionLabels, checksum);
+}
+
+Handle SetCore::OpenDataset(const char* name) const {
+  const std::string full = JoinPath(group_name_, name);
+  return Handle(CheckId(H5Dopen2(group_.get(), name, H5P_DEFAULT), file_, DatasetWhat(full),
+                        "H5Dopen2"),
+                H5Dclose);
+}
+
+// At Finish, in one fixed order (the scales' REFERENCE_LIST holds the order of attachment):
+// the row, episode and boundary scales, every scale's attributes, then each dataset's
+// units, long_name and scales in column order, then q and uses_cp.
+void SetCore::DescribeAndAttach() {
+  const hid_t g = group_.get();
+  const hsize_t lengths[kNumDatalessScales] = {static_cast<hsize_t>(staged_rows_),
+                                               static_cast<hsize_t>(num_episodes_),
+                                               static_cast<hsize_t>(num_episodes_ + 1)};
+  std::vector<Handle> scales;
+  for (size_t i = 0; i < std::size(kScaleSpecs); ++i) {
+    const ScaleSpec& spec = kScaleSpecs[i];
+    const std::string full = JoinPath(group_name_, spec.dim);
+    const std::string what = DatasetWhat(full);
+    if (i < kNumDatalessScales) {
+      // No data is ever written to it, so no storage is allocated (contiguous, late).
+      Handle space(CheckId(H5Screate_simple(1, &lengths[i], nullptr), file_, what,
+                           "H5Screate_simple"),
+                   H5Sclose);
+      Handle dcpl = MakeDcpl(file_, what);
+      scales.emplace_back(CheckId(H5Dcreate2(g, spec.dim, H5T_IEEE_F32LE, space.get(),
+                                             H5P_DEFAULT, dcpl.get(), H5P_DEFAULT),
+                                  file_, what, "H5Dcreate2"),
+                          H5Dclose);
+    } else {
+      scales.push_back(OpenDataset(spec.dim));
+    }
+    MakeScale(scales.back().get(), file_, full, spec.dim, i >= kNumDatalessScales);
+    DescribeDataset(scales.back().get(), file_, full, spec.units, spec.long_name);
+  }
+  for (size_t c = 0; c < columns_.size(); ++c) {
+    const DatasetSpec& spec = *kSetSpecs[c];
+    DescribeDataset(columns_[c].id(), file_, JoinPath(group_name_, spec.name), spec.units,
+                    spec.long_name);
+  }
+  // CF: the instance variable names each trajectory; the count variable names its rows.
+  const std::string index_name = JoinPath(group_name_, kEpisodeSpecs[kEpisodeIndex].name);
+  WriteStringAttribute(columns_[kFirstEpisodeColumn + kEpisodeIndex].id(), file_, index_name,
+                       "cf_role", "trajectory_id");
+  WriteStringAttribute(columns_[kRowSizeColumn].id(), file_,
+                       JoinPath(group_name_, kRowSizeSpec.name), "sample_dimension", kRowDim);
+  for (const DatasetSpec* spec : {&kQSpec, &kUsesCpSpec}) {
+    DescribeDataset(OpenDataset(spec->name).get(), file_, JoinPath(group_name_, spec->name),
+                    spec->units, spec->long_name);
+  }
+  for (Handle& scale : scales) {
+    CheckOk(scale.Close(), file_, fmt::format("group '{}'", group_name_), "H5Dclose");
+  }
+  AttachSetScales(g, file_, group_name_, false);
+}
+
+void AttachSetScales(hid_t group, const std::string& file, const std::string& group_name,
+                     bool replace) {
+  auto open = [&](const char* name) {
+    return Handle(CheckId(H5Dopen2(group, name, H5P_DEFAULT), file,
+                          DatasetWhat(JoinPath(group_name, name)), "H5Dopen2"),
+                  H5Dclose);
+  };
+  auto drop = [&](hid_t obj, const char* name, const char* attr) {
+    const std::string what =
+        fmt::format("attribute '{}' of '{}'", attr, JoinPath(group_name, name));
+    const htri_t exists = H5Aexists(obj, attr);
+    CheckOk(exists < 0 ? -1 : 0, file, what, "H5Aexists");
+    if (exists > 0) CheckOk(H5Adelete(obj, attr), file, what, "H5Adelete");
+  };
+  std::vector<Handle> scales;
+  for (const ScaleSpec& spec : kScaleSpecs) {
+    scales.push_back(open(spec.dim));
+    if (replace) drop(scales.back().get(), spec.dim, "REFERENCE_LIST");
+  }
+  for (const DatasetSpec* spec : kSetSpecs) {
+    Handle dset = open(spec->name);
+    if (replace) drop(dset.get(), spec->name, "DIMENSION_LIST");
+    std::vector<hid_t> ids;
+    for (int a = 0; a < 4 && spec->dims[a] != nullptr; ++a) {
+      for (size_t i = 0; i < std::size(kScaleSpecs); ++i) {
+        if (std::strcmp(kScaleSpecs[i].dim, spec->dims[a]) == 0) ids.push_back(scales[i].get());
+      }
+    }
+    AttachScales(dset.get(), file, JoinPath(group_name, spec->name), ids);
+    CheckOk(dset.Close(), file, DatasetWhat(JoinPath(group_name, spec->name)), "H5Dclose");
+  }
+  for (size_t i = 0; i < scales.size(); ++i) {
+    CheckOk(scales[i].Close(), file, DatasetWhat(JoinPath(group_name, kScaleSpecs[i].dim)),
+            "H5Dclose");
+  }
+}
+
 void SetCore::Finish() {
   const State state = state_.load();
   if (state == State::kFinished) return;
@@ -406,9 +569,12 @@ void SetCore::Finish() {
   try {
     // The partial last chunks (episode_offset is written already).
     inline_->Clear(-1);
-    for (size_t c = 0; c < kOffsetColumn; ++c) stagers_[c].CopyPartial(*inline_, c);
+    for (size_t c = 0; c < columns_.size(); ++c) {
+      if (c != kOffsetColumn) stagers_[c].CopyPartial(*inline_, c);
+    }
     inline_->Encode();
     WriteStaged(*inline_);
+    DescribeAndAttach();
     for (Column& c : columns_) c.Close();
     CheckOk(group_.Close(), file_, fmt::format("group '{}'", group_name_), "H5Gclose");
   } catch (...) {

@@ -55,6 +55,9 @@ class SetCore {
   void Validate(const EpisodeRecord& r) const;
   SetChunks& Own(EpisodeChunks& chunks, const char* op) const;
   void WriteStaged(const SetChunks& chunks);
+  void WriteCoordinates(bool checksum);
+  Handle OpenDataset(const char* name) const;
+  void DescribeAndAttach();
 
   std::string file_;
   std::string group_name_;
@@ -63,7 +66,7 @@ class SetCore {
   int64_t first_index_;  // EpisodeSetInfo::first_episode_index
   bool direct_;  // H5Settings::direct_chunk_write
   Handle group_;
-  // Columns in write order: kStepSpecs, kEpisodeSpecs, then episode_offset.
+  // Columns in write order: kStepSpecs, kEpisodeSpecs, episode_offset, then row_size.
   std::vector<Column> columns_;
   std::vector<ChunkFilters> filters_;  // per column
   // The stage's half.
@@ -75,6 +78,13 @@ class SetCore {
   std::unique_ptr<SetChunks> inline_;  // for Append, the constructor and Finish
   std::atomic<State> state_{State::kOpen};
 };
+
+// Attaches the dimension scales of the set in group `group` (named `group_name`) to its
+// datasets, in the writer's fixed order; `replace` first deletes the attachments there are
+// (DIMENSION_LIST, REFERENCE_LIST): H5Ocopy to another file copies their object
+// references unchanged, so they point into the source file.
+void AttachSetScales(hid_t group, const std::string& file, const std::string& group_name,
+                     bool replace);
 
 class H5SetWriter : public EpisodeSetWriter {
  public:

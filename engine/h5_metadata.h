@@ -10,8 +10,10 @@ namespace endocp {
 
 // The file layout version written as the `format_version` attribute of the root and of
 // every set group. Version 2 added the per-episode `scores` and `predictor_failures`;
-// readers accept exactly this version and say so for version 1.
-inline constexpr int kH5FormatVersion = 2;
+// version 3 the self-description (units and long_name on every dataset, dimension scales,
+// the CF ragged-array `row_size`). Readers accept exactly this version and say what an
+// older one lacks.
+inline constexpr int kH5FormatVersion = 3;
 
 // Root attributes (strings unless noted).
 struct RunProvenance {

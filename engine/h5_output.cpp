@@ -106,17 +106,34 @@ class H5OutputImpl : public H5Output {
     WriteArray(path, dims, values.size(), H5T_STD_I64LE, H5T_NATIVE_INT64, values.data());
   }
   void WriteStrings(const std::string& path, const std::vector<std::string>& values) override {
-    size_t width = 1;  // HDF5 rejects size 0
-    for (const std::string& v : values) width = std::max(width, v.size());
-    std::string packed(values.size() * width, '\0');
-    for (size_t i = 0; i < values.size(); ++i) packed.replace(i * width, values[i].size(), values[i]);
-    const std::string what = DatasetWhat(path);
-    Handle type(CheckId(H5Tcopy(H5T_C_S1), final_path_, what, "H5Tcopy"), H5Tclose);
-    CheckOk(H5Tset_size(type.get(), width), final_path_, what, "H5Tset_size");
-    CheckOk(H5Tset_strpad(type.get(), H5T_STR_NULLPAD), final_path_, what, "H5Tset_strpad");
-    CheckOk(H5Tset_cset(type.get(), H5T_CSET_UTF8), final_path_, what, "H5Tset_cset");
+    size_t width = 0;
+    Handle type = FixedStringType(values, final_path_, DatasetWhat(path), &width);
+    const std::string packed = PackStrings(values, width);
     WriteArray(path, {static_cast<int64_t>(values.size())}, values.size(), type.get(), type.get(),
                packed.data());
+    const std::string full = NormalizeGroup(path);
+    const size_t slash = full.rfind('/');
+    Handle g = Group(slash == 0 ? "/" : full.substr(0, slash));
+    MarkEncoding(g.get(), final_path_, full, full.substr(slash + 1).c_str(), type.get());
+  }
+  void MarkScale(const std::string& path) override {
+    Handle dset = OpenDataset(path);
+    const std::string full = NormalizeGroup(path);
+    MakeScale(dset.get(), final_path_, full, full.substr(full.rfind('/') + 1).c_str(), true);
+  }
+  void DescribeArray(const std::string& path, const std::string& units,
+                     const std::string& long_name,
+                     const std::vector<std::string>& scale_paths) override {
+    Handle dset = OpenDataset(path);
+    const std::string full = NormalizeGroup(path);
+    DescribeDataset(dset.get(), final_path_, full, units.c_str(), long_name.c_str());
+    std::vector<Handle> scales;
+    std::vector<hid_t> ids;
+    for (const std::string& s : scale_paths) {
+      scales.push_back(OpenDataset(s));
+      ids.push_back(scales.back().get());
+    }
+    AttachScales(dset.get(), final_path_, full, ids);
   }
   void SetStringAttr(const std::string& group, const std::string& name,
                      const std::string& value) override {
@@ -167,6 +184,11 @@ class H5OutputImpl : public H5Output {
     CheckOk(H5Ocopy(src.get(), src_group.c_str(), parent.get(), full.substr(slash + 1).c_str(),
                     H5P_DEFAULT, H5P_DEFAULT),
             final_path_, what, "H5Ocopy");
+    // An episode set's dimension scales are attached again, to the copies.
+    Handle copied = Group(full);
+    const htri_t is_set = H5Lexists(copied.get(), kOffsetSpec.name, H5P_DEFAULT);
+    CheckOk(is_set < 0 ? -1 : 0, final_path_, what, "H5Lexists");
+    if (is_set > 0) AttachSetScales(copied.get(), final_path_, full, true);
   }
 
   void WithGroup(const std::string& path, const std::function<void(int64_t)>& write) override {
@@ -222,6 +244,15 @@ class H5OutputImpl : public H5Output {
     RequireOpen("writing run content");
     const std::string name = NormalizeGroup(path);
     return OpenOrCreateGroup(file_.get(), final_path_, name, fmt::format("group '{}'", name));
+  }
+
+  Handle OpenDataset(const std::string& path) {
+    QuietHdf5();
+    RequireOpen("writing run content");
+    const std::string full = NormalizeGroup(path);
+    return Handle(CheckId(H5Dopen2(file_.get(), full.c_str(), H5P_DEFAULT), final_path_,
+                          DatasetWhat(full), "H5Dopen2"),
+                  H5Dclose);
   }
 
   void WriteArray(const std::string& path, const std::vector<int64_t>& dims, size_t count,

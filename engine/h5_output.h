@@ -98,13 +98,23 @@ class H5Output {
                                                      const EpisodeSetInfo& info) = 0;
   // Run-level content beside the episode sets (the `endocp reproduce` run file). Paths are
   // absolute ("/methods/icp/q"); missing parent groups are created. Arrays are small and
-  // written once, contiguous, row-major with the given dims. Strings are fixed-length UTF-8,
-  // NUL-padded (so files stay byte-reproducible).
+  // written once, contiguous, row-major with the given dims. Strings are fixed-length and
+  // NUL-padded (so files stay byte-reproducible), tagged UTF-8 if every value is valid UTF-8
+  // and ASCII (raw bytes) otherwise.
   virtual void WriteDoubles(const std::string& path, const std::vector<int64_t>& dims,
                             const std::vector<double>& values) = 0;
   virtual void WriteInts(const std::string& path, const std::vector<int64_t>& dims,
                          const std::vector<int64_t>& values) = 0;
   virtual void WriteStrings(const std::string& path, const std::vector<std::string>& values) = 0;
+  // Self-description of run content (docs/file_format.md, "Self-description"): makes the
+  // existing 1-D dataset `path` the dimension scale of its name (its values are the
+  // coordinates); and gives dataset `path` the attributes `units` and `long_name` and
+  // attaches the scales at `scale_paths` to its axes, in axis order. Call each once per
+  // dataset, in a fixed order: the scales' attachment lists keep that order.
+  virtual void MarkScale(const std::string& path) = 0;
+  virtual void DescribeArray(const std::string& path, const std::string& units,
+                             const std::string& long_name,
+                             const std::vector<std::string>& scale_paths) = 0;
   // Attributes of group `group` (created if missing); an existing attribute is replaced.
   virtual void SetStringAttr(const std::string& group, const std::string& name,
                              const std::string& value) = 0;

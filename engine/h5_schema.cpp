@@ -2,6 +2,7 @@
 #include "engine/h5_schema.h"
 
 #include <hdf5.h>
+#include <hdf5_hl.h>
 
 #include <algorithm>
 #include <cstring>
@@ -270,7 +271,7 @@ void WriteStringAttribute(hid_t obj, const std::string& file, const std::string&
   const size_t size = std::max<size_t>(1, value.size());  // HDF5 rejects size 0
   CheckOk(H5Tset_size(type.get(), size), file, what, "H5Tset_size");
   CheckOk(H5Tset_strpad(type.get(), H5T_STR_NULLPAD), file, what, "H5Tset_strpad");
-  CheckOk(H5Tset_cset(type.get(), H5T_CSET_UTF8), file, what, "H5Tset_cset");
+  CheckOk(H5Tset_cset(type.get(), StringCset(value)), file, what, "H5Tset_cset");
   std::string padded = value;
   padded.resize(size, '\0');
   WriteAttribute(obj, file, obj_name, name, type.get(), type.get(), padded.data());
@@ -279,6 +280,119 @@ void WriteStringAttribute(hid_t obj, const std::string& file, const std::string&
 void WriteIntAttribute(hid_t obj, const std::string& file, const std::string& obj_name,
                        const char* name, int32_t value) {
   WriteAttribute(obj, file, obj_name, name, H5T_STD_I32LE, H5T_NATIVE_INT32, &value);
+}
+
+bool IsUtf8(const std::string& s) {
+  const auto* p = reinterpret_cast<const unsigned char*>(s.data());
+  const size_t n = s.size();
+  size_t i = 0;
+  while (i < n) {
+    const unsigned char c = p[i];
+    size_t len = 0;
+    uint32_t cp = 0;
+    if (c < 0x80) {
+      ++i;
+      continue;
+    } else if ((c & 0xE0) == 0xC0) {
+      len = 2, cp = c & 0x1F;
+    } else if ((c & 0xF0) == 0xE0) {
+      len = 3, cp = c & 0x0F;
+    } else if ((c & 0xF8) == 0xF0) {
+      len = 4, cp = c & 0x07;
+    } else {
+      return false;
+    }
+    if (i + len > n) return false;
+    for (size_t j = 1; j < len; ++j) {
+      if ((p[i + j] & 0xC0) != 0x80) return false;
+      cp = (cp << 6) | (p[i + j] & 0x3F);
+    }
+    constexpr uint32_t kMinOfLength[] = {0, 0, 0x80, 0x800, 0x10000};
+    if (cp < kMinOfLength[len] || cp > 0x10FFFF || (cp >= 0xD800 && cp <= 0xDFFF)) return false;
+    i += len;
+  }
+  return true;
+}
+
+H5T_cset_t StringCset(const std::string& s) { return IsUtf8(s) ? H5T_CSET_UTF8 : H5T_CSET_ASCII; }
+
+Handle FixedStringType(const std::vector<std::string>& values, const std::string& file,
+                       const std::string& what, size_t* width) {
+  *width = 1;  // HDF5 rejects size 0
+  bool utf8 = true;
+  for (const std::string& v : values) {
+    *width = std::max(*width, v.size());
+    utf8 = utf8 && IsUtf8(v);
+  }
+  Handle type(CheckId(H5Tcopy(H5T_C_S1), file, what, "H5Tcopy"), H5Tclose);
+  CheckOk(H5Tset_size(type.get(), *width), file, what, "H5Tset_size");
+  CheckOk(H5Tset_strpad(type.get(), H5T_STR_NULLPAD), file, what, "H5Tset_strpad");
+  CheckOk(H5Tset_cset(type.get(), utf8 ? H5T_CSET_UTF8 : H5T_CSET_ASCII), file, what,
+          "H5Tset_cset");
+  return type;
+}
+
+std::string PackStrings(const std::vector<std::string>& values, size_t width) {
+  std::string packed(values.size() * width, '\0');
+  for (size_t i = 0; i < values.size(); ++i) packed.replace(i * width, values[i].size(), values[i]);
+  return packed;
+}
+
+namespace {
+
+std::vector<std::string> Split(const std::string& s, const std::string& sep) {
+  std::vector<std::string> parts;
+  size_t begin = 0;
+  for (size_t at = s.find(sep); at != std::string::npos; at = s.find(sep, begin)) {
+    parts.push_back(s.substr(begin, at - begin));
+    begin = at + sep.size();
+  }
+  parts.push_back(s.substr(begin));
+  return parts;
+}
+
+void WriteStringArrayAttribute(hid_t obj, const std::string& file, const std::string& obj_name,
+                               const char* name, const std::vector<std::string>& values) {
+  const std::string what = fmt::format("attribute '{}' of '{}'", name, obj_name);
+  size_t width = 0;
+  Handle type = FixedStringType(values, file, what, &width);
+  const hsize_t count = values.size();
+  Handle space(CheckId(H5Screate_simple(1, &count, nullptr), file, what, "H5Screate_simple"),
+               H5Sclose);
+  Handle attr(CheckId(H5Acreate2(obj, name, type.get(), space.get(), H5P_DEFAULT, H5P_DEFAULT),
+                      file, what, "H5Acreate2"),
+              H5Aclose);
+  const std::string packed = PackStrings(values, width);
+  CheckOk(H5Awrite(attr.get(), type.get(), packed.data()), file, what, "H5Awrite");
+  CheckOk(attr.Close(), file, what, "H5Aclose");
+}
+
+// netCDF-4's NAME of a dimension that has no coordinate variable; h5netcdf and netCDF-C
+// look for this text.
+constexpr char kNotAVariable[] = "This is a netCDF dimension but not a netCDF variable.";
+
+}  // namespace
+
+void DescribeDataset(hid_t dset, const std::string& file, const std::string& full_name,
+                     const char* units, const char* long_name) {
+  WriteStringAttribute(dset, file, full_name, "units", units);
+  WriteStringAttribute(dset, file, full_name, "long_name", long_name);
+  const std::vector<std::string> parts = Split(units, ", ");
+  if (parts.size() > 1) WriteStringArrayAttribute(dset, file, full_name, "component_units", parts);
+}
+
+void MakeScale(hid_t dset, const std::string& file, const std::string& full_name,
+               const char* dim, bool has_data) {
+  CheckOk(H5DSset_scale(dset, has_data ? dim : kNotAVariable), file, DatasetWhat(full_name),
+          "H5DSset_scale");
+}
+
+void AttachScales(hid_t dset, const std::string& file, const std::string& full_name,
+                  const std::vector<hid_t>& scales) {
+  for (size_t axis = 0; axis < scales.size(); ++axis) {
+    CheckOk(H5DSattach_scale(dset, scales[axis], static_cast<unsigned>(axis)), file,
+            DatasetWhat(full_name), "H5DSattach_scale");
+  }
 }
 
 Handle OpenAttribute(hid_t obj, const std::string& file, const std::string& obj_name,
@@ -349,6 +463,26 @@ void WriteFixedDataset(hid_t group, const std::string& file, const std::string& 
   CheckOk(H5Dwrite(dset.get(), mem_type, H5S_ALL, H5S_ALL, H5P_DEFAULT, data), file, what,
           "H5Dwrite");
   CheckOk(dset.Close(), file, what, "H5Dclose");
+}
+
+void WriteStringDataset(hid_t group, const std::string& file, const std::string& full_name,
+                        const char* name, const std::vector<std::string>& values,
+                        bool checksum) {
+  size_t width = 0;
+  Handle type = FixedStringType(values, file, DatasetWhat(full_name), &width);
+  const std::string packed = PackStrings(values, width);
+  WriteFixedDataset(group, file, full_name, name, type.get(), type.get(), {values.size()},
+                    packed.data(), checksum);
+  MarkEncoding(group, file, full_name, name, type.get());
+}
+
+void MarkEncoding(hid_t group, const std::string& file, const std::string& full_name,
+                  const char* name, hid_t string_type) {
+  if (H5Tget_cset(string_type) != H5T_CSET_UTF8) return;
+  Handle dset(CheckId(H5Dopen2(group, name, H5P_DEFAULT), file, DatasetWhat(full_name),
+                      "H5Dopen2"),
+              H5Dclose);
+  WriteStringAttribute(dset.get(), file, full_name, "_Encoding", "utf-8");
 }
 
 Handle OpenOrCreateGroup(hid_t file_id, const std::string& file, const std::string& group_name,

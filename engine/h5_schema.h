@@ -45,22 +45,50 @@ bool TypeMatches(hid_t type, Kind kind);
 inline constexpr int kDimN = -1;  // number of agents
 inline constexpr int kDimH = -2;  // horizon
 
+// Dimension names (each a dimension-scale dataset of the set's group, docs/file_format.md
+// "Self-description"): the row axis S, the episode axis E, the E + 1 boundaries of
+// episode_offset, the agents N, the steps k = 1..H and the component axes.
+inline constexpr char kRowDim[] = "row";
+inline constexpr char kEpisodeDim[] = "episode";
+inline constexpr char kBoundaryDim[] = "episode_boundary";
+inline constexpr char kAgentDim[] = "agent";
+inline constexpr char kStepDim[] = "step";
+inline constexpr char kStateDim[] = "state_component";
+inline constexpr char kControlDim[] = "control_component";
+inline constexpr char kPositionDim[] = "position_component";
+
 struct DatasetSpec {
   const char* name;
   Kind kind;
   int inner_rank;  // dimensions after the first (row or episode) axis
   int inner[3];
+  // UDUNITS string, "1" for a count or a dimensionless value; one per component, joined
+  // by ", ", where the components of the last axis differ (DescribeDataset).
+  const char* units;
+  const char* long_name;  // one line for people
+  const char* dims[4];    // dimension names, first axis included
 };
 
 enum StepColumn { kState, kControl, kPrediction, kSolveStatusCol, kSolveIterations, kSlack,
                   kNumStepColumns };
 inline constexpr DatasetSpec kStepSpecs[] = {
-    {"state", Kind::kFloat64, 2, {kDimN, 4}},
-    {"control", Kind::kFloat64, 2, {kDimN, 2}},
-    {"prediction", Kind::kFloat64, 3, {kDimN, kDimH, 2}},
-    {"solve_status", Kind::kSolveStatus, 1, {kDimN}},
-    {"solve_iterations", Kind::kInt16, 1, {kDimN}},
-    {"slack", Kind::kFloat64, 1, {kDimN}},
+    {"state", Kind::kFloat64, 2, {kDimN, 4}, "m, m, rad, m/s",
+     "state (x [m], y [m], heading theta [rad], speed v [m/s]) of agent i at time t",
+     {kRowDim, kAgentDim, kStateDim}},
+    {"control", Kind::kFloat64, 2, {kDimN, 2}, "rad, m/s2",
+     "control (steering angle [rad], acceleration [m/s2]) of agent i applied from t to t + dt; "
+     "NaN on an episode's last row",
+     {kRowDim, kAgentDim, kControlDim}},
+    {"prediction", Kind::kFloat64, 3, {kDimN, kDimH, 2}, "m",
+     "predicted position of agent j at time t + k dt, made at time t; NaN on an episode's "
+     "last row",
+     {kRowDim, kAgentDim, kStepDim, kPositionDim}},
+    {"solve_status", Kind::kSolveStatus, 1, {kDimN}, "1",
+     "result of agent i's MPC solve at time t", {kRowDim, kAgentDim}},
+    {"solve_iterations", Kind::kInt16, 1, {kDimN}, "1",
+     "solver iterations of agent i's MPC solve at time t", {kRowDim, kAgentDim}},
+    {"slack", Kind::kFloat64, 1, {kDimN}, "m",
+     "largest safety-margin shortfall of agent i's applied plan", {kRowDim, kAgentDim}},
 };
 static_assert(std::size(kStepSpecs) == kNumStepColumns, "one spec per step column");
 
@@ -68,24 +96,53 @@ enum EpisodeColumn { kCollided, kReachedGoal, kSuccess, kNavTime, kDeviation, kS
                      kSolves, kPredictorFailures, kMinDistance, kStatus, kEpisodeIndex, kStart,
                      kGoal, kScores, kNumEpisodeColumns };
 inline constexpr DatasetSpec kEpisodeSpecs[] = {
-    {"collided", Kind::kInt8, 1, {kDimN}},
-    {"reached_goal", Kind::kInt8, 1, {kDimN}},
-    {"success", Kind::kInt8, 0, {}},
-    {"nav_time", Kind::kFloat64, 1, {kDimN}},
-    {"deviation", Kind::kFloat64, 1, {kDimN}},
-    {"solver_failures", Kind::kInt32, 1, {kDimN}},
-    {"solves", Kind::kInt32, 1, {kDimN}},
-    {"predictor_failures", Kind::kInt32, 1, {kDimN}},
-    {"min_distance", Kind::kFloat64, 0, {}},
-    {"status", Kind::kEpisodeStatus, 0, {}},
-    {"episode_index", Kind::kInt64, 0, {}},
-    {"start", Kind::kFloat64, 2, {kDimN, 2}},
-    {"goal", Kind::kFloat64, 2, {kDimN, 2}},
-    {"scores", Kind::kFloat64, 2, {kDimN, kDimH}},
+    {"collided", Kind::kInt8, 1, {kDimN}, "1", "agent i took part in a collision (0/1)",
+     {kEpisodeDim, kAgentDim}},
+    {"reached_goal", Kind::kInt8, 1, {kDimN}, "1", "agent i entered its goal region (0/1)",
+     {kEpisodeDim, kAgentDim}},
+    {"success", Kind::kInt8, 0, {}, "1",
+     "the ego agent reached its goal and nothing collided (0/1)", {kEpisodeDim}},
+    {"nav_time", Kind::kFloat64, 1, {kDimN}, "s",
+     "first time agent i was inside its goal region; NaN if never", {kEpisodeDim, kAgentDim}},
+    {"deviation", Kind::kFloat64, 1, {kDimN}, "m",
+     "mean distance of agent i from its start-goal segment", {kEpisodeDim, kAgentDim}},
+    {"solver_failures", Kind::kInt32, 1, {kDimN}, "1",
+     "solves of agent i that failed and used the fallback plan", {kEpisodeDim, kAgentDim}},
+    {"solves", Kind::kInt32, 1, {kDimN}, "1", "MPC solves agent i attempted",
+     {kEpisodeDim, kAgentDim}},
+    {"predictor_failures", Kind::kInt32, 1, {kDimN}, "1",
+     "steps at which the prediction of agent j was not finite and was replaced",
+     {kEpisodeDim, kAgentDim}},
+    {"min_distance", Kind::kFloat64, 0, {}, "m",
+     "smallest centre-to-centre distance between two agents", {kEpisodeDim}},
+    {"status", Kind::kEpisodeStatus, 0, {}, "1", "why the episode ended", {kEpisodeDim}},
+    {"episode_index", Kind::kInt64, 0, {}, "1", "the episode's index in its run",
+     {kEpisodeDim}},
+    {"start", Kind::kFloat64, 2, {kDimN, 2}, "m", "start position of agent i",
+     {kEpisodeDim, kAgentDim, kPositionDim}},
+    {"goal", Kind::kFloat64, 2, {kDimN, 2}, "m", "goal position of agent i",
+     {kEpisodeDim, kAgentDim, kPositionDim}},
+    {"scores", Kind::kFloat64, 2, {kDimN, kDimH}, "m",
+     "nonconformity score U_jk: largest prediction error of agent j at step k",
+     {kEpisodeDim, kAgentDim, kStepDim}},
 };
 static_assert(std::size(kEpisodeSpecs) == kNumEpisodeColumns, "one spec per episode column");
 
-inline constexpr DatasetSpec kOffsetSpec = {"episode_offset", Kind::kInt64, 0, {}};
+inline constexpr DatasetSpec kOffsetSpec = {
+    "episode_offset", Kind::kInt64, 0, {}, "1",
+    "first row of each episode, and the total row count S last", {kBoundaryDim}};
+
+// The set description's datasets (written once; not columns).
+inline constexpr DatasetSpec kQSpec = {
+    "q", Kind::kFloat64, 0, {}, "m", "CP tightening radius for predicted agent j at step k",
+    {kAgentDim, kStepDim}};
+inline constexpr DatasetSpec kUsesCpSpec = {
+    "uses_cp", Kind::kInt8, 0, {}, "1", "agent i plans with the radii q (1) or with q = 0 (0)",
+    {kAgentDim}};
+
+// The CF count variable: rows of each episode, episode_offset[e + 1] - episode_offset[e].
+inline constexpr DatasetSpec kRowSizeSpec = {
+    "row_size", Kind::kInt64, 0, {}, "1", "rows of each episode", {kEpisodeDim}};
 
 // Root attributes of a shard (RunProvenance::is_shard): int64 [A, B] and int64 E.
 inline constexpr char kShardRangeAttr[] = "episode_range";
@@ -107,6 +164,43 @@ void WriteStringAttribute(hid_t obj, const std::string& file, const std::string&
                           const char* name, const std::string& value);
 void WriteIntAttribute(hid_t obj, const std::string& file, const std::string& obj_name,
                        const char* name, int32_t value);
+
+// Whether `s` is valid UTF-8 (no overlong forms, no surrogates, nothing above U+10FFFF).
+bool IsUtf8(const std::string& s);
+// The character set a string of these bytes is tagged with: UTF-8 only if it is valid
+// UTF-8, otherwise ASCII, which HDF5 and h5py take as raw bytes (the bytes stay exact).
+H5T_cset_t StringCset(const std::string& s);
+
+// `units` and `long_name` string attributes of dataset `dset` (named `full_name`); units
+// of several components ("m, m, rad, m/s") also as the string array `component_units`.
+void DescribeDataset(hid_t dset, const std::string& file, const std::string& full_name,
+                     const char* units, const char* long_name);
+
+// Makes dataset `dset` the dimension scale named `dim` (H5DSset_scale). A scale without
+// data of its own gets netCDF's "not a variable" name instead, and h5netcdf then shows it
+// as a dimension only; the dimension name is the dataset's name either way.
+void MakeScale(hid_t dset, const std::string& file, const std::string& full_name,
+               const char* dim, bool has_data);
+// Attaches `scales[i]` to axis i of `dset` (H5DSattach_scale), in axis order.
+void AttachScales(hid_t dset, const std::string& file, const std::string& full_name,
+                  const std::vector<hid_t>& scales);
+
+// A fixed-length, NUL-padded string type as wide as the longest value (at least 1, its
+// `*width`), tagged UTF-8 only if every value is valid UTF-8; and the values packed for it.
+Handle FixedStringType(const std::vector<std::string>& values, const std::string& file,
+                       const std::string& what, size_t* width);
+std::string PackStrings(const std::vector<std::string>& values, size_t width);
+
+// A fixed-length string dataset (values.size()) written once, tagged as FixedStringType
+// says, and marked as MarkEncoding says.
+
+void WriteStringDataset(hid_t group, const std::string& file, const std::string& full_name,
+                        const char* name, const std::vector<std::string>& values,
+                        bool checksum);
+// Gives the string dataset `name` of `group` the attribute `_Encoding` = "utf-8" if its
+// type is tagged UTF-8, so that xarray decodes its values to str (netCDF's convention).
+void MarkEncoding(hid_t group, const std::string& file, const std::string& full_name,
+                  const char* name, hid_t string_type);
 
 // Opens attribute `name`; if it is missing, throws saying `expected` was expected.
 Handle OpenAttribute(hid_t obj, const std::string& file, const std::string& obj_name,

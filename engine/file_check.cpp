@@ -180,7 +180,8 @@ class Checker {
     const int rank = H5Sget_simple_extent_ndims(space.get());
     const hssize_t points = H5Sget_simple_extent_npoints(space.get());
     if (rank < 0 || points < 0) return fail("H5Sget_simple_extent_ndims");
-    if (points == 0) return;
+    // A dataset with no storage (a set's row, episode and boundary scales) holds no data.
+    if (points == 0 || H5Dget_storage_size(dset) == 0) return;
     ++result_.datasets_with_data;
     unsigned flags = 0;
     size_t nelmts = 0;

@@ -14,7 +14,7 @@ namespace endocp {
 struct FileCheck {
   std::string kind = "unknown";       // "simulate file", "run file", …; "unknown" if none fits
   int64_t datasets = 0;               // datasets found
-  int64_t datasets_with_data = 0;     // of which hold at least one value
+  int64_t datasets_with_data = 0;     // of which have stored values (storage allocated)
   int64_t checksummed = 0;            // of those, stored with the Fletcher-32 filter
   // One line per problem, each "<file>: <object>: <what is wrong>"; empty = the file is OK.
   std::vector<std::string> problems;

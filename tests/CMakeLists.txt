@@ -89,3 +89,16 @@ add_test(NAME Completion.ParsesAndCompletesSubcommandsAndOptions
 
 # The report tool's lookup functions live in the CLI library.
 target_link_libraries(test_report_tool PRIVATE endocp_cli)
+
+# The self-describing HDF5 files as xarray (h5netcdf) and h5py read them
+# (docs/file_format.md, "Self-description"). Debian's interpreter sees python3-xarray and
+# python3-h5netcdf; the script exits 77, a skip, without them.
+find_program(ENDOCP_TEST_PYTHON NAMES python3 PATHS /usr/bin NO_DEFAULT_PATH)
+if(NOT ENDOCP_TEST_PYTHON)
+  find_program(ENDOCP_TEST_PYTHON NAMES python3)
+endif()
+add_test(NAME Python.SelfDescribingFilesOpenInXarray
+  COMMAND ${ENDOCP_TEST_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/python/test_self_describing.py
+          $<TARGET_FILE:endocp> ${CMAKE_CURRENT_BINARY_DIR}/python_self_describing)
+set_tests_properties(Python.SelfDescribingFilesOpenInXarray PROPERTIES
+  TIMEOUT 300 SKIP_RETURN_CODE 77)

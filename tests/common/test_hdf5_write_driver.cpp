@@ -3,10 +3,12 @@
 // finishes and leaves libhdf5 holding nothing.
 
 #include <algorithm>
+#include <cstdint>
 #include <cstdio>
 #include <fstream>
 #include <iterator>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -170,6 +172,114 @@ TEST_F(Hdf5WriteDriver, AfterARefusedWriteTheCloseFinishesAndNothingStaysOpen) {
     // The refused write is reported, and nothing of the file is left open.
     EXPECT_EQ(WriteLimited(Path("out.h5"), limit), "EFBIG 0");
   }
+}
+
+// ---------------------------------------------------------------------------------------
+// Global heap collections: their slack is written as zeros.
+
+// A file whose root has the variable-length string attributes `big` (3000 'Z's) and
+// `text` ("aaaaa"), both kept in one global heap collection.
+bool WriteHeap(const std::string& path, hid_t fapl) {
+  hid_t fcpl = H5Pcreate(H5P_FILE_CREATE);
+  H5Pset_obj_track_times(fcpl, 0);
+  const hid_t file = H5Fcreate(path.c_str(), H5F_ACC_TRUNC, fcpl, fapl);
+  H5Pclose(fcpl);
+  if (file < 0) return false;
+  const hid_t type = H5Tcopy(H5T_C_S1);
+  H5Tset_size(type, H5T_VARIABLE);
+  const hid_t space = H5Screate(H5S_SCALAR);
+  bool ok = true;
+  for (const auto& [name, value] :
+       {std::pair<const char*, std::string>{"big", std::string(3000, 'Z')}, {"text", "aaaaa"}}) {
+    const hid_t attr = H5Acreate2(file, name, type, space, H5P_DEFAULT, H5P_DEFAULT);
+    const char* data = value.c_str();
+    ok = ok && attr >= 0 && H5Awrite(attr, type, &data) >= 0;
+    H5Aclose(attr);
+  }
+  H5Sclose(space);
+  H5Tclose(type);
+  return H5Fclose(file) >= 0 && ok;
+}
+
+// The bytes of the file's one collection after its objects: from the end of the
+// free-space object's header (16 bytes) to the collection's end. Parsed by the file format spec's layout.
+std::string FreeSpaceOf(const std::string& bytes) {
+  const size_t at = bytes.find("GCOL");
+  if (at == std::string::npos) return "no GCOL";
+  auto le = [&](size_t pos, int n) {
+    uint64_t v = 0;
+    for (int i = n - 1; i >= 0; --i)
+      v = (v << 8) | static_cast<unsigned char>(bytes[pos + static_cast<size_t>(i)]);
+    return v;
+  };
+  const size_t size = le(at + 8, 8);
+  size_t obj = at + 16;
+  while (le(obj, 2) != 0) obj += 16 + (le(obj + 8, 8) + 7) / 8 * 8;
+  return bytes.substr(obj + 16, at + size - obj - 16);
+}
+
+// The driver recognises the collection it writes and clears only its slack: where
+// libhdf5's memory was clean (a fresh process), the file is sec2's byte for byte, its
+// free space is zeros, and both attributes read back.
+TEST_F(Hdf5WriteDriver, WritesAGlobalHeapWithItsFreeSpaceZeroed) {
+  h5::QuietHdf5();
+  const hid_t sec2 = Fapl(false), ours = Fapl(true);
+  ASSERT_TRUE(WriteHeap(Path("sec2.h5"), sec2));
+  ASSERT_TRUE(WriteHeap(Path("heap.h5"), ours));
+  H5Pclose(sec2);
+  H5Pclose(ours);
+  const std::string bytes = ReadAll(Path("heap.h5"));
+  EXPECT_EQ(bytes, ReadAll(Path("sec2.h5")));
+  const std::string free_space = FreeSpaceOf(bytes);
+  ASSERT_GT(free_space.size(), 900u);
+  EXPECT_EQ(free_space.find_first_not_of('\0'), std::string::npos);
+  // The attribute still reads back (through the default driver).
+  const hid_t file = H5Fopen(Path("heap.h5").c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+  ASSERT_GE(file, 0);
+  const hid_t attr = H5Aopen(file, "text", H5P_DEFAULT);
+  const hid_t type = H5Aget_type(attr);
+  char* value = nullptr;
+  ASSERT_GE(H5Aread(attr, type, &value), 0);
+  EXPECT_STREQ(value, "aaaaa");
+  H5free_memory(value);
+  H5Tclose(type);
+  H5Aclose(attr);
+  H5Fclose(file);
+}
+
+// A collection built by hand from the format spec: two objects (one padded), the free
+// space, garbage in the padding and the free space.
+TEST(GlobalHeapSlack, ZeroesThePaddingAndTheFreeSpaceOnly) {
+  std::vector<unsigned char> heap(4096, 0xCC);
+  auto put = [&](size_t at, uint64_t v, int n) {
+    for (int i = 0; i < n; ++i) heap[at + static_cast<size_t>(i)] = static_cast<unsigned char>(v >> (8 * i));
+  };
+  auto object = [&](size_t at, uint64_t index, uint64_t size) {
+    put(at, index, 2);
+    put(at + 2, 1, 2);
+    put(at + 4, 0, 4);
+    put(at + 8, size, 8);
+  };
+  std::copy_n("GCOL", 4, heap.begin());
+  put(4, 1, 4);  // version 1, reserved
+  put(8, 4096, 8);
+  object(16, 1, 5);  // data at 32..36, padding 37..39
+  std::copy_n("abcde", 5, heap.begin() + 32);
+  object(40, 2, 8);  // data at 56..63
+  std::copy_n("12345678", 8, heap.begin() + 56);
+  object(64, 0, 4096 - 64);  // free space from 80
+  std::vector<unsigned char> expected = heap;
+  std::fill(expected.begin() + 37, expected.begin() + 40, 0);
+  std::fill(expected.begin() + 80, expected.end(), 0);
+
+  ASSERT_TRUE(h5::IsGlobalHeapCollection(heap.data(), heap.size()));
+  h5::ZeroGlobalHeapSlack(heap.data(), heap.size());
+  EXPECT_EQ(heap, expected);
+
+  // Another size than the encoded one, or another version: not a collection.
+  EXPECT_FALSE(h5::IsGlobalHeapCollection(heap.data(), heap.size() - 8));
+  heap[4] = 2;
+  EXPECT_FALSE(h5::IsGlobalHeapCollection(heap.data(), heap.size()));
 }
 
 }  // namespace

@@ -492,10 +492,11 @@ TEST(H5Output, LayoutMatchesTheSpecification) {
   EXPECT_EQ(DatasetType(f.id, "uses_cp"), "i1");
   // Wall time is kept out so files are byte-identical.
   EXPECT_EQ(H5Lexists(f.id, "solve_time", H5P_DEFAULT), 0);
-  // Columnar: the root holds exactly the datasets above (no group per episode).
+  // Columnar: the root holds exactly the datasets above, q, uses_cp, row_size and the
+  // eight dimension scales (no group per episode).
   H5G_info_t info;
   ASSERT_GE(H5Gget_info(f.id, &info), 0);
-  EXPECT_EQ(info.nlinks, std::size(expected) + 2);
+  EXPECT_EQ(info.nlinks, std::size(expected) + 3 + 8);
 
   EXPECT_EQ(EnumLabels(f.id, "solve_status"),
             (std::vector<std::string>{"converged", "acceptable", "max_iterations",

@@ -369,6 +369,31 @@ TEST(HostileEpisodeSet, OtherFormatVersions) {
   }
 }
 
+// Each older version is refused with what it lacks (the reader's message, docs/file_format.md).
+TEST(HostileEpisodeSet, OlderFormatVersionsSayWhatTheyLack) {
+  TempDir dir;
+  const std::pair<int, const char*> older[] = {
+      {1, "without the 'scores' and 'predictor_failures' datasets"},
+      {2, "without the self-description: units, dimension scales and 'row_size'"}};
+  for (const auto& [version, lacks] : older) {
+    const std::string path = Build(dir, "old-" + std::to_string(version) + ".h5",
+                                   EpisodeSetRecipe{});
+    {
+      const hid_t file = H5Fopen(path.c_str(), H5F_ACC_RDWR, H5P_DEFAULT);
+      ASSERT_GE(file, 0);
+      const hid_t attr = H5Aopen(file, "format_version", H5P_DEFAULT);
+      ASSERT_GE(attr, 0);
+      const int32_t v = version;
+      ASSERT_GE(H5Awrite(attr, H5T_NATIVE_INT32, &v), 0);
+      H5Aclose(attr);
+      H5Fclose(file);
+    }
+    SCOPED_TRACE(path);
+    ExpectSetRefused(ReadSet(path), {path, "attribute 'format_version'",
+                                     "expected 3, found " + std::to_string(version), lacks});
+  }
+}
+
 TEST(HostileEpisodeSet, CorruptOffsets) {
   TempDir dir;
   struct Case {

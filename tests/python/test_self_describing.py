@@ -25,7 +25,7 @@ except ImportError as e:
           f"python3-h5py)")
     sys.exit(77)
 
-ENDOCP, WORK = sys.argv[1], sys.argv[2]
+ENDOCP, WORK = os.path.abspath(sys.argv[1]), os.path.abspath(sys.argv[2])
 failures = []
 
 
@@ -71,6 +71,17 @@ def same(a, b):
     return a.shape == b.shape and np.array_equal(a, b, equal_nan=a.dtype.kind == "f")
 
 
+# The units of docs/file_format.md's tables, typed from the page.
+DOC_UNITS = {
+    "state": "m, m, rad, m/s", "control": "rad, m/s2", "prediction": "m", "slack": "m",
+    "solve_status": "1", "solve_iterations": "1", "episode_offset": "1", "row_size": "1",
+    "episode_index": "1", "status": "1", "success": "1", "collided": "1",
+    "reached_goal": "1", "nav_time": "s", "deviation": "m", "solver_failures": "1",
+    "solves": "1", "predictor_failures": "1", "min_distance": "m", "start": "m", "goal": "m",
+    "scores": "m", "q": "m", "uses_cp": "1",
+}
+
+
 def check_set(path, group, e):
     """A set group: dimension names, units, and episode e rebuilt from CF metadata."""
     ds = xr.open_dataset(path, engine="h5netcdf", group=group)
@@ -90,8 +101,9 @@ def check_set(path, group, e):
         check(list(ds["control_component"].values) == ["steering", "acceleration"],
               "control labels")
         check(list(ds["step"].values) == list(range(1, h + 1)), "step coordinate k = 1..H")
-        check(ds["prediction"].attrs.get("units") == "m", "prediction units")
-        check(ds["nav_time"].attrs.get("units") == "s", "nav_time units")
+        for name, units in DOC_UNITS.items():
+            check(ds[name].attrs.get("units") == units,
+                  f"{group}/{name} units {ds[name].attrs.get('units')!r}, docs say {units!r}")
         check(list(ds["state"].attrs.get("component_units")) == ["m", "m", "rad", "m/s"],
               "state component_units")
         for name, v in ds.variables.items():

@@ -52,7 +52,7 @@ from matplotlib.patches import Circle  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 RUN_FORMAT = "endocp-run"
-RUN_FORMAT_VERSION = 2
+RUN_FORMAT_VERSION = 3
 METHOD_ORDER = ("ncp", "bcp", "icp", "iscp")
 ITERATIVE_METHODS = ("icp", "iscp")
 Q_FIGURE_METHODS = ("bcp", "icp", "iscp")

@@ -236,7 +236,7 @@ def write_set(root, path, description, q, uses_cp, profiles, seed, scenario_name
     g.attrs["horizon"] = np.int32(HORIZON)
     g.attrs["dt"] = np.float64(DT)
     g.attrs["description"] = fixed_string(description)
-    g.attrs["format_version"] = np.int32(2)
+    g.attrs["format_version"] = np.int32(3)
 
     state = np.concatenate(columns["state"])
     rows = state.shape[0]
@@ -458,7 +458,7 @@ def write_run(path, num_agents, seed=SEED):
                   f'[experiment]\nsetup = "paper-{num_agents}agent"\nhorizon = {HORIZON}\n'
                   f'epsilon = {EPSILON}\ndelta = {DELTA}\nphi = {PHI}\n')
         root_attrs = {
-            "format": fixed_string("endocp-run"), "format_version": np.int32(2),
+            "format": fixed_string("endocp-run"), "format_version": np.int32(3),
             "version": fixed_string("0.0.0-synthetic"), "git_commit": fixed_string("synthetic"),
             "config_text": fixed_string(config),
             "library_versions": fixed_string("synthetic (h5py=%s, numpy=%s)"

@@ -2,8 +2,10 @@
 // root attributes, against independent sources (git itself, the file read with HDF5's C
 // API, the train model's text).
 #include <cstdio>
+#include <fstream>
 #include <sstream>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <gmock/gmock.h>
@@ -43,6 +45,52 @@ std::string RootStringAttr(const std::string& file, const char* name) {
   }
   H5Fclose(f);
   return value;
+}
+
+// The character set of root attribute `name`, and its bytes up to the padding.
+H5T_cset_t RootStringCset(const std::string& file, const char* name) {
+  H5T_cset_t cset = H5T_CSET_ERROR;
+  const hid_t f = H5Fopen(file.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+  if (f < 0) return cset;
+  const hid_t a = H5Aopen(f, name, H5P_DEFAULT);
+  if (a >= 0) {
+    const hid_t t = H5Aget_type(a);
+    cset = H5Tget_cset(t);
+    H5Tclose(t);
+    H5Aclose(a);
+  }
+  H5Fclose(f);
+  return cset;
+}
+
+// A --model path is stored byte for byte in `config`; the string is tagged UTF-8 only when
+// those bytes are UTF-8 (a 0xff byte is not; "é" as C3 A9 is), else ASCII (raw bytes).
+TEST_F(Provenance, AStringIsTaggedUtf8OnlyWhenItsBytesAreUtf8) {
+  const std::string data = Path("data.h5"), model = Path("model.h5");
+  CommandResult r = Endocp("simulate --episodes 3 --no-progress --out " + data);
+  ASSERT_EQ(r.code, 0) << r.output;
+  r = Endocp("train --data " + data + " --episodes 0:3 --epochs 1 --hidden 4 --layers 1 "
+             "--no-progress --out " + model);
+  ASSERT_EQ(r.code, 0) << r.output;
+  const std::pair<std::string, H5T_cset_t> names[] = {{"model-\xff.h5", H5T_CSET_ASCII},
+                                                      {"mod\xc3\xa8le.h5", H5T_CSET_UTF8},
+                                                      {"overlong-\xc0\xaf.h5", H5T_CSET_ASCII}};
+  for (const auto& [name, cset] : names) {
+    SCOPED_TRACE(name);
+    const std::string odd = Path(name), out = Path("out.h5");
+    std::remove(out.c_str());
+    {
+      std::ifstream in(model, std::ios::binary);
+      std::ofstream copy(odd, std::ios::binary);
+      copy << in.rdbuf();
+    }
+    r = Endocp("simulate --episodes 1 --predictor lstm --model '" + odd +
+               "' --no-progress --out " + out);
+    ASSERT_EQ(r.code, 0) << r.output;
+    EXPECT_EQ(RootStringCset(out, "config"), cset);
+    EXPECT_THAT(RootStringAttr(out, "config"), HasSubstr(odd));
+    EXPECT_EQ(RootStringCset(out, "version"), H5T_CSET_UTF8);
+  }
 }
 
 TEST_F(Provenance, EveryCommandPrintsTheVersion) {

@@ -159,7 +159,7 @@ std::string DescribeShape(const std::vector<hsize_t>& dims);
 // Writes the scalar attribute `name` of `obj` (named `obj_name` in messages), replacing it.
 void WriteAttribute(hid_t obj, const std::string& file, const std::string& obj_name,
                     const char* name, hid_t file_type, hid_t mem_type, const void* value);
-// A fixed-length, NUL-padded UTF-8 string attribute.
+// A fixed-length, NUL-padded string attribute, tagged as StringCset says.
 void WriteStringAttribute(hid_t obj, const std::string& file, const std::string& obj_name,
                           const char* name, const std::string& value);
 void WriteIntAttribute(hid_t obj, const std::string& file, const std::string& obj_name,

@@ -8,6 +8,7 @@ packages=(
   libcli11-dev libfmt-dev libtomlplusplus-dev libgtest-dev libgmock-dev libbenchmark-dev libboost-math-dev
   nlohmann-json3-dev
   python3-h5py python3-numpy python3-matplotlib
+  python3-xarray python3-h5netcdf python3-pandas
   help2man bash-completion
 )
 missing=()

@@ -9,6 +9,8 @@ packages=(
   nlohmann-json3-dev
   python3-h5py python3-numpy python3-matplotlib
   python3-dev pybind11-dev python3-pytest
+  python3-xarray python3-h5netcdf python3-pandas python3-pil
+  libopenmpi-dev openmpi-bin
   help2man bash-completion
 )
 missing=()

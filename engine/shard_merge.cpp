@@ -226,11 +226,23 @@ ShardMergeResult MergeShards(const ShardMergePlan& plan, const std::string& out,
       throw std::invalid_argument(fmt::format("--out {} is one of the shards", out));
   }
   if (threads < 0) throw std::invalid_argument("merge: threads must be >= 0");
-  if (threads == 0) threads = tbb::info::default_concurrency();
-  ShardMergeResult result;
   std::unique_ptr<H5Output> output = H5Output::Create(out, plan.storage);
   output->WriteProvenance(plan.provenance);
   std::unique_ptr<EpisodeSetWriter> writer = output->BeginSet("/", plan.info);
+  ShardMergeResult result = StreamEpisodes(plan, *writer, progress, cancel, threads);
+  if (result.cancelled) return result;  // `output` is destroyed uncommitted: nothing is left
+  writer->Finish();
+  output->Commit();
+  return result;
+}
+
+ShardMergeResult StreamEpisodes(const ShardMergePlan& plan, EpisodeSetWriter& writer_ref,
+                                const MergeProgress& progress, const std::atomic<bool>* cancel,
+                                int threads) {
+  if (threads < 0) throw std::invalid_argument("merge: threads must be >= 0");
+  if (threads == 0) threads = tbb::info::default_concurrency();
+  ShardMergeResult result;
+  EpisodeSetWriter* writer = &writer_ref;
 
   // read + stage (in order) -> compress (parallel) -> store (in order). Only about one
   // episode in 13 completes a chunk (1024 rows) and carries its compression, so the
@@ -264,11 +276,13 @@ ShardMergeResult MergeShards(const ShardMergePlan& plan, const std::string& out,
     if (!reader) reader = EpisodeSetReader::Open(s.path, "/");
     Slot& slot = slots[static_cast<size_t>(next % live)];
     reader->ReadEpisode(in_shard, slot.record);
-    if (slot.record.episode_index != next) {
+    const int64_t expected = (s.stored_first >= 0 ? s.stored_first : s.begin) + in_shard;
+    if (slot.record.episode_index != expected) {
       throw std::runtime_error(fmt::format(
           "{}: dataset 'episode_index': episode {} of the shard {} holds index {}, expected {}",
-          s.path, in_shard, Range(s), slot.record.episode_index, next));
+          s.path, in_shard, Range(s), slot.record.episode_index, expected));
     }
+    slot.record.episode_index = plan.info.first_episode_index + next;
     if (slot.chunks) writer->Stage(slot.record, *slot.chunks);
     ++next;
     if (++in_shard == s.end - s.begin) {
@@ -317,12 +331,7 @@ ShardMergeResult MergeShards(const ShardMergePlan& plan, const std::string& out,
             tbb::make_filter<Slot*, void>(filter_mode::serial_in_order, TbbBody(store)));
   });
   ENDOCP_RECEIVE(&done);
-  if (written < plan.episodes) {
-    result.cancelled = true;
-    return result;  // `output` is destroyed uncommitted: its temporary file is removed
-  }
-  writer->Finish();
-  output->Commit();
+  result.cancelled = written < plan.episodes;
   return result;
 }
 

@@ -26,6 +26,9 @@ struct ShardInput {
   std::string path;
   int64_t begin = 0;  // episodes [begin, end) of the run
   int64_t end = 0;
+  // The episode_index the file's first episode holds: begin for a shard; 0 for a journal
+  // unit, whose indices restart at 0 (see StreamEpisodes).
+  int64_t stored_first = -1;  // -1 = begin
 };
 
 // What PlanShardMerge found: the shards in range order and the whole run's description.
@@ -57,11 +60,20 @@ struct ShardMergeResult {
   bool cancelled = false;    // `cancel` was set: nothing was written to `out`
 };
 
-// Writes the merged file to `out`: the episodes are read and staged in order, compressed
-// on `threads` threads (0 = all cores; the bytes do not depend on it) and stored in order.
-// Every episode's stored index must be its global index (std::runtime_error naming the
-// shard otherwise). On any failure or cancel nothing is left at `out` (an existing file
-// there is untouched).
+// Streams the episodes of plan.shards, in order, into `writer` (a set begun with plan.info):
+// read and staged in order, compressed on `threads` threads (0 = all cores; the bytes do
+// not depend on it) and stored in order. Each input's k-th episode must hold the index
+// stored_first + k (std::runtime_error naming the file otherwise); it is written with the
+// index plan.info.first_episode_index + its position in the run. Returns the metrics of
+// the episodes written and whether `cancel` stopped it; does not Finish the writer.
+// The journal's units of a distributed simulate go through it too (rank 0's assembly).
+ShardMergeResult StreamEpisodes(const ShardMergePlan& plan, EpisodeSetWriter& writer,
+                                const MergeProgress& progress, const std::atomic<bool>* cancel,
+                                int threads);
+
+// Writes the merged file to `out` (StreamEpisodes into a new file with the plan's
+// provenance). On any failure or cancel nothing is left at `out` (an existing file there
+// is untouched).
 ShardMergeResult MergeShards(const ShardMergePlan& plan, const std::string& out,
                              const MergeProgress& progress, const std::atomic<bool>* cancel,
                              int threads = 0);

@@ -15,6 +15,7 @@
 #include "engine/checkpoint_writer.h"
 #include "engine/episode_sets.h"
 #include "engine/journal.h"
+#include "engine/shard_merge.h"
 #include "engine/h5_output.h"
 #include "tools/endocp/commands.h"
 #include "tools/endocp/config_registry.h"
@@ -161,6 +162,21 @@ int SimulateDistributed(SimulateOptions& o, RunJournal& journal, EpisodeSetInfo 
   Collective& ranks = Processes();
   const int64_t episodes = end - begin, chunk = o.checkpoint_episodes;
   const int64_t units = (episodes + chunk - 1) / chunk;
+  // Rank 0 creates the output first, as one process does, so an unwritable --out stops
+  // every rank before any work.
+  std::unique_ptr<H5Output> output;
+  {
+    std::string refused;
+    if (ranks.rank() == 0) {
+      try {
+        output = CreateOutput(o.out, o.h5, config, o.episode.seed, shard.is_shard() ? &shard : nullptr);
+      } catch (const UsageError& e) {
+        refused = e.what();
+      }
+    }
+    ranks.Broadcast(refused, 0);
+    if (!refused.empty()) throw AgreedError(2, refused);
+  }
   // Rank 0 lists the missing units, so every rank acts on one listing.
   std::string missing_text;
   if (ranks.rank() == 0) {
@@ -255,22 +271,31 @@ int SimulateDistributed(SimulateOptions& o, RunJournal& journal, EpisodeSetInfo 
 
   // Rank 0 builds the file from the units, in order; the others wait for its outcome.
   failure.clear();
+  const Stopwatch assembly;
   if (ranks.rank() == 0) {
     try {
-      std::unique_ptr<H5Output> output =
-          CreateOutput(o.out, o.h5, config, o.episode.seed, shard.is_shard() ? &shard : nullptr);
+      // The units in order, through the merge's pipeline: compressed on rank 0's threads.
+      ShardMergePlan plan;
+      plan.info = info;
+      plan.storage = o.h5;
+      plan.episodes = episodes;
+      for (int64_t u = 0; u < units; ++u)
+        plan.shards.push_back({journal.UnitPath(fmt::format("episodes.{}", u * chunk)), u * chunk,
+                               std::min(episodes, (u + 1) * chunk), 0});
       std::unique_ptr<EpisodeSetWriter> writer = output->BeginSet("/", info);
-      AggregateMetrics totals;
-      std::string damaged;
-      const int64_t replayed = ReplayCheckpoints(journal, info, episodes, *writer, totals, &damaged);
-      if (replayed != episodes)
-        throw DamagedData(fmt::format(
-            "{}: the units hold {} of the {} episodes{}{}", journal.directory(), replayed,
-            episodes, damaged.empty() ? "" : "; ", damaged));
-      writer->Finish();
-      output->Commit();
-      journal.Remove();
-      result.metrics = totals;
+      Progress progress("assembling episodes", episodes, !o.no_progress && console.progress());
+      const ShardMergeResult merged = StreamEpisodes(
+          plan, *writer, [&](int64_t done, int64_t) { progress.Update(done); }, &g_cancel,
+          o.batch.threads);
+      progress.Finish();
+      if (merged.cancelled) {
+        failure = "interrupted while writing the file from the units; --resume writes it again";
+      } else {
+        writer->Finish();
+        output->Commit();
+        journal.Remove();
+        result.metrics = merged.metrics;
+      }
       result.metrics.solve_time_s = solve_time;
     } catch (const std::exception& e) {
       failure = e.what();
@@ -278,10 +303,16 @@ int SimulateDistributed(SimulateOptions& o, RunJournal& journal, EpisodeSetInfo 
   }
   AgreeOnOutcome(failure, false);
   if (ranks.rank() != 0) return 0;
-  if (console.tables()) PrintSummary(o, result, o.out, shard);
+  const double assembly_s = assembly.Seconds();
+  if (console.tables()) {
+    PrintSummary(o, result, o.out, shard);
+    fmt::print("  {:<28}{:.1f} s (rank 0 wrote the file from the {} ranks' units)\n",
+               "assembly", assembly_s, ranks.size());
+  }
   nlohmann::ordered_json doc = SimulateJson(result, o.episode.num_agents(),
                                             ToString(o.solver.kind), ToString(o.predictor.kind), o.out);
   doc["ranks"] = ranks.size();
+  doc["assembly_s"] = assembly_s;
   if (shard.is_shard()) {
     doc["episode_range"] = {shard.shard_begin, shard.shard_end};
     doc["run_episodes"] = shard.shard_run_episodes;

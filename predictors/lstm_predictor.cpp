@@ -28,20 +28,27 @@ inline Float8 Load8(const float* p) {
 
 inline void Store8(float* p, Float8 v) { std::memcpy(p, &v, sizeof v); }
 
+// s in every lane: one vbroadcastss from memory on AVX2 (`Float8{} + s` would add a
+// scalar zero first, an extra instruction on the gate product's critical path).
+inline Float8 Broadcast8(const float* s) {
+  return Float8{*s, *s, *s, *s, *s, *s, *s, *s};
+}
+
 // a · s + acc, fused where the ISA has FMA (the same instruction on every call, so a
 // build's results are deterministic).
-inline Float8 MulAdd(Float8 a, float s, Float8 acc) {
+inline Float8 MulAdd(Float8 a, Float8 s, Float8 acc) {
 #if defined(__FMA__)
-  return __builtin_ia32_vfmaddps256(a, Float8{} + s, acc);
+  return __builtin_ia32_vfmaddps256(a, s, acc);
 #else
   return a * s + acc;
 #endif
 }
 
-// z[:, c] = b + A in[:, c] for C columns (A: rows × depth, column-major, rows % (8 V) == 0;
-// in: depth × C with leading dimension `depth`; z: rows × C with leading dimension rows).
-// Each block of 8 V rows of A is read once for all C columns; V · C independent
-// accumulators (8 for C ≤ 2) hide the FMA latency.
+// z[:, c] = b + A in[:, c] for C columns (A: rows × depth in row panels, see
+// LstmInferenceWeights, rows % kRowPad == 0, 8 V divides kRowPad; in: depth × C with
+// leading dimension `depth`; z: rows × C with leading dimension rows). Each block of 8 V
+// rows of A is read once for all C columns, as one sequential stream when 8 V = kRowPad;
+// V · C independent accumulators (8 for C ≤ 2) hide the FMA latency.
 template <int V, int C>
 void GateProductBlock(const float* A, const float* b, int rows, int depth, const float* in,
                       float* z) {
@@ -51,12 +58,12 @@ void GateProductBlock(const float* A, const float* b, int rows, int depth, const
       const Float8 bias = Load8(b + r + 8 * v);
       for (int c = 0; c < C; ++c) acc[c][v] = bias;
     }
-    const float* a = A + r;
-    for (int k = 0; k < depth; ++k, a += rows) {
+    const float* a = A + static_cast<size_t>(r / kRowPad) * kRowPad * depth + r % kRowPad;
+    for (int k = 0; k < depth; ++k, a += kRowPad) {
       Float8 w[V];
       for (int v = 0; v < V; ++v) w[v] = Load8(a + 8 * v);
       for (int c = 0; c < C; ++c) {
-        const float s = in[c * depth + k];
+        const Float8 s = Broadcast8(in + c * depth + k);
         for (int v = 0; v < V; ++v) acc[c][v] = MulAdd(w[v], s, acc[c][v]);
       }
     }
@@ -79,6 +86,12 @@ void GateProduct(const float* A, const float* b, int rows, int depth, const floa
   }
 }
 
+// Where A(r, k) lives: kRowPad-row panels one after the other, each depth × kRowPad with
+// the panel's kRowPad rows of column k contiguous.
+size_t PanelIndex(int r, int k, int depth) {
+  return (static_cast<size_t>(r / kRowPad) * depth + k) * kRowPad + r % kRowPad;
+}
+
 std::shared_ptr<const LstmModel> NonNull(std::shared_ptr<const LstmModel> model) {
   if (!model) throw std::invalid_argument("LstmPredictor: no model");
   return model;
@@ -96,12 +109,10 @@ LstmInferenceWeights::LstmInferenceWeights(const LstmModel& m) {
     b_[l].assign(rows_, 0.0f);
     const double* w = m.w(l);
     const double* u = m.u(l);
-    for (int k = 0; k < in; ++k)
-      for (int r = 0; r < 4 * n; ++r)
-        a_[l][static_cast<size_t>(k) * rows_ + r] = static_cast<float>(w[k * 4 * n + r]);
-    for (int k = 0; k < n; ++k)
-      for (int r = 0; r < 4 * n; ++r)
-        a_[l][static_cast<size_t>(in + k) * rows_ + r] = static_cast<float>(u[k * 4 * n + r]);
+    for (int k = 0; k < depth_[l]; ++k) {
+      const double* col = k < in ? w + static_cast<size_t>(k) * 4 * n : u + static_cast<size_t>(k - in) * 4 * n;
+      for (int r = 0; r < 4 * n; ++r) a_[l][PanelIndex(r, k, depth_[l])] = static_cast<float>(col[r]);
+    }
     for (int r = 0; r < 4 * n; ++r) b_[l][r] = static_cast<float>(m.b(l)[r]);
   }
   out_w_.resize(static_cast<size_t>(kLstmOutputs) * n);

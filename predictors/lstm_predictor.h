@@ -20,8 +20,10 @@
 namespace endocp {
 
 // The model's weights rounded to float and laid out for the gate product: per layer l,
-// A_l = [W_l U_l] (rows × (in_l + H), column-major; rows = 4H rounded up to a multiple of
-// 32, the padding rows zero) and b_l (rows); W_out (2, H) and b_out (2).
+// A_l = [W_l U_l] (rows × (in_l + H); rows = 4H rounded up to a multiple of 32, the
+// padding rows zero) stored as rows / 32 panels of 32 rows, each panel column-major
+// (in_l + H) × 32 so the gate product streams it in order; b_l (rows); W_out (2, H) and
+// b_out (2).
 class LstmInferenceWeights {
  public:
   explicit LstmInferenceWeights(const LstmModel& model);

@@ -247,6 +247,70 @@ TEST(LstmInference, AgreesWithTheTrainingGraphOnEveryWindow) {
   }
 }
 
+// One batched cell step of every layer against the LSTM equations in double, written
+// out here from the model's W, U, b; hidden sizes that give one, several and a partly
+// padded 32-row panel, and 1 to 8 columns (the kernel's 1-, 2-, 3- and 4-column blocks).
+// With H a multiple of 8 (whole AVX packets per column), each column computed alone in
+// the same buffers gives the same bits as in the batch: batching changes no agent's
+// arithmetic. Otherwise the batch agrees to float rounding (the reference check).
+TEST(LstmInference, BatchedCellStepMatchesTheEquationsAndEachColumnAlone) {
+  for (int hidden : {5, 37, 64}) {
+    auto model = RandomModel(2, hidden, 1, 70 + hidden, 0.4);
+    const LstmInferenceWeights w(*model);
+    const int rows = w.rows();
+    EXPECT_EQ(rows % 32, 0);
+    EXPECT_GE(rows, 4 * hidden);
+    for (int l = 0; l < 2; ++l) {
+      const int depth = w.depth(l), in = model->layer_input(l);
+      for (int cols = 1; cols <= kMaxPredictedAgents; ++cols) {
+        std::vector<float> x(static_cast<size_t>(depth) * cols), c0(hidden * cols);
+        for (size_t i = 0; i < x.size(); ++i) x[i] = static_cast<float>(std::sin(0.7 * i + l + cols));
+        for (size_t i = 0; i < c0.size(); ++i) c0[i] = static_cast<float>(std::cos(1.3 * i));
+        std::vector<float> z(static_cast<size_t>(rows) * cols), c = c0, h(hidden * cols);
+        LstmCellStepBatch(w, hidden, l, x.data(), cols, z.data(), c.data(), h.data());
+        for (int col = 0; col < cols; ++col) {
+          // The reference: z = W x + U h_prev + b; c' = σ(z_f) c + σ(z_i) tanh(z_g);
+          // h' = σ(z_o) tanh(c').
+          const float* xc = x.data() + static_cast<size_t>(col) * depth;
+          for (int j = 0; j < hidden; ++j) {
+            double g[4];
+            for (int q = 0; q < 4; ++q) {
+              const int r = q * hidden + j;
+              double sum = model->b(l)[r];
+              for (int k = 0; k < in; ++k) sum += model->W(l)(r, k) * xc[k];
+              for (int k = 0; k < hidden; ++k) sum += model->U(l)(r, k) * xc[in + k];
+              g[q] = sum;
+            }
+            auto sigmoid = [](double a) { return 1.0 / (1.0 + std::exp(-a)); };
+            const double cn = sigmoid(g[1]) * c0[col * hidden + j] + sigmoid(g[0]) * std::tanh(g[2]);
+            const double hn = sigmoid(g[3]) * std::tanh(cn);
+            EXPECT_NEAR(c[col * hidden + j], cn, 2e-5 * (1 + std::abs(cn)))
+                << "hidden " << hidden << " layer " << l << " cols " << cols << " col " << col;
+            EXPECT_NEAR(h[col * hidden + j], hn, 2e-5)
+                << "hidden " << hidden << " layer " << l << " cols " << cols << " col " << col;
+          }
+          // The same column alone, into the same buffers: Eigen's element-wise exp takes a
+          // scalar path for the elements before the first 32-byte boundary and after the
+          // last full packet, so only the same addresses give the same bits.
+          const std::vector<float> h_batch = h, c_batch = c;
+          std::copy(c0.begin(), c0.end(), c.begin());
+          LstmCellStepBatch(w, hidden, l, xc, 1, z.data() + static_cast<size_t>(col) * rows,
+                            c.data() + col * hidden, h.data() + col * hidden);
+          if (hidden % 8 == 0) {
+            EXPECT_EQ(0, std::memcmp(h.data() + col * hidden, h_batch.data() + col * hidden,
+                                     sizeof(float) * hidden))
+                << "hidden " << hidden << " layer " << l << " cols " << cols << " col " << col;
+            EXPECT_EQ(0, std::memcmp(c.data() + col * hidden, c_batch.data() + col * hidden,
+                                     sizeof(float) * hidden));
+          }
+          h = h_batch;
+          c = c_batch;
+        }
+      }
+    }
+  }
+}
+
 TEST(LstmInference, ZeroNetworkIsKinematicConstantVelocity) {
   LstmConfig c;
   c.hidden = 8;

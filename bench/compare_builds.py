@@ -11,8 +11,9 @@ each build's median and their ratio. Nothing but the Python standard library is 
 Rows (docs/performance.md explains each):
   solve      native MPC solve median [µs], bench_native_solve (1 and 2 obstacles)
   train      LSTM training throughput [windows/s], bench_lstm BM_LstmTrainEpoch, 2 x 32, 1 thread
-  lstm       closed-loop episodes/s of `endocp simulate --predictor lstm`, 1 thread, with a
-             2 x 32 and a 2 x 64 model (trained once, by the base build, on the same data)
+  lstm       closed-loop episodes/s of `endocp simulate --predictor lstm`, at each of
+             --lstm-threads (default 1), with a 2 x 32 and a 2 x 64 model (trained once, by
+             the base build, on the same data)
   write      2-thread speed-up of `endocp bench --write` (native solver)
   reproduce  wall time of `endocp reproduce` (2 agents, all cores); about 5 minutes a round
 """
@@ -75,16 +76,21 @@ def lstm_models(base, work):
     return models
 
 
+LSTM_THREADS = [1]  # --lstm-threads
+
+
 def measure_lstm(build, work, models):
     result = {}
     for hidden, model in models.items():
-        out = os.path.join(work, "lstm-sim.h5")
-        text = run([endocp(build), "simulate", "--predictor", "lstm", "--model", model,
-                    "--episodes", "300", "--seed", "5", "--threads", "1", "--no-progress",
-                    "--out", out])
-        eps = float(re.search(r"throughput\s+([0-9.]+) episodes/s", text).group(1))
-        result[f"closed loop, LSTM 2 x {hidden}, 1 thread [episodes/s]"] = eps
-        os.remove(out)
+        for threads in LSTM_THREADS:
+            out = os.path.join(work, "lstm-sim.h5")
+            text = run([endocp(build), "simulate", "--predictor", "lstm", "--model", model,
+                        "--episodes", "300", "--seed", "5", "--threads", str(threads),
+                        "--no-progress", "--out", out])
+            eps = float(re.search(r"throughput\s+([0-9.]+) episodes/s", text).group(1))
+            unit = "thread" if threads == 1 else "threads"
+            result[f"closed loop, LSTM 2 x {hidden}, {threads} {unit} [episodes/s]"] = eps
+            os.remove(out)
     return result
 
 
@@ -116,7 +122,15 @@ def main():
     ap.add_argument("--rows", default=",".join(ALL_ROWS), help=f"comma-separated subset of {ALL_ROWS}")
     ap.add_argument("--repeat", type=int, default=3, help="alternating rounds per row (medians)")
     ap.add_argument("--work", help="scratch directory (default: a fresh temporary one)")
+    ap.add_argument("--lstm-threads", default="1",
+                    help="comma-separated thread counts of the lstm row (default 1), e.g. 1,2")
     a = ap.parse_args()
+    try:
+        LSTM_THREADS[:] = [int(t) for t in a.lstm_threads.split(",") if t]
+    except ValueError:
+        sys.exit(f"compare_builds: --lstm-threads must be comma-separated integers, got '{a.lstm_threads}'")
+    if not LSTM_THREADS or min(LSTM_THREADS) < 1:
+        sys.exit("compare_builds: --lstm-threads needs thread counts of at least 1")
     rows = [r for r in a.rows.split(",") if r]
     for r in rows:
         if r not in ALL_ROWS:

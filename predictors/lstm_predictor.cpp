@@ -4,6 +4,7 @@
 #include "predictors/lstm_predictor.h"
 
 #include <algorithm>
+#include <cstddef>
 #include <cstring>
 #include <stdexcept>
 #include <utility>
@@ -59,11 +60,12 @@ void GateProductBlock(const float* A, const float* b, int rows, int depth, const
       for (int c = 0; c < C; ++c) acc[c][v] = bias;
     }
     const float* a = A + static_cast<size_t>(r / kRowPad) * kRowPad * depth + r % kRowPad;
-    for (int k = 0; k < depth; ++k, a += kRowPad) {
+    const float* const a_end = a + static_cast<size_t>(depth) * kRowPad;
+    for (const float* x = in; a != a_end; ++x, a += kRowPad) {
       Float8 w[V];
       for (int v = 0; v < V; ++v) w[v] = Load8(a + 8 * v);
       for (int c = 0; c < C; ++c) {
-        const Float8 s = Broadcast8(in + c * depth + k);
+        const Float8 s = Broadcast8(x + static_cast<ptrdiff_t>(c) * depth);
         for (int v = 0; v < V; ++v) acc[c][v] = MulAdd(w[v], s, acc[c][v]);
       }
     }

@@ -255,7 +255,8 @@ RunJournal::~RunJournal() {
 }
 
 
-std::string RunJournal::UnitPath(const std::string& name) const {
+std::string RunJournal::UnitPath(const std::string& unit) const {
+  const std::string name = unit_prefix_ + unit;
   for (char c : name) {
     const bool ok = (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') || (c >= '0' && c <= '9') ||
                     c == '_' || c == '.' || c == '-';

@@ -68,9 +68,13 @@ class RunJournal {
 
   const std::string& directory() const { return dir_; }
   bool resumed() const { return resumed_; }  // an earlier run's journal was reopened
-  // Path of unit `name` ("[A-Za-z0-9_.-]+"); the unit is complete iff the file exists.
+  // Path of unit `name` ("[A-Za-z0-9_.-]+"), in the namespace set by set_unit_prefix; the
+  // unit is complete iff the file exists.
   std::string UnitPath(const std::string& name) const;
   bool Has(const std::string& name) const;
+  // Prepended to every unit name from now on (UnitPath, Has): one namespace of units per
+  // part of a run, e.g. "s7." for seed 7 of `reproduce --seeds`. Empty (the default) = none.
+  void set_unit_prefix(std::string prefix) { unit_prefix_ = std::move(prefix); }
   // For a run whose processes share the journal: the holder writes `token` (one line) to
   // the journal's file "ranks.txt" (atomically), and every process checks that it reads
   // the same token there, which it cannot if the directory it sees is not the holder's.
@@ -87,6 +91,7 @@ class RunJournal {
   // Checks an existing journal's identity, deletes stale temporaries, records the owner.
   void Reopen(const Identity& identity, const std::string& output_path);
   std::string dir_;
+  std::string unit_prefix_;
   int lock_fd_ = -1;  // open descriptor of the directory, holding the flock
   bool resumed_ = false;
   bool removed_ = false;

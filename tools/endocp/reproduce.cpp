@@ -18,6 +18,7 @@
 #include "tools/endocp/processes.h"
 #include "tools/endocp/progress.h"
 #include "tools/endocp/report_tool.h"
+#include "tools/endocp/seed_study.h"
 #include "tools/endocp/shared_options.h"
 #include "tools/endocp/summary_json.h"
 
@@ -58,6 +59,7 @@ struct ReproduceOptions {
   bool no_checksum = false;  // protocol.storage.checksum = !no_checksum
   bool resume = false;
   bool print_config = false;
+  std::vector<std::string> seeds;  // --seeds lists; empty = one run with --seed
 };
 
 std::string Cell(double v, int precision) {
@@ -309,6 +311,13 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
   reg->AddFlag("no-progress", o.no_progress, "Do not print progress", false);
   RegisterOutputOptions(*reg, o.output, "Print every method's rows (metrics beside the paper's, "
                         "radii, convergence) and the run's totals as JSON");
+  reg->Add("seeds", o.seeds,
+           "Run the whole protocol once per run seed of this list (e.g. 1-10, 1,3,7 or "
+           "2-4,9; each as --seed gives it) and print every table as mean +- the 95 % "
+           "Student-t interval over the seeds beside the paper's value, with '*' where the "
+           "paper's value is outside it. One run file: seed s under /seeds/<s>/ (the "
+           "single-seed layout), the aggregated tables under /summary (docs/file_format.md)")
+      ->excludes(sub->get_option("--seed"));
   reg->AddFlag("resume", o.resume, "Continue an interrupted run with this --out from its last "
                "completed episode set or predictor (same options required); the result is "
                "identical to an uninterrupted run", false);
@@ -325,6 +334,15 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
       ps.*m.run = std::find(o.methods.begin(), o.methods.end(), m.name) != o.methods.end();
     ps.storage.checksum = !o.no_checksum;
     reg->Validate(ps);
+    const bool multi = !o.seeds.empty();
+    std::vector<uint64_t> seeds{ps.episode.seed};
+    if (multi) {
+      try {
+        seeds = ParseSeedList(o.seeds);
+      } catch (const std::invalid_argument& e) {
+        reg->Refuse(&o.seeds, e.what());
+      }
+    }
     if (o.print_config) {
       fmt::print("{}", reg->ToToml("reproduce", false));
       return 0;
@@ -337,7 +355,7 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
     Collective& ranks = Processes();
     std::unique_ptr<RunJournal> journal = OpenRunJournal(o.out, config, o.resume);
     std::unique_ptr<H5Output> output;
-    if (ranks.rank() == 0) output = CreateOutput(o.out, ps.storage, config, ps.episode.seed);
+    if (ranks.rank() == 0) output = CreateOutput(o.out, ps.storage, config, seeds[0]);
     if (journal->resumed()) fmt::print("resuming the interrupted run in {}\n", journal->directory());
 
     fmt::print("endocp reproduce: {} agents ({}), eps = {}, delta = {}, phi = {}, methods {}, "
@@ -372,15 +390,37 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
       fmt::print("{}\n", line);
       std::fflush(stdout);
     };
-    const ProtocolResult result = RunProtocol(ps, *journal, output.get(), obs, &g_cancel, &ranks);
-    if (result.cancelled && ranks.rank() != 0) return 130;
-    if (result.cancelled) {
+    // One protocol run per seed: with --seeds each in its own journal namespace and run-file
+    // group; without, the single-seed run at the root.
+    std::vector<ProtocolResult> results;
+    for (const uint64_t seed : seeds) {
+      ProtocolSettings run = ps;
+      std::unique_ptr<H5Output> view;
+      if (multi) {
+        run.episode.seed = seed;
+        journal->set_unit_prefix(SeedUnitPrefix(seed));
+        if (output) view = GroupView(*output, SeedGroup(seed));
+        fmt::print("\nseed {} ({} of {})\n", seed, results.size() + 1, seeds.size());
+        std::fflush(stdout);
+      }
+      results.push_back(RunProtocol(run, *journal, multi ? view.get() : output.get(), obs,
+                                    &g_cancel, &ranks));
+      if (results.back().cancelled) break;
+    }
+    if (results.back().cancelled && ranks.rank() != 0) return 130;
+    if (results.back().cancelled) {
       fmt::print(stderr,
-                 "endocp reproduce: interrupted during {}; nothing written to {}; the completed "
+                 "endocp reproduce: interrupted during {}{}; nothing written to {}; the completed "
                  "episode sets and predictors are kept in {}: add --resume to the same command "
                  "to continue\n",
-                 stage, o.out, journal->directory());
+                 multi ? fmt::format("seed {}, ", seeds[results.size() - 1]) : "", stage, o.out,
+                 journal->directory());
       return 130;  // `output` is destroyed uncommitted: its temporary file is removed
+    }
+    SeedSummary summary;
+    if (multi) {
+      summary = Summarize(seeds, results);
+      if (output) WriteSeedSummary(summary, *output);
     }
     if (ranks.distributed()) {
       std::string failure;  // the other ranks wait for rank 0's commit, so all end alike
@@ -398,12 +438,24 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
       output->Commit();
       journal->Remove();
     }
-    if (console.tables()) PrintTables(result, o);
+    int64_t simulated = 0, resumed = 0;
+    double training = 0, wall = 0;
+    for (const ProtocolResult& r : results) {
+      simulated += r.episodes_simulated;
+      resumed += r.units_resumed;
+      training += r.training_time_s;
+      wall += r.wall_time_s;
+    }
+    if (console.tables()) {
+      if (multi)
+        PrintSeedTables(summary, ps.test_episodes);
+      else
+        PrintTables(results[0], o);
+    }
     fmt::print("\n{} episodes simulated, {:.0f} s training, {:.0f} s wall{}; run file {}\n",
-               result.episodes_simulated, result.training_time_s, result.wall_time_s,
-               result.units_resumed > 0
-                   ? fmt::format(" ({} units read back from the interrupted run)", result.units_resumed)
-                   : "",
+               simulated, training, wall,
+               resumed > 0 ? fmt::format(" ({} units read back from the interrupted run)", resumed)
+                           : "",
                o.out);
     std::string report_dir;  // where the figures were asked for; empty with --no-report
     if (!o.no_report) {
@@ -415,7 +467,8 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
       }
       RunReport(o.out, dir, o.python);
     }
-    nlohmann::ordered_json doc = ReproduceJson(result, o.out);
+    nlohmann::ordered_json doc = multi ? SeedStudyJson(summary, results, o.out)
+                                       : ReproduceJson(results[0], o.out);
     doc["report_dir"] = report_dir.empty() ? nlohmann::ordered_json(nullptr)
                                            : nlohmann::ordered_json(report_dir);
     console.Emit(doc);

@@ -294,6 +294,56 @@ void ExpectComparisonTableMatchesRunFile(const std::string& output, const std::s
   EXPECT_EQ(rows, 4) << "NCP, BCP, ICP and ISCP rows";
 }
 
+// reproduce --seeds against tests/cli/seed_study_check.py (h5py, numpy and a t table derived
+// by hand): every interval of /summary recomputed from the per-seed metrics, and each seed's
+// group equal, dataset by dataset and byte for byte, to the single-seed run of that seed.
+TEST_F(Cli, SeedStudyIntervalsAndPerSeedGroupsMatchIndependentReferences) {
+  if (std::system("/usr/bin/python3 -c 'import h5py, numpy' >/dev/null 2>&1") != 0)
+    GTEST_SKIP() << "/usr/bin/python3 lacks h5py or numpy";
+  const std::string multi = Path("seeds.h5");
+  const CommandResult r = Endocp(std::string(kTinyProtocol) + " --no-report --seeds 1,3-4 --out " +
+                                 multi);
+  ASSERT_EQ(r.code, 0) << r.output;
+  for (const char* s : {"Over 3 seeds: mean ± half-width of the 95 % Student-t interval",
+                        "Performance metrics comparison for 2 agents", "ours | paper",
+                        "ICP: stopping iteration per seed:", "seed 4 (3 of 3)"})
+    EXPECT_THAT(r.output, HasSubstr(s));
+  const std::string check =
+      std::string("/usr/bin/python3 ") + ENDOCP_SOURCE_DIR + "/tests/cli/seed_study_check.py ";
+  const CommandResult intervals = endocp::test::Run(check + "intervals " + multi);
+  EXPECT_EQ(intervals.code, 0) << intervals.output;
+  for (const char* seed : {"3", "4"}) {
+    const std::string single = Path(std::string("seed") + seed + ".h5");
+    const CommandResult one = Endocp(std::string(kTinyProtocol) + " --no-report --seed " + seed +
+                                     " --out " + single);
+    ASSERT_EQ(one.code, 0) << one.output;
+    const CommandResult same = endocp::test::Run(check + "same " + multi + " " + seed + " " + single);
+    EXPECT_EQ(same.code, 0) << "seed " << seed << ":\n" << same.output;
+  }
+}
+
+TEST_F(Cli, BadSeedListsAreRefused) {
+  const std::string base = std::string(kTinyProtocol) + " --no-report --out " + Path("bad.h5");
+  const std::pair<const char*, const char*> cases[] = {
+      {"--seeds 3-1", "the range '3-1' ends below its start"},
+      {"--seeds 1,,2", "has an empty item"},
+      {"--seeds 1,x", "'x' is not a seed"},
+      {"--seeds 1-3,2", "seed 2 is given twice"},
+      {"--seeds 1-5000", "more than 1000 seeds"},
+      {"--seeds -2", "'-2' is not a seed"},
+      {"--seed 1 --seeds 2", "--seed excludes --seeds"}};
+  for (const auto& [args, message] : cases) {
+    const CommandResult r = Endocp(base + " " + args);
+    EXPECT_EQ(r.code, 2) << args << ":\n" << r.output;
+    EXPECT_THAT(r.output, HasSubstr(message)) << args;
+    if (std::string(args).rfind("--seeds", 0) == 0) {
+      EXPECT_THAT(r.output, HasSubstr("--seeds")) << args;
+    }
+  }
+  EXPECT_FALSE(std::filesystem::exists(Path("bad.h5")));
+  EXPECT_FALSE(std::filesystem::exists(Path("bad.h5.parts")));
+}
+
 bool PythonHasReportModules() {
   return std::system("/usr/bin/python3 -c 'import h5py, matplotlib, numpy' >/dev/null 2>&1") == 0;
 }

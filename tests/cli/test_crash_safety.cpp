@@ -268,6 +268,33 @@ TEST_F(CrashSafety, ReproduceSurvivesKillNineAndResumesToTheSameBytes) {
   ExpectNoTemporaryFiles();
 }
 
+// A 3-seed study killed inside seed 2 and again inside seed 3: each resume reads back the
+// completed seeds' units from their namespaces (s1., s2.) and the final file is the clean
+// run's, byte for byte.
+TEST_F(CrashSafety, MultiSeedReproduceResumesPerSeedToTheSameBytes) {
+  const std::string args = kSmallProtocol + " --seeds 1-3";
+  const CommandResult clean = Endocp(args + " --out " + Path("clean.h5"));
+  ASSERT_EQ(clean.code, 0) << clean.output;
+  const std::string out = Path("killed.h5");
+  for (const char* seed : {"seed 2 (2 of 3)", "seed 3 (3 of 3)"}) {
+    Child child(args + " --out " + out + (fs::exists(out + ".parts") ? " --resume" : ""));
+    ASSERT_TRUE(child.WaitForOutput(seed)) << child.output();
+    ASSERT_TRUE(WaitForUnits(child, out, 1)) << child.output();
+    child.Signal(SIGKILL);
+    EXPECT_EQ(child.Wait(), 128 + SIGKILL);
+  }
+  std::set<std::string> namespaces;
+  for (const std::string& unit : Committed(out)) namespaces.insert(unit.substr(0, unit.find('.')));
+  EXPECT_EQ(namespaces, (std::set<std::string>{"s1", "s2", "s3"}));
+  const CommandResult resumed = Endocp(args + " --out " + out + " --resume");
+  ASSERT_EQ(resumed.code, 0) << resumed.output;
+  EXPECT_THAT(resumed.output, HasSubstr("units read back from the interrupted run"));
+  EXPECT_TRUE(ReadFile(Path("clean.h5")) == ReadFile(out))
+      << "after SIGKILLs the resumed multi-seed run file differs from a clean run";
+  EXPECT_FALSE(fs::exists(out + ".parts"));
+  ExpectNoTemporaryFiles();
+}
+
 TEST_F(CrashSafety, AKilledRunsJournalRefusesOtherOptionsAndANewRun) {
   const std::string args = kSmallProtocol + " --out " + Path("other.h5");
   {

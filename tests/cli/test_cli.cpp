@@ -294,6 +294,8 @@ void ExpectComparisonTableMatchesRunFile(const std::string& output, const std::s
   EXPECT_EQ(rows, 4) << "NCP, BCP, ICP and ISCP rows";
 }
 
+bool PythonHasReportModules();
+
 // reproduce --seeds against tests/cli/seed_study_check.py (h5py, numpy and a t table derived
 // by hand): every interval of /summary recomputed from the per-seed metrics, and each seed's
 // group equal, dataset by dataset and byte for byte, to the single-seed run of that seed.
@@ -312,6 +314,14 @@ TEST_F(Cli, SeedStudyIntervalsAndPerSeedGroupsMatchIndependentReferences) {
       std::string("/usr/bin/python3 ") + ENDOCP_SOURCE_DIR + "/tests/cli/seed_study_check.py ";
   const CommandResult intervals = endocp::test::Run(check + "intervals " + multi);
   EXPECT_EQ(intervals.code, 0) << intervals.output;
+  if (PythonHasReportModules()) {  // the report tool draws the multi-seed figures
+    const CommandResult fig = endocp::test::Run(std::string("/usr/bin/python3 ") +
+                                                ENDOCP_SOURCE_DIR + "/tools/report/endocp_report.py " +
+                                                multi + " --quiet --out " + Path("seedfig"));
+    EXPECT_EQ(fig.code, 0) << fig.output;
+    for (const char* png : {"seeds_headline.png", "seeds_stop_iteration.png"})
+      EXPECT_GT(std::filesystem::file_size(Path("seedfig/") + png), 1000u) << png;
+  }
   for (const char* seed : {"3", "4"}) {
     const std::string single = Path(std::string("seed") + seed + ".h5");
     const CommandResult one = Endocp(std::string(kTinyProtocol) + " --no-report --seed " + seed +

@@ -28,6 +28,15 @@ trajectories_ep<e>.png    for each requested test episode e (--episodes, default
                           a note and red crosses when the episode ended in a collision; equal
                           aspect and the same axis limits in every subplot (paper Figure 2).
 
+A multi-seed run file (`reproduce --seeds`, root attribute `layout` = "seeds") gets instead:
+
+seeds_headline.png        collision, misdetection and success [%] per method: the mean over
+                          the seeds with its 95 % Student-t interval (/summary/comparison) as
+                          a bar with an error bar, and each seed's value (its final row) as a
+                          dot; a line at 100*epsilon on the misdetection panel.
+seeds_stop_iteration.png  (ICP, ISCP) how many seeds stopped at each iteration r
+                          (/summary/methods/<m>/stop_iteration; "never" for -1).
+
 Exit status: 0 on success; 2 if the run file is missing, unreadable or not an endocp-run
 file (root attribute `format`); 1 if a dataset, group or attribute the figures need is
 missing or has an unexpected shape (the message names it).
@@ -634,6 +643,69 @@ def write_report(run: Run, out_dir: str, episodes: List[int], quiet: bool) -> Li
     return written
 
 
+HEADLINE = [("collision", "collision %"), ("misdetection", "misdetection %"),
+            ("success", "success %")]
+
+
+def write_seed_report(path: str, out_dir: str, quiet: bool) -> List[str]:
+    """Figures of a multi-seed run file (docs/file_format.md, "Multi-seed run files")."""
+    os.makedirs(out_dir, exist_ok=True)
+    written = []
+    with open_run(path) as f:
+        seeds = [int(s) for s in require_dataset(f, "/seed_list")]
+        methods = [as_text(m) for m in require_dataset(f, "/summary/comparison/method")]
+        eps = f["/seeds/%d" % seeds[0]].attrs.get("epsilon") if seeds else None
+        fig = Figure(figsize=(4.2 * len(HEADLINE), 3.8))
+        axes = fig.subplots(1, len(HEADLINE))
+        x = np.arange(len(methods))
+        for ax, (name, label) in zip(axes, HEADLINE):
+            mean = require_dataset(f, f"/summary/comparison/{name}/mean", (len(methods),))
+            half = require_dataset(f, f"/summary/comparison/{name}/half_width", (len(methods),))
+            ax.bar(x, np.nan_to_num(mean), color="#9ecae1", edgecolor="#3182bd",
+                   yerr=np.nan_to_num(half), capsize=5, label="mean, 95 % interval")
+            for i, m in enumerate(methods):
+                values = []
+                for s in seeds:
+                    g = f"/seeds/{s}/methods/{m}"
+                    final = int(require_attr(require_group(f, g), "final_iteration"))
+                    values.append(float(require_dataset(f, f"{g}/metrics/{name}")[final]))
+                ax.plot(np.full(len(values), i), values, "k.", alpha=0.6,
+                        label="one seed" if i == 0 else None)
+            if name == "misdetection" and eps is not None:
+                ax.axhline(100 * float(eps), color="r", ls="--", lw=1, label="100 epsilon")
+            ax.set_xticks(x)
+            ax.set_xticklabels([m.upper() for m in methods])
+            ax.set_ylabel(label)
+            ax.grid(axis="y", alpha=0.3)
+        axes[0].legend(fontsize=7)
+        fig.suptitle(f"{path}: {len(seeds)} seeds")
+        fig.tight_layout()
+        written.append(save(fig, out_dir, "seeds_headline.png"))
+        iterative = [m for m in ITERATIVE_METHODS if m in methods]
+        if iterative:
+            fig = Figure(figsize=(4.2 * len(iterative), 3.4))
+            axes = fig.subplots(1, len(iterative), squeeze=False)
+            for ax, m in zip(axes[0], iterative):
+                stops = require_dataset(f, f"/summary/methods/{m}/stop_iteration", (len(seeds),))
+                top = max([int(v) for v in stops] + [1])
+                labels = [str(r) for r in range(1, top + 1)] + ["never"]
+                counts = [int(np.sum(stops == r)) for r in range(1, top + 1)]
+                counts.append(int(np.sum(stops < 0)))
+                ax.bar(np.arange(len(labels)), counts, color="#a1d99b", edgecolor="#31a354")
+                ax.set_xticks(np.arange(len(labels)))
+                ax.set_xticklabels(labels)
+                ax.set_xlabel("stopping iteration r")
+                ax.set_ylabel("seeds")
+                ax.set_title(m.upper())
+                ax.yaxis.get_major_locator().set_params(integer=True)
+            fig.tight_layout()
+            written.append(save(fig, out_dir, "seeds_stop_iteration.png"))
+    if not quiet:
+        for w in written:
+            print(w)
+    return written
+
+
 def warn(message: str):
     print(f"endocp_report.py: warning: {message}", file=sys.stderr)
 
@@ -673,6 +745,11 @@ def main(argv=None) -> int:
         stem = os.path.splitext(os.path.basename(args.run))[0]
         out_dir = os.path.join(os.path.dirname(os.path.abspath(args.run)), f"{stem}_report")
     try:
+        with open_run(args.run) as f:
+            layout = as_text(f.attrs["layout"]) if "layout" in f.attrs else ""
+        if layout == "seeds":
+            write_seed_report(args.run, out_dir, args.quiet)
+            return 0
         run = load_run(args.run, args.episodes)
     except RunFileError as err:
         print(f"endocp_report.py: error: {err}", file=sys.stderr)

@@ -110,6 +110,24 @@ TEST_F(Mpi, ReproduceOnTwoAndThreeRanksGivesTheOneProcessRunFileByteForByte) {
   }
 }
 
+TEST_F(Mpi, TwoSeedReproduceOnTwoRanksGivesTheOneProcessRunFileByteForByte) {
+  // Every rank runs both seeds alike, each in its journal namespace; rank 0 writes the file.
+  const std::string run =
+      "reproduce --tune-episodes 16 --cal-episodes 20 --iteration-cal 16 --iteration-tune 8 "
+      "--test-episodes 8 --train-epochs 2 --train-hidden 6 --train-layers 1 --eps 0.3 "
+      "--delta 0.2 --max-iterations 2 --no-progress --no-report --seeds 2,5 --out ";
+  const CommandResult one_run = Endocp(run + "'" + Path("one.h5") + "' --threads 2");
+  ASSERT_EQ(one_run.code, 0) << one_run.output;
+  const std::string one = ReadFile(Path("one.h5"));
+  ASSERT_FALSE(one.empty());
+  const std::string out = Path("p2.h5");
+  const CommandResult r = OnRanks(2, run + "'" + out + "' --threads 1");
+  ASSERT_EQ(r.code, 0) << r.output;
+  EXPECT_THAT(r.output, HasSubstr("Over 2 seeds"));
+  EXPECT_TRUE(ReadFile(out) == one) << "2 ranks gave another multi-seed run file";
+  EXPECT_FALSE(fs::exists(out + ".parts")) << "the journal was left behind";
+}
+
 // The pid of rank `rank` of the run writing `out`, from the environment mpirun gives it.
 pid_t FindRank(int rank, const std::string& out) {
   for (const auto& e : fs::directory_iterator("/proc")) {

@@ -289,6 +289,45 @@ const char kTinyProtocol[] =
     "--test-episodes 8 --train-epochs 1 --train-hidden 6 --train-layers 1 --eps 0.3 "
     "--delta 0.2 --max-iterations 2";
 
+// --seeds --json: every comparison interval of "aggregate" recomputed here from the per-seed
+// documents, with t_{0.975,2} = a sqrt(2 / (1 - a^2)), a = 0.95, from the closed-form CDF of
+// Student's t with 2 degrees of freedom; and nothing but the document on stdout.
+TEST_F(JsonOutput, SeedStudyDocumentsIntervalsRecomputeFromThePerSeedDocuments) {
+  const SplitResult r = Run(std::string(kTinyProtocol) + " --seeds 5-7 --no-report --json --out " +
+                            Path("seeds.h5"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  const json doc = Document(r);
+  EXPECT_EQ(doc["seeds"], json::parse("[5, 6, 7]"));
+  ASSERT_EQ(doc["per_seed"].size(), 3u);
+  const double t2 = 0.95 * std::sqrt(2 / (0.05 * 1.95));  // 1 - a^2 = (1 - a)(1 + a)
+  ASSERT_NEAR(t2, 4.302652729911275, 1e-9);
+  int checked = 0;
+  for (const json& m : doc["aggregate"]["methods"]) {
+    const std::string name = m["name"];
+    for (const char* key : {"collision_pct", "ego_deviation_m", "misdetection_pct", "success_pct"}) {
+      std::vector<double> v;
+      for (const json& one : doc["per_seed"]) {
+        for (const json& pm : one["result"]["methods"]) {
+          if (pm["name"] != name) continue;
+          const json& cell = pm["rows"][pm["final_iteration"].get<size_t>()]["metrics"][key];
+          if (cell.is_number()) v.push_back(cell.get<double>());
+        }
+      }
+      const json& got = m["comparison"][key];
+      ASSERT_EQ(got["n"].get<size_t>(), v.size()) << name << " " << key;
+      if (v.size() < 3) continue;
+      const double mean = (v[0] + v[1] + v[2]) / 3;
+      double ss = 0;
+      for (double x : v) ss += (x - mean) * (x - mean);
+      EXPECT_NEAR(got["mean"].get<double>(), mean, 1e-9) << name << " " << key;
+      EXPECT_NEAR(got["half_width"].get<double>(), t2 * std::sqrt(ss / 2) / std::sqrt(3.0), 1e-9)
+          << name << " " << key;
+      ++checked;
+    }
+  }
+  EXPECT_GE(checked, 12);
+}
+
 // Every method's rows against the run file's /methods/<m>/metrics datasets; the report
 // tool's output (a child process) stays off stdout.
 TEST_F(JsonOutput, ReproduceDocumentAgreesWithTheRunFile) {

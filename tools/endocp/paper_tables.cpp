@@ -22,7 +22,11 @@
 // In the source, \basefirst = NCP, \basesec = BCP, \cp = ICP, \scp = ISCP.
 #include "tools/endocp/paper_tables.h"
 
+#include <cctype>
+#include <cmath>
 #include <limits>
+
+#include <fmt/format.h>
 
 namespace endocp::cli {
 namespace {
@@ -131,6 +135,17 @@ const PaperTables* PaperTablesFor(int num_agents) {
     return &kThree;
   }
   return nullptr;
+}
+
+std::string TableCell(double v, int precision) {
+  if (std::isnan(v)) return "-";
+  if (std::isinf(v)) return "inf";
+  return fmt::format("{:.{}f}", v, precision);
+}
+
+std::string UpperName(std::string s) {
+  for (char& c : s) c = static_cast<char>(std::toupper(static_cast<unsigned char>(c)));
+  return s;
 }
 
 }  // namespace endocp::cli

@@ -45,4 +45,9 @@ struct PaperTables {
 // The tables for 2 or 3 agents; nullptr for any other N.
 const PaperTables* PaperTablesFor(int num_agents);
 
+// A table cell: "-" for NaN, "inf", else fixed with `precision` decimals.
+std::string TableCell(double v, int precision);
+// "icp" -> "ICP", as the paper names the methods.
+std::string UpperName(std::string s);
+
 }  // namespace endocp::cli

@@ -62,12 +62,6 @@ struct ReproduceOptions {
   std::vector<std::string> seeds;  // --seeds lists; empty = one run with --seed
 };
 
-std::string Cell(double v, int precision) {
-  if (std::isnan(v)) return "-";
-  if (std::isinf(v)) return "inf";
-  return fmt::format("{:.{}f}", v, precision);
-}
-
 PaperMetrics Ours(const EvaluationMetrics& m) {
   return {m.collision, m.ego_deviation, m.other_deviation, m.misdetection, m.nav_time, m.success};
 }
@@ -83,8 +77,8 @@ void MetricsHeader(const std::string& first, bool paper) {
 void MetricsRow(const std::string& first, const PaperMetrics& o, const PaperMetrics* p,
                 bool paper_columns) {
   auto cell = [&](double ours, double PaperMetrics::*field) {
-    if (!paper_columns) return fmt::format("{:>7}", Cell(ours, 2));
-    return fmt::format("{:>7} | {:<7}", Cell(ours, 2), p ? Cell(p->*field, 2) : "");
+    if (!paper_columns) return fmt::format("{:>7}", TableCell(ours, 2));
+    return fmt::format("{:>7} | {:<7}", TableCell(ours, 2), p ? TableCell(p->*field, 2) : "");
   };
   const int w = paper_columns ? 17 : 9;
   fmt::print("  {:<8}{:>{w}}{:>{w}}{:>{w}}{:>{w}}{:>{w}}{:>{w}}\n", first,
@@ -100,11 +94,6 @@ const MethodResult* Find(const ProtocolResult& r, const std::string& name) {
   for (const MethodResult& m : r.methods)
     if (m.name == name) return &m;
   return nullptr;
-}
-
-std::string Upper(std::string s) {
-  for (char& c : s) c = static_cast<char>(std::toupper(static_cast<unsigned char>(c)));
-  return s;
 }
 
 std::string StopText(int r) { return r >= 0 ? std::to_string(r) : "never"; }
@@ -128,12 +117,12 @@ void PrintTables(const ProtocolResult& r, const ReproduceOptions& o) {
     const PaperMetrics* p = nullptr;
     if (have) {
       for (const PaperMethodRow& row : paper->comparison)
-        if (row.method == Upper(m.name)) p = &row.metrics;
+        if (row.method == UpperName(m.name)) p = &row.metrics;
     }
     const IterationResult& row = m.rows[m.final_iteration];
     MetricsRow(m.name == "icp" || m.name == "iscp"
-                   ? fmt::format("{} r={}", Upper(m.name), m.final_iteration)
-                   : Upper(m.name),
+                   ? fmt::format("{} r={}", UpperName(m.name), m.final_iteration)
+                   : UpperName(m.name),
                Ours(row.metrics), p, have);
   }
 
@@ -146,7 +135,7 @@ void PrintTables(const ProtocolResult& r, const ReproduceOptions& o) {
         have ? (std::string(name) == "icp" ? &paper->icp_steps : &paper->iscp_steps) : nullptr;
     fmt::print("\nPerformance metrics over iterations of the {} framework (gamma = {}; stop at "
                "r = {} by the {} rule; {}){}\n",
-               Upper(name), m->gamma, StopText(m->stop_iteration), ToString(o.protocol.stop_rule),
+               UpperName(name), m->gamma, StopText(m->stop_iteration), ToString(o.protocol.stop_rule),
                StopRulesText(*m), have ? "; ours | paper" : "");
     MetricsHeader("r", have);
     for (const IterationResult& row : m->rows) {
@@ -158,21 +147,21 @@ void PrintTables(const ProtocolResult& r, const ReproduceOptions& o) {
       MetricsRow(std::to_string(row.iteration), Ours(row.metrics), p, have);
     }
 
-    fmt::print("\nMisdetection rate (%) of {} over the H = {} prediction steps{}\n", Upper(name),
+    fmt::print("\nMisdetection rate (%) of {} over the H = {} prediction steps{}\n", UpperName(name),
                r.horizon, have ? " (paper row below ours)" : "");
     std::string head = fmt::format("  {:<9}{:>7}", "r", "All");
     for (int k = 1; k <= r.horizon; ++k) head += fmt::format("{:>7}", fmt::format("k={}", k));
     fmt::print("{}\n", head);
     for (const IterationResult& row : m->rows) {
       if (row.iteration == 0) continue;
-      std::string line = fmt::format("  {:<9}{:>7}", row.iteration, Cell(row.metrics.misdetection, 2));
-      for (double v : row.metrics.misdetection_step) line += fmt::format("{:>7}", Cell(v, 2));
+      std::string line = fmt::format("  {:<9}{:>7}", row.iteration, TableCell(row.metrics.misdetection, 2));
+      for (double v : row.metrics.misdetection_step) line += fmt::format("{:>7}", TableCell(v, 2));
       fmt::print("{}\n", line);
       if (psteps) {
         for (const PaperStepRow& ps : *psteps) {
           if (ps.iteration != row.iteration) continue;
-          std::string pl = fmt::format("  {:<9}{:>7}", "  paper", Cell(ps.all_steps, 2));
-          for (double v : ps.step) pl += fmt::format("{:>7}", Cell(v, 2));
+          std::string pl = fmt::format("  {:<9}{:>7}", "  paper", TableCell(ps.all_steps, 2));
+          for (double v : ps.step) pl += fmt::format("{:>7}", TableCell(v, 2));
           fmt::print("{}\n", pl);
         }
       }
@@ -190,12 +179,12 @@ void PrintTables(const ProtocolResult& r, const ReproduceOptions& o) {
       std::string qs;
       for (int j : r.calibrated_agents) {
         const double* q = &row.q[static_cast<size_t>(j) * r.horizon];
-        qs += fmt::format("  j={}: {} {} {}", j, Cell(q[0], 2), Cell(q[r.horizon / 2 - (r.horizon > 1)], 2),
-                          Cell(q[r.horizon - 1], 2));
+        qs += fmt::format("  j={}: {} {} {}", j, TableCell(q[0], 2), TableCell(q[r.horizon / 2 - (r.horizon > 1)], 2),
+                          TableCell(q[r.horizon - 1], 2));
       }
       fmt::print("  {:<6}{:>4}{:>10}{:>10}{:>10}{:>7}{:>7}{:>9}{}\n", m.name, row.iteration,
-                 Cell(row.delta_q, 3), Cell(row.w1_norm, 3), Cell(row.contraction, 2), row.rank.k,
-                 row.rank.p, Cell(row.rank.epsilon_effective, 4), qs);
+                 TableCell(row.delta_q, 3), TableCell(row.w1_norm, 3), TableCell(row.contraction, 2), row.rank.k,
+                 row.rank.p, TableCell(row.rank.epsilon_effective, 4), qs);
     }
   }
 }

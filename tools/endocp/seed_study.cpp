@@ -88,22 +88,18 @@ class GroupOutput final : public H5Output {
   std::string group_;
 };
 
-std::string Cell(double v, int precision) {
-  if (std::isnan(v)) return "-";
-  if (std::isinf(v)) return "inf";
-  return fmt::format("{:.{}f}", v, precision);
-}
-
 // "mean ± hw | paper", with '*' where the paper's value is outside the interval; the
 // paper's part is left out when `paper` is null, blank when its value is NaN.
 std::string IntervalCell(const Interval& c, const double* paper) {
-  std::string s = fmt::format("{:>6} ±{:>5}", Cell(c.mean, 2), Cell(c.half_width, 2));
+  std::string s = std::isnan(c.mean) ? fmt::format("{:>13}", "-")
+                                     : fmt::format("{:>6} ±{:>6}", TableCell(c.mean, 2),
+                                                   TableCell(c.half_width, 2));
   if (paper == nullptr) return s;
   std::string mark = " ";
   if (!std::isnan(*paper) && !std::isnan(c.half_width) &&
       std::abs(*paper - c.mean) > c.half_width)
     mark = "*";
-  return s + fmt::format(" | {:<6}{}", std::isnan(*paper) ? "" : Cell(*paper, 2), mark);
+  return s + fmt::format(" | {:<6}{}", std::isnan(*paper) ? "" : TableCell(*paper, 2), mark);
 }
 
 std::array<double, kNumTableMetrics> PaperValues(const PaperMetrics& p) {
@@ -126,11 +122,6 @@ void PrintRow(const std::string& first, const MetricIntervals& row, const PaperM
     line += fmt::format("{:>{}}", IntervalCell(row[i], paper_columns ? &pv : nullptr), w);
   }
   fmt::print("{}\n", line);
-}
-
-std::string Upper(std::string s) {
-  for (char& c : s) c = static_cast<char>(std::toupper(static_cast<unsigned char>(c)));
-  return s;
 }
 
 MetricIntervals Aggregate(const std::vector<const EvaluationMetrics*>& per_seed) {
@@ -392,17 +383,19 @@ void PrintSeedTables(const SeedSummary& s, int64_t test_episodes) {
     const PaperMetrics* p = nullptr;
     if (have) {
       for (const PaperMethodRow& row : paper->comparison)
-        if (row.method == Upper(m.name)) p = &row.metrics;
+        if (row.method == UpperName(m.name)) p = &row.metrics;
     }
-    PrintRow(Upper(m.name), m.comparison, p, have);
+    PrintRow(UpperName(m.name), m.comparison, p, have);
   }
   for (const SeedSummary::Method& m : s.methods) {
     if (m.name != "icp" && m.name != "iscp") continue;
     const bool icp = m.name == "icp";
-    fmt::print("\n{}: stopping iteration per seed: {}; final iteration: {}\n", Upper(m.name),
-               fmt::join(m.stop_iteration, " "), fmt::join(m.final_iteration, " "));
+    std::vector<std::string> stops;
+    for (int64_t r : m.stop_iteration) stops.push_back(r >= 0 ? std::to_string(r) : "never");
+    fmt::print("\n{}: stopping iteration per seed: {}; final iteration: {}\n", UpperName(m.name),
+               fmt::join(stops, " "), fmt::join(m.final_iteration, " "));
     fmt::print("Performance metrics over iterations of the {} framework (row r over the seeds "
-               "that ran it)\n", Upper(m.name));
+               "that ran it)\n", UpperName(m.name));
     PrintHeader("r", have);
     for (size_t r = 0; r < m.rows.size(); ++r) {
       const PaperMetrics* p = nullptr;
@@ -413,7 +406,7 @@ void PrintSeedTables(const SeedSummary& s, int64_t test_episodes) {
       PrintRow(std::to_string(r), m.rows[r], p, have);
     }
     fmt::print("\nMisdetection rate (%) of {} over the H = {} prediction steps, mean ± "
-               "half-width{}\n", Upper(m.name), s.horizon, have ? " (paper row below)" : "");
+               "half-width{}\n", UpperName(m.name), s.horizon, have ? " (paper row below)" : "");
     std::string head = fmt::format("  {:<9}{:>16}", "r", "All");
     for (int k = 1; k <= s.horizon; ++k) head += fmt::format("{:>16}", fmt::format("k={}", k));
     fmt::print("{}\n", head);
@@ -426,7 +419,7 @@ void PrintSeedTables(const SeedSummary& s, int64_t test_episodes) {
         if (ps.iteration != static_cast<int>(r)) continue;
         auto mark = [](double v, const Interval& c) {
           const bool out = !std::isnan(c.half_width) && std::abs(v - c.mean) > c.half_width;
-          return Cell(v, 2) + (out ? "*" : " ");
+          return TableCell(v, 2) + (out ? "*" : " ");
         };
         std::string pl = fmt::format("  {:<9}{:>16}", "  paper", mark(ps.all_steps, m.rows[r][3]));
         for (size_t k = 0; k < ps.step.size() && k < m.steps[r].size(); ++k)

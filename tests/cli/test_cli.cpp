@@ -341,7 +341,7 @@ TEST_F(Cli, BadSeedListsAreRefused) {
       {"--seeds 1-3,2", "seed 2 is given twice"},
       {"--seeds 1-5000", "more than 1000 seeds"},
       {"--seeds -2", "'-2' is not a seed"},
-      {"--seed 1 --seeds 2", "--seed excludes --seeds"}};
+      {"--seed 1 --seeds 2", "give either --seed (one run) or --seeds"}};
   for (const auto& [args, message] : cases) {
     const CommandResult r = Endocp(base + " " + args);
     EXPECT_EQ(r.code, 2) << args << ":\n" << r.output;
@@ -352,6 +352,11 @@ TEST_F(Cli, BadSeedListsAreRefused) {
   }
   EXPECT_FALSE(std::filesystem::exists(Path("bad.h5")));
   EXPECT_FALSE(std::filesystem::exists(Path("bad.h5.parts")));
+  // A config file's seed (configs/paper-3agent.toml has one) is overridden, not refused.
+  const CommandResult ok = Endocp("reproduce --config " + std::string(ENDOCP_SOURCE_DIR) +
+                                  "/configs/paper-3agent.toml --seeds 4-5 --print-config");
+  EXPECT_EQ(ok.code, 0) << ok.output;
+  EXPECT_THAT(ok.output, HasSubstr("seeds = [\"4-5\"]"));
 }
 
 bool PythonHasReportModules() {

@@ -12,6 +12,7 @@
 #include "engine/journal.h"
 #include "engine/protocol.h"
 #include "tools/endocp/commands.h"
+#include "tools/endocp/config_file.h"
 #include "tools/endocp/config_registry.h"
 #include "tools/endocp/output_mode.h"
 #include "tools/endocp/paper_tables.h"
@@ -305,14 +306,14 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
            "2-4,9; each as --seed gives it) and print every table as mean +- the 95 % "
            "Student-t interval over the seeds beside the paper's value, with '*' where the "
            "paper's value is outside it. One run file: seed s under /seeds/<s>/ (the "
-           "single-seed layout), the aggregated tables under /summary (docs/file_format.md)")
-      ->excludes(sub->get_option("--seed"));
+           "single-seed layout), the aggregated tables under /summary (docs/file_format.md). "
+           "Overrides a config file's seed; refused with --seed on the command line");
   reg->AddFlag("resume", o.resume, "Continue an interrupted run with this --out from its last "
                "completed episode set or predictor (same options required); the result is "
                "identical to an uninterrupted run", false);
   AddPrintConfigFlag(sub, o.print_config);
 
-  return [opts = opts, reg = reg]() -> int {
+  return [opts = opts, reg = reg, sub = sub]() -> int {
     ReproduceOptions& o = *opts;
     ProtocolSettings& ps = o.protocol;
     reg->Validate(ps.episode.scenario);  // N and H first: q is sized by them
@@ -326,6 +327,10 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
     const bool multi = !o.seeds.empty();
     std::vector<uint64_t> seeds{ps.episode.seed};
     if (multi) {
+      const CLI::Option* seed = sub->get_option("--seed");
+      if (seed->count() > 0 && ConfigFileReader::OriginIn(sub, seed).empty())
+        reg->Refuse(&o.seeds, "give either --seed (one run) or --seeds (one run per seed), "
+                              "not both");
       try {
         seeds = ParseSeedList(o.seeds);
       } catch (const std::invalid_argument& e) {

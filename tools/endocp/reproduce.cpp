@@ -12,12 +12,14 @@
 #include "engine/journal.h"
 #include "engine/protocol.h"
 #include "tools/endocp/commands.h"
+#include "tools/endocp/config_file.h"
 #include "tools/endocp/config_registry.h"
 #include "tools/endocp/output_mode.h"
 #include "tools/endocp/paper_tables.h"
 #include "tools/endocp/processes.h"
 #include "tools/endocp/progress.h"
 #include "tools/endocp/report_tool.h"
+#include "tools/endocp/seed_study.h"
 #include "tools/endocp/shared_options.h"
 #include "tools/endocp/summary_json.h"
 
@@ -58,13 +60,8 @@ struct ReproduceOptions {
   bool no_checksum = false;  // protocol.storage.checksum = !no_checksum
   bool resume = false;
   bool print_config = false;
+  std::vector<std::string> seeds;  // --seeds lists; empty = one run with --seed
 };
-
-std::string Cell(double v, int precision) {
-  if (std::isnan(v)) return "-";
-  if (std::isinf(v)) return "inf";
-  return fmt::format("{:.{}f}", v, precision);
-}
 
 PaperMetrics Ours(const EvaluationMetrics& m) {
   return {m.collision, m.ego_deviation, m.other_deviation, m.misdetection, m.nav_time, m.success};
@@ -81,8 +78,8 @@ void MetricsHeader(const std::string& first, bool paper) {
 void MetricsRow(const std::string& first, const PaperMetrics& o, const PaperMetrics* p,
                 bool paper_columns) {
   auto cell = [&](double ours, double PaperMetrics::*field) {
-    if (!paper_columns) return fmt::format("{:>7}", Cell(ours, 2));
-    return fmt::format("{:>7} | {:<7}", Cell(ours, 2), p ? Cell(p->*field, 2) : "");
+    if (!paper_columns) return fmt::format("{:>7}", TableCell(ours, 2));
+    return fmt::format("{:>7} | {:<7}", TableCell(ours, 2), p ? TableCell(p->*field, 2) : "");
   };
   const int w = paper_columns ? 17 : 9;
   fmt::print("  {:<8}{:>{w}}{:>{w}}{:>{w}}{:>{w}}{:>{w}}{:>{w}}\n", first,
@@ -98,11 +95,6 @@ const MethodResult* Find(const ProtocolResult& r, const std::string& name) {
   for (const MethodResult& m : r.methods)
     if (m.name == name) return &m;
   return nullptr;
-}
-
-std::string Upper(std::string s) {
-  for (char& c : s) c = static_cast<char>(std::toupper(static_cast<unsigned char>(c)));
-  return s;
 }
 
 std::string StopText(int r) { return r >= 0 ? std::to_string(r) : "never"; }
@@ -126,12 +118,12 @@ void PrintTables(const ProtocolResult& r, const ReproduceOptions& o) {
     const PaperMetrics* p = nullptr;
     if (have) {
       for (const PaperMethodRow& row : paper->comparison)
-        if (row.method == Upper(m.name)) p = &row.metrics;
+        if (row.method == UpperName(m.name)) p = &row.metrics;
     }
     const IterationResult& row = m.rows[m.final_iteration];
     MetricsRow(m.name == "icp" || m.name == "iscp"
-                   ? fmt::format("{} r={}", Upper(m.name), m.final_iteration)
-                   : Upper(m.name),
+                   ? fmt::format("{} r={}", UpperName(m.name), m.final_iteration)
+                   : UpperName(m.name),
                Ours(row.metrics), p, have);
   }
 
@@ -144,7 +136,7 @@ void PrintTables(const ProtocolResult& r, const ReproduceOptions& o) {
         have ? (std::string(name) == "icp" ? &paper->icp_steps : &paper->iscp_steps) : nullptr;
     fmt::print("\nPerformance metrics over iterations of the {} framework (gamma = {}; stop at "
                "r = {} by the {} rule; {}){}\n",
-               Upper(name), m->gamma, StopText(m->stop_iteration), ToString(o.protocol.stop_rule),
+               UpperName(name), m->gamma, StopText(m->stop_iteration), ToString(o.protocol.stop_rule),
                StopRulesText(*m), have ? "; ours | paper" : "");
     MetricsHeader("r", have);
     for (const IterationResult& row : m->rows) {
@@ -156,21 +148,21 @@ void PrintTables(const ProtocolResult& r, const ReproduceOptions& o) {
       MetricsRow(std::to_string(row.iteration), Ours(row.metrics), p, have);
     }
 
-    fmt::print("\nMisdetection rate (%) of {} over the H = {} prediction steps{}\n", Upper(name),
+    fmt::print("\nMisdetection rate (%) of {} over the H = {} prediction steps{}\n", UpperName(name),
                r.horizon, have ? " (paper row below ours)" : "");
     std::string head = fmt::format("  {:<9}{:>7}", "r", "All");
     for (int k = 1; k <= r.horizon; ++k) head += fmt::format("{:>7}", fmt::format("k={}", k));
     fmt::print("{}\n", head);
     for (const IterationResult& row : m->rows) {
       if (row.iteration == 0) continue;
-      std::string line = fmt::format("  {:<9}{:>7}", row.iteration, Cell(row.metrics.misdetection, 2));
-      for (double v : row.metrics.misdetection_step) line += fmt::format("{:>7}", Cell(v, 2));
+      std::string line = fmt::format("  {:<9}{:>7}", row.iteration, TableCell(row.metrics.misdetection, 2));
+      for (double v : row.metrics.misdetection_step) line += fmt::format("{:>7}", TableCell(v, 2));
       fmt::print("{}\n", line);
       if (psteps) {
         for (const PaperStepRow& ps : *psteps) {
           if (ps.iteration != row.iteration) continue;
-          std::string pl = fmt::format("  {:<9}{:>7}", "  paper", Cell(ps.all_steps, 2));
-          for (double v : ps.step) pl += fmt::format("{:>7}", Cell(v, 2));
+          std::string pl = fmt::format("  {:<9}{:>7}", "  paper", TableCell(ps.all_steps, 2));
+          for (double v : ps.step) pl += fmt::format("{:>7}", TableCell(v, 2));
           fmt::print("{}\n", pl);
         }
       }
@@ -188,12 +180,12 @@ void PrintTables(const ProtocolResult& r, const ReproduceOptions& o) {
       std::string qs;
       for (int j : r.calibrated_agents) {
         const double* q = &row.q[static_cast<size_t>(j) * r.horizon];
-        qs += fmt::format("  j={}: {} {} {}", j, Cell(q[0], 2), Cell(q[r.horizon / 2 - (r.horizon > 1)], 2),
-                          Cell(q[r.horizon - 1], 2));
+        qs += fmt::format("  j={}: {} {} {}", j, TableCell(q[0], 2), TableCell(q[r.horizon / 2 - (r.horizon > 1)], 2),
+                          TableCell(q[r.horizon - 1], 2));
       }
       fmt::print("  {:<6}{:>4}{:>10}{:>10}{:>10}{:>7}{:>7}{:>9}{}\n", m.name, row.iteration,
-                 Cell(row.delta_q, 3), Cell(row.w1_norm, 3), Cell(row.contraction, 2), row.rank.k,
-                 row.rank.p, Cell(row.rank.epsilon_effective, 4), qs);
+                 TableCell(row.delta_q, 3), TableCell(row.w1_norm, 3), TableCell(row.contraction, 2), row.rank.k,
+                 row.rank.p, TableCell(row.rank.epsilon_effective, 4), qs);
     }
   }
 }
@@ -309,12 +301,19 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
   reg->AddFlag("no-progress", o.no_progress, "Do not print progress", false);
   RegisterOutputOptions(*reg, o.output, "Print every method's rows (metrics beside the paper's, "
                         "radii, convergence) and the run's totals as JSON");
+  reg->Add("seeds", o.seeds,
+           "Run the whole protocol once per run seed of this list (e.g. 1-10, 1,3,7 or "
+           "2-4,9; each as --seed gives it) and print every table as mean +- the 95 % "
+           "Student-t interval over the seeds beside the paper's value, with '*' where the "
+           "paper's value is outside it. One run file: seed s under /seeds/<s>/ (the "
+           "single-seed layout), the aggregated tables under /summary (docs/file_format.md). "
+           "Overrides a config file's seed; refused with --seed on the command line");
   reg->AddFlag("resume", o.resume, "Continue an interrupted run with this --out from its last "
                "completed episode set or predictor (same options required); the result is "
                "identical to an uninterrupted run", false);
   AddPrintConfigFlag(sub, o.print_config);
 
-  return [opts = opts, reg = reg]() -> int {
+  return [opts = opts, reg = reg, sub = sub]() -> int {
     ReproduceOptions& o = *opts;
     ProtocolSettings& ps = o.protocol;
     reg->Validate(ps.episode.scenario);  // N and H first: q is sized by them
@@ -325,6 +324,19 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
       ps.*m.run = std::find(o.methods.begin(), o.methods.end(), m.name) != o.methods.end();
     ps.storage.checksum = !o.no_checksum;
     reg->Validate(ps);
+    const bool multi = !o.seeds.empty();
+    std::vector<uint64_t> seeds{ps.episode.seed};
+    if (multi) {
+      const CLI::Option* seed = sub->get_option("--seed");
+      if (seed->count() > 0 && ConfigFileReader::OriginIn(sub, seed).empty())
+        reg->Refuse(&o.seeds, "give either --seed (one run) or --seeds (one run per seed), "
+                              "not both");
+      try {
+        seeds = ParseSeedList(o.seeds);
+      } catch (const std::invalid_argument& e) {
+        reg->Refuse(&o.seeds, e.what());
+      }
+    }
     if (o.print_config) {
       fmt::print("{}", reg->ToToml("reproduce", false));
       return 0;
@@ -337,7 +349,7 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
     Collective& ranks = Processes();
     std::unique_ptr<RunJournal> journal = OpenRunJournal(o.out, config, o.resume);
     std::unique_ptr<H5Output> output;
-    if (ranks.rank() == 0) output = CreateOutput(o.out, ps.storage, config, ps.episode.seed);
+    if (ranks.rank() == 0) output = CreateOutput(o.out, ps.storage, config, seeds[0]);
     if (journal->resumed()) fmt::print("resuming the interrupted run in {}\n", journal->directory());
 
     fmt::print("endocp reproduce: {} agents ({}), eps = {}, delta = {}, phi = {}, methods {}, "
@@ -372,15 +384,37 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
       fmt::print("{}\n", line);
       std::fflush(stdout);
     };
-    const ProtocolResult result = RunProtocol(ps, *journal, output.get(), obs, &g_cancel, &ranks);
-    if (result.cancelled && ranks.rank() != 0) return 130;
-    if (result.cancelled) {
+    // One protocol run per seed: with --seeds each in its own journal namespace and run-file
+    // group; without, the single-seed run at the root.
+    std::vector<ProtocolResult> results;
+    for (const uint64_t seed : seeds) {
+      ProtocolSettings run = ps;
+      std::unique_ptr<H5Output> view;
+      if (multi) {
+        run.episode.seed = seed;
+        journal->set_unit_prefix(SeedUnitPrefix(seed));
+        if (output) view = GroupView(*output, SeedGroup(seed));
+        fmt::print("\nseed {} ({} of {})\n", seed, results.size() + 1, seeds.size());
+        std::fflush(stdout);
+      }
+      results.push_back(RunProtocol(run, *journal, multi ? view.get() : output.get(), obs,
+                                    &g_cancel, &ranks));
+      if (results.back().cancelled) break;
+    }
+    if (results.back().cancelled && ranks.rank() != 0) return 130;
+    if (results.back().cancelled) {
       fmt::print(stderr,
-                 "endocp reproduce: interrupted during {}; nothing written to {}; the completed "
+                 "endocp reproduce: interrupted during {}{}; nothing written to {}; the completed "
                  "episode sets and predictors are kept in {}: add --resume to the same command "
                  "to continue\n",
-                 stage, o.out, journal->directory());
+                 multi ? fmt::format("seed {}, ", seeds[results.size() - 1]) : "", stage, o.out,
+                 journal->directory());
       return 130;  // `output` is destroyed uncommitted: its temporary file is removed
+    }
+    SeedSummary summary;
+    if (multi) {
+      summary = Summarize(seeds, results);
+      if (output) WriteSeedSummary(summary, *output);
     }
     if (ranks.distributed()) {
       std::string failure;  // the other ranks wait for rank 0's commit, so all end alike
@@ -398,12 +432,24 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
       output->Commit();
       journal->Remove();
     }
-    if (console.tables()) PrintTables(result, o);
+    int64_t simulated = 0, resumed = 0;
+    double training = 0, wall = 0;
+    for (const ProtocolResult& r : results) {
+      simulated += r.episodes_simulated;
+      resumed += r.units_resumed;
+      training += r.training_time_s;
+      wall += r.wall_time_s;
+    }
+    if (console.tables()) {
+      if (multi)
+        PrintSeedTables(summary, ps.test_episodes);
+      else
+        PrintTables(results[0], o);
+    }
     fmt::print("\n{} episodes simulated, {:.0f} s training, {:.0f} s wall{}; run file {}\n",
-               result.episodes_simulated, result.training_time_s, result.wall_time_s,
-               result.units_resumed > 0
-                   ? fmt::format(" ({} units read back from the interrupted run)", result.units_resumed)
-                   : "",
+               simulated, training, wall,
+               resumed > 0 ? fmt::format(" ({} units read back from the interrupted run)", resumed)
+                           : "",
                o.out);
     std::string report_dir;  // where the figures were asked for; empty with --no-report
     if (!o.no_report) {
@@ -415,7 +461,8 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
       }
       RunReport(o.out, dir, o.python);
     }
-    nlohmann::ordered_json doc = ReproduceJson(result, o.out);
+    nlohmann::ordered_json doc = multi ? SeedStudyJson(summary, results, o.out)
+                                       : ReproduceJson(results[0], o.out);
     doc["report_dir"] = report_dir.empty() ? nlohmann::ordered_json(nullptr)
                                            : nlohmann::ordered_json(report_dir);
     console.Emit(doc);

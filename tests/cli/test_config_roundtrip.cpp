@@ -299,6 +299,7 @@ TEST_F(ConfigRoundTrip, ReproduceKeysGiveTheSameConfigurationAsTheirOptions) {
              {"iscp-first-calibration", "\"interactive\""},
              {"on-collision", "\"continue\""},
              {"methods", "[\"ncp\"]"},
+             {"seeds", "[\"2-3\"]"},
              {"out", "\"x.h5\""},
              {"report-dir", "\"figures\""},
              {"python", "\"/usr/bin/python3\""}},

@@ -20,6 +20,8 @@ constexpr EnumName<OnCollision> kOnCollisionNames[] = {{OnCollision::kStop, "sto
                                                        {OnCollision::kContinue, "continue"}};
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+// A truth this close to the region counts as inside it (as the protocol's misdetection).
+constexpr double kMissTolerance = 1e-9;  // [m]
 
 // Distance from p to the segment [a, b].
 double SegmentDistance(const Eigen::Vector2d& p, const Eigen::Vector2d& a,
@@ -55,6 +57,7 @@ void EpisodeSettings::Validate() const {
     if (!(std::isfinite(r) && r >= 0))
       throw std::invalid_argument("every radius q must be finite and >= 0");
   faults.Validate();
+  if (aci.enabled) aci.Validate();
 }
 
 void EpisodeWorker::AllocateRecord(const EpisodeSettings& s, EpisodeRecord& record) {
@@ -70,7 +73,8 @@ EpisodeWorker::EpisodeWorker(const EpisodeSettings& settings, std::unique_ptr<Mp
     : settings_(settings),
       problem_(settings.mpc),
       solver_(std::move(solver)),
-      predictor_(std::move(predictor)) {
+      predictor_(std::move(predictor)),
+      aci_(settings.aci, settings.num_agents() * settings.horizon()) {
   settings_.Validate();
   if (!solver_ || !predictor_) throw std::invalid_argument("EpisodeWorker: null component");
   joint_.resize(settings_.num_agents(), 4);
@@ -97,6 +101,7 @@ void EpisodeWorker::Run(int64_t episode_index, EpisodeRecord& rec) {
     plan_[i].valid = false;
   }
   predictor_->Reset(n, h);
+  aci_.Reset();
 
   auto store_state = [&](int t) {
     double* row = rec.StateRow(t);
@@ -154,6 +159,7 @@ void EpisodeWorker::Run(int64_t episode_index, EpisodeRecord& rec) {
   rec.num_rows = t + 1;
   std::fill_n(rec.ControlRow(t), 2 * n, kNaN);
   std::fill_n(rec.PredictionRow(t), static_cast<size_t>(n) * h * 2, kNaN);
+  std::fill_n(rec.RadiusRow(t), static_cast<size_t>(n) * h, kNaN);
   for (int i = 0; i < n; ++i) {
     rec.solve_status[static_cast<size_t>(t) * n + i] = static_cast<int8_t>(SolveStatus::kNotSolved);
     rec.solve_iterations[static_cast<size_t>(t) * n + i] = 0;
@@ -184,6 +190,8 @@ void EpisodeWorker::Decide(int t, EpisodeRecord& rec) {
     }
   }
 
+  Radii(t, rec);
+  const double* radius = rec.RadiusRow(t);
   double* u_row = rec.ControlRow(t);
   for (int i = 0; i < n; ++i) {
     params_.x0 = state_[i];
@@ -195,7 +203,7 @@ void EpisodeWorker::Decide(int t, EpisodeRecord& rec) {
         const int o = params_.num_obstacles++;
         params_.obstacle[o].leftCols(h) = prediction_[j].leftCols(h);
         if (s.UsesCp(i)) {
-          for (int k = 0; k < h; ++k) params_.tightening[o](k) = s.q[static_cast<size_t>(j) * h + k];
+          for (int k = 0; k < h; ++k) params_.tightening[o](k) = radius[j * h + k];
         } else {
           params_.tightening[o].setZero();
         }
@@ -238,6 +246,27 @@ void EpisodeWorker::Decide(int t, EpisodeRecord& rec) {
   }
 }
 
+void EpisodeWorker::Radii(int t, EpisodeRecord& rec) {
+  const EpisodeSettings& s = settings_;
+  const int n = s.num_agents(), h = s.horizon();
+  double* radius = rec.RadiusRow(t);
+  if (!s.aci.enabled) {
+    std::copy(s.q.begin(), s.q.end(), radius);
+    return;
+  }
+  for (int j = 0; j < n; ++j) {
+    for (int k = 0; k < h; ++k) {
+      const int c = j * h + k, made = t - (k + 1);  // Ŷ_{t|t−k−1} targets this row
+      if (made >= 0) {
+        const double* p = rec.PredictionRow(made) + c * 2;
+        const double e = std::hypot(state_[j](0) - p[0], state_[j](1) - p[1]);
+        aci_.Observe(c, e, rec.RadiusRow(made)[c]);
+      }
+      radius[c] = aci_.Radius(c);
+    }
+  }
+}
+
 void EpisodeWorker::FinishMetrics(EpisodeRecord& rec) const {
   const int n = settings_.num_agents();
   for (int i = 0; i < n; ++i) {
@@ -253,8 +282,26 @@ void EpisodeWorker::FinishMetrics(EpisodeRecord& rec) const {
   // "No collision at any time": with on_collision = continue the status does not say it.
   rec.success = rec.reached_goal[0] && !AnyCollided(rec.collided.data(), n) &&
                 rec.status != EpisodeStatus::kNonFiniteState;
-  EpisodeMaxScores(rec.num_rows, n, settings_.horizon(), rec.state.data(), rec.prediction.data(),
+  const int h = settings_.horizon();
+  EpisodeMaxScores(rec.num_rows, n, h, rec.state.data(), rec.prediction.data(),
                    rec.scores.data());
+  // Misses against the radius used when each prediction was made, and the mean radius.
+  const int decisions = rec.num_rows - 1;
+  for (int j = 0; j < n; ++j) {
+    for (int k = 0; k < h; ++k) {
+      const int c = j * h + k;
+      double sum = 0.0;
+      for (int t = 0; t < decisions; ++t) {
+        sum += rec.RadiusRow(t)[c];
+        if (t + k + 1 >= rec.num_rows) continue;
+        const double* y = rec.StateRow(t + k + 1) + 4 * j;
+        const double* p = rec.PredictionRow(t) + c * 2;
+        if (std::hypot(y[0] - p[0], y[1] - p[1]) > rec.RadiusRow(t)[c] + kMissTolerance)
+          rec.missed[c] = 1;
+      }
+      rec.mean_radius[c] = decisions > 0 ? sum / decisions : 0.0;
+    }
+  }
 }
 
 }  // namespace endocp

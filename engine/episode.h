@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "common/bounds.h"
+#include "calibration/adaptive_conformal.h"
 #include "engine/episode_record.h"
 #include "engine/fault_injection.h"
 #include "engine/scenario.h"
@@ -34,6 +35,7 @@ struct EpisodeSettings {
   bool others_use_q = false;          // agents 1..N−1 plan with q (true) or with q = 0
   bool ignore_others = false;         // no collision constraints at all (ISCP iteration 0)
   std::vector<double> q;              // (N, H) radius q_{j,k} per predicted agent j [m]
+  AciSettings aci;                    // enabled: the radii are ACI's online ones, q is unused
   uint64_t seed = 1;                  // run seed
   uint64_t set_id = 0;                // episode-set id (part of every episode's seed)
   FaultSettings faults;               // injected solve/prediction faults (tests); none by default
@@ -72,6 +74,8 @@ class EpisodeWorker {
     return FaultHits(settings_.faults, settings_.set_id, episode_index_, t, i, kind);
   }
   void FinishMetrics(EpisodeRecord& rec) const;
+  // The radii of row t into rec.RadiusRow(t): q, or ACI's after observing the errors at t.
+  void Radii(int t, EpisodeRecord& rec);
 
   const EpisodeSettings& settings_;
   MpcProblem problem_;
@@ -85,6 +89,7 @@ class EpisodeWorker {
   MpcParameters params_;
   PredictedTrack prediction_[kMaxAgents];  // shared Ŷ of agent j at this step
   JointState joint_;
+  AdaptiveConformal aci_;                  // (N, H) cells; used when settings_.aci.enabled
   int64_t episode_index_ = -1;             // the episode Run is running
 };
 

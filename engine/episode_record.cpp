@@ -26,6 +26,7 @@ void EpisodeRecord::Allocate(int n_agents, int h, int rows) {
   solve_status.assign(r * n, 0);
   solve_iterations.assign(r * n, 0);
   slack.assign(r * n, 0.0);
+  radius.assign(r * n * static_cast<size_t>(h), 0.0);
   start.assign(n * 2, 0.0);
   goal.assign(n * 2, 0.0);
   collided.assign(n, 0);
@@ -36,6 +37,8 @@ void EpisodeRecord::Allocate(int n_agents, int h, int rows) {
   predictor_failures.assign(n, 0);
   solves.assign(n, 0);
   scores.assign(n * static_cast<size_t>(h), 0.0);
+  missed.assign(n * static_cast<size_t>(h), 0);
+  mean_radius.assign(n * static_cast<size_t>(h), 0.0);
   Clear();
 }
 
@@ -52,6 +55,8 @@ void EpisodeRecord::Clear() {
   std::fill(predictor_failures.begin(), predictor_failures.end(), 0);
   std::fill(solves.begin(), solves.end(), 0);
   std::fill(scores.begin(), scores.end(), 0.0);
+  std::fill(missed.begin(), missed.end(), 0);
+  std::fill(mean_radius.begin(), mean_radius.end(), 0.0);
   min_distance = std::numeric_limits<double>::infinity();
   solve_time_s = 0.0;
 }

@@ -46,6 +46,9 @@ struct EpisodeRecord {
   std::vector<int8_t> solve_status;      // (rows, N): SolveStatus of agent i's MPC
   std::vector<int16_t> solve_iterations; // (rows, N)
   std::vector<double> slack;             // (rows, N): max planned margin shortfall [m]
+  // (rows, N, H): radius q_{t,j,k} the CP-using agents applied around Ŷ_{t+k|t,j} at row t
+  // (the fixed q, or ACI's online radius); NaN in the final row. In memory only, not stored.
+  std::vector<double> radius;
 
   // Scenario.
   std::vector<double> start;  // (N, 2)
@@ -62,6 +65,10 @@ struct EpisodeRecord {
   std::vector<int32_t> predictor_failures; // (N): steps whose prediction of agent j was not finite
   std::vector<int32_t> solves;          // (N): MPC solves attempted
   std::vector<double> scores;           // (N, H): U_{j,k} = max_t ‖Y_{t+k,j} − Ŷ_{t+k|t,j}‖ [m]
+  // (N, H): 1 if some ‖Y_{t+k,j} − Ŷ_{t+k|t,j}‖ exceeded radius q_{t,j,k} + 1 nm; with a
+  // fixed q this is U_{j,k} > q_{j,k}. In memory only.
+  std::vector<int8_t> missed;
+  std::vector<double> mean_radius;      // (N, H): q_{t,j,k} averaged over the decision rows [m]
   double min_distance = 0.0;            // smallest centre distance between any two agents [m]
   double solve_time_s = 0.0;            // total MPC solve wall time in the episode [s]
 
@@ -76,6 +83,7 @@ struct EpisodeRecord {
   const double* StateRow(int t) const {
     return state.data() + static_cast<size_t>(t) * num_agents * 4;
   }
+  double* RadiusRow(int t) { return radius.data() + static_cast<size_t>(t) * num_agents * horizon; }
   const double* PredictionRow(int t) const {
     return prediction.data() + static_cast<size_t>(t) * num_agents * horizon * 2;
   }

@@ -42,8 +42,11 @@ TEST(EpisodeAllocation, CounterSeesAllocations) {
 }
 
 TEST(EpisodeAllocation, SteadyStateEpisodeAllocatesNothing) {
-  for (int n : {2, 3}) {
+  for (int n : {2, 3, -2, -3}) {  // negative: the same with ACI's online radii
+    const bool aci = n < 0;
+    n = std::abs(n);
     EpisodeSettings s;
+    s.aci.enabled = aci;
     s.scenario.num_agents = n;
     s.scenario.circle_diameter = 15;
     s.q.assign(n * s.mpc.horizon, 0.1);
@@ -52,7 +55,7 @@ TEST(EpisodeAllocation, SteadyStateEpisodeAllocatesNothing) {
                     std::make_unique<ConstantVelocityPredictor>());
     EpisodeRecord rec;
     EpisodeWorker::AllocateRecord(s, rec);
-    EXPECT_EQ(test::SteadyStateAllocations(w, rec), 0) << n << " agents";
+    EXPECT_EQ(test::SteadyStateAllocations(w, rec), 0) << n << " agents, aci " << aci;
   }
 }
 

@@ -42,8 +42,8 @@ void AdaptiveConformal::Observe(int c, double error, double radius_used) {
 double AdaptiveConformal::Radius(int c) {
   const int n = count_[c];
   const double a = alpha_[c];
-  if (n == 0 || a >= 1.0) return 0.0;
-  if (a <= 0.0) return s_.radius_cap;
+  if (a >= 1.0) return 0.0;
+  if (n == 0 || a <= 0.0) return s_.radius_cap;
   // p = ⌈(1 − α) n⌉ in [1, n]; the small slack keeps exact products (0.9 · 10) from rounding up.
   const int p = std::clamp(static_cast<int>(std::ceil((1.0 - a) * n - 1e-12)), 1, n);
   const double* w = window_.data() + static_cast<size_t>(c) * s_.window;

@@ -16,7 +16,7 @@ struct AciSettings {
   double epsilon = 0.1;        // target miscoverage ε; also the initial α
   double learning_rate = 0.05; // η
   int window = 50;             // recent errors kept per (j, k)
-  double radius_cap = 10.0;    // radius while α ≤ 0 (the quantile would be +∞) [m]
+  double radius_cap = 10.0;    // radius while α ≤ 0 or nothing is observed (quantile +∞) [m]
 
   static constexpr Bounds kEpsilonBounds = Bounds::Open(0, 1);
   static constexpr Bounds kLearningRateBounds = Bounds::Above(0);
@@ -32,8 +32,8 @@ class AdaptiveConformal {
 
   // Cell c observed `error`, against which it had used `radius_used`: updates α and the window.
   void Observe(int c, double error, double radius_used);
-  // The radius of cell c now: 0 for an empty window or α ≥ 1, radius_cap for α ≤ 0, else the
-  // ⌈(1 − α) n⌉-th smallest of the n errors in the window.
+  // The radius of cell c now: 0 for α ≥ 1; radius_cap for α ≤ 0 or an empty window (where the
+  // quantile would be +∞); else the ⌈(1 − α) n⌉-th smallest of the n errors in the window.
   double Radius(int c);
   double alpha(int c) const { return alpha_[c]; }
   int count(int c) const { return count_[c]; }

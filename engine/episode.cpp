@@ -296,8 +296,11 @@ void EpisodeWorker::FinishMetrics(EpisodeRecord& rec) const {
         if (t + k + 1 >= rec.num_rows) continue;
         const double* y = rec.StateRow(t + k + 1) + 4 * j;
         const double* p = rec.PredictionRow(t) + c * 2;
-        if (std::hypot(y[0] - p[0], y[1] - p[1]) > rec.RadiusRow(t)[c] + kMissTolerance)
+        rec.observed_errors[c] += 1;
+        if (std::hypot(y[0] - p[0], y[1] - p[1]) > rec.RadiusRow(t)[c] + kMissTolerance) {
           rec.missed[c] = 1;
+          rec.missed_errors[c] += 1;
+        }
       }
       rec.mean_radius[c] = decisions > 0 ? sum / decisions : 0.0;
     }

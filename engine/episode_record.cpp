@@ -38,6 +38,8 @@ void EpisodeRecord::Allocate(int n_agents, int h, int rows) {
   solves.assign(n, 0);
   scores.assign(n * static_cast<size_t>(h), 0.0);
   missed.assign(n * static_cast<size_t>(h), 0);
+  observed_errors.assign(n * static_cast<size_t>(h), 0);
+  missed_errors.assign(n * static_cast<size_t>(h), 0);
   mean_radius.assign(n * static_cast<size_t>(h), 0.0);
   Clear();
 }
@@ -56,6 +58,8 @@ void EpisodeRecord::Clear() {
   std::fill(solves.begin(), solves.end(), 0);
   std::fill(scores.begin(), scores.end(), 0.0);
   std::fill(missed.begin(), missed.end(), 0);
+  std::fill(observed_errors.begin(), observed_errors.end(), 0);
+  std::fill(missed_errors.begin(), missed_errors.end(), 0);
   std::fill(mean_radius.begin(), mean_radius.end(), 0.0);
   min_distance = std::numeric_limits<double>::infinity();
   solve_time_s = 0.0;

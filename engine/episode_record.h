@@ -68,6 +68,8 @@ struct EpisodeRecord {
   // (N, H): 1 if some ‖Y_{t+k,j} − Ŷ_{t+k|t,j}‖ exceeded radius q_{t,j,k} + 1 nm; with a
   // fixed q this is U_{j,k} > q_{j,k}. In memory only.
   std::vector<int8_t> missed;
+  std::vector<int32_t> observed_errors;  // (N, H): rows t whose k-step error came to be seen
+  std::vector<int32_t> missed_errors;    // (N, H): of those, errors above q_{t,j,k} + 1 nm
   std::vector<double> mean_radius;      // (N, H): q_{t,j,k} averaged over the decision rows [m]
   double min_distance = 0.0;            // smallest centre distance between any two agents [m]
   double solve_time_s = 0.0;            // total MPC solve wall time in the episode [s]

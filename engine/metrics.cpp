@@ -29,6 +29,13 @@ void AggregateMetrics::Add(const EpisodeRecord& rec) {
   predictions += static_cast<int64_t>(rec.num_rows - 1) * n;
   if (std::isfinite(rec.solve_time_s)) solve_time_s += rec.solve_time_s;  // NaN when read back from a file
   status_count[static_cast<int>(rec.status)] += 1;
+  for (size_t c = 0; c < rec.missed.size(); ++c) {
+    ++radius_cells;
+    missed_cells += rec.missed[c] != 0;
+    mean_radius_sum += rec.mean_radius[c];
+    observed_errors += rec.observed_errors[c];
+    missed_errors += rec.missed_errors[c];
+  }
   for (int t = 0; t < rec.num_rows; ++t)
     for (int i = 0; i < n; ++i)
       solve_status_count[rec.solve_status[static_cast<size_t>(t) * n + i]] += 1;

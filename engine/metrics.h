@@ -27,6 +27,13 @@ struct AggregateMetrics {
   int64_t predictions = 0;           // (step, predicted agent) predictions made
   int64_t predictor_failures = 0;    // of those, non-finite ones replaced by "stays put"
   double solve_time_s = 0.0;
+  // Over (episode, predicted agent j, step k) cells, from the record's in-memory radii (not
+  // in a set file, so zero for episodes read back from one).
+  int64_t radius_cells = 0;
+  int64_t missed_cells = 0;          // cells whose error exceeded the radius in force
+  double mean_radius_sum = 0.0;      // sum of the cells' time-averaged radii [m]
+  int64_t observed_errors = 0;       // (episode, j, k, t) errors observed
+  int64_t missed_errors = 0;         // of those, above the radius used at t
   std::array<int64_t, kNumEpisodeStatus> status_count{};
   std::array<int64_t, kNumSolveStatus> solve_status_count{};
 
@@ -38,6 +45,9 @@ struct AggregateMetrics {
   double MeanEgoNavTime() const;  // NaN without successes
   double MeanEgoDeviation() const;
   double MeanOtherDeviation() const;
+  double MissRate() const { return Ratio(missed_cells, radius_cells); }
+  double StepMissRate() const { return Ratio(missed_errors, observed_errors); }
+  double MeanRadius() const { return radius_cells > 0 ? mean_radius_sum / radius_cells : 0.0; }
 
  private:
   static double Ratio(int64_t a, int64_t b) { return b > 0 ? static_cast<double>(a) / b : 0.0; }

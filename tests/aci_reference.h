@@ -26,8 +26,8 @@ struct AciReferenceCell {
   double Radius() const {
     const int total = static_cast<int>(seen.size());
     const int n = std::min(total, window);
-    if (n == 0 || alpha >= 1.0) return 0.0;
-    if (alpha <= 0.0) return cap;
+    if (alpha >= 1.0) return 0.0;
+    if (n == 0 || alpha <= 0.0) return cap;
     std::vector<double> recent(seen.end() - n, seen.end());
     std::sort(recent.begin(), recent.end());
     const double need = (1.0 - alpha) * n - 1e-12;

@@ -80,7 +80,7 @@ TEST(AdaptiveConformal, EdgesOfAlpha) {
   s.window = 4;
   s.radius_cap = 3.0;
   AdaptiveConformal aci(s, 1);
-  EXPECT_EQ(aci.Radius(0), 0.0) << "nothing observed yet";
+  EXPECT_EQ(aci.Radius(0), 3.0) << "nothing observed yet: the cap";
   aci.Observe(0, 1.0, 0.0);  // missed: α = 0.5 + (0.5 − 1) = 0
   EXPECT_EQ(aci.alpha(0), 0.0);
   EXPECT_EQ(aci.Radius(0), 3.0) << "α ≤ 0: the cap";

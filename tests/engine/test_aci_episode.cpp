@@ -123,12 +123,19 @@ TEST(AciEpisode, MissesAndMeanRadiiEqualABruteForceCount) {
       for (int k = 0; k < h; ++k) {
         bool miss = false;
         double sum = 0;
+        int observed = 0, above = 0;
         for (int t = 0; t < decisions; ++t) {
           sum += rec.RadiusRow(t)[j * h + k];
-          if (t + k + 1 < rec.num_rows)
-            miss = miss || Error(rec, t + k + 1, t, j, k) > rec.RadiusRow(t)[j * h + k] + 1e-9;
+          if (t + k + 1 < rec.num_rows) {
+            const bool above_t = Error(rec, t + k + 1, t, j, k) > rec.RadiusRow(t)[j * h + k] + 1e-9;
+            miss = miss || above_t;
+            observed += 1;
+            above += above_t;
+          }
         }
         EXPECT_EQ(rec.missed[j * h + k], miss ? 1 : 0);
+        EXPECT_EQ(rec.observed_errors[j * h + k], observed);
+        EXPECT_EQ(rec.missed_errors[j * h + k], above);
         EXPECT_NEAR(rec.mean_radius[j * h + k], sum / decisions, 1e-12);
         if (!aci) {
           EXPECT_EQ(rec.missed[j * h + k], rec.scores[j * h + k] > 0.05 + 1e-9 ? 1 : 0)

@@ -116,6 +116,14 @@ void PrintSummary(const SimulateOptions& o, const BatchResult& r, const std::str
              m.MeanEgoNavTime());
   fmt::print("  {:<28}{:>10.3f} m\n", "deviation, ego", m.MeanEgoDeviation());
   fmt::print("  {:<28}{:>10.3f} m\n", "deviation, other agents", m.MeanOtherDeviation());
+  if (o.episode.aci.enabled) {
+    fmt::print("  {:<28}{:>10.3f} m   (time-averaged, over episodes, agents j and steps k)\n",
+               "aci mean radius", m.MeanRadius());
+    fmt::print("  {:<28}{:>10.2f} %   ((episode, j, k) cells with an error above the radius)\n",
+               "aci misses", 100 * m.MissRate());
+    fmt::print("  {:<28}{:>10.2f} %   ((episode, j, k, t) errors above the radius used; ACI's eps)\n",
+               "aci step misses", 100 * m.StepMissRate());
+  }
   fmt::print("  {:<28}{:>10} of {} solves ({:.3f} %)\n", "solver failures", m.solver_failures,
              m.solves, m.solves ? 100.0 * m.solver_failures / m.solves : 0.0);
   fmt::print("  {:<28}{:>10} of {} predictions ({:.3f} %)\n", "predictor failures",
@@ -361,6 +369,19 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
            "predicted agent J; repeatable");
   reg->AddFlag("others-use-q", episode.others_use_q,
                "Agents 1..N-1 also tighten with q (default: they plan with q = 0)");
+  AciSettings& aci = episode.aci;
+  reg->AddFlag("aci", aci.enabled,
+               "Online adaptive CP (ACI, Gibbs & Candes 2021) instead of the fixed --q: per "
+               "predicted agent j and step k, alpha += eta (eps - err) after each observed "
+               "k-step error, radius = (1 - alpha) quantile of the last --aci-window errors");
+  reg->Add("aci-epsilon", aci.epsilon, AciSettings::kEpsilonBounds,
+           "ACI's target miscoverage eps, also its initial alpha");
+  reg->Add("aci-eta", aci.learning_rate, AciSettings::kLearningRateBounds,
+           "ACI's learning rate eta (larger adapts faster and swings more)");
+  reg->Add("aci-window", aci.window, AciSettings::kWindowBounds,
+           "ACI's window: the most recent k-step errors kept per (j, k)");
+  reg->Add("aci-cap", aci.radius_cap, AciSettings::kRadiusCapBounds,
+           "ACI's radius [m] while alpha <= 0 or before any error is observed (where the quantile would be infinite)");
   reg->AddFlag("ignore-others", episode.ignore_others,
                "Agents plan without collision constraints (ISCP iteration 0)");
   reg->Add("fault-solve-fail", faults.solve_fail_fraction, FaultSettings::kFractionBounds,
@@ -402,6 +423,13 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
     reg->Validate(es.mpc);
     es.q = BuildRadii(o, *reg);
     reg->Validate(es);
+    if (es.aci.enabled) {
+      reg->Validate(es.aci);
+      // ACI's radii live in memory only: episodes read back could not report them.
+      if (o.resume) reg->Refuse(&o.resume, "cannot be combined with --aci (its radii are not stored)");
+      if (Processes().distributed())
+        throw UsageError("--aci: runs in one process only (its radii are not stored)");
+    }
     reg->Validate(o.solver);
     reg->Validate(o.batch);
     o.h5.checksum = !o.no_checksum;
@@ -446,14 +474,16 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
     const std::string journal_config =
         shard.is_shard() ? config + fmt::format("episode-range = \"{}:{}\"\n", begin, end) : config;
     std::unique_ptr<RunJournal> journal = OpenRunJournal(o.out, journal_config, o.resume, inputs);
+    const char* description =
+        es.aci.enabled ? "endocp simulate; radii from ACI online (q unused)" : "endocp simulate";
     if (Processes().distributed()) {
-      EpisodeSetInfo set = MakeSetInfo(es, "endocp simulate");
+      EpisodeSetInfo set = MakeSetInfo(es, description);
       set.first_episode_index = begin;
       return SimulateDistributed(o, *journal, set, begin, end, config, shard, console);
     }
     std::unique_ptr<H5Output> output =
         CreateOutput(o.out, o.h5, config, es.seed, shard.is_shard() ? &shard : nullptr);
-    EpisodeSetInfo info = MakeSetInfo(es, "endocp simulate");
+    EpisodeSetInfo info = MakeSetInfo(es, description);
     info.first_episode_index = begin;
     std::unique_ptr<EpisodeSetWriter> writer = output->BeginSet("/", info);
 

@@ -60,6 +60,10 @@ TEST(AciCli, SummaryReportsTheRadiiAndThreadsDoNotChangeTheFile) {
     EXPECT_NE(r.out.find("aci step misses"), std::string::npos) << r.out;
   }
   EXPECT_EQ(Bytes(files[0]), Bytes(files[1]));
+  const Result json = Endocp("simulate --aci --aci-window 20 --aci-cap 2 --episodes 6 --seed 4 "
+                             "--no-progress --json --out " + dir + "aci_json.h5");
+  ASSERT_EQ(json.code, 0) << json.out;
+  EXPECT_NE(json.out.find("\"aci_step_miss_rate\""), std::string::npos) << json.out;
   const Result fixed = Endocp("simulate --q 0 --episodes 6 --seed 4 --no-progress --out " + dir +
                               "aci_off.h5");
   ASSERT_EQ(fixed.code, 0) << fixed.out;

@@ -533,6 +533,12 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
       doc["episode_range"] = {shard.shard_begin, shard.shard_end};
       doc["run_episodes"] = shard.shard_run_episodes;
     }
+    if (es.aci.enabled) {
+      const AggregateMetrics& m = result.metrics;
+      doc["aci_mean_radius_m"] = m.MeanRadius();
+      doc["aci_miss_rate"] = m.MissRate();
+      doc["aci_step_miss_rate"] = m.StepMissRate();
+    }
     console.Emit(doc);
     return 0;
   };

@@ -45,11 +45,21 @@ void ProtocolSettings::Validate() const {
   RequireIn(phi, kPhiBounds, "ProtocolSettings.phi");
   RequireIn(max_iterations, kMaxIterationsBounds, "ProtocolSettings.max_iterations");
   RequireIn(extra_iterations, kExtraIterationsBounds, "ProtocolSettings.extra_iterations");
+  RequireIn(min_iterations, kMinIterationsBounds, "ProtocolSettings.min_iterations");
+  for (size_t i = 0; i < gamma_study.size(); ++i) {
+    RequireIn(gamma_study[i], kGammaBounds, "ProtocolSettings.gamma_study");
+    for (size_t j = 0; j < i; ++j)
+      RequireField(GammaStudyName(gamma_study[i]) != GammaStudyName(gamma_study[j]), gamma_study,
+                   "ProtocolSettings.gamma_study",
+                   fmt::format("gamma {} is listed twice", gamma_study[i]));
+  }
   RequireIn(radius_cap, kRadiusCapBounds, "ProtocolSettings.radius_cap");
-  if (!(run_ncp || run_bcp || run_icp || run_iscp))
+  if (!(run_ncp || run_bcp || run_icp || run_iscp || !gamma_study.empty()))
     throw std::invalid_argument("no method selected");
   RequireIn(threads, kThreadsBounds, "ProtocolSettings.threads");
 }
+
+std::string GammaStudyName(double gamma) { return fmt::format("icp_gamma_{}", gamma); }
 
 namespace {
 
@@ -332,7 +342,7 @@ class Runner {
     result_.calibrated_agents = calibrated_;
     try {
       PredictorSettings cv;  // constant velocity: the predictor before anything is learned
-      if (s_.run_ncp || s_.run_bcp || s_.run_icp) RunWithBcpPredictor(cv);
+      if (s_.run_ncp || s_.run_bcp || s_.run_icp || !s_.gamma_study.empty()) RunWithBcpPredictor(cv);
       if (s_.run_iscp) RunIscp(cv);
       // Rank 0 writes the run file; every rank learns whether it could.
       std::string failure;
@@ -366,7 +376,8 @@ class Runner {
                                               bcp, "test: pi(0), BCP predictor"}));
     if (s_.run_ncp) Finish(MethodResult{"ncp", 1.0, {row0}, -1, 0});
     if (s_.run_bcp) RunBcp(row0, bcp);
-    if (s_.run_icp) RunIcp(row0, bcp);
+    if (s_.run_icp) RunIcp("icp", s_.gamma_icp, row0, bcp);
+    for (double gamma : s_.gamma_study) RunIcp(GammaStudyName(gamma), gamma, row0, bcp);
   }
 
   void RunBcp(const IterationResult& row0, const PredictorSettings& bcp) {
@@ -382,9 +393,10 @@ class Runner {
     Finish(std::move(m));
   }
 
-  void RunIcp(const IterationResult& row0, const PredictorSettings& bcp) {
-    Iterate("icp", s_.gamma_icp, row0, [&](int r, const IterationResult& prev) {
-      SetData cal = RunSet({fmt::format("icp/iter_{}/cal", r), SetRole::kCalibration,
+  void RunIcp(const std::string& name, double gamma, const IterationResult& row0,
+              const PredictorSettings& bcp) {
+    Iterate(name, gamma, row0, [&](int r, const IterationResult& prev) {
+      SetData cal = RunSet({fmt::format("{}/iter_{}/cal", name, r), SetRole::kCalibration,
                             s_.iteration_cal, prev.q, bcp,
                             fmt::format("ICP D_cal^({}): pi(q^({})), BCP predictor", r, r - 1)});
       return std::make_pair(std::move(cal), bcp);
@@ -428,7 +440,7 @@ class Runner {
   }
 
   // Algorithm 1 from row 0: collect (callback), calibrate, smooth, test, until Δq ≤ φ
-  // (plus extra_iterations) or the cap.
+  // (plus extra_iterations) or the cap, and never before min_iterations.
   template <class Collect>
   void Iterate(const std::string& name, double gamma, const IterationResult& row0,
                Collect&& collect) {
@@ -446,8 +458,9 @@ class Runner {
       if (m.stop_iteration < 0) m.stop_iteration = StopIterationOf(m, s_.stop_rule, s_.phi, n_, h_);
       prev_scores = std::move(scores);
       const bool stopped = m.stop_iteration >= 0;
-      if ((stopped && r >= m.stop_iteration + s_.extra_iterations) ||
-          (!stopped && r >= s_.max_iterations))
+      if (r >= s_.min_iterations &&
+          ((stopped && r >= m.stop_iteration + s_.extra_iterations) ||
+           (!stopped && r >= s_.max_iterations)))
         break;
     }
     m.final_iteration = m.stop_iteration >= 0 ? m.stop_iteration : m.rows.back().iteration;
@@ -800,6 +813,10 @@ class Runner {
       if (on) methods += (methods.empty() ? "" : ",") + std::string(name);
     }
     out_->SetStringAttr("/", "methods", methods);
+    std::string study;  // the γ study's methods, apart from `methods` (the paper's four)
+    for (double gamma : s_.gamma_study) study += (study.empty() ? "" : ",") + GammaStudyName(gamma);
+    out_->SetStringAttr("/", "gamma_study", study);
+    out_->SetIntAttr("/", "min_iterations", s_.min_iterations);
   }
 
   void Finish(MethodResult m) {

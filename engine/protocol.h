@@ -68,6 +68,10 @@ struct ProtocolSettings {
   IscpFirstCalibration iscp_first_calibration = IscpFirstCalibration::kIgnore;  // ISCP's D_cal^(1)
   int max_iterations = 8;         // iteration cap per iterative method (rows 1..cap)
   int extra_iterations = 0;       // iterations run past the stop (the paper's γ study)
+  int min_iterations = 0;         // rows 1..min run whatever Δq says (a fixed-length study)
+  // The paper's γ study: ICP once more for each γ here, as method "icp_gamma_<γ>" (GammaStudyName),
+  // with the BCP predictor and row 0 of ICP; empty = no study.
+  std::vector<double> gamma_study;
   double radius_cap = 10.0;       // deployed radii are clipped here when q̂ = ∞ (set too small) [m]
   bool run_ncp = true, run_bcp = true, run_icp = true, run_iscp = true;
   int threads = 0;                // 0 = all cores; results do not depend on it
@@ -79,11 +83,15 @@ struct ProtocolSettings {
   static constexpr Bounds kPhiBounds = Bounds::AtLeast(0);
   static constexpr Bounds kMaxIterationsBounds = Bounds::Closed(1, 100);
   static constexpr Bounds kExtraIterationsBounds = Bounds::Closed(0, 100);
+  static constexpr Bounds kMinIterationsBounds = Bounds::Closed(0, 100);
   static constexpr Bounds kRadiusCapBounds = Bounds::Above(0);
   static constexpr Bounds kThreadsBounds = Bounds::AtLeast(0);
 
   void Validate() const;          // throws std::invalid_argument naming the field
 };
+
+// The method name of the γ study's run with smoothing `gamma`: "icp_gamma_0.2".
+std::string GammaStudyName(double gamma);
 
 // Metrics of one test set (docs/protocol.md, "Metrics"). Percentages are in %.
 struct EvaluationMetrics {
@@ -128,7 +136,7 @@ struct MethodResult {
 struct ProtocolResult {
   int num_agents = 0, horizon = 0;
   std::vector<int> calibrated_agents;  // agents whose predictions some CP-using agent relies on
-  std::vector<MethodResult> methods;   // in the order ncp, bcp, icp, iscp (those run)
+  std::vector<MethodResult> methods;   // in the order ncp, bcp, icp, the γ study, iscp (those run)
   bool cancelled = false;
   double wall_time_s = 0;
   int64_t episodes_simulated = 0;  // by this invocation (resumed units are read back)

@@ -610,6 +610,58 @@ TEST_F(Protocol, EveryNonDefaultReadingRunsAndIsRecorded) {
   H5Fclose(f);
 }
 
+TEST_F(Protocol, GammaStudyRunsIcpPerGammaForAFixedNumberOfIterations) {
+  ProtocolSettings s = Small();
+  s.run_bcp = s.run_icp = s.run_iscp = false;  // NCP and the study
+  s.phi = 1e9;              // Δq ≤ φ at the first iteration ...
+  s.min_iterations = 3;     // ... but the study runs on to r = 3
+  s.max_iterations = 3;
+  s.gamma_study = {0.2, 0.9};
+  ProtocolResult r;
+  const std::string path = RunToFile(s, Path("gamma.h5"), &r);
+  ASSERT_EQ(r.methods.size(), 3u);
+  EXPECT_EQ(r.methods[0].name, "ncp");
+  const int n = 2, h = s.episode.horizon();
+  hid_t f = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+  ASSERT_GE(f, 0);
+  EXPECT_EQ(StringAttr(f, "/", "gamma_study"), "icp_gamma_0.2,icp_gamma_0.9");
+  EXPECT_EQ(StringAttr(f, "/", "methods"), "ncp");
+  EXPECT_EQ(IntAttr(f, "/", "min_iterations"), 3);
+  for (size_t i = 0; i < 2; ++i) {
+    const MethodResult& m = r.methods[1 + i];
+    const double gamma = s.gamma_study[i];
+    const std::string g = "/methods/" + m.name;
+    EXPECT_EQ(m.name, i == 0 ? "icp_gamma_0.2" : "icp_gamma_0.9");
+    EXPECT_EQ(m.stop_iteration, 1) << m.name;
+    EXPECT_EQ(m.final_iteration, 1) << m.name;
+    ASSERT_EQ(m.rows.size(), 4u) << m.name << ": r = 0 and three iterations, past the stop";
+    EXPECT_EQ(DoubleAttr(f, g, "gamma"), gamma);
+    // q^(r) = (1 − γ) q^(r−1) + γ q̂^(r), recomputed from the stored q̂, from q^(0) = 0.
+    const std::vector<double> q = Doubles(f, g + "/q"), q_hat = Doubles(f, g + "/q_hat");
+    ASSERT_EQ(q.size(), static_cast<size_t>(4 * n * h));
+    std::vector<double> expect(static_cast<size_t>(n * h), 0.0);
+    for (size_t x = 0; x < expect.size(); ++x) EXPECT_EQ(q[x], 0.0);
+    for (int it = 1; it <= 3; ++it) {
+      for (size_t x = 0; x < expect.size(); ++x) {
+        const size_t at = static_cast<size_t>(it) * n * h + x;
+        if (!std::isfinite(q_hat[at])) continue;  // a capped radius: checked elsewhere
+        expect[x] = (1 - gamma) * q[at - n * h] + gamma * q_hat[at];
+        EXPECT_NEAR(q[at], expect[x], 1e-12) << m.name << " r=" << it << " x=" << x;
+      }
+    }
+    // Every iteration's calibration and test sets are the study's own.
+    for (int it = 1; it <= 3; ++it) {
+      std::string path = "/sets/" + m.name;
+      for (const std::string& part : {std::string(), "/iter_" + std::to_string(it), std::string("/cal")}) {
+        path += part;
+        ASSERT_GT(H5Lexists(f, path.c_str(), H5P_DEFAULT), 0) << path;
+      }
+      EXPECT_EQ(m.rows[it].test_set, "/sets/" + m.name + "/iter_" + std::to_string(it) + "/test");
+    }
+  }
+  H5Fclose(f);
+}
+
 TEST(ProtocolSettings, RejectsBadValues) {
   ProtocolSettings s = Small();
   s.gamma_icp = 0.0;
@@ -623,6 +675,18 @@ TEST(ProtocolSettings, RejectsBadValues) {
   s = Small();
   s.phi = NAN;
   EXPECT_THROW(s.Validate(), std::invalid_argument);
+  s = Small();
+  s.gamma_study = {0.2, 0.0};
+  EXPECT_THROW(s.Validate(), std::invalid_argument);
+  s.gamma_study = {0.2, 0.2};
+  EXPECT_THROW(s.Validate(), std::invalid_argument);
+  s = Small();
+  s.min_iterations = -1;
+  EXPECT_THROW(s.Validate(), std::invalid_argument);
+  s = Small();
+  s.run_ncp = s.run_bcp = s.run_icp = s.run_iscp = false;
+  s.gamma_study = {0.5};
+  EXPECT_NO_THROW(s.Validate()) << "the study alone is a run";
 }
 
 }  // namespace

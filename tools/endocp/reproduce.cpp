@@ -286,10 +286,19 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
   reg->Add("extra-iterations", ps.extra_iterations, Protocol::kExtraIterationsBounds,
            "Iterations to run past the stop (the paper's gamma study); the tables still "
            "report the stop");
+  reg->Add("min-iterations", ps.min_iterations, Protocol::kMinIterationsBounds,
+           "Run at least this many iterations whatever dq says (with max-iterations equal to "
+           "it: a fixed number, as the paper's gamma study runs past its stop); 0 = stop by "
+           "the rule alone");
+  reg->Add("gamma-study", ps.gamma_study,
+           "The paper's gamma study: run ICP once more for each smoothing gamma listed, in "
+           "(0, 1], as method icp_gamma_<gamma> with the BCP predictor and ICP's row 0; "
+           "printed as its own tables (configs/paper-3agent-gamma.toml)");
   reg->Add("radius-cap", ps.radius_cap, Protocol::kRadiusCapBounds,
            "Deployed radius when a calibration set is too small for (eps, delta) and q_hat = "
            "inf [m]");
-  reg->Add("methods", o.methods, "Methods to run, any of ncp bcp icp iscp")
+  reg->Add("methods", o.methods, "Methods to run, any of ncp bcp icp iscp (the gamma study's "
+           "runs come in addition)")
       ->check(CLI::IsMember(MethodNames(ps, false)));
   RegisterLstmOptions(*reg, ps.train, "train-");
   reg->Add("threads", ps.threads, Protocol::kThreadsBounds,

@@ -47,7 +47,8 @@ void ProtocolSettings::Validate() const {
   RequireIn(extra_iterations, kExtraIterationsBounds, "ProtocolSettings.extra_iterations");
   RequireIn(min_iterations, kMinIterationsBounds, "ProtocolSettings.min_iterations");
   for (size_t i = 0; i < gamma_study.size(); ++i) {
-    RequireIn(gamma_study[i], kGammaBounds, "ProtocolSettings.gamma_study");
+    RequireField(kGammaBounds.Contains(gamma_study[i]), gamma_study, "ProtocolSettings.gamma_study",
+                 fmt::format("expected every gamma {}, got {}", kGammaBounds.Describe(), gamma_study[i]));
     for (size_t j = 0; j < i; ++j)
       RequireField(GammaStudyName(gamma_study[i]) != GammaStudyName(gamma_study[j]), gamma_study,
                    "ProtocolSettings.gamma_study",

@@ -110,3 +110,10 @@ add_test(NAME Python.SelfDescribingFilesOpenInXarray
           $<TARGET_FILE:endocp> ${CMAKE_CURRENT_BINARY_DIR}/python_self_describing)
 set_tests_properties(Python.SelfDescribingFilesOpenInXarray PROPERTIES
   TIMEOUT 300 SKIP_RETURN_CODE 77)
+
+# The report tool's gamma-study and Fig. 2 case figures, against a brute-force case scan.
+add_test(NAME Python.ReportGammaStudyAndCaseFigures
+  COMMAND ${ENDOCP_TEST_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/python/test_report_figures.py
+          $<TARGET_FILE:endocp> ${PROJECT_SOURCE_DIR} ${CMAKE_CURRENT_BINARY_DIR}/python_report_figures)
+set_tests_properties(Python.ReportGammaStudyAndCaseFigures PROPERTIES
+  TIMEOUT 300 SKIP_RETURN_CODE 77)

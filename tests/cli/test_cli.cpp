@@ -329,6 +329,13 @@ TEST_F(Cli, ReproduceBadInputExitsTwoAndLeavesNothing) {
     const CommandResult r = Endocp("reproduce " + args + " --out " + Path("x.h5"));
     EXPECT_EQ(r.code, 2) << args << ": " << r.output;
   }
+  // The gamma study's keys: the error names the option.
+  for (const std::string args : {"--gamma-study 0.2 0", "--gamma-study 0.8 0.8",
+                                 "--min-iterations 101"}) {
+    const CommandResult r = Endocp("reproduce " + args + " --out " + Path("x.h5"));
+    EXPECT_EQ(r.code, 2) << args << ": " << r.output;
+    EXPECT_THAT(r.output, HasSubstr(args.substr(0, args.find(' ')))) << args;
+  }
   const std::string bad = Write("bad.toml", "[reproduce]\nagents = 3\ngama-icp = 0.5\n");
   const CommandResult r = Endocp("reproduce --config " + bad + " --out " + Path("x.h5"));
   EXPECT_EQ(r.code, 2);

@@ -198,6 +198,29 @@ void PrintTables(const ProtocolResult& r, const ReproduceOptions& o) {
   }
 }
 
+// The γ study (configs/paper-3agent-gamma.toml): per γ, every row's Δq, metrics and radii.
+// The paper shows this study as figures only, so there is no paper column.
+void PrintGammaStudy(const ProtocolResult& r) {
+  for (const MethodResult& m : r.methods) {
+    if (m.name.rfind("icp_gamma_", 0) != 0) continue;
+    fmt::print("\nGamma study: ICP with gamma = {} (run to r = {}; {})\n", m.gamma,
+               m.rows.back().iteration, StopRulesText(m));
+    fmt::print("  {:>3}{:>9}{:>11}{:>10}{:>10}{:>9}   q_k (k = 1, H/2, H) of each calibrated agent\n",
+               "r", "dq", "Misdet. %", "Coll. %", "Succ. %", "Dev. m");
+    for (const IterationResult& row : m.rows) {
+      std::string qs;
+      for (int j : r.calibrated_agents) {
+        const double* q = &row.q[static_cast<size_t>(j) * r.horizon];
+        qs += fmt::format("  j={}: {} {} {}", j, Cell(q[0], 2),
+                          Cell(q[r.horizon / 2 - (r.horizon > 1)], 2), Cell(q[r.horizon - 1], 2));
+      }
+      fmt::print("  {:>3}{:>9}{:>11}{:>10}{:>10}{:>9}{}\n", row.iteration, Cell(row.delta_q, 3),
+                 Cell(row.metrics.misdetection, 2), Cell(row.metrics.collision, 2),
+                 Cell(row.metrics.success, 2), Cell(row.metrics.ego_deviation, 2), qs);
+    }
+  }
+}
+
 // Runs the report tool when the chosen Python has h5py, numpy and matplotlib; otherwise
 // says in one line what is missing and how to draw the figures later.
 void RunReport(const std::string& run, const std::string& dir, const std::string& python_flag) {
@@ -407,7 +430,10 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
       output->Commit();
       journal->Remove();
     }
-    if (console.tables()) PrintTables(result, o);
+    if (console.tables()) {
+      PrintTables(result, o);
+      PrintGammaStudy(result);
+    }
     fmt::print("\n{} episodes simulated, {:.0f} s training, {:.0f} s wall{}; run file {}\n",
                result.episodes_simulated, result.training_time_s, result.wall_time_s,
                result.units_resumed > 0

@@ -28,6 +28,20 @@ trajectories_ep<e>.png    for each requested test episode e (--episodes, default
                           a note and red crosses when the episode ended in a collision; equal
                           aspect and the same axis limits in every subplot (paper Figure 2).
 
+q_icp_gamma_<g>.png       (the gamma study, configs/paper-3agent-gamma.toml: methods listed in
+                          the root attribute `gamma_study`) q^(r) over the horizon, as q_<m>.png.
+gamma_study.png           the gamma study over the iterations r, one colour per gamma: Delta q
+                          (log, line at phi, ring at the stop), misdetection (all steps) with
+                          a line at 100*epsilon, q^(r)_{j,H} (the last step's radius, one line
+                          style per agent j) and collision [%].
+case_deadlock_ep<e>.png   the paper's Fig. 2 cases, found in BCP's final test set: a deadlock
+case_deviation_ep<e>.png  (the ego ends neither at its goal nor in a collision, and is the
+                          farthest from its goal of all such episodes) and a large deviation
+                          (the largest maximum distance of the ego's path from the straight
+                          line start-goal); drawn as trajectories_ep<e>.png for BCP, ICP and
+                          ISCP on the same test episode e. Ties go to the lowest e; a case
+                          with no candidate is left out with a warning.
+
 Exit status: 0 on success; 2 if the run file is missing, unreadable or not an endocp-run
 file (root attribute `format`); 1 if a dataset, group or attribute the figures need is
 missing or has an unexpected shape (the message names it).
@@ -63,6 +77,8 @@ DEFAULT_STATUS_LABELS = {0: "all_at_goal", 1: "collision", 2: "timeout", 3: "non
 METRIC_NAMES = ("collision", "success", "misdetection", "misdetection_step", "ego_deviation",
                 "other_deviation", "nav_time")
 DPI = 120
+GAMMA_STUDY_PREFIX = "icp_gamma_"
+CASE_METHODS = ("bcp", "icp", "iscp")  # Fig. 2: BCP's case beside the same scenario
 
 
 class RunFileError(Exception):
@@ -155,6 +171,8 @@ class Run:
     calibrated_agents: List[int]
     collision_unit: str
     methods: Dict[str, Method]  # in METHOD_ORDER
+    study: List[Method] = dataclasses.field(default_factory=list)  # the gamma study's runs
+    cases: Dict[str, int] = dataclasses.field(default_factory=dict)  # Fig. 2 case -> episode
 
 
 def open_run(path: str) -> h5py.File:
@@ -227,7 +245,7 @@ def read_method(f: h5py.File, name: str, run_shape: tuple, episodes: List[int]) 
     if not 0 <= method.final_iteration < rows:
         raise RunDataError(f"attribute 'final_iteration' of '{base}' is "
                            f"{method.final_iteration}, outside the rows 0..{rows - 1}")
-    if name in ITERATIVE_METHODS:
+    if name in ITERATIVE_METHODS or name.startswith(GAMMA_STUDY_PREFIX):
         method.delta_q = require_dataset(f, f"{base}/delta_q", (rows,)).astype(float)
         method.w1_norm = require_dataset(f, f"{base}/w1_norm", (rows,)).astype(float)
         method.contraction = require_dataset(f, f"{base}/contraction", (rows,)).astype(float)
@@ -242,6 +260,38 @@ def read_method(f: h5py.File, name: str, run_shape: tuple, episodes: List[int]) 
         if episode is not None:
             method.episodes[e] = episode
     return method
+
+
+def ego_deviation_max(xy: np.ndarray, start: np.ndarray, goal: np.ndarray) -> float:
+    """Largest distance [m] of the ego's path (T, 2) from the straight line start-goal."""
+    d = goal - start
+    length = float(np.hypot(*d))
+    rel = xy[np.isfinite(xy).all(axis=1)] - start
+    if length == 0 or not len(rel):
+        return float(np.hypot(*rel.T).max()) if len(rel) else float("nan")
+    return float(np.abs(rel[:, 0] * d[1] - rel[:, 1] * d[0]).max() / length)
+
+
+def find_cases(f: h5py.File, set_path: str, num_agents: int) -> Dict[str, int]:
+    """The Fig. 2 cases among the test set's episodes (module docstring): case -> episode."""
+    offsets = require_dataset(f, f"{set_path}/episode_offset", (None,))
+    state = f[f"{set_path}/state"]
+    start = require_dataset(f, f"{set_path}/start", (None, num_agents, 2))
+    goal = require_dataset(f, f"{set_path}/goal", (None, num_agents, 2))
+    collided = require_dataset(f, f"{set_path}/collided", (None, num_agents))
+    best = {"deadlock": (-np.inf, -1), "deviation": (-np.inf, -1)}
+    for e in range(len(offsets) - 1):
+        xy = state[int(offsets[e]):int(offsets[e + 1]), 0, 0:2]
+        finite = xy[np.isfinite(xy).all(axis=1)]
+        if not len(finite):
+            continue
+        dev = ego_deviation_max(xy, start[e, 0], goal[e, 0])
+        if dev > best["deviation"][0]:
+            best["deviation"] = (dev, e)
+        miss = float(np.hypot(*(finite[-1] - goal[e, 0])))
+        if not collided[e].any() and miss > GOAL_RADIUS_M and miss > best["deadlock"][0]:
+            best["deadlock"] = (miss, e)
+    return {case: e for case, (_, e) in best.items() if e >= 0}
 
 
 def load_run(path: str, episodes: List[int]) -> Run:
@@ -263,6 +313,15 @@ def load_run(path: str, episodes: List[int]) -> Run:
         if not present:
             raise RunDataError("required group '/methods/<m>' is missing for every method "
                                f"({', '.join(METHOD_ORDER)})")
+        study = [m.strip() for m in as_text(f.attrs.get("gamma_study", "")).split(",") if m.strip()]
+        for m in study:
+            require_group(f, f"/methods/{m}", " (listed in root attribute 'gamma_study')")
+        cases = {}
+        if "bcp" in present:
+            final = int(require_attr(f["/methods/bcp"], "final_iteration"))
+            bcp_test = as_text(require_dataset(f, "/methods/bcp/test_set")[final])
+            cases = find_cases(f, bcp_test, num_agents)
+        wanted = sorted(set(episodes) | set(cases.values()))
         return Run(
             path=path,
             setup=as_text(f.attrs.get("setup", "")),
@@ -272,7 +331,9 @@ def load_run(path: str, episodes: List[int]) -> Run:
             phi=float(require_attr(f, "phi")),
             calibrated_agents=calibrated,
             collision_unit=as_text(f.attrs.get("collision_unit", "episode")),
-            methods={m: read_method(f, m, (num_agents, horizon), episodes) for m in present},
+            methods={m: read_method(f, m, (num_agents, horizon), wanted) for m in present},
+            study=[read_method(f, m, (num_agents, horizon), []) for m in study],
+            cases=cases,
         )
 
 
@@ -537,7 +598,7 @@ def trajectory_limits(episodes: List[Episode]):
     return (centre[0] - half, centre[0] + half), (centre[1] - half, centre[1] + half)
 
 
-def figure_trajectories(run: Run, e: int, methods: List[Method]) -> Figure:
+def figure_trajectories(run: Run, e: int, methods: List[Method], what: str = "") -> Figure:
     """x-y paths of test episode e in each method's final test set (paper Figure 2)."""
     ncols = 2 if len(methods) == 4 else len(methods)
     nrows = -(-len(methods) // ncols)
@@ -592,8 +653,54 @@ def figure_trajectories(run: Run, e: int, methods: List[Method]) -> Figure:
                            fontsize=8, borderaxespad=0.0)
     for ax in axes[len(methods):]:
         ax.set_visible(False)
-    fig.suptitle(f"Test episode {e}: paths in each method's final test set — "
+    fig.suptitle(f"{what}Test episode {e}: paths in each method's final test set — "
                  f"{run_title(run)}")
+    return fig
+
+
+def figure_gamma_study(run: Run, study: List[Method]) -> Figure:
+    """The gamma study over r: Delta q, misdetection, the last step's radius and collisions."""
+    fig = Figure(figsize=(13.0, 9.0), layout="constrained")
+    (ax_dq, ax_mis), (ax_q, ax_col) = fig.subplots(2, 2, sharex=True)
+    colours = row_colours(len(study) + 1, "plasma")
+    styles = ("-", "--", ":", "-.")
+    rows = max(m.iterations + 1 for m in study)
+    for m, colour in zip(study, colours):
+        r = np.arange(m.iterations + 1)
+        label = f"γ = {m.gamma:g}"
+        dq = np.where(m.delta_q > 0, m.delta_q, np.nan)
+        plot_series(ax_dq, r, dq, color=colour, marker="o", label=label)
+        if 0 <= m.stop_iteration <= m.iterations and np.isfinite(dq[m.stop_iteration]):
+            ax_dq.plot([m.stop_iteration], [dq[m.stop_iteration]], linestyle="none", marker="o",
+                       markersize=14, markerfacecolor="none", markeredgecolor=colour,
+                       label=f"{label}: stop (r = {m.stop_iteration})")
+        plot_series(ax_mis, r, m.metrics["misdetection"], color=colour, marker="D", label=label)
+        plot_series(ax_col, r, m.metrics["collision"], color=colour, marker="s", label=label)
+        for n, j in enumerate(run.calibrated_agents):
+            plot_series(ax_q, r, m.q[:, j, -1], color=colour, marker="o", markersize=3.5,
+                        linestyle=styles[n % len(styles)], label=f"{label}, agent j = {j}")
+    ax_dq.axhline(run.phi, color="black", linestyle="--", linewidth=1.2,
+                  label=f"stopping threshold φ = {run.phi:g}")
+    ax_dq.set_yscale("log")
+    ax_dq.set_ylabel("Δq [m]  (log scale)")
+    ax_dq.set_title(r"$\Delta q = \max_j \|\hat q^{(r)}_j - q^{(r-1)}_j\|_2$", fontsize=10)
+    ax_mis.axhline(100.0 * run.epsilon, color="black", linestyle="--", linewidth=1.2,
+                   label=f"100·ε = {100.0 * run.epsilon:g} %")
+    ax_mis.set_ylabel("misdetection, all steps [%]")
+    ax_mis.set_title("misdetection on the test set of row r", fontsize=10)
+    ax_q.set_ylabel(rf"$q^{{(r)}}_{{j,H}}$ [m] (step k = H = {run.horizon})")
+    ax_q.set_title("the last step's radius over the iterations (drift past the stop?)",
+                   fontsize=10)
+    unit = "agent-episodes" if run.collision_unit == "agent-episode" else "episodes"
+    ax_col.set_ylabel(f"collision [% of {unit}]")
+    ax_col.set_title("collisions on the test set of row r", fontsize=10)
+    for ax in (ax_dq, ax_mis, ax_q, ax_col):
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7, loc="best")
+        integer_iterations(ax, rows)
+    for ax in (ax_q, ax_col):
+        ax.set_xlabel(r"iteration r (policy $\pi(q^{(r)})$)")
+    fig.suptitle(f"The γ study: ICP run past its stop — {run_title(run)}")
     return fig
 
 
@@ -623,6 +730,19 @@ def write_report(run: Run, out_dir: str, episodes: List[int], quiet: bool) -> Li
     for m in iterative:
         emit(figure_metrics(run, m), f"metrics_{m.name}.png")
         emit(figure_misdetection_steps(run, m), f"misdetection_steps_{m.name}.png")
+    for m in run.study:
+        emit(figure_q(run, m), f"q_{m.name}.png")
+    if run.study:
+        emit(figure_gamma_study(run, run.study), "gamma_study.png")
+    if "bcp" in methods:
+        for case, what in (("deadlock", "BCP deadlock (Fig. 2, case I). "),
+                           ("deviation", "BCP large deviation (Fig. 2, case II). ")):
+            if case not in run.cases:
+                warn(f"no {case} case among BCP's test episodes: case_{case}_ep<e>.png is left out")
+                continue
+            e = run.cases[case]
+            shown = [methods[m] for m in CASE_METHODS if m in methods and e in methods[m].episodes]
+            emit(figure_trajectories(run, e, shown, what), f"case_{case}_ep{e}.png")
     for e in episodes:
         shown = [m for m in methods.values() if e in m.episodes]
         absent = [m.label for m in methods.values() if e not in m.episodes]

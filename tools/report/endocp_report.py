@@ -157,6 +157,8 @@ class Method:
 
     @property
     def label(self) -> str:
+        if self.name.startswith(GAMMA_STUDY_PREFIX):
+            return f"ICP (γ study, γ = {self.gamma:g})"
         return METHOD_LABELS.get(self.name, self.name.upper())
 
 
@@ -662,7 +664,7 @@ def figure_gamma_study(run: Run, study: List[Method]) -> Figure:
     """The gamma study over r: Delta q, misdetection, the last step's radius and collisions."""
     fig = Figure(figsize=(13.0, 9.0), layout="constrained")
     (ax_dq, ax_mis), (ax_q, ax_col) = fig.subplots(2, 2, sharex=True)
-    colours = row_colours(len(study) + 1, "plasma")
+    colours = [matplotlib.colormaps["tab10"](i % 10) for i in range(len(study))]
     styles = ("-", "--", ":", "-.")
     rows = max(m.iterations + 1 for m in study)
     for m, colour in zip(study, colours):

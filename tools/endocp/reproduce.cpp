@@ -190,6 +190,29 @@ void PrintTables(const ProtocolResult& r, const ReproduceOptions& o) {
   }
 }
 
+// The γ study (configs/paper-3agent-gamma.toml): per γ, every row's Δq, metrics and radii.
+// The paper shows this study as figures only, so there is no paper column.
+void PrintGammaStudy(const ProtocolResult& r) {
+  for (const MethodResult& m : r.methods) {
+    if (m.name.rfind("icp_gamma_", 0) != 0) continue;
+    fmt::print("\nGamma study: ICP with gamma = {} (run to r = {}; {})\n", m.gamma,
+               m.rows.back().iteration, StopRulesText(m));
+    fmt::print("  {:>3}{:>9}{:>11}{:>10}{:>10}{:>9}   q_k (k = 1, H/2, H) of each calibrated agent\n",
+               "r", "dq", "Misdet. %", "Coll. %", "Succ. %", "Dev. m");
+    for (const IterationResult& row : m.rows) {
+      std::string qs;
+      for (int j : r.calibrated_agents) {
+        const double* q = &row.q[static_cast<size_t>(j) * r.horizon];
+        qs += fmt::format("  j={}: {} {} {}", j, TableCell(q[0], 2),
+                          TableCell(q[r.horizon / 2 - (r.horizon > 1)], 2), TableCell(q[r.horizon - 1], 2));
+      }
+      fmt::print("  {:>3}{:>9}{:>11}{:>10}{:>10}{:>9}{}\n", row.iteration, TableCell(row.delta_q, 3),
+                 TableCell(row.metrics.misdetection, 2), TableCell(row.metrics.collision, 2),
+                 TableCell(row.metrics.success, 2), TableCell(row.metrics.ego_deviation, 2), qs);
+    }
+  }
+}
+
 // Runs the report tool when the chosen Python has h5py, numpy and matplotlib; otherwise
 // says in one line what is missing and how to draw the figures later.
 void RunReport(const std::string& run, const std::string& dir, const std::string& python_flag) {
@@ -278,10 +301,19 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
   reg->Add("extra-iterations", ps.extra_iterations, Protocol::kExtraIterationsBounds,
            "Iterations to run past the stop (the paper's gamma study); the tables still "
            "report the stop");
+  reg->Add("min-iterations", ps.min_iterations, Protocol::kMinIterationsBounds,
+           "Run at least this many iterations whatever dq says (with max-iterations equal to "
+           "it: a fixed number, as the paper's gamma study runs past its stop); 0 = stop by "
+           "the rule alone");
+  reg->Add("gamma-study", ps.gamma_study,
+           "The paper's gamma study: run ICP once more for each smoothing gamma listed, in "
+           "(0, 1], as method icp_gamma_<gamma> with the BCP predictor and ICP's row 0; "
+           "printed as its own tables (configs/paper-3agent-gamma.toml)");
   reg->Add("radius-cap", ps.radius_cap, Protocol::kRadiusCapBounds,
            "Deployed radius when a calibration set is too small for (eps, delta) and q_hat = "
            "inf [m]");
-  reg->Add("methods", o.methods, "Methods to run, any of ncp bcp icp iscp")
+  reg->Add("methods", o.methods, "Methods to run, any of ncp bcp icp iscp (the gamma study's "
+           "runs come in addition)")
       ->check(CLI::IsMember(MethodNames(ps, false)));
   RegisterLstmOptions(*reg, ps.train, "train-");
   reg->Add("threads", ps.threads, Protocol::kThreadsBounds,
@@ -445,6 +477,7 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
         PrintSeedTables(summary, ps.test_episodes);
       else
         PrintTables(results[0], o);
+      if (!multi) PrintGammaStudy(results[0]);
     }
     fmt::print("\n{} episodes simulated, {:.0f} s training, {:.0f} s wall{}; run file {}\n",
                simulated, training, wall,

@@ -300,6 +300,7 @@ TEST_F(ConfigRoundTrip, ReproduceKeysGiveTheSameConfigurationAsTheirOptions) {
              {"on-collision", "\"continue\""},
              {"methods", "[\"ncp\"]"},
              {"seeds", "[\"2-3\"]"},
+             {"gamma-study", "[0.2, 0.9]"},
              {"out", "\"x.h5\""},
              {"report-dir", "\"figures\""},
              {"python", "\"/usr/bin/python3\""}},

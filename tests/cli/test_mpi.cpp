@@ -26,8 +26,11 @@ namespace fs = std::filesystem;
 
 // mpirun for R ranks on this 2-core machine: more ranks than cores (--oversubscribe), no
 // binding (TBB in a rank may use every core), and root allowed (CI containers run as root).
+// Under ASan, LeakSanitizer would report Open MPI's own allocations of MPI_Init
+// (tests/lsan_mpi.supp suppresses only stacks through its libraries).
 std::string Mpirun(int ranks) {
-  std::string cmd = std::string(ENDOCP_MPIRUN) + " --oversubscribe --bind-to none -np " +
+  std::string cmd = std::string("LSAN_OPTIONS=suppressions=") + ENDOCP_SOURCE_DIR +
+                    "/tests/lsan_mpi.supp " + ENDOCP_MPIRUN + " --oversubscribe --bind-to none -np " +
                     std::to_string(ranks);
   if (geteuid() == 0) cmd += " --allow-run-as-root";
   return cmd;

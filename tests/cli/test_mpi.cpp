@@ -36,6 +36,12 @@ std::string Mpirun(int ranks) {
   return cmd;
 }
 
+// A test-sized protocol: every method, two iterations, a few seconds.
+constexpr char kTinyReproduce[] =
+    "reproduce --tune-episodes 16 --cal-episodes 20 --iteration-cal 16 --iteration-tune 8 "
+    "--test-episodes 8 --train-epochs 2 --train-hidden 6 --train-layers 1 --eps 0.3 "
+    "--delta 0.2 --max-iterations 2 --no-progress --no-report ";
+
 class Mpi : public ScratchDirTest {
  protected:
   void SetUp() override {
@@ -96,10 +102,7 @@ TEST_F(Mpi, TrainOnTwoAndThreeRanksGivesTheOneProcessModelByteForByte) {
 
 TEST_F(Mpi, ReproduceOnTwoAndThreeRanksGivesTheOneProcessRunFileByteForByte) {
   // Every set in blocks over the ranks, every training data-parallel (tiny budgets).
-  const std::string run =
-      "reproduce --tune-episodes 16 --cal-episodes 20 --iteration-cal 16 --iteration-tune 8 "
-      "--test-episodes 8 --train-epochs 2 --train-hidden 6 --train-layers 1 --eps 0.3 "
-      "--delta 0.2 --max-iterations 2 --no-progress --no-report --out ";
+  const std::string run = std::string(kTinyReproduce) + "--out ";
   const CommandResult one_run = Endocp(run + "'" + Path("one.h5") + "' --threads 2");
   ASSERT_EQ(one_run.code, 0) << one_run.output;
   const std::string one = ReadFile(Path("one.h5"));
@@ -115,10 +118,7 @@ TEST_F(Mpi, ReproduceOnTwoAndThreeRanksGivesTheOneProcessRunFileByteForByte) {
 
 TEST_F(Mpi, TwoSeedReproduceOnTwoRanksGivesTheOneProcessRunFileByteForByte) {
   // Every rank runs both seeds alike, each in its journal namespace; rank 0 writes the file.
-  const std::string run =
-      "reproduce --tune-episodes 16 --cal-episodes 20 --iteration-cal 16 --iteration-tune 8 "
-      "--test-episodes 8 --train-epochs 2 --train-hidden 6 --train-layers 1 --eps 0.3 "
-      "--delta 0.2 --max-iterations 2 --no-progress --no-report --seeds 2,5 --out ";
+  const std::string run = std::string(kTinyReproduce) + "--seeds 2,5 --out ";
   const CommandResult one_run = Endocp(run + "'" + Path("one.h5") + "' --threads 2");
   ASSERT_EQ(one_run.code, 0) << one_run.output;
   const std::string one = ReadFile(Path("one.h5"));

@@ -715,16 +715,8 @@ def write_animation(pf: PlotFile, index: int, out_dir: str, dpi: int, writer_cls
                  f"{pf.collision_distance:g} m); {tightening_label(pf, sets[0])}", fontsize=8)
     fps = max(1.0, min(25.0, 1.0 / (dt * stride)))
     anim = animation.FuncAnimation(fig, draw, frames=frames, blit=False)
-    name = f"animation_ep{index}.{ext}"
-    path = os.path.join(out_dir, name)
-    tmp = os.path.join(out_dir, f".animation_ep{index}.tmp-{os.getpid()}.{ext}")
-    try:
-        anim.save(tmp, writer=writer_cls(fps=fps), dpi=dpi)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-    return path
+    return report.write_atomically(out_dir, f"animation_ep{index}.{ext}",
+                                   lambda tmp: anim.save(tmp, writer=writer_cls(fps=fps), dpi=dpi))
 
 
 # ----------------------------------------------------------------------------- driver

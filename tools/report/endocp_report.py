@@ -402,18 +402,24 @@ def inf_legend_handle():
                   markeredgecolor="black", label="+inf (drawn at the top edge)")
 
 
-def save(fig: Figure, out_dir: str, name: str, dpi: int = DPI) -> str:
-    """Write fig as out_dir/name (PNG): under a temporary name, renamed when complete, so a
-    failure never leaves a partial figure under the final name."""
+def write_atomically(out_dir: str, name: str, write) -> str:
+    """Call write(tmp) for a temporary path beside out_dir/name, then rename it to that name,
+    so a failure never leaves a partial file under the final name. Returns the final path."""
     path = os.path.join(out_dir, name)
-    tmp = os.path.join(out_dir, f".{name}.tmp-{os.getpid()}")
+    stem, ext = os.path.splitext(name)
+    tmp = os.path.join(out_dir, f".{stem}.tmp-{os.getpid()}{ext}")
     try:
-        fig.savefig(tmp, dpi=dpi, format="png")
+        write(tmp)
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
             os.remove(tmp)
     return path
+
+
+def save(fig: Figure, out_dir: str, name: str, dpi: int = DPI) -> str:
+    """Write fig as out_dir/name (PNG), atomically (write_atomically)."""
+    return write_atomically(out_dir, name, lambda tmp: fig.savefig(tmp, dpi=dpi, format="png"))
 
 
 def run_title(run: Run) -> str:

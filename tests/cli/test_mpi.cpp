@@ -26,12 +26,13 @@ namespace fs = std::filesystem;
 
 // mpirun for R ranks on this 2-core machine: more ranks than cores (--oversubscribe), no
 // binding (TBB in a rank may use every core), and root allowed (CI containers run as root).
-// Under ASan, LeakSanitizer would report Open MPI's own allocations of MPI_Init
-// (tests/lsan_mpi.supp suppresses only stacks through its libraries).
+// In the ASan stage the ranks keep every ASan and UBSan check but not LeakSanitizer's:
+// Open MPI keeps allocations from MPI_Init to exit in components it unloads at
+// MPI_Finalize, so their stacks cannot even be named, let alone suppressed. endocp's own
+// code is leak-checked by every other test, which runs the same code without MPI.
 std::string Mpirun(int ranks) {
-  std::string cmd = std::string("LSAN_OPTIONS=suppressions=") + ENDOCP_SOURCE_DIR +
-                    "/tests/lsan_mpi.supp " + ENDOCP_MPIRUN + " --oversubscribe --bind-to none -np " +
-                    std::to_string(ranks);
+  std::string cmd = std::string("ASAN_OPTIONS=\"${ASAN_OPTIONS:-}:detect_leaks=0\" ") +
+                    ENDOCP_MPIRUN + " --oversubscribe --bind-to none -np " + std::to_string(ranks);
   if (geteuid() == 0) cmd += " --allow-run-as-root";
   return cmd;
 }

@@ -219,10 +219,14 @@ struct LstmTrainer::Impl {
     adam.step = 0;
     grad = Eigen::VectorXd::Zero(num_params);
     const int chunks = std::min(s.gradient_chunks, s.batch_size);
+    // Each chunk's column starts on a 64-byte boundary, as a vector of its own would: the
+    // vectorised kernels that accumulate into it take another path for an unaligned head,
+    // which would change the rounding.
+    const Eigen::Index rows = (num_params + 15) / 16 * 16;
     if (s.single_precision) {
-      chunk_grad_f = Eigen::MatrixXf::Zero(num_params, chunks);
+      chunk_grad_f = Eigen::MatrixXf::Zero(rows, chunks);
     } else {
-      chunk_grad = Eigen::MatrixXd::Zero(num_params, chunks);
+      chunk_grad = Eigen::MatrixXd::Zero(rows, chunks);
     }
     chunk_loss.assign(chunks, 0.0);
     sequences.resize(s.batch_size);
@@ -315,7 +319,7 @@ struct LstmTrainer::Impl {
     out.setZero();
     double batch_loss = 0.0;
     for (int c = 0; c < chunks; ++c) {
-      out += chunk.col(c).template cast<double>();
+      out += chunk.col(c).head(out.size()).template cast<double>();
       batch_loss += chunk_loss[c];
     }
     return batch_loss;
@@ -356,7 +360,7 @@ struct LstmTrainer::Impl {
   Eigen::VectorXf params_f;                  // (num_params) θ rounded to float, per batch
   std::vector<AgentEpisode> train_items, validation_items;
   std::vector<AgentSequence> sequences;      // one mini-batch
-  Eigen::MatrixXd chunk_grad;    // (num_params, chunks): column c = chunk c, double arithmetic
+  Eigen::MatrixXd chunk_grad;    // (num_params padded to 16, chunks): column c = chunk c, double arithmetic
   Eigen::MatrixXf chunk_grad_f;  // the same, single precision
   std::vector<double> chunk_loss;           // [chunk]
   std::vector<double> item_loss;            // [sequence]

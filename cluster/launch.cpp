@@ -24,8 +24,6 @@ LaunchEnvironment DetectLaunch() {
   return {};
 }
 
-bool HaveMpi() { return ENDOCP_HAVE_MPI != 0; }
-
 std::unique_ptr<Collective> StartProcesses(int* argc, char*** argv) {
   const LaunchEnvironment env = DetectLaunch();
   if (env.variable.empty() || env.size == 1) return std::make_unique<SerialCollective>();

@@ -29,7 +29,4 @@ std::unique_ptr<Collective> StartProcesses(int* argc, char*** argv);
 // For a failure on one process that the others, waiting in a collective, cannot see.
 [[noreturn]] void AbortProcesses(const Collective& processes, int code);
 
-// True when this build can run distributed (it was built with MPI).
-bool HaveMpi();
-
 }  // namespace endocp

@@ -72,10 +72,6 @@ class MpiCollective final : public Collective {
     return out != 0;
   }
 
-  void Barrier() override {
-    ++operations_;
-    Check(MPI_Barrier(MPI_COMM_WORLD), "MPI_Barrier");
-  }
   std::string Describe() const override { return describe_; }
   int64_t operations() const override { return operations_; }
 

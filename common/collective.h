@@ -30,7 +30,6 @@ class Collective {
   virtual void Broadcast(std::string& bytes, int root) = 0;
   // True on every process iff `flag` is true on at least one.
   virtual bool AnyOf(bool flag) = 0;
-  virtual void Barrier() = 0;
   // A short name of this process for messages: "rank 2 of 3 on host h" (empty if serial).
   virtual std::string Describe() const = 0;
   // Collective operations this process has made so far (0: nothing exchanged yet, so an
@@ -46,7 +45,6 @@ class SerialCollective final : public Collective {
   void AllGather(void*, const std::vector<int64_t>&) override {}
   void Broadcast(std::string&, int) override {}
   bool AnyOf(bool flag) override { return flag; }
-  void Barrier() override {}
   std::string Describe() const override { return {}; }
   int64_t operations() const override { return 0; }
 };

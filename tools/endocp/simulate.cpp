@@ -9,7 +9,6 @@
 #include <fmt/format.h>
 #include <oneapi/tbb/version.h>
 
-#include "common/atomic_file.h"
 #include "common/stopwatch.h"
 #include "engine/batch.h"
 #include "engine/checkpoint_writer.h"

@@ -504,17 +504,9 @@ def figure_trajectories(pf: PlotFile, index: int, steps_opt, warnings) -> Figure
     for ax in axes[len(sets):]:
         ax.set_visible(False)
     s0 = sets[0]
-    handles = [Line2D([], [], color=colours[i], linewidth=2.0,
-                      label=f"agent {i}" + (" (ego)" if i == 0 else "")) for i in range(s0.num_agents)]
+    handles = report.trajectory_legend(colours, s0.num_agents,
+                                       f"goal ({pf.goal_radius:g} m region)")
     handles += [
-        Line2D([], [], linestyle="none", marker="o", color="grey", markeredgecolor="black",
-               label="start"),
-        Line2D([], [], linestyle="none", marker="*", markersize=12, color="grey",
-               markeredgecolor="black", label=f"goal ({pf.goal_radius:g} m region)"),
-        Line2D([], [], linestyle="none", marker="s", color="grey", markeredgecolor="black",
-               label="end position"),
-        Line2D([], [], linestyle="none", marker="X", markersize=12, color="red",
-               markeredgecolor="black", label="collided agent"),
         Line2D([], [], linestyle="none", marker="o", color="white", markeredgecolor="grey",
                markeredgewidth=2.0, label="position at a chosen step t"),
         Line2D([], [], linestyle="--", marker=".", color="grey",

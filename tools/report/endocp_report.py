@@ -422,6 +422,24 @@ def save(fig: Figure, out_dir: str, name: str, dpi: int = DPI) -> str:
     return write_atomically(out_dir, name, lambda tmp: fig.savefig(tmp, dpi=dpi, format="png"))
 
 
+def trajectory_legend(colours, num_agents: int, goal_label: str) -> list:
+    """The legend entries every trajectory figure shares: one line per agent, the start,
+    the goal (labelled goal_label), the end position and the collision mark."""
+    handles = [Line2D([], [], color=colours[i], linewidth=2.0,
+                      label=f"agent {i}" + (" (ego)" if i == 0 else ""))
+               for i in range(num_agents)]
+    return handles + [
+        Line2D([], [], linestyle="none", marker="o", color="grey", markeredgecolor="black",
+               label="start"),
+        Line2D([], [], linestyle="none", marker="*", markersize=12, color="grey",
+               markeredgecolor="black", label=goal_label),
+        Line2D([], [], linestyle="none", marker="s", color="grey", markeredgecolor="black",
+               label="end position"),
+        Line2D([], [], linestyle="none", marker="X", markersize=12, color="red",
+               markeredgecolor="black", label="collided agent"),
+    ]
+
+
 def run_title(run: Run) -> str:
     return f"{os.path.basename(run.path)}" + (f" ({run.setup})" if run.setup else "")
 
@@ -653,19 +671,8 @@ def figure_trajectories(run: Run, e: int, methods: List[Method], what: str = "")
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")
         ax.grid(True, alpha=0.3)
-    handles = [Line2D([], [], color=agent_colours[i], linewidth=2.0,
-                      label=f"agent {i}" + (" (ego)" if i == 0 else ""))
-               for i in range(run.num_agents)]
-    handles += [
-        Line2D([], [], linestyle="none", marker="o", color="grey", markeredgecolor="black",
-               label="start"),
-        Line2D([], [], linestyle="none", marker="*", markersize=12, color="grey",
-               markeredgecolor="black", label=f"goal (dashed: {GOAL_RADIUS_M} m region)"),
-        Line2D([], [], linestyle="none", marker="s", color="grey", markeredgecolor="black",
-               label="end position"),
-        Line2D([], [], linestyle="none", marker="X", markersize=12, color="red",
-               markeredgecolor="black", label="collided agent"),
-    ]
+    handles = trajectory_legend(agent_colours, run.num_agents,
+                                f"goal (dashed: {GOAL_RADIUS_M} m region)")
     axes[ncols - 1].legend(handles=handles, loc="upper left", bbox_to_anchor=(1.04, 1.0),
                            fontsize=8, borderaxespad=0.0)
     for ax in axes[len(methods):]:

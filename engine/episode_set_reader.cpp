@@ -118,6 +118,12 @@ class H5EpisodeSetReader : public EpisodeSetReader {
     ReadBlock(episodes_[kStart], ep, 1, out.start.data());
     ReadBlock(episodes_[kGoal], ep, 1, out.goal.data());
     ReadBlock(episodes_[kScores], ep, 1, out.scores.data());
+    if (info_.aci) {
+      ReadBlock(aci_[kAciMissed], ep, 1, out.missed.data());
+      ReadBlock(aci_[kAciMeanRadius], ep, 1, out.mean_radius.data());
+      ReadBlock(aci_[kAciObservedErrors], ep, 1, out.observed_errors.data());
+      ReadBlock(aci_[kAciMissedErrors], ep, 1, out.missed_errors.data());
+    }
     out.status = CheckedStatus(e, status);
     out.solve_time_s = std::numeric_limits<double>::quiet_NaN();
     if (out.status != EpisodeStatus::kNonFiniteState) CheckFinite(e, first, out);
@@ -315,6 +321,17 @@ class H5EpisodeSetReader : public EpisodeSetReader {
       for (hsize_t d : InnerDims(spec, n, h)) expected.push_back(d);
       episodes_.push_back(OpenChecked(spec.name, spec.kind, expected));
     }
+    // A set of ACI radii has every ACI column, the others none (EpisodeSetInfo::aci).
+    const htri_t aci = H5Lexists(group_.get(), kAciSpecs[0].name, H5P_DEFAULT);
+    CheckOk(aci < 0 ? -1 : 0, file_name_, fmt::format("group '{}'", group_name_), "H5Lexists");
+    info_.aci = aci > 0;
+    if (info_.aci) {
+      for (const DatasetSpec& spec : kAciSpecs) {
+        std::vector<hsize_t> expected = {num_episodes};
+        for (hsize_t d : InnerDims(spec, n, h)) expected.push_back(d);
+        aci_.push_back(OpenChecked(spec.name, spec.kind, expected));
+      }
+    }
     summary_.num_episodes = static_cast<int64_t>(num_episodes);
     summary_.num_rows = static_cast<int64_t>(num_rows);
   }
@@ -438,6 +455,7 @@ class H5EpisodeSetReader : public EpisodeSetReader {
   Dataset offsets_;
   std::vector<Dataset> steps_;
   std::vector<Dataset> episodes_;
+  std::vector<Dataset> aci_;  // kAciSpecs' columns when info_.aci, else empty
   EpisodeSetSummary summary_;
   EpisodeSetInfo info_;
 };

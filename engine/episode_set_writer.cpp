@@ -247,6 +247,7 @@ namespace {
 constexpr size_t kFirstEpisodeColumn = kNumStepColumns;
 constexpr size_t kOffsetColumn = kNumStepColumns + kNumEpisodeColumns;
 constexpr size_t kRowSizeColumn = kOffsetColumn + 1;
+constexpr size_t kFirstAciColumn = kRowSizeColumn + 1;  // only in sets with EpisodeSetInfo::aci
 
 // The dimension scales of a set, in creation order. The first three have no data of their
 // own and are made at Finish, when S and E are known; the others hold their coordinates.
@@ -288,12 +289,18 @@ constexpr const DatasetSpec* kSetSpecs[] = {
 };
 static_assert(std::size(kSetSpecs) == kRowSizeColumn + 3, "every column, then q and uses_cp");
 
+// The spec of column c: kSetSpecs' up to row_size, then the ACI columns.
+const DatasetSpec& ColumnSpec(size_t c) {
+  return c < kFirstAciColumn ? *kSetSpecs[c] : kAciSpecs[c - kFirstAciColumn];
+}
+
 }  // namespace
 
 SetCore::SetCore(hid_t file_id, const std::string& file, const std::string& group,
                  const EpisodeSetInfo& info, const H5Settings& settings)
     : file_(file), group_name_(group), n_(info.num_agents), h_(info.horizon),
-      first_index_(info.first_episode_index), direct_(settings.direct_chunk_write) {
+      first_index_(info.first_episode_index), aci_(info.aci),
+      direct_(settings.direct_chunk_write) {
   const std::string gwhat = fmt::format("group '{}'", group_name_);
   group_ = OpenOrCreateGroup(file_id, file_, group_name_, gwhat);
   const hid_t g = group_.get();
@@ -335,6 +342,12 @@ SetCore::SetCore(hid_t file_id, const std::string& file, const std::string& grou
   columns_.emplace_back(g, file_, offsets_name, kOffsetSpec, n_, h_, episode_chunk, settings);
   columns_.emplace_back(g, file_, JoinPath(group_name_, kRowSizeSpec.name), kRowSizeSpec, n_, h_,
                         episode_chunk, settings);
+  if (aci_) {
+    for (const DatasetSpec& spec : kAciSpecs) {
+      columns_.emplace_back(g, file_, JoinPath(group_name_, spec.name), spec, n_, h_,
+                            episode_chunk, settings);
+    }
+  }
   WriteCoordinates(settings.checksum);
   for (const Column& c : columns_) {
     stagers_.emplace_back(c.row_bytes(), c.chunk_rows());
@@ -419,6 +432,15 @@ void SetCore::Stage(const EpisodeRecord& r, EpisodeChunks& chunks) {
   if (out.count(kOffsetColumn) == 0) offsets.CopyPartial(out, kOffsetColumn);
   const int64_t row_size = r.num_rows;
   stagers_[kRowSizeColumn].Append(&row_size, 1, out, kRowSizeColumn);
+  if (aci_) {
+    auto aci = [&](size_t column, const void* data) {
+      stagers_[kFirstAciColumn + column].Append(data, 1, out, kFirstAciColumn + column);
+    };
+    aci(kAciMissed, r.missed.data());
+    aci(kAciMeanRadius, r.mean_radius.data());
+    aci(kAciObservedErrors, r.observed_errors.data());
+    aci(kAciMissedErrors, r.missed_errors.data());
+  }
   staged_rows_ = end;
   ++staged_episodes_;
 }
@@ -505,7 +527,7 @@ void SetCore::DescribeAndAttach() {
     DescribeDataset(scales.back().get(), file_, full, spec.units, spec.long_name);
   }
   for (size_t c = 0; c < columns_.size(); ++c) {
-    const DatasetSpec& spec = *kSetSpecs[c];
+    const DatasetSpec& spec = ColumnSpec(c);
     DescribeDataset(columns_[c].id(), file_, JoinPath(group_name_, spec.name), spec.units,
                     spec.long_name);
   }
@@ -544,17 +566,24 @@ void AttachSetScales(hid_t group, const std::string& file, const std::string& gr
     scales.push_back(open(spec.dim));
     if (replace) drop(scales.back().get(), spec.dim, "REFERENCE_LIST");
   }
-  for (const DatasetSpec* spec : kSetSpecs) {
-    Handle dset = open(spec->name);
-    if (replace) drop(dset.get(), spec->name, "DIMENSION_LIST");
+  auto attach = [&](const DatasetSpec& spec) {
+    Handle dset = open(spec.name);
+    if (replace) drop(dset.get(), spec.name, "DIMENSION_LIST");
     std::vector<hid_t> ids;
-    for (int a = 0; a < 4 && spec->dims[a] != nullptr; ++a) {
+    for (int a = 0; a < 4 && spec.dims[a] != nullptr; ++a) {
       for (size_t i = 0; i < std::size(kScaleSpecs); ++i) {
-        if (std::strcmp(kScaleSpecs[i].dim, spec->dims[a]) == 0) ids.push_back(scales[i].get());
+        if (std::strcmp(kScaleSpecs[i].dim, spec.dims[a]) == 0) ids.push_back(scales[i].get());
       }
     }
-    AttachScales(dset.get(), file, JoinPath(group_name, spec->name), ids);
-    CheckOk(dset.Close(), file, DatasetWhat(JoinPath(group_name, spec->name)), "H5Dclose");
+    AttachScales(dset.get(), file, JoinPath(group_name, spec.name), ids);
+    CheckOk(dset.Close(), file, DatasetWhat(JoinPath(group_name, spec.name)), "H5Dclose");
+  };
+  for (const DatasetSpec* spec : kSetSpecs) attach(*spec);
+  // An ACI set's columns come last (SetCore's column order).
+  const htri_t aci = H5Lexists(group, kAciSpecs[0].name, H5P_DEFAULT);
+  CheckOk(aci < 0 ? -1 : 0, file, fmt::format("group '{}'", group_name), "H5Lexists");
+  if (aci > 0) {
+    for (const DatasetSpec& spec : kAciSpecs) attach(spec);
   }
   for (size_t i = 0; i < scales.size(); ++i) {
     CheckOk(scales[i].Close(), file, DatasetWhat(JoinPath(group_name, kScaleSpecs[i].dim)),
@@ -626,7 +655,11 @@ void SetCore::Validate(const EpisodeRecord& r) const {
       r.collided.size() >= n && r.reached_goal.size() >= n && r.nav_time.size() >= n &&
       r.deviation.size() >= n && r.solver_failures.size() >= n && r.solves.size() >= n &&
       r.predictor_failures.size() >= n &&
-      r.scores.size() >= n * static_cast<size_t>(h_);
+      r.scores.size() >= n * static_cast<size_t>(h_) &&
+      (!aci_ || (r.missed.size() >= n * static_cast<size_t>(h_) &&
+                 r.mean_radius.size() >= n * static_cast<size_t>(h_) &&
+                 r.observed_errors.size() >= n * static_cast<size_t>(h_) &&
+                 r.missed_errors.size() >= n * static_cast<size_t>(h_)));
   if (!sizes_ok) fail("record buffers are smaller than num_rows needs (call Allocate)");
 }
 

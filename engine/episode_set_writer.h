@@ -64,9 +64,11 @@ class SetCore {
   int n_;
   int h_;
   int64_t first_index_;  // EpisodeSetInfo::first_episode_index
+  bool aci_;             // EpisodeSetInfo::aci: the ACI columns follow row_size
   bool direct_;  // H5Settings::direct_chunk_write
   Handle group_;
-  // Columns in write order: kStepSpecs, kEpisodeSpecs, episode_offset, then row_size.
+  // Columns in write order: kStepSpecs, kEpisodeSpecs, episode_offset, row_size, then
+  // kAciSpecs when aci_.
   std::vector<Column> columns_;
   std::vector<ChunkFilters> filters_;  // per column
   // The stage's half.

@@ -18,6 +18,7 @@ EpisodeSetInfo MakeSetInfo(const EpisodeSettings& settings, const std::string& d
   info.q = settings.q;
   for (int i = 0; i < settings.num_agents(); ++i) info.uses_cp.push_back(settings.UsesCp(i) ? 1 : 0);
   info.description = description;
+  info.aci = settings.aci.enabled;
   return info;
 }
 
@@ -32,6 +33,10 @@ void CollectingWriter::Append(const EpisodeRecord& r) {
   s.nav_time.assign(r.nav_time.begin(), r.nav_time.begin() + n);
   s.deviation.assign(r.deviation.begin(), r.deviation.begin() + n);
   s.scores.assign(r.scores.begin(), r.scores.begin() + nh);
+  if (keep_aci_) {
+    s.aci_missed.assign(r.missed.begin(), r.missed.begin() + nh);
+    s.aci_mean_radius.assign(r.mean_radius.begin(), r.mean_radius.begin() + nh);
+  }
   summaries.push_back(std::move(s));
   if (keep_states_) {
     Trajectory t;

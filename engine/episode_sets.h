@@ -22,6 +22,9 @@ struct EpisodeSummary {
   std::vector<double> nav_time;   // (N)
   std::vector<double> deviation;  // (N)
   std::vector<double> scores;     // (N, H)
+  // Of a set with ACI radii (CollectingWriter's keep_aci), else empty:
+  std::vector<int8_t> aci_missed;        // (N, H) some error exceeded the radius in use + 1 nm
+  std::vector<double> aci_mean_radius;   // (N, H) the radius averaged over decisions [m]
 };
 
 // A stable episode-set id from the set's name (FNV-1a), so every set draws its own
@@ -32,11 +35,12 @@ uint64_t SetId(const std::string& name);
 EpisodeSetInfo MakeSetInfo(const EpisodeSettings& settings, const std::string& description);
 
 // Forwards every episode to `inner` and keeps its summary (a few hundred bytes) and, with
-// keep_states, its states. Append allocates and rethrows what `inner` throws.
+// keep_states, its states; with keep_aci, the summary has the ACI columns. Append allocates
+// and rethrows what `inner` throws.
 class CollectingWriter final : public EpisodeSetWriter {
  public:
-  CollectingWriter(EpisodeSetWriter& inner, bool keep_states)
-      : inner_(inner), keep_states_(keep_states) {}
+  CollectingWriter(EpisodeSetWriter& inner, bool keep_states, bool keep_aci = false)
+      : inner_(inner), keep_states_(keep_states), keep_aci_(keep_aci) {}
   void Append(const EpisodeRecord& r) override;
   void Finish() override { inner_.Finish(); }
   int64_t num_episodes() const override { return inner_.num_episodes(); }
@@ -47,6 +51,7 @@ class CollectingWriter final : public EpisodeSetWriter {
  private:
   EpisodeSetWriter& inner_;
   const bool keep_states_;
+  const bool keep_aci_;
 };
 
 // Writes nothing: the inner writer of a CollectingWriter over a set read back from a file.

@@ -44,6 +44,9 @@ struct EpisodeSetInfo {
   std::vector<double> q;              // (N, H): radius per predicted agent and step [m]
   std::vector<int8_t> uses_cp;        // (N): agent i plans with q (1) or with q = 0 (0)
   std::string description;            // free text attribute
+  // The radii came from ACI online (EpisodeSettings::aci): the set holds the per-episode
+  // aci_* columns (kAciSpecs) after the others. Sets without ACI have none of them.
+  bool aci = false;
   // Global index of the set's first episode: episodes arrive at the writer as first,
   // first + 1, … and keep these indices in `episode_index`. Above 0 only in a shard of a
   // sharded run; not an attribute (the reader leaves it 0).

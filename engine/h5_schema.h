@@ -128,6 +128,26 @@ inline constexpr DatasetSpec kEpisodeSpecs[] = {
 };
 static_assert(std::size(kEpisodeSpecs) == kNumEpisodeColumns, "one spec per episode column");
 
+// The per-episode columns of a set whose radii came from ACI (EpisodeSetInfo::aci), written
+// after row_size; other sets have none, so their files do not change.
+enum AciColumn { kAciMissed, kAciMeanRadius, kAciObservedErrors, kAciMissedErrors,
+                 kNumAciColumns };
+inline constexpr DatasetSpec kAciSpecs[] = {
+    {"aci_missed", Kind::kInt8, 2, {kDimN, kDimH}, "1",
+     "some k-step error of agent j exceeded the ACI radius in use + 1 nm (0/1)",
+     {kEpisodeDim, kAgentDim, kStepDim}},
+    {"aci_mean_radius", Kind::kFloat64, 2, {kDimN, kDimH}, "m",
+     "ACI radius around agent j at step k, averaged over the episode's decisions",
+     {kEpisodeDim, kAgentDim, kStepDim}},
+    {"aci_observed_errors", Kind::kInt32, 2, {kDimN, kDimH}, "1",
+     "decisions whose k-step error of agent j came to be observed",
+     {kEpisodeDim, kAgentDim, kStepDim}},
+    {"aci_missed_errors", Kind::kInt32, 2, {kDimN, kDimH}, "1",
+     "of those, errors above the ACI radius in use + 1 nm",
+     {kEpisodeDim, kAgentDim, kStepDim}},
+};
+static_assert(std::size(kAciSpecs) == kNumAciColumns, "one spec per ACI column");
+
 inline constexpr DatasetSpec kOffsetSpec = {
     "episode_offset", Kind::kInt64, 0, {}, "1",
     "first row of each episode, and the total row count S last", {kBoundaryDim}};

@@ -37,8 +37,7 @@ TEST(AciCli, BadOptionsExitTwoNamingTheOption) {
   const std::string dir = ::testing::TempDir();
   for (const auto& [args, name] :
        {std::pair{"--aci-window 0", "--aci-window"}, std::pair{"--aci-eta 0", "--aci-eta"},
-        std::pair{"--aci-epsilon 1", "--aci-epsilon"}, std::pair{"--aci-cap -1", "--aci-cap"},
-        std::pair{"--resume", "--resume"}}) {
+        std::pair{"--aci-epsilon 1", "--aci-epsilon"}, std::pair{"--aci-cap -1", "--aci-cap"}}) {
     const Result r = Endocp(std::string("simulate --aci --episodes 2 --no-progress ") + args +
                             " --out " + dir + "aci_bad.h5");
     EXPECT_EQ(r.code, 2) << args << "\n" << r.out;

@@ -85,6 +85,16 @@ TEST_F(Mpi, SimulateOnTwoAndThreeRanksGivesTheOneProcessFileByteForByte) {
   }
 }
 
+TEST_F(Mpi, SimulateWithAciOnTwoRanksGivesTheOneProcessFileByteForByte) {
+  // Each rank's units hold the ACI columns, which rank 0 joins like the others.
+  const std::string aci = " --aci --aci-window 20 --aci-cap 2";
+  ASSERT_EQ(Endocp(Sim(20, "aci_one.h5") + aci + " --threads 2").code, 0);
+  const CommandResult r = OnRanks(2, Sim(20, "aci_two.h5") + aci + " --threads 1");
+  ASSERT_EQ(r.code, 0) << r.output;
+  EXPECT_THAT(r.output, HasSubstr("aci step misses"));
+  EXPECT_TRUE(ReadFile(Path("aci_two.h5")) == ReadFile(Path("aci_one.h5")));
+}
+
 TEST_F(Mpi, TrainOnTwoAndThreeRanksGivesTheOneProcessModelByteForByte) {
   ASSERT_EQ(Endocp(Sim(40, "data.h5")).code, 0);
   // Batches of 16 in 8 gradient chunks: 3 ranks take 2, 3 and 3 chunks of each batch.

@@ -166,6 +166,22 @@ TEST_F(ResumeIdentity, SimulateRefusesEveryChangedOptionAndAcceptsOtherThreads) 
                            {{"--threads", "2"}, {"--checkpoint-episodes", "7"}});
 }
 
+// ACI's per-episode columns are stored, so its checkpoints replay to a clean run's bytes.
+TEST_F(ResumeIdentity, SimulateWithAciRefusesOtherAciOptionsAndAcceptsOtherThreads) {
+  const Options base = {{"--episodes", "120"},          {"--seed", "5"},
+                        {"--checkpoint-episodes", "10"}, {"--threads", "1"},
+                        {"--aci", ""},                   {"--aci-window", "20"},
+                        {"--aci-cap", "2"},              {"--no-progress", ""}};
+  const std::vector<Change> changes = {
+      {"--aci-eta", "0.1", "aci-eta"},
+      {"--aci-window", "10", "aci-window"},
+      {"--aci-cap", "3", "aci-cap"},
+      {"--aci-epsilon", "0.2", "aci-epsilon"},
+  };
+  ExpectRefusalsThenResume("simulate", base, changes,
+                           {{"--threads", "2"}, {"--checkpoint-episodes", "7"}});
+}
+
 TEST_F(ResumeIdentity, AShardRefusesAnotherRangeAndAcceptsOtherThreads) {
   const Options base = {{"--episodes", "200"},          {"--episode-range", "40:150"},
                         {"--seed", "5"},                {"--checkpoint-episodes", "10"},

@@ -453,13 +453,8 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
     reg->Validate(es.mpc);
     es.q = BuildRadii(o, *reg);
     reg->Validate(es);
-    if (es.aci.enabled) {
-      reg->Validate(es.aci);
-      // ACI's radii live in memory only: episodes read back could not report them.
-      if (o.resume) reg->Refuse(&o.resume, "cannot be combined with --aci (its radii are not stored)");
-      if (Processes().distributed())
-        throw UsageError("--aci: runs in one process only (its radii are not stored)");
-    }
+    // The set stores ACI's per-episode columns, so resumed and distributed runs report them.
+    if (es.aci.enabled) reg->Validate(es.aci);
     reg->Validate(o.solver);
     reg->Validate(o.batch);
     o.h5.checksum = !o.no_checksum;

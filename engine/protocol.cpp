@@ -55,7 +55,12 @@ void ProtocolSettings::Validate() const {
                    fmt::format("gamma {} is listed twice", gamma_study[i]));
   }
   RequireIn(radius_cap, kRadiusCapBounds, "ProtocolSettings.radius_cap");
-  if (!(run_ncp || run_bcp || run_icp || run_iscp || !gamma_study.empty()))
+  if (run_aci) {
+    AciSettings online = aci;
+    online.epsilon = conformal.epsilon;
+    online.Validate();
+  }
+  if (!(run_ncp || run_bcp || run_icp || run_iscp || run_aci || !gamma_study.empty()))
     throw std::invalid_argument("no method selected");
   RequireIn(threads, kThreadsBounds, "ProtocolSettings.threads");
 }
@@ -91,6 +96,7 @@ struct SetSpec {
   PredictorSettings predictor;
   std::string description;       // the set's HDF5 description
   bool ignore_others = false;    // agents plan without collision constraints (ISCP iteration 0)
+  bool aci = false;              // radii from ACI online (ProtocolSettings::aci), q unused
 };
 
 struct SetData {
@@ -343,8 +349,10 @@ class Runner {
     result_.calibrated_agents = calibrated_;
     try {
       PredictorSettings cv;  // constant velocity: the predictor before anything is learned
-      if (s_.run_ncp || s_.run_bcp || s_.run_icp || !s_.gamma_study.empty()) RunWithBcpPredictor(cv);
+      if (s_.run_ncp || s_.run_bcp || s_.run_icp || s_.run_aci || !s_.gamma_study.empty())
+        RunWithBcpPredictor(cv);
       if (s_.run_iscp) RunIscp(cv);
+      if (s_.run_aci) RunAci();
       // Rank 0 writes the run file; every rank learns whether it could.
       std::string failure;
       try {
@@ -372,7 +380,8 @@ class Runner {
     const std::vector<double> zero = Zero();
     SetData tune = RunSet({"bcp/tune", SetRole::kTraining, s_.tune_episodes, zero, cv,
                            "D_tune^BCP: pi(0), constant-velocity predictions"});
-    const PredictorSettings bcp = Train("bcp", {&tune});
+    bcp_ = Train("bcp", {&tune});
+    const PredictorSettings& bcp = bcp_;
     IterationResult row0 = Row0(zero, RunSet({"ncp/test", SetRole::kTest, s_.test_episodes, zero,
                                               bcp, "test: pi(0), BCP predictor"}));
     if (s_.run_ncp) Finish(MethodResult{"ncp", 1.0, {row0}, -1, 0});
@@ -438,6 +447,29 @@ class Runner {
       cal.ignore_others = ignore;
       return std::make_pair(RunSet(cal), current);
     });
+  }
+
+  // ACI (beyond the paper): ICP's predictor on the test scenarios, the radii online from
+  // the errors each episode observes; one row, its q the mean radius over episodes and
+  // decisions (0 for agents nobody calibrates against).
+  void RunAci() {
+    const AciSettings& a = s_.aci;
+    SetSpec spec{"aci/test", SetRole::kTest, s_.test_episodes, Zero(), bcp_,
+                 fmt::format("test: ACI radii online (eta = {}, window = {}, cap = {} m), BCP "
+                             "predictor",
+                             a.learning_rate, a.window, a.radius_cap)};
+    spec.aci = true;
+    const SetData test = RunSet(spec);
+    std::vector<double> mean = Zero();
+    for (const EpisodeSummary& e : test.episodes) {
+      for (int j : calibrated_) {
+        for (int k = 0; k < h_; ++k) {
+          const size_t cell = static_cast<size_t>(j) * h_ + k;
+          mean[cell] += e.aci_mean_radius[cell] / static_cast<double>(test.episodes.size());
+        }
+      }
+    }
+    Finish(MethodResult{kAciMethod, 1.0, {Row0(mean, test)}, -1, 0});
   }
 
   // Algorithm 1 from row 0: collect (callback), calibrate, smooth, test, until Δq ≤ φ
@@ -585,6 +617,9 @@ class Runner {
     es.q = spec.q;
     es.ignore_others = spec.ignore_others;
     es.set_id = SetId(spec.role == SetRole::kTest ? kTestScenarios : spec.name);
+    es.aci = s_.aci;
+    es.aci.enabled = spec.aci;
+    es.aci.epsilon = s_.conformal.epsilon;
     return es;
   }
 
@@ -594,7 +629,7 @@ class Runner {
     std::unique_ptr<H5Output> part = H5Output::Create(file, s_.storage);
     std::unique_ptr<EpisodeSetWriter> writer =
         part->BeginSet("/set", MakeSetInfo(es, spec.description));
-    CollectingWriter tee(*writer, keep_states);
+    CollectingWriter tee(*writer, keep_states, es.aci.enabled);
     BatchSettings batch;
     batch.num_episodes = spec.episodes;
     batch.threads = s_.threads;
@@ -696,7 +731,7 @@ class Runner {
     std::unique_ptr<EpisodeSetReader> reader = EpisodeSetReader::Open(file, "/set");
     EpisodeRecord rec;
     NullSetWriter null;
-    CollectingWriter tee(null, keep_states);
+    CollectingWriter tee(null, keep_states, reader->info().aci);
     for (int64_t e = 0; e < reader->summary().num_episodes; ++e) {
       reader->ReadEpisode(e, rec);
       tee.Append(rec);
@@ -789,7 +824,18 @@ class Runner {
   void Assemble() {
     WriteRootAttributes();
     for (const Copy& c : copies_) out_->CopyGroup(c.file, c.src, c.dst);
-    for (const MethodResult& m : result_.methods) WriteMethod(*out_, m, n_, h_);
+    for (const MethodResult& m : result_.methods) {
+      WriteMethod(*out_, m, n_, h_);
+      if (m.name == kAciMethod) WriteAciAttributes("/methods/" + m.name);
+    }
+  }
+
+  // The online radii's settings, as the aci method ran them.
+  void WriteAciAttributes(const std::string& g) {
+    out_->SetDoubleAttr(g, "aci_epsilon", s_.conformal.epsilon);
+    out_->SetDoubleAttr(g, "aci_eta", s_.aci.learning_rate);
+    out_->SetIntAttr(g, "aci_window", s_.aci.window);
+    out_->SetDoubleAttr(g, "aci_cap", s_.aci.radius_cap);
   }
 
   void WriteRootAttributes() {
@@ -810,7 +856,8 @@ class Runner {
     out_->SetStringAttr("/", "collision_unit", n_ > 2 ? "agent-episode" : "episode");
     std::string methods;
     for (auto [on, name] : {std::pair{s_.run_ncp, "ncp"}, std::pair{s_.run_bcp, "bcp"},
-                            std::pair{s_.run_icp, "icp"}, std::pair{s_.run_iscp, "iscp"}}) {
+                            std::pair{s_.run_icp, "icp"}, std::pair{s_.run_iscp, "iscp"},
+                            std::pair{s_.run_aci, kAciMethod}}) {
       if (on) methods += (methods.empty() ? "" : ",") + std::string(name);
     }
     out_->SetStringAttr("/", "methods", methods);
@@ -849,6 +896,7 @@ class Runner {
   Collective& ranks_;
   const int n_, h_;
   std::vector<int> cp_agents_, calibrated_;
+  PredictorSettings bcp_;     // the BCP predictor, once trained (ICP's and ACI's)
   std::vector<Copy> copies_;  // journal units to copy into the run file, in protocol order
   ProtocolResult result_;
 };
@@ -889,7 +937,8 @@ EvaluationMetrics Evaluate(const std::vector<EpisodeSummary>& episodes, int num_
     for (int j : calibrated_agents) {
       for (int k = 0; k < horizon; ++k) {
         const size_t cell = static_cast<size_t>(j) * horizon + k;
-        miss[k] += e.scores[cell] > q[cell] + kMisdetectionTolerance;
+        miss[k] += e.aci_missed.empty() ? e.scores[cell] > q[cell] + kMisdetectionTolerance
+                                        : e.aci_missed[cell] != 0;
       }
     }
   }
@@ -901,7 +950,7 @@ EvaluationMetrics Evaluate(const std::vector<EpisodeSummary>& episodes, int num_
   m.ego_deviation = dev_e / e_d;
   m.other_deviation = other_n > 0 ? dev_o / other_n : kNaN;
   // With q = 0 every error is a "misdetection"; the paper prints "-" there.
-  bool any_radius = false;
+  bool any_radius = !episodes[0].aci_missed.empty();  // ACI's radii are never all 0
   for (int j : calibrated_agents)
     for (int k = 0; k < horizon; ++k) any_radius |= q[static_cast<size_t>(j) * horizon + k] > 0;
   const double pairs = e_d * static_cast<double>(calibrated_agents.size());

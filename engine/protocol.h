@@ -1,6 +1,7 @@
 // The paper's experimental protocol end to end (Results section): data collection,
 // predictor training, conformal calibration and the four methods NCP, BCP, ICP and ISCP,
-// each evaluated on the same fresh test scenarios, everything written to one run file.
+// each evaluated on the same fresh test scenarios, everything written to one run file;
+// beyond the paper, the online baseline ACI on the same test scenarios.
 // Every choice the paper leaves open is listed in docs/protocol.md.
 #pragma once
 
@@ -11,6 +12,7 @@
 #include <string>
 #include <vector>
 
+#include "calibration/adaptive_conformal.h"
 #include "calibration/conformal.h"
 #include "common/bounds.h"
 #include "common/collective.h"
@@ -37,6 +39,20 @@ inline LstmTrainSettings ProtocolTrainSettings() {
   s.patience = 4;
   s.learning_rate = 5e-3;
   s.learning_rate_decay = 0.85;
+  return s;
+}
+
+// The method name of the online baseline (docs/reproduction.md, "An online baseline: ACI").
+inline constexpr char kAciMethod[] = "aci";
+
+// The aci method's online radii (docs/reproduction.md, "An online baseline: ACI"): the
+// smaller cap keeps a cell that has seen nothing, or whose α fell to 0, from blocking the
+// ego for the whole episode; ε is the protocol's, `enabled` is set per set.
+inline AciSettings ProtocolAciSettings() {
+  AciSettings s;
+  s.learning_rate = 0.05;
+  s.window = 30;
+  s.radius_cap = 2.0;
   return s;
 }
 
@@ -74,6 +90,9 @@ struct ProtocolSettings {
   std::vector<double> gamma_study;
   double radius_cap = 10.0;       // deployed radii are clipped here when q̂ = ∞ (set too small) [m]
   bool run_ncp = true, run_bcp = true, run_icp = true, run_iscp = true;
+  bool run_aci = true;            // the online baseline on the test scenarios (beyond the paper)
+  // The aci method's η, window and cap; its ε is conformal.epsilon, `enabled` is per set.
+  AciSettings aci = ProtocolAciSettings();
   int threads = 0;                // 0 = all cores; results do not depend on it
   H5Settings storage;             // chunking, compression and checksums of every dataset
 
@@ -102,7 +121,9 @@ struct EvaluationMetrics {
   double nav_time = 0;           // mean over successful episodes and CP-using agents [s]; NaN if none
   double ego_deviation = 0;      // [m]
   double other_deviation = 0;    // [m]
-  double misdetection = 0;       // over (episode, calibrated agent, step) with U > q + 1 nm; NaN when q = 0
+  // Over (episode, calibrated agent, step) with U > q + 1 nm, or for a set of ACI radii its
+  // stored aci_missed; NaN when q = 0.
+  double misdetection = 0;
   std::vector<double> misdetection_step;  // (H) per step k = 1..H
   std::vector<int64_t> status_count;      // (kNumEpisodeStatus)
 };
@@ -122,7 +143,7 @@ struct IterationResult {
 };
 
 struct MethodResult {
-  std::string name;             // "ncp", "bcp", "icp", "iscp"
+  std::string name;             // "ncp", "bcp", "icp", "iscp", "aci"
   double gamma = 1.0;
   std::vector<IterationResult> rows;  // r = 0..R
   int stop_iteration = -1;      // first r at which the stop rule in force holds; −1 if never
@@ -136,7 +157,7 @@ struct MethodResult {
 struct ProtocolResult {
   int num_agents = 0, horizon = 0;
   std::vector<int> calibrated_agents;  // agents whose predictions some CP-using agent relies on
-  std::vector<MethodResult> methods;   // in the order ncp, bcp, icp, the γ study, iscp (those run)
+  std::vector<MethodResult> methods;   // in the order ncp, bcp, icp, the γ study, iscp, aci (those run)
   bool cancelled = false;
   double wall_time_s = 0;
   int64_t episodes_simulated = 0;  // by this invocation (resumed units are read back)
@@ -179,6 +200,7 @@ inline ProtocolResult RunProtocol(const ProtocolSettings& settings, RunJournal& 
 }
 
 // Evaluation metrics of one set from its per-episode records' summaries; exposed for tests.
+// Summaries with aci_missed count their misdetections from it (q is then only reported).
 EvaluationMetrics Evaluate(const std::vector<EpisodeSummary>& episodes, int num_agents,
                            int horizon, const std::vector<double>& q,
                            const std::vector<int>& calibrated_agents,

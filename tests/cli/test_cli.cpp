@@ -254,7 +254,9 @@ std::vector<double> ReadMetric(const std::string& file, const std::string& metho
 }
 
 // The comparison table's own numbers (the left of each "ours | paper" pair) against the
-// run file: every method's row holds that method's metrics at the row the label names.
+// run file: every method's row holds that method's metrics at the row the label names; the
+// row of ACI, beyond the paper, is labelled "ACI†", has "-" for every paper cell and the
+// footnote under it.
 void ExpectComparisonTableMatchesRunFile(const std::string& output, const std::string& run) {
   const size_t table = output.find("Performance metrics comparison for");
   ASSERT_NE(table, std::string::npos) << output;
@@ -264,12 +266,18 @@ void ExpectComparisonTableMatchesRunFile(const std::string& output, const std::s
   std::getline(lines, line);  // column heads
   const char* metrics[] = {"collision", "ego_deviation", "other_deviation",
                            "misdetection", "nav_time", "success"};
+  const std::string dagger = "\u2020";
   int rows = 0;
   while (std::getline(lines, line) && !line.empty()) {
+    if (line.rfind("  " + dagger + " not in the paper", 0) == 0) break;  // the footnote
     std::istringstream in(line);
     std::string label, method;
     in >> label;
+    const bool beyond = label.size() > dagger.size() &&
+                        label.compare(label.size() - dagger.size(), dagger.size(), dagger) == 0;
+    if (beyond) label.resize(label.size() - dagger.size());
     for (char c : label) method += static_cast<char>(std::tolower(c));
+    EXPECT_EQ(beyond, method == "aci") << line;
     size_t row = method == "ncp" ? 0 : ReadMetric(run, method, "collision").size() - 1;
     if (method == "icp" || method == "iscp") {
       std::string r;
@@ -280,6 +288,9 @@ void ExpectComparisonTableMatchesRunFile(const std::string& output, const std::s
       std::string ours, bar, paper;
       in >> ours >> bar >> paper;
       ASSERT_EQ(bar, "|") << line;
+      if (beyond) {
+        EXPECT_EQ(paper, "-") << line;
+      }
       const std::vector<double> values = ReadMetric(run, method, m);
       ASSERT_LT(row, values.size()) << method << " " << m;
       const double v = values[row];
@@ -291,7 +302,8 @@ void ExpectComparisonTableMatchesRunFile(const std::string& output, const std::s
     }
     ++rows;
   }
-  EXPECT_EQ(rows, 4) << "NCP, BCP, ICP and ISCP rows";
+  EXPECT_EQ(rows, 5) << "NCP, BCP, ICP, ISCP and ACI rows";
+  EXPECT_EQ(line.rfind("  " + dagger + " not in the paper", 0), 0u) << "the footnote: " << line;
 }
 
 bool PythonHasReportModules();

@@ -344,7 +344,7 @@ TEST_F(JsonOutput, ReproduceDocumentAgreesWithTheRunFile) {
   EXPECT_EQ(doc["run_file"], run);
   EXPECT_EQ(doc["report_dir"], Path("fig"));
   EXPECT_EQ(doc["collision_unit"], "episode");
-  ASSERT_EQ(doc["methods"].size(), 4u);
+  ASSERT_EQ(doc["methods"].size(), 5u);
   const std::vector<std::pair<const char*, const char*>> metrics = {
       {"collision", "collision_pct"},           {"success", "success_pct"},
       {"ego_deviation", "ego_deviation_m"},     {"other_deviation", "other_deviation_m"},
@@ -352,7 +352,9 @@ TEST_F(JsonOutput, ReproduceDocumentAgreesWithTheRunFile) {
   for (const json& m : doc["methods"]) {
     const std::string name = m["name"];
     SCOPED_TRACE(name);
-    EXPECT_TRUE(m["paper"].is_object()) << "the paper has a comparison row for every method";
+    // The paper has a comparison row for every method but ACI, the online baseline.
+    EXPECT_EQ(m["in_paper"], name != "aci");
+    EXPECT_EQ(m["paper"].is_object(), name != "aci");
     for (const auto& [dataset, key] : metrics) {
       const std::vector<double> want =
           ReadDataset<double>(run, "/methods/" + name + "/metrics/" + dataset, H5T_NATIVE_DOUBLE);

@@ -204,8 +204,8 @@ TEST_F(Plot, ARunFileGetsEveryFigurePerMethod) {
   EXPECT_EQ(doc["kind"], "run file");
   EXPECT_EQ(Listing(Path("figs")),
             (std::set<std::string>{"trajectories_ep1.png", "scores_ncp.png", "scores_bcp.png",
-                                   "scores_icp.png", "scores_iscp.png", "outcomes.png",
-                                   "animation_ep1.gif"}));
+                                   "scores_icp.png", "scores_iscp.png", "scores_aci.png",
+                                   "outcomes.png", "animation_ep1.gif"}));
   for (const auto& name : Listing(Path("figs")))
     if (name.size() > 4 && name.substr(name.size() - 4) == ".png") ExpectPicture(Path("figs/") + name);
   ExpectAnimation(Path("figs/animation_ep1.gif"));
@@ -214,7 +214,7 @@ TEST_F(Plot, ARunFileGetsEveryFigurePerMethod) {
   for (const Json& fig : doc["figures"])
     if (fig["figure"] == "scores") sets.insert(fig["set"].get<std::string>());
   EXPECT_EQ(sets.count("/sets/ncp/test"), 1u);
-  EXPECT_EQ(sets.size(), 4u);
+  EXPECT_EQ(sets.size(), 5u);  // ncp, bcp, icp, iscp and aci
   for (const std::string& s : sets) ExpectCountsOfSet(run, s, doc);
 
   // Sets by name, here of the synthetic run file of tools/report/make_synthetic_run.py.

@@ -149,14 +149,14 @@ TEST_F(Provenance, EveryOutputFileCarriesTheBuild) {
   EXPECT_THAT(training, HasSubstr(", ISA " + isa + ", flags " + Line(version, "flags ")));
 }
 
-// The paper's open readings, each set away from its default on the command line: the run
-// finishes, prints them, and its stored config (the provenance, read back with HDF5's C
-// API) holds each key, so --config of that text gives the same configuration again.
+// The paper's open readings and the ACI keys, each set away from its default on the command
+// line: the run finishes, prints them, and its stored config (the provenance, read back with
+// HDF5's C API) holds each key, so --config of that text gives the same configuration again.
 TEST_F(Provenance, ReproduceStoresEveryOpenReadingInItsConfig) {
   const std::string run = Path("run.h5");
   const std::string readings =
       " --rank marginal --stop-rule q --iscp-first-calibration interactive --on-collision "
-      "continue --collision-distance 0.9";
+      "continue --collision-distance 0.9 --aci-eta 0.1 --aci-window 12 --aci-cap 1.5";
   const std::string tiny =
       "reproduce --tune-episodes 16 --cal-episodes 20 --iteration-cal 16 --iteration-tune 8 "
       "--test-episodes 8 --train-epochs 1 --train-hidden 6 --train-layers 1 --eps 0.3 "
@@ -170,7 +170,8 @@ TEST_F(Provenance, ReproduceStoresEveryOpenReadingInItsConfig) {
   const std::string config = RootStringAttr(run, "config");
   for (const char* line : {"rank = \"marginal\"\n", "stop-rule = \"q\"\n",
                            "iscp-first-calibration = \"interactive\"\n",
-                           "on-collision = \"continue\"\n", "collision-distance = 0.9\n"}) {
+                           "on-collision = \"continue\"\n", "collision-distance = 0.9\n",
+                           "aci-eta = 0.1\n", "aci-window = 12\n", "aci-cap = 1.5\n"}) {
     EXPECT_THAT(config, HasSubstr(line));
   }
   const std::string file = Path("stored.toml");

@@ -238,6 +238,7 @@ TEST_F(ResumeIdentity, ReproduceRefusesEveryChangedOptionAndAcceptsOtherThreads)
       {"--eps", "0.25", "eps"},             {"--seed", "2", "seed"},
       {"--train-hidden", "5", "train-hidden"}, {"--methods", "ncp", "methods"},
       {"--others-use-q", "", "others-use-q"},  {"--gamma-icp", "0.5", "gamma-icp"},
+      {"--aci-eta", "0.1", "aci-eta"},         {"--aci-window", "10", "aci-window"},
   };
   ExpectRefusalsThenResume("reproduce", base, changes, {{"--threads", "2"}});
 }

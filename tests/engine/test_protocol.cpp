@@ -131,6 +131,7 @@ ProtocolSettings Small() {
   s.max_iterations = 3;
   s.phi = 0.0;  // never stops: every iterative method runs to the cap
   s.threads = 2;
+  s.run_aci = false;  // the tests of ACI turn it on
   return s;
 }
 
@@ -157,6 +158,17 @@ class Protocol : public ::testing::Test {
   }
   void TearDown() override { fs::remove_all(dir_); }
   std::string Path(const std::string& n) const { return (dir_ / n).string(); }
+  // Runs `s` with 1 and with 2 threads into <stem>1.h5 and <stem>2.h5, expects the same
+  // bytes, and returns the second file (its result in `out`).
+  std::string RunAtOneAndTwoThreads(ProtocolSettings s, const std::string& stem,
+                                    ProtocolResult* out) {
+    s.threads = 1;
+    const std::string one = RunToFile(s, Path(stem + "1.h5"), nullptr);
+    s.threads = 2;
+    const std::string two = RunToFile(s, Path(stem + "2.h5"), out);
+    EXPECT_EQ(Bytes(one), Bytes(two)) << "the run file depends on the thread count";
+    return two;
+  }
   fs::path dir_;
 };
 
@@ -323,12 +335,8 @@ TEST_F(Protocol, StopRuleExtraIterationsAndThreadCountIndependence) {
   s.run_ncp = s.run_bcp = s.run_iscp = false;
   s.phi = 1e9;             // Δq ≤ φ at the first iteration
   s.extra_iterations = 1;  // and one more past it
-  s.threads = 1;
-  const std::string a = RunToFile(s, Path("a.h5"), nullptr);
-  s.threads = 2;
   ProtocolResult r;
-  const std::string b = RunToFile(s, Path("b.h5"), &r);
-  EXPECT_EQ(Bytes(a), Bytes(b)) << "the run file depends on the thread count";
+  RunAtOneAndTwoThreads(s, "stop", &r);
   ASSERT_EQ(r.methods.size(), 1u);
   const MethodResult& icp = r.methods[0];
   EXPECT_EQ(icp.stop_iteration, 1);
@@ -339,6 +347,7 @@ TEST_F(Protocol, StopRuleExtraIterationsAndThreadCountIndependence) {
 TEST_F(Protocol, AnInterruptedRunResumesToTheSameBytes) {
   ProtocolSettings s = Small();
   s.max_iterations = 2;
+  s.run_aci = true;  // its set's ACI columns are read back on resume
   const std::string clean = RunToFile(s, Path("clean.h5"), nullptr);
   // Interrupt after a varying number of progress reports, resume, repeat until done.
   const std::string path = Path("resumed.h5");
@@ -662,6 +671,80 @@ TEST_F(Protocol, GammaStudyRunsIcpPerGammaForAFixedNumberOfIterations) {
   H5Fclose(f);
 }
 
+// ACI's row: its test set is the shared test scenarios with the ACI columns stored (and only
+// there), and every number of /methods/aci is recounted here from those columns.
+TEST_F(Protocol, AciRowFollowsFromItsStoredColumnsAtAnyThreadCount) {
+  ProtocolSettings s = Small();
+  s.run_ncp = s.run_bcp = s.run_icp = s.run_iscp = false;
+  s.run_aci = true;
+  s.aci.learning_rate = 0.1;
+  s.aci.window = 12;
+  s.aci.radius_cap = 1.5;
+  ProtocolResult result;
+  const std::string path = RunAtOneAndTwoThreads(s, "aci", &result);
+  ASSERT_EQ(result.methods.size(), 1u);
+  EXPECT_EQ(result.methods[0].name, "aci");
+  const int n = 2, h = s.episode.horizon();
+  hid_t f = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+  ASSERT_GE(f, 0);
+  EXPECT_EQ(StringAttr(f, "/", "methods"), "aci");
+  const std::string g = "/methods/aci", set = "/sets/aci/test";
+  EXPECT_EQ(DoubleAttr(f, g, "aci_eta"), 0.1);
+  EXPECT_EQ(IntAttr(f, g, "aci_window"), 12);
+  EXPECT_EQ(DoubleAttr(f, g, "aci_cap"), 1.5);
+  EXPECT_EQ(DoubleAttr(f, g, "aci_epsilon"), s.conformal.epsilon);
+  EXPECT_EQ(IntAttr(f, g, "iterations"), 0);
+  EXPECT_EQ(Strings(f, g + "/test_set"), std::vector<std::string>{set});
+  EXPECT_EQ(Doubles(f, set + "/start"), Doubles(f, "/sets/ncp/test/start")) << "the test scenarios";
+  EXPECT_LE(H5Lexists(f, "/sets/ncp/test/aci_missed", H5P_DEFAULT), 0) << "only ACI sets have them";
+
+  std::vector<hsize_t> md;
+  const std::vector<int64_t> missed = Ints(f, set + "/aci_missed");
+  const std::vector<double> radius = Doubles(f, set + "/aci_mean_radius", &md);
+  const std::vector<int64_t> observed = Ints(f, set + "/aci_observed_errors");
+  const std::vector<int64_t> missed_errors = Ints(f, set + "/aci_missed_errors");
+  const std::vector<int64_t> offsets = Ints(f, set + "/episode_offset");
+  const size_t e_count = static_cast<size_t>(s.test_episodes);
+  ASSERT_EQ(md, (std::vector<hsize_t>{e_count, 2, static_cast<hsize_t>(h)}));
+  for (size_t e = 0; e < e_count; ++e) {
+    const int64_t decisions = offsets[e + 1] - offsets[e] - 1;
+    for (int c = 0; c < n * h; ++c) {
+      const size_t i = e * n * h + c;
+      // Decision t sees its k-step error if t + k is a row of the episode.
+      EXPECT_EQ(observed[i], std::max<int64_t>(0, decisions - c % h)) << "e=" << e << " c=" << c;
+      EXPECT_EQ(missed[i], missed_errors[i] > 0 ? 1 : 0);
+      EXPECT_LE(missed_errors[i], observed[i]);
+      EXPECT_GT(radius[i], 0.0);
+      EXPECT_LE(radius[i], s.aci.radius_cap);
+    }
+  }
+  // q: the mean radius around agent 1 (the calibrated one), 0 for the ego.
+  const std::vector<double> q = Doubles(f, g + "/q");
+  const std::vector<double> mis = Doubles(f, g + "/metrics/misdetection_step");
+  const std::vector<int64_t> collided = Ints(f, set + "/collided");
+  const std::vector<int64_t> success = Ints(f, set + "/success");
+  ASSERT_EQ(q.size(), static_cast<size_t>(n * h));
+  for (int k = 0; k < h; ++k) {
+    double sum = 0;
+    int miss = 0;
+    for (size_t e = 0; e < e_count; ++e) {
+      sum += radius[(e * n + 1) * h + k];
+      miss += missed[(e * n + 1) * h + k] != 0;
+    }
+    EXPECT_NEAR(q[h + k], sum / e_count, 1e-12) << k;
+    EXPECT_EQ(q[k], 0.0);
+    EXPECT_NEAR(mis[k], 100.0 * miss / e_count, 1e-12) << k;
+  }
+  int coll = 0, succ = 0;
+  for (size_t e = 0; e < e_count; ++e) {
+    coll += collided[e * n] != 0 || collided[e * n + 1] != 0;
+    succ += success[e] != 0;
+  }
+  EXPECT_NEAR(Doubles(f, g + "/metrics/collision")[0], 100.0 * coll / e_count, 1e-12);
+  EXPECT_NEAR(Doubles(f, g + "/metrics/success")[0], 100.0 * succ / e_count, 1e-12);
+  H5Fclose(f);
+}
+
 TEST(ProtocolSettings, RejectsBadValues) {
   ProtocolSettings s = Small();
   s.gamma_icp = 0.0;
@@ -687,6 +770,18 @@ TEST(ProtocolSettings, RejectsBadValues) {
   s.run_ncp = s.run_bcp = s.run_icp = s.run_iscp = false;
   s.gamma_study = {0.5};
   EXPECT_NO_THROW(s.Validate()) << "the study alone is a run";
+  s = Small();
+  s.run_ncp = s.run_bcp = s.run_icp = s.run_iscp = false;
+  s.run_aci = true;
+  EXPECT_NO_THROW(s.Validate()) << "ACI alone is a run";
+  s.aci.window = 0;
+  EXPECT_THROW(s.Validate(), std::invalid_argument);
+  s.aci.window = 10;
+  s.aci.learning_rate = 0;
+  EXPECT_THROW(s.Validate(), std::invalid_argument);
+  s.aci.learning_rate = 0.05;
+  s.aci.enabled = false;  // set per set: its value in the settings does not matter
+  EXPECT_NO_THROW(s.Validate());
 }
 
 }  // namespace

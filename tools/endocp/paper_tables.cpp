@@ -148,4 +148,24 @@ std::string UpperName(std::string s) {
   return s;
 }
 
+bool InPaper(const std::string& name) { return name != "aci"; }
+
+std::string MethodLabel(const std::string& name) {
+  return InPaper(name) ? UpperName(name) : UpperName(name) + "†";
+}
+
+const PaperMetrics* PaperComparisonRow(const PaperTables* paper, const std::string& name) {
+  constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+  static const PaperMetrics kNone{kNaN, kNaN, kNaN, kNaN, kNaN, kNaN};
+  if (paper == nullptr) return nullptr;
+  if (!InPaper(name)) return &kNone;
+  for (const PaperMethodRow& row : paper->comparison)
+    if (row.method == UpperName(name)) return &row.metrics;
+  return nullptr;
+}
+
+const char kBeyondPaperNote[] =
+    "  \u2020 not in the paper: ACI (Gibbs & Candes 2021), radii adapted online in each episode "
+    "per (agent j, step k), with ICP's predictor; paper cells '-'";
+
 }  // namespace endocp::cli

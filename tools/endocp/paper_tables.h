@@ -50,4 +50,14 @@ std::string TableCell(double v, int precision);
 // "icp" -> "ICP", as the paper names the methods.
 std::string UpperName(std::string s);
 
+// Whether the paper has method `name`; only the online baseline "aci" is beyond it.
+bool InPaper(const std::string& name);
+// A comparison row's label: UpperName, with "†" after a method beyond the paper ("ACI†").
+std::string MethodLabel(const std::string& name);
+// The paper's comparison row of method `name`: its published row, a row of NaN (printed
+// "-") for a method beyond the paper, nullptr without tables (`paper` null).
+const PaperMetrics* PaperComparisonRow(const PaperTables* paper, const std::string& name);
+// The line under a comparison table that holds a method beyond the paper.
+extern const char kBeyondPaperNote[];
+
 }  // namespace endocp::cli

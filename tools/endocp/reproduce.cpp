@@ -34,7 +34,8 @@ struct Method {
 constexpr Method kMethods[] = {{"ncp", &ProtocolSettings::run_ncp},
                                {"bcp", &ProtocolSettings::run_bcp},
                                {"icp", &ProtocolSettings::run_icp},
-                               {"iscp", &ProtocolSettings::run_iscp}};
+                               {"iscp", &ProtocolSettings::run_iscp},
+                               {kAciMethod, &ProtocolSettings::run_aci}};
 
 // The names of the methods `s` selects; all of them with `selected_only` = false.
 std::vector<std::string> MethodNames(const ProtocolSettings& s, bool selected_only = true) {
@@ -114,18 +115,16 @@ void PrintTables(const ProtocolResult& r, const ReproduceOptions& o) {
   fmt::print("\nPerformance metrics comparison for {} agents ({} test episodes; {}){}\n",
              r.num_agents, o.protocol.test_episodes, unit, have ? "; ours | paper" : "");
   MetricsHeader("Method", have);
+  bool beyond = false;
   for (const MethodResult& m : r.methods) {
-    const PaperMetrics* p = nullptr;
-    if (have) {
-      for (const PaperMethodRow& row : paper->comparison)
-        if (row.method == UpperName(m.name)) p = &row.metrics;
-    }
     const IterationResult& row = m.rows[m.final_iteration];
     MetricsRow(m.name == "icp" || m.name == "iscp"
                    ? fmt::format("{} r={}", UpperName(m.name), m.final_iteration)
-                   : UpperName(m.name),
-               Ours(row.metrics), p, have);
+                   : MethodLabel(m.name),
+               Ours(row.metrics), PaperComparisonRow(paper, m.name), have);
+    beyond |= !InPaper(m.name);
   }
+  if (beyond) fmt::print("{}\n", kBeyondPaperNote);
 
   for (const char* name : {"icp", "iscp"}) {
     const MethodResult* m = Find(r, name);
@@ -252,7 +251,8 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
       "collect D_tune with pi(0) and train the LSTM; NCP = pi(0); BCP = one calibration on\n"
       "D_cal; ICP = Algorithm 1 from q = 0 with K episodes per iteration; ISCP = Algorithm 1\n"
       "with the predictor retrained every iteration, starting from agents that ignore each\n"
-      "other. Every method and iteration is tested on the same fresh test scenarios. Writes\n"
+      "other; beyond the paper, ACI = radii adapted online within each episode, with ICP's\n"
+      "predictor. Every method and iteration is tested on the same fresh test scenarios. Writes\n"
       "one HDF5 run file (every episode set, radii, predictors, metrics) and its figures.\n"
       "With no options: the 2-agent setup. The 3-agent setup:\n"
       "  endocp reproduce --config configs/paper-3agent.toml\n"
@@ -312,9 +312,16 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
   reg->Add("radius-cap", ps.radius_cap, Protocol::kRadiusCapBounds,
            "Deployed radius when a calibration set is too small for (eps, delta) and q_hat = "
            "inf [m]");
-  reg->Add("methods", o.methods, "Methods to run, any of ncp bcp icp iscp (the gamma study's "
-           "runs come in addition)")
+  reg->Add("methods", o.methods, "Methods to run, any of ncp bcp icp iscp aci (aci: the online "
+           "baseline beyond the paper; the gamma study's runs come in addition)")
       ->check(CLI::IsMember(MethodNames(ps, false)));
+  reg->Add("aci-eta", ps.aci.learning_rate, AciSettings::kLearningRateBounds,
+           "Method aci: learning rate eta of alpha <- alpha + eta (eps - err) per (agent j, "
+           "step k)");
+  reg->Add("aci-window", ps.aci.window, AciSettings::kWindowBounds,
+           "Method aci: the most recent k-step errors whose quantile is the radius");
+  reg->Add("aci-cap", ps.aci.radius_cap, AciSettings::kRadiusCapBounds,
+           "Method aci: radius [m] before any error is observed or while alpha <= 0");
   RegisterLstmOptions(*reg, ps.train, "train-");
   reg->Add("threads", ps.threads, Protocol::kThreadsBounds,
            "Worker threads; 0 = all cores (results do not depend on it)", false);

@@ -344,6 +344,7 @@ json SeedStudyJson(const SeedSummary& s, const std::vector<ProtocolResult>& runs
                       {"misdetection_step_pct", std::move(steps)}});
     }
     methods.push_back({{"name", m.name},
+                       {"in_paper", InPaper(m.name)},
                        {"comparison", MetricsJson(m.comparison)},
                        {"stop_iteration", m.stop_iteration},
                        {"final_iteration", m.final_iteration},
@@ -379,14 +380,12 @@ void PrintSeedTables(const SeedSummary& s, int64_t test_episodes) {
   fmt::print("\nPerformance metrics comparison for {} agents ({} test episodes per seed)\n",
              s.num_agents, test_episodes);
   PrintHeader("Method", have);
+  bool beyond = false;
   for (const SeedSummary::Method& m : s.methods) {
-    const PaperMetrics* p = nullptr;
-    if (have) {
-      for (const PaperMethodRow& row : paper->comparison)
-        if (row.method == UpperName(m.name)) p = &row.metrics;
-    }
-    PrintRow(UpperName(m.name), m.comparison, p, have);
+    PrintRow(MethodLabel(m.name), m.comparison, PaperComparisonRow(paper, m.name), have);
+    beyond |= !InPaper(m.name);
   }
+  if (beyond) fmt::print("{}\n", kBeyondPaperNote);
   for (const SeedSummary::Method& m : s.methods) {
     if (m.name != "icp" && m.name != "iscp") continue;
     const bool icp = m.name == "icp";

@@ -179,6 +179,7 @@ json ReproduceJson(const ProtocolResult& r, const std::string& run_file) {
                       {"test_set", row.test_set}});
     }
     methods.push_back({{"name", m.name},
+                       {"in_paper", InPaper(m.name)},
                        {"gamma", m.gamma},
                        {"stop_iteration", m.stop_iteration >= 0 ? json(m.stop_iteration) : json(nullptr)},
                        {"final_iteration", m.final_iteration},

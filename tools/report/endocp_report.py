@@ -2,7 +2,8 @@
 """Figures for one `endocp reproduce` run file (HDF5, format "endocp-run", version 1).
 
 Reads RUN.h5 and writes PNG figures into an output directory (default: `<RUN stem>_report/`
-next to the run file). Methods are taken from /methods (in the order ncp, bcp, icp, iscp);
+next to the run file). Methods are taken from /methods (in the order ncp, bcp, icp, iscp,
+aci; aci, the online baseline beyond the paper, is labelled "ACI\u2020");
 a method listed in the root attribute `methods` must be present. Figures:
 
 q_<m>.png                 (m = bcp, icp, iscp, when present) the radii q^(r)_{j,k} [m] over
@@ -76,10 +77,11 @@ from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 RUN_FORMAT = "endocp-run"
 RUN_FORMAT_VERSION = 3
-METHOD_ORDER = ("ncp", "bcp", "icp", "iscp")
+METHOD_ORDER = ("ncp", "bcp", "icp", "iscp", "aci")
 ITERATIVE_METHODS = ("icp", "iscp")
 Q_FIGURE_METHODS = ("bcp", "icp", "iscp")
-METHOD_LABELS = {"ncp": "NCP", "bcp": "BCP", "icp": "ICP", "iscp": "ISCP"}
+METHOD_LABELS = {"ncp": "NCP", "bcp": "BCP", "icp": "ICP", "iscp": "ISCP",
+                 "aci": "ACI\u2020"}  # the dagger: not in the paper
 GOAL_RADIUS_M = 0.3
 STATUS_COLLISION = 1
 DEFAULT_STATUS_LABELS = {0: "all_at_goal", 1: "collision", 2: "timeout", 3: "non_finite_state"}
@@ -635,7 +637,7 @@ def trajectory_limits(episodes: List[Episode]):
 
 def figure_trajectories(run: Run, e: int, methods: List[Method], what: str = "") -> Figure:
     """x-y paths of test episode e in each method's final test set (paper Figure 2)."""
-    ncols = 2 if len(methods) == 4 else len(methods)
+    ncols = 2 if len(methods) == 4 else min(len(methods), 3)
     nrows = -(-len(methods) // ncols)
     fig = Figure(figsize=(4.4 * ncols + 2.4, 4.4 * nrows + 0.6), layout="constrained")
     axes = fig.subplots(nrows, ncols, squeeze=False).ravel()
@@ -809,7 +811,7 @@ def write_seed_report(path: str, out_dir: str, quiet: bool) -> List[str]:
             if name == "misdetection" and eps is not None:
                 ax.axhline(100 * float(eps), color="r", ls="--", lw=1, label="100 epsilon")
             ax.set_xticks(x)
-            ax.set_xticklabels([m.upper() for m in methods])
+            ax.set_xticklabels([METHOD_LABELS.get(m, m.upper()) for m in methods])
             ax.set_ylabel(label)
             ax.grid(axis="y", alpha=0.3)
         axes[0].legend(fontsize=7)

@@ -6,7 +6,8 @@ The file follows the layout of the run file (root attributes, /sets/..., /predic
 its ctest) can be developed and tested without running the experiment:
 
 * N = 2 agents (or 3 with --agents 3), H = 10, Δ = 0.1 s, ε = 0.15, δ = 0.01, φ = 0.1;
-* methods ncp, bcp, icp, iscp with 1, 2, 5 and 5 rows (R = 0, 1, 4, 4);
+* methods ncp, bcp, icp, iscp with 1, 2, 5 and 5 rows (R = 0, 1, 4, 4), and aci (the
+  online baseline beyond the paper) with one row whose q is its mean radius;
 * every episode set listed in the layout, each with 2 episodes of about 30 rows;
 * NaN / +inf where the layout puts them: q_hat, delta_q, misdetection at row 0; w1, w1_norm
   and contraction for r < 2; one +inf in q_hat of ISCP row 4 (a "set too small" estimate,
@@ -39,8 +40,8 @@ DT = 0.1
 EPSILON = 0.15
 DELTA = 0.01
 PHI = 0.1
-GAMMA = {"ncp": 0.0, "bcp": 1.0, "icp": 0.8, "iscp": 0.9}
-ROWS = {"ncp": 1, "bcp": 2, "icp": 5, "iscp": 5}
+GAMMA = {"ncp": 0.0, "bcp": 1.0, "icp": 0.8, "iscp": 0.9, "aci": 1.0}
+ROWS = {"ncp": 1, "bcp": 2, "icp": 5, "iscp": 5, "aci": 1}
 EPISODES_PER_SET = 2
 CIRCLE_RADIUS_M = 5.0
 GOAL_RADIUS_M = 0.3
@@ -68,6 +69,9 @@ PAPER_METRICS = {
              (0.5, 0.40, 0.07, 3.00, 6.89, 94.5),
              (1.5, 0.29, 0.08, 4.10, 6.83, 97.0)],
 }
+# Not in the paper: made-up values of the same kind for the online baseline's one row.
+PAPER_METRICS["aci"] = [(1.0, 0.30, 0.10, 2.0, 6.80, 80.0)]
+
 PAPER_MISDETECTION_STEPS = {
     "icp": [[0.0, 0.0, 0.0, 0.0, 0.5, 1.0, 0.5, 0.0, 0.0, 0.0],
             [14.5, 17.5, 17.5, 17.5, 18.0, 16.5, 16.0, 16.0, 16.0, 16.5],
@@ -328,6 +332,10 @@ def method_radii(method, num_agents, calibrated, seed):
     if method == "ncp":
         return q, q_hat
     shape = q_shape(seed)
+    if method == "aci":  # row 0 only: the mean of its online radii
+        for j in calibrated:
+            q[0, j] = 0.8 * shape
+        return q, q_hat
     rng = rng_for(f"q/{method}", seed)
     gamma = GAMMA[method]
     for r in range(1, rows):
@@ -470,7 +478,7 @@ def write_run(path, num_agents, seed=SEED):
             "setup": fixed_string(f"paper-{num_agents}agent"),
             "calibrated_agents": np.array(calibrated, dtype=np.int32),
             "collision_unit": fixed_string("episode" if num_agents == 2 else "agent-episode"),
-            "methods": fixed_string("ncp,bcp,icp,iscp"),
+            "methods": fixed_string("ncp,bcp,icp,iscp,aci"),
         }
         for key, value in root_attrs.items():
             f.attrs[key] = value
@@ -520,6 +528,10 @@ def write_run(path, num_agents, seed=SEED):
                                   q[r], "cp")[1])
             paths.append(f"{base}/test")
         write_method(f, "iscp", q, q_hat, calibrated, cal, paths, stats)
+
+        q, q_hat = radii["aci"]
+        _, aci_status = test_set("/sets/aci/test", "test, ACI radii online, BCP LSTM", q[0], "cp")
+        write_method(f, "aci", q, q_hat, calibrated, [None], ["/sets/aci/test"], [aci_status])
 
         write_predictor(f, "bcp", seed)
         for r in range(1, ROWS["iscp"]):

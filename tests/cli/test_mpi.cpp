@@ -8,7 +8,6 @@
 #include <chrono>
 #include <filesystem>
 #include <fstream>
-#include <regex>
 #include <sstream>
 #include <string>
 #include <thread>
@@ -57,13 +56,22 @@ class Mpi : public ScratchDirTest {
     return "simulate --agents 2 --episodes " + std::to_string(episodes) +
            " --seed 5 --no-progress --checkpoint-episodes 7 --out '" + Path(out) + "'";
   }
+  // "episodes.<digits>.h5": a committed unit (a temporary has a suffix after ".h5").
+  static bool IsUnitName(const std::string& name) {
+    const std::string head = "episodes.", tail = ".h5";
+    if (name.size() <= head.size() + tail.size() || name.compare(0, head.size(), head) != 0 ||
+        name.compare(name.size() - tail.size(), tail.size(), tail) != 0)
+      return false;
+    const std::string digits = name.substr(head.size(), name.size() - head.size() - tail.size());
+    return digits.find_first_not_of("0123456789") == std::string::npos;
+  }
   // The committed units in the journal of `out` (temporary files excluded).
   int Units(const std::string& out) const {
     int n = 0;
     std::error_code ec;
     for (const auto& e : fs::directory_iterator(Path(out) + ".parts", ec)) {
       const std::string name = e.path().filename().string();
-      if (std::regex_match(name, std::regex(R"(episodes\.[0-9]+\.h5)"))) ++n;
+      if (IsUnitName(name)) ++n;
     }
     return n;
   }

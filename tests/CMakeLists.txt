@@ -4,6 +4,15 @@
 find_package(GTest REQUIRED)
 include(GoogleTest)
 
+# A test's timeout catches hangs; it is not a speed check. Sanitized code runs several
+# times slower (NativeSolver.RandomInstancesMatchIpopt took over 600 s under ASan on a
+# loaded 2-core machine), so sanitizer builds allow three times as long.
+if(ENDOCP_SANITIZE STREQUAL "")
+  set(ENDOCP_TEST_TIMEOUT 600)
+else()
+  set(ENDOCP_TEST_TIMEOUT 1800)
+endif()
+
 function(endocp_add_tests folder library)
   file(GLOB sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${folder}/test_*.cpp)
   foreach(src ${sources})
@@ -18,7 +27,8 @@ function(endocp_add_tests folder library)
     if(name IN_LIST ENDOCP_SERIAL_TESTS)
       set(serial TRUE)
     endif()
-    gtest_discover_tests(${name} DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 600 RUN_SERIAL ${serial})
+    gtest_discover_tests(${name} DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT ${ENDOCP_TEST_TIMEOUT}
+                         RUN_SERIAL ${serial})
   endforeach()
 endfunction()
 

@@ -322,9 +322,7 @@ class H5EpisodeSetReader : public EpisodeSetReader {
       episodes_.push_back(OpenChecked(spec.name, spec.kind, expected));
     }
     // A set of ACI radii has every ACI column, the others none (EpisodeSetInfo::aci).
-    const htri_t aci = H5Lexists(group_.get(), kAciSpecs[0].name, H5P_DEFAULT);
-    CheckOk(aci < 0 ? -1 : 0, file_name_, fmt::format("group '{}'", group_name_), "H5Lexists");
-    info_.aci = aci > 0;
+    info_.aci = HasAciColumns(group_.get(), file_name_, group_name_);
     if (info_.aci) {
       for (const DatasetSpec& spec : kAciSpecs) {
         std::vector<hsize_t> expected = {num_episodes};

@@ -580,9 +580,7 @@ void AttachSetScales(hid_t group, const std::string& file, const std::string& gr
   };
   for (const DatasetSpec* spec : kSetSpecs) attach(*spec);
   // An ACI set's columns come last (SetCore's column order).
-  const htri_t aci = H5Lexists(group, kAciSpecs[0].name, H5P_DEFAULT);
-  CheckOk(aci < 0 ? -1 : 0, file, fmt::format("group '{}'", group_name), "H5Lexists");
-  if (aci > 0) {
+  if (HasAciColumns(group, file, group_name)) {
     for (const DatasetSpec& spec : kAciSpecs) attach(spec);
   }
   for (size_t i = 0; i < scales.size(); ++i) {

@@ -148,6 +148,14 @@ inline constexpr DatasetSpec kAciSpecs[] = {
 };
 static_assert(std::size(kAciSpecs) == kNumAciColumns, "one spec per ACI column");
 
+// Whether the set in `group` (named `group_name` in messages) holds the ACI columns: every
+// one of kAciSpecs, or none (EpisodeSetInfo::aci). Throws std::runtime_error if HDF5 fails.
+inline bool HasAciColumns(hid_t group, const std::string& file, const std::string& group_name) {
+  const htri_t aci = H5Lexists(group, kAciSpecs[0].name, H5P_DEFAULT);
+  CheckOk(aci < 0 ? -1 : 0, file, fmt::format("group '{}'", group_name), "H5Lexists");
+  return aci > 0;
+}
+
 inline constexpr DatasetSpec kOffsetSpec = {
     "episode_offset", Kind::kInt64, 0, {}, "1",
     "first row of each episode, and the total row count S last", {kBoundaryDim}};

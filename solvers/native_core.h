@@ -183,6 +183,7 @@ struct Progress {
   double theta_min = 0.0;   // switching condition applies below θ_min
   int forced_steps = 0;     // filter-rejected steps taken
   int dual_slot = -1;       // dual-cache slot the warm start matched (−1: cold)
+  bool rescued = false;     // the warm solve's μ has been raised to mu_rescue
 };
 
 // What InitializeIterate returns: the loop's state at the start and the values there.
@@ -245,7 +246,7 @@ class NativeCore {
   std::optional<SolveStatus> CheckConvergence(const KktError& error,
                                               const PointValues& values, int iter,
                                               Progress& progress);
-  double UpdateBarrierParameter(double mu, const KktError& error);
+  void UpdateBarrierParameter(const KktError& error, int iter, Progress& progress);
   SolveInfo Finish(const MpcProblem& problem, const MpcParameters& params, SolveStatus status,
                    int iterations, const Progress& progress, MpcPlan& plan);
   // ---- native_start.cpp

@@ -12,9 +12,14 @@ struct NativeSettings {
 
   // ---- Barrier parameter μ (monotone Fiacco–McCormick update, as Ipopt)
   double mu_init = 3.0;                // μ₀ of a cold start [scaled cost units]
-  double mu_init_warm = 1e-3;          // μ₀ when duals are warm-started [scaled cost units]
-                                       // (1e-6 halves the iterations but keeps closed loops
-                                       // in the old basin more often; docs/native_solver.md)
+  double mu_init_warm = 1e-9;          // μ₀ when duals are warm-started [scaled cost units]
+                                       // (= tolerance / 10, the smallest μ: a warm solve
+                                       // starts on the final barrier problem)
+  double warm_far_error = 10.0;        // a warm start with E_0 above this is far from its
+                                       // solution and starts at mu_rescue instead [-]
+  int warm_rescue_iterations = 20;     // a warm solve not converged after this many
+                                       // iterations raises μ once to mu_rescue [-]
+  double mu_rescue = 1e-3;             // μ of both rescues [scaled cost units]
   double mu_linear_decrease = 0.2;     // κ_μ: μ ← min(κ_μ μ, μ^θ_μ) [-]
   double mu_superlinear_power = 1.5;   // θ_μ [-]
   double barrier_tolerance_factor = 10.0;  // κ_ε: μ decreases once E_μ ≤ κ_ε μ [-]

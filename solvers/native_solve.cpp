@@ -40,7 +40,7 @@ SolveInfo NativeCore::Solve(const MpcProblem& problem, const MpcParameters& para
       status = *done;
       break;
     }
-    progress.mu = UpdateBarrierParameter(progress.mu, error);
+    UpdateBarrierParameter(error, iter, progress);
     const std::optional<Direction> direction = ComputeSearchDirection(progress);
     const std::optional<StepLengths> step =
         direction ? ComputeAcceptableTrialPoint(*direction, values, progress) : std::nullopt;
@@ -53,6 +53,7 @@ SolveInfo NativeCore::Solve(const MpcProblem& problem, const MpcParameters& para
     values = AcceptTrialPoint(*step, progress.mu);
   }
   report_.mu = progress.mu;
+  report_.rescued = progress.rescued;
 
   SolveInfo info = Finish(problem, params, status, iter, progress, plan);
   info.solve_time_s = clock.Seconds();
@@ -113,16 +114,29 @@ std::optional<SolveStatus> NativeCore::CheckConvergence(const KktError& error,
 }
 
 // Monotone barrier update (possibly several decreases at once); each new barrier problem
-// starts with an empty filter.
-double NativeCore::UpdateBarrierParameter(double mu, const KktError& error) {
+// starts with an empty filter. A warm solve starts on the final barrier problem
+// (mu_init_warm). When its warm start is far from the solution (E_0 above
+// warm_far_error) or it has not converged after warm_rescue_iterations, the active set
+// has changed and the steps toward t∘z ≈ μ_min can jam at the boundary; μ is then raised
+// once to mu_rescue and goes down from there as usual.
+void NativeCore::UpdateBarrierParameter(const KktError& error, int iter, Progress& progress) {
   const NativeSettings& s = settings_;
+  const bool far = iter == 0 && error.Overall() > s.warm_far_error;
+  if (progress.dual_slot >= 0 && !progress.rescued && progress.mu < s.mu_rescue &&
+      (far || iter >= s.warm_rescue_iterations)) {
+    progress.mu = s.mu_rescue;
+    progress.rescued = true;
+    filter_.Reset();
+    return;
+  }
   const double mu_min = s.tolerance / 10.0;
+  double mu = progress.mu;
   while (mu > mu_min && BarrierError(mu, error) <= s.barrier_tolerance_factor * mu) {
     mu = std::max(mu_min, std::min(s.mu_linear_decrease * mu,
                                    std::pow(mu, s.mu_superlinear_power)));
     filter_.Reset();
   }
-  return mu;
+  progress.mu = mu;
 }
 
 // Writes the plan (the converged iterate, else the best one), caches its duals and fills

@@ -29,6 +29,9 @@ void NativeSettings::Validate() const {
   Require(Positive(max_gradient), "max_gradient", "must be > 0");
   Require(Positive(mu_init), "mu_init", "must be > 0");
   Require(Positive(mu_init_warm), "mu_init_warm", "must be > 0");
+  Require(warm_far_error > 0.0, "warm_far_error", "must be > 0 (infinity: never)");
+  Require(warm_rescue_iterations >= 0, "warm_rescue_iterations", "must be >= 0");
+  Require(Positive(mu_rescue), "mu_rescue", "must be > 0");
   Require(InOpenUnit(mu_linear_decrease), "mu_linear_decrease", "must be in (0, 1)");
   Require(std::isfinite(mu_superlinear_power) && mu_superlinear_power > 1.0 &&
               mu_superlinear_power < 2.0, "mu_superlinear_power", "must be in (1, 2)");

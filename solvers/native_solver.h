@@ -29,6 +29,7 @@ struct NativeReport {
   int backtracks = 0;            // rejected line-search trials
   int soc_accepted = 0;          // accepted second-order corrections
   bool warm_duals = false;       // true when duals came from the per-plan cache
+  bool rescued = false;          // a warm solve raised μ to mu_rescue (NativeSettings)
 };
 
 // Multipliers of the last solve in the flat layout of MpcProblem (block size 6 + M):

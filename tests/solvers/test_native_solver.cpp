@@ -195,6 +195,18 @@ TEST(NativeSolver, NameFactoryAndSettingsValidation) {
   bad = NativeSettings{};
   bad.acceptable_tolerance = 1e-12;  // below tolerance
   EXPECT_THROW(MakeNativeSolver(bad), std::invalid_argument);
+  bad = NativeSettings{};
+  bad.warm_far_error = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_THROW(MakeNativeSolver(bad), std::invalid_argument);
+  bad = NativeSettings{};
+  bad.warm_rescue_iterations = -1;
+  EXPECT_THROW(MakeNativeSolver(bad), std::invalid_argument);
+  bad = NativeSettings{};
+  bad.mu_rescue = 0.0;
+  EXPECT_THROW(MakeNativeSolver(bad), std::invalid_argument);
+  NativeSettings never;  // infinity turns the far-start rescue off
+  never.warm_far_error = std::numeric_limits<double>::infinity();
+  EXPECT_NO_THROW(MakeNativeSolver(never));
 }
 
 // ---------------------------------------------------------------- linear-quadratic
@@ -779,6 +791,62 @@ TEST(NativeSolver, BadWarmStartFallsBackToInitialGuess) {
   const SolveInfo info = solver.Solve(problem, p, wild);
   EXPECT_TRUE(IsUsable(info.status)) << ToString(info.status);
   EXPECT_TRUE(PlanFinite(problem, wild));
+}
+
+// Closed loops whose obstacle predictions jump from step to step (a predictor that
+// changes its mind, as the LSTM does): a warm solve starts on the final barrier problem
+// (mu_init_warm), and when the active set has changed its steps can jam at the boundary.
+// With the rescue (μ raised once to mu_rescue after warm_rescue_iterations) every solve
+// converges, the rescued ones to a KKT point checked with the flat derivatives of
+// MpcProblem; without it, some solves of the same scenarios run to the iteration cap.
+TEST(NativeSolver, JammedWarmSolvesAreRescued) {
+  const MpcSettings ms;
+  const MpcProblem problem(ms);
+  NativeSettings off;
+  off.warm_far_error = std::numeric_limits<double>::infinity();
+  off.warm_rescue_iterations = off.max_iterations + 1;
+  struct Count {
+    long solves = 0, capped = 0, rescued = 0, iterations = 0;
+  };
+  auto run = [&](const NativeSettings& settings, bool check_kkt) {
+    NativeSolver solver(settings);
+    std::mt19937 rng(31);
+    std::normal_distribution<double> jump(0.0, 0.4);
+    Count n;
+    for (int episode = 0; episode < 40; ++episode) {
+      ClosedLoop s = CrossingScenario(rng, 1 + episode % 3);
+      MpcPlan plan;
+      for (int step = 0; step < 40; ++step) {
+        MpcParameters p = s.p;
+        for (int j = 0; j < p.num_obstacles; ++j) {
+          const Eigen::Vector2d off_j(jump(rng), jump(rng));
+          for (int k = 0; k < kMaxHorizon; ++k) p.obstacle[j].col(k) += (k + 1) * 0.1 * off_j;
+        }
+        problem.ShiftPlan(p, plan);
+        const SolveInfo info = solver.Solve(problem, p, plan);
+        ++n.solves;
+        n.iterations += info.iterations;
+        n.capped += info.status == SolveStatus::kMaxIterations;
+        const bool rescued = solver.last_report().rescued;
+        n.rescued += rescued;
+        if (check_kkt) {
+          EXPECT_EQ(info.status, SolveStatus::kConverged) << episode << " " << step;
+          if (rescued) ExpectKkt(SolverKkt(solver, problem, p, plan), "rescued solve");
+        }
+        Advance(ms, plan, s);
+      }
+    }
+    return n;
+  };
+  const Count with = run(NativeSettings{}, true), without = run(off, false);
+  std::printf("[ rescue ] %ld solves: with the rescue %ld rescued, %ld capped, %.2f iterations; "
+              "without %ld capped, %.2f iterations\n", with.solves, with.rescued, with.capped,
+              double(with.iterations) / with.solves, without.capped,
+              double(without.iterations) / without.solves);
+  EXPECT_GT(with.rescued, 0);
+  EXPECT_EQ(without.rescued, 0);
+  EXPECT_EQ(with.capped, 0);
+  EXPECT_GT(without.capped, 0);
 }
 
 }  // namespace

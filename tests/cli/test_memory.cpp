@@ -89,7 +89,7 @@ ChildRun RunEndocp(const std::vector<std::string>& args, const std::string& log)
   return r;
 }
 
-constexpr int kUnit = 50;  // checkpoint unit [episodes]: many units, so a per-unit leak shows
+constexpr int kUnit = 10;  // checkpoint unit [episodes]: many units, so a per-unit leak shows
 
 class Memory : public ::testing::Test {
  protected:
@@ -131,10 +131,12 @@ TEST_F(Memory, SimulatePeakRssDoesNotGrowWithTheEpisodeCount) {
   std::printf("peak RSS: %ld kB at %d episodes (%.1f s), %ld kB at %d episodes (%.1f s)\n",
               small.max_rss_kb, kSmall, small.wall_s, large.max_rss_kb, kLarge, large.wall_s);
 
-  // Measured growth from 500 to 4000 episodes: 0.5-0.6 MB (HDF5's chunk index). A leak of
-  // one record per checkpoint unit (301 rows x 2 agents, about 130 kB, 70 more units)
-  // adds about 9 MB, so 4 MB separates the two.
-  const long allowed_kb = 4L * 1024;
+  // Measured growth from 500 to 4000 episodes: 6.5 MB (38.5 -> 45.0 MB, the same at
+  // ada84ea give or take the small run's 2.6 MB of variation), and about 2-3 MB more
+  // per doubling beyond: HDF5's chunk indexes and metadata cache, which grow with the
+  // file. A leak of one record per checkpoint unit (301 rows x 2 agents, about 130 kB,
+  // 350 more units of 10 episodes) adds about 45 MB, so 12 MB separates the two.
+  const long allowed_kb = 12L * 1024;
   EXPECT_LE(large.max_rss_kb - small.max_rss_kb, allowed_kb)
       << "peak RSS " << small.max_rss_kb << " kB at " << kSmall << " episodes but "
       << large.max_rss_kb << " kB at " << kLarge << " episodes (allowed growth "

@@ -314,7 +314,10 @@ BatchResult RunBatch(const EpisodeSettings& episode, const SolverSettings& solve
                      const std::atomic<bool>* cancel) {
   CheckBatch(episode, batch);
   const int threads = batch.threads > 0 ? batch.threads : tbb::info::default_concurrency();
-  const int live = batch.live_episodes > 0 ? batch.live_episodes : 2 * threads;
+  // 4 per thread: the stages after `run` are in order, so a long episode holds back the
+  // ones issued after it; with 2 per thread a 2-thread run with writing idled about 10 %
+  // of its time waiting for a token (docs/performance.md, "Parallel compression").
+  const int live = batch.live_episodes > 0 ? batch.live_episodes : 4 * threads;
   const int queue_cap = batch.write_queue > 0 ? batch.write_queue : 2 * threads;
 
   SlotPool pool(episode, writer, live + queue_cap + 1);

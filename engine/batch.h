@@ -23,7 +23,7 @@ struct BatchSettings {
   int64_t num_episodes = 1000;  // E
   int64_t first_episode = 0;   // runs episodes first_episode … E − 1 (a resumed run skips the rest)
   int threads = 0;             // worker threads; 0 = all cores
-  int live_episodes = 0;       // episodes in flight; 0 = 2 × threads
+  int live_episodes = 0;       // episodes in flight; 0 = 4 × threads
   int write_queue = 0;         // finished records waiting for the writer; 0 = 2 × threads
 
   // Ranges of the fields above that the command line sets (Validate checks them).

@@ -133,9 +133,10 @@ TEST_F(Memory, SimulatePeakRssDoesNotGrowWithTheEpisodeCount) {
 
   // Measured growth from 500 to 4000 episodes: 3.7-6.5 MB (47.8 -> 51.5 MB with 6 x
   // threads + 1 slots; 38.5 -> 45.0 MB with 4 x threads + 1, as at ada84ea give or take
-  // the small run's 2.6 MB of variation), and about 2-3 MB more per doubling beyond: HDF5's chunk indexes and metadata cache, which grow with the
-  // file. A leak of one record per checkpoint unit (301 rows x 2 agents, about 130 kB,
-  // 350 more units of 10 episodes) adds about 45 MB, so 12 MB separates the two.
+  // the small run's 2.6 MB of variation), and about 2-3 MB more per doubling beyond:
+  // HDF5's chunk indexes and metadata cache, which grow with the file. A leak of one
+  // record per checkpoint unit (301 rows x 2 agents, about 130 kB, 350 more units of 10
+  // episodes) adds about 45 MB, so 12 MB separates the two.
   const long allowed_kb = 12L * 1024;
   EXPECT_LE(large.max_rss_kb - small.max_rss_kb, allowed_kb)
       << "peak RSS " << small.max_rss_kb << " kB at " << kSmall << " episodes but "

@@ -796,7 +796,8 @@ TEST(NativeSolver, BadWarmStartFallsBackToInitialGuess) {
 // Closed loops whose obstacle predictions jump from step to step (a predictor that
 // changes its mind, as the LSTM does): a warm solve starts on the final barrier problem
 // (mu_init_warm), and when the active set has changed its steps can jam at the boundary.
-// With the rescue (μ raised once to mu_rescue after warm_rescue_iterations) every solve
+// With the rescue (μ raised once to mu_rescue when the warm start's E_0 exceeds
+// warm_far_error or after warm_rescue_iterations) every solve
 // converges, the rescued ones to a KKT point checked with the flat derivatives of
 // MpcProblem; without it, some solves of the same scenarios run to the iteration cap.
 TEST(NativeSolver, JammedWarmSolvesAreRescued) {

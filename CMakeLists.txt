@@ -59,9 +59,10 @@ find_package(fmt REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(tomlplusplus 3.3 REQUIRED)  # config files (tools/endocp/config_file.cpp)
 find_package(HDF5 REQUIRED COMPONENTS C HL)  # HL: the dimension scales (H5DS) of engine/h5_schema.cpp
-find_package(ZLIB REQUIRED)  # HDF5's deflate, done by the writer's workers (engine/chunk_filters.cpp)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(IPOPT REQUIRED IMPORTED_TARGET ipopt)
+# HDF5's deflate, done by the writer's workers (engine/chunk_filters.cpp) with libdeflate.
+pkg_check_modules(LIBDEFLATE REQUIRED IMPORTED_TARGET libdeflate)
 set(ENDOCP_HAVE_MPI OFF)
 if(ENDOCP_MPI STREQUAL "ON")
   find_package(MPI REQUIRED COMPONENTS C)

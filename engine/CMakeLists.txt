@@ -24,4 +24,4 @@ add_library(endocp_engine
 target_include_directories(endocp_engine PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}>)
 target_link_libraries(endocp_engine
   PUBLIC endocp_common endocp_solvers endocp_predictors endocp_calibration TBB::tbb Eigen3::Eigen
-  PRIVATE hdf5::hdf5 hdf5::hdf5_hl fmt::fmt ZLIB::ZLIB)
+  PRIVATE hdf5::hdf5 hdf5::hdf5_hl fmt::fmt PkgConfig::LIBDEFLATE)

@@ -1,7 +1,7 @@
-// Shuffle, deflate and Fletcher-32 for one chunk, byte-identical to HDF5's filters.
+// Shuffle, deflate and Fletcher-32 for one chunk, as HDF5's filters store it.
 #include "engine/chunk_filters.h"
 
-#include <zlib.h>
+#include <libdeflate.h>
 
 #include <cstring>
 #include <stdexcept>
@@ -53,15 +53,11 @@ uint32_t Fletcher32(const unsigned char* data, size_t size) {
   return (b << 16) | a;
 }
 
-struct ChunkEncoder::Zlib {
-  z_stream stream{};
-  bool ready = false;
-  ~Zlib() {
-    if (ready) deflateEnd(&stream);
-  }
-};
+void ChunkEncoder::CompressorDeleter::operator()(libdeflate_compressor* c) const {
+  libdeflate_free_compressor(c);
+}
 
-ChunkEncoder::ChunkEncoder() : zlib_(std::make_unique<Zlib>()) {}
+ChunkEncoder::ChunkEncoder() = default;
 ChunkEncoder::~ChunkEncoder() = default;
 
 void ChunkEncoder::Encode(const ChunkFilters& filters, const unsigned char* raw, size_t size,
@@ -74,34 +70,24 @@ void ChunkEncoder::Encode(const ChunkFilters& filters, const unsigned char* raw,
   }
   size_t stored = size;
   if (filters.deflate_level > 0) {
-    // compress2(level) is deflateInit(level) + one deflate(Z_FINISH) when the output has
-    // room; deflateReset gives the same stream state without reallocating it.
-    z_stream& z = zlib_->stream;
-    int rc = Z_OK;
-    if (!zlib_->ready || zlib_level_ != filters.deflate_level) {
-      if (zlib_->ready) deflateEnd(&z);
-      z = z_stream{};
-      zlib_->ready = false;
-      rc = deflateInit(&z, filters.deflate_level);
-      zlib_->ready = rc == Z_OK;
-      zlib_level_ = filters.deflate_level;
-    } else {
-      rc = deflateReset(&z);
+    // A zlib stream (RFC 1950), which HDF5's deflate filter inflates with zlib. The
+    // compressor is kept between chunks; it is rebuilt only when the level changes.
+    if (!compressor_ || compressor_level_ != filters.deflate_level) {
+      compressor_.reset(libdeflate_alloc_compressor(filters.deflate_level));
+      compressor_level_ = compressor_ ? filters.deflate_level : -1;
+      if (!compressor_) {
+        throw std::runtime_error(fmt::format(
+            "deflate: no compressor for level {} (out of memory or level outside 1..12)",
+            filters.deflate_level));
+      }
     }
-    const size_t bound = compressBound(static_cast<uLong>(size));
+    const size_t bound = libdeflate_zlib_compress_bound(compressor_.get(), size);
     out.resize(bound + 4);
-    if (rc == Z_OK) {
-      z.next_in = const_cast<Bytef*>(data);
-      z.avail_in = static_cast<uInt>(size);
-      z.next_out = out.data();
-      z.avail_out = static_cast<uInt>(bound);
-      rc = deflate(&z, Z_FINISH);
+    stored = libdeflate_zlib_compress(compressor_.get(), data, size, out.data(), bound);
+    if (stored == 0) {
+      throw std::runtime_error(
+          fmt::format("deflate of a {}-byte chunk failed (output over its bound)", size));
     }
-    if (rc != Z_STREAM_END) {
-      throw std::runtime_error(fmt::format("deflate of a {}-byte chunk failed (zlib status {})",
-                                           size, rc));
-    }
-    stored = static_cast<size_t>(z.total_out);
   } else {
     out.resize(size + 4);
     std::memcpy(out.data(), data, size);

@@ -1,8 +1,11 @@
 // HDF5's filter pipeline for one chunk, done by us so that any thread can compress a chunk
-// and the writer can store it as it is (H5Dwrite_chunk, filter mask 0). The bytes are the
-// ones HDF5's own filters give: shuffle (H5Z_FILTER_SHUFFLE), deflate (zlib's compress2
-// at the same level) and Fletcher-32 (H5_checksum_fletcher32, appended little-endian),
-// in that order. tests/engine/test_chunk_filters.cpp checks them against HDF5's output.
+// and the writer can store it as it is (H5Dwrite_chunk, filter mask 0). The pipeline is
+// HDF5's: shuffle (H5Z_FILTER_SHUFFLE, the same bytes), deflate (a zlib stream, made by
+// libdeflate, which writes other bytes than zlib's compress2 but inflates to the same
+// data, 2x as fast) and Fletcher-32 (H5_checksum_fletcher32 of the stored bytes,
+// appended little-endian), in that order. tests/engine/test_chunk_filters.cpp checks
+// that HDF5 reads every encoded chunk back as the data, and that without deflate the
+// bytes are HDF5's own.
 //
 // Threads: a ChunkEncoder is used by one thread at a time; separate encoders run
 // concurrently. Allocation: only while its buffers grow to the largest chunk seen.
@@ -13,12 +16,14 @@
 #include <memory>
 #include <vector>
 
+struct libdeflate_compressor;
+
 namespace endocp {
 
 // The pipeline of one dataset, as its creation property list sets it.
 struct ChunkFilters {
   size_t element_size = 8;  // [bytes] the shuffle's word (1 = the shuffle does nothing)
-  int deflate_level = 4;    // zlib level 1..9; 0 = no deflate filter in the pipeline
+  int deflate_level = 4;    // deflate level 1..9; 0 = no deflate filter in the pipeline
   bool fletcher32 = true;   // a 4-byte checksum appended last
 };
 
@@ -34,16 +39,20 @@ class ChunkEncoder {
   ChunkEncoder(const ChunkEncoder&) = delete;
   ChunkEncoder& operator=(const ChunkEncoder&) = delete;
 
-  // Stores in `out` (resized) the bytes HDF5 writes to disk for the `size` raw bytes at
-  // `raw` (a whole chunk, padding included) under `filters`. Throws std::runtime_error
-  // only if zlib fails (out of memory).
+  // Stores in `out` (resized) the filtered chunk to write to disk for the `size` raw bytes
+  // at `raw` (a whole chunk, padding included) under `filters`, which HDF5's filters
+  // decode back to those bytes. Throws std::runtime_error
+  // only if deflate fails (out of memory).
   void Encode(const ChunkFilters& filters, const unsigned char* raw, size_t size,
               std::vector<unsigned char>& out);
 
  private:
-  struct Zlib;                       // a z_stream kept between chunks (deflateReset)
-  std::unique_ptr<Zlib> zlib_;
-  int zlib_level_ = -1;              // the level zlib_ was set up for
+  struct CompressorDeleter {
+    void operator()(libdeflate_compressor* c) const;
+  };
+  // Kept between chunks, for the level compressor_level_.
+  std::unique_ptr<libdeflate_compressor, CompressorDeleter> compressor_;
+  int compressor_level_ = -1;
   std::vector<unsigned char> shuffled_;  // (size) the shuffle's output
 };
 

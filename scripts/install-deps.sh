@@ -4,7 +4,7 @@
 set -euo pipefail
 packages=(
   build-essential cmake pkg-config git
-  libtbb-dev libeigen3-dev coinor-libipopt-dev libhdf5-dev hdf5-tools zlib1g-dev
+  libtbb-dev libeigen3-dev coinor-libipopt-dev libhdf5-dev hdf5-tools libdeflate-dev
   libcli11-dev libfmt-dev libtomlplusplus-dev libgtest-dev libgmock-dev libbenchmark-dev libboost-math-dev
   nlohmann-json3-dev
   python3-h5py python3-numpy python3-matplotlib

@@ -1,6 +1,8 @@
-// ChunkEncoder against HDF5's own filter pipeline: the same data written through H5Dwrite
-// with shuffle, deflate and Fletcher-32 is read back raw (H5Dread_chunk), and our bytes
-// must equal HDF5's, for every element size, level, checksum setting and kind of data.
+// ChunkEncoder against HDF5's own filter pipeline, for every element size, level, checksum
+// setting and kind of data: each encoded chunk, stored raw (H5Dwrite_chunk) in a dataset
+// with shuffle, deflate and Fletcher-32, must read back (H5Dread: zlib's inflate, the
+// checksum checked) as the data; without deflate, the bytes must equal what HDF5 itself
+// stores for the same data (H5Dwrite, then H5Dread_chunk).
 #include "engine/chunk_filters.h"
 
 #include <gtest/gtest.h>
@@ -35,38 +37,74 @@ struct Stored {
   unsigned mask = 0xffffffffu;
 };
 
-// What HDF5 stores for `values` (whole elements) in a dataset of `rows` elements chunked by
-// `chunk` (>= rows: one chunk, its tail beyond the extent left to HDF5's fill), in an
-// in-memory file.
+// A dataset of `rows` elements chunked by `chunk` (>= rows: one chunk, its tail beyond
+// the extent left to HDF5's fill) with the pipeline `f`, in an in-memory file.
+class FilteredDataset {
+ public:
+  FilteredDataset(const ChunkFilters& f, hsize_t rows, hsize_t chunk)
+      : type_(TypeOfSize(f.element_size)) {
+    fapl_ = H5Pcreate(H5P_FILE_ACCESS);
+    H5Pset_fapl_core(fapl_, 1 << 20, 0);
+    file_ = H5Fcreate("chunk_filters_reference.h5", H5F_ACC_TRUNC, H5P_DEFAULT, fapl_);
+    const hsize_t max = H5S_UNLIMITED;
+    space_ = H5Screate_simple(1, &rows, &max);
+    dcpl_ = H5Pcreate(H5P_DATASET_CREATE);
+    H5Pset_chunk(dcpl_, 1, &chunk);
+    H5Pset_shuffle(dcpl_);
+    if (f.deflate_level > 0) H5Pset_deflate(dcpl_, static_cast<unsigned>(f.deflate_level));
+    if (f.fletcher32) H5Pset_fletcher32(dcpl_);
+    dset_ = H5Dcreate2(file_, "d", type_, space_, H5P_DEFAULT, dcpl_, H5P_DEFAULT);
+  }
+  ~FilteredDataset() {
+    H5Dclose(dset_);
+    H5Pclose(dcpl_);
+    H5Sclose(space_);
+    H5Fclose(file_);
+    H5Pclose(fapl_);
+  }
+  FilteredDataset(const FilteredDataset&) = delete;
+  FilteredDataset& operator=(const FilteredDataset&) = delete;
+  hid_t dset() const { return dset_; }
+  hid_t file() const { return file_; }
+  hid_t type() const { return type_; }
+
+ private:
+  hid_t type_, fapl_, file_, space_, dcpl_, dset_;
+};
+
+// What HDF5 stores for `values` (whole elements) in a FilteredDataset of as many elements
+// chunked by `chunk`.
 Stored HdfStores(const ChunkFilters& f, const std::vector<unsigned char>& values,
                  hsize_t chunk) {
-  const hsize_t rows = values.size() / f.element_size;
-  const hid_t fapl = H5Pcreate(H5P_FILE_ACCESS);
-  H5Pset_fapl_core(fapl, 1 << 20, 0);
-  const hid_t file = H5Fcreate("chunk_filters_reference.h5", H5F_ACC_TRUNC, H5P_DEFAULT, fapl);
-  const hsize_t max = H5S_UNLIMITED;
-  const hid_t space = H5Screate_simple(1, &rows, &max);
-  const hid_t dcpl = H5Pcreate(H5P_DATASET_CREATE);
-  H5Pset_chunk(dcpl, 1, &chunk);
-  H5Pset_shuffle(dcpl);
-  if (f.deflate_level > 0) H5Pset_deflate(dcpl, static_cast<unsigned>(f.deflate_level));
-  if (f.fletcher32) H5Pset_fletcher32(dcpl);
-  const hid_t type = TypeOfSize(f.element_size);
-  const hid_t dset = H5Dcreate2(file, "d", type, space, H5P_DEFAULT, dcpl, H5P_DEFAULT);
-  EXPECT_GE(H5Dwrite(dset, type, H5S_ALL, H5S_ALL, H5P_DEFAULT, values.data()), 0);
-  H5Fflush(file, H5F_SCOPE_LOCAL);
+  FilteredDataset d(f, values.size() / f.element_size, chunk);
+  EXPECT_GE(H5Dwrite(d.dset(), d.type(), H5S_ALL, H5S_ALL, H5P_DEFAULT, values.data()), 0);
+  H5Fflush(d.file(), H5F_SCOPE_LOCAL);
   Stored s;
   const hsize_t origin = 0;
   hsize_t size = 0;
-  EXPECT_GE(H5Dget_chunk_storage_size(dset, &origin, &size), 0);
+  EXPECT_GE(H5Dget_chunk_storage_size(d.dset(), &origin, &size), 0);
   s.bytes.resize(size);
-  EXPECT_GE(H5Dread_chunk(dset, H5P_DEFAULT, &origin, &s.mask, s.bytes.data()), 0);
-  H5Dclose(dset);
-  H5Pclose(dcpl);
-  H5Sclose(space);
-  H5Fclose(file);
-  H5Pclose(fapl);
+  EXPECT_GE(H5Dread_chunk(d.dset(), H5P_DEFAULT, &origin, &s.mask, s.bytes.data()), 0);
   return s;
+}
+
+// The `rows` elements HDF5 reads from a FilteredDataset whose one chunk is `encoded`,
+// stored as it is (filter mask 0). Empty if HDF5 cannot decode the chunk (a bad stream or
+// a checksum mismatch).
+std::vector<unsigned char> HdfReadsBack(const ChunkFilters& f,
+                                        const std::vector<unsigned char>& encoded,
+                                        hsize_t rows, hsize_t chunk) {
+  FilteredDataset d(f, rows, chunk);
+  const hsize_t origin = 0;
+  EXPECT_GE(H5Dwrite_chunk(d.dset(), H5P_DEFAULT, 0, &origin, encoded.size(), encoded.data()), 0);
+  std::vector<unsigned char> values(rows * f.element_size);
+  herr_t read = -1;
+  H5E_BEGIN_TRY {
+    read = H5Dread(d.dset(), d.type(), H5S_ALL, H5S_ALL, H5P_DEFAULT, values.data());
+  }
+  H5E_END_TRY;
+  if (read < 0) values.clear();
+  return values;
 }
 
 // Slowly varying doubles (what trajectories look like), random bytes (incompressible),
@@ -87,7 +125,7 @@ std::vector<unsigned char> Data(const std::string& kind, size_t bytes) {
   return v;
 }
 
-TEST(ChunkFilters, EncodedChunksEqualHdf5sFilterOutput) {
+TEST(ChunkFilters, HdfDecodesEveryEncodedChunkToItsData) {
   ChunkEncoder encoder;  // one encoder for every case: its reuse must not leak state
   std::vector<unsigned char> ours;
   int cases = 0;
@@ -99,12 +137,17 @@ TEST(ChunkFilters, EncodedChunksEqualHdf5sFilterOutput) {
           for (size_t rows : {size_t{1}, size_t{1023}, size_t{4096}}) {
             const ChunkFilters f{element, level, checksum};
             const std::vector<unsigned char> data = Data(kind, rows * element);
-            const Stored want = HdfStores(f, data, rows);
-            ASSERT_EQ(want.mask, 0u) << "HDF5 skipped a filter";
             encoder.Encode(f, data.data(), data.size(), ours);
-            ASSERT_EQ(ours, want.bytes) << "element size " << element << ", level " << level
-                                        << ", checksum " << checksum << ", " << kind << ", "
-                                        << rows << " elements";
+            const std::string what = "element size " + std::to_string(element) + ", level " +
+                                     std::to_string(level) + ", checksum " +
+                                     std::to_string(checksum) + ", " + kind + ", " +
+                                     std::to_string(rows) + " elements";
+            ASSERT_EQ(HdfReadsBack(f, ours, rows, rows), data) << what;
+            if (level == 0) {
+              const Stored want = HdfStores(f, data, rows);
+              ASSERT_EQ(want.mask, 0u) << "HDF5 skipped a filter";
+              ASSERT_EQ(ours, want.bytes) << what;
+            }
             ++cases;
           }
         }
@@ -114,19 +157,53 @@ TEST(ChunkFilters, EncodedChunksEqualHdf5sFilterOutput) {
   EXPECT_EQ(cases, 4 * 4 * 2 * 4 * 3);
 }
 
+// The deflate stage compresses: zeros almost vanish, the smooth doubles' high bytes
+// (shuffled together) shrink, and random bytes grow by no more than the stream's framing.
+TEST(ChunkFilters, DeflateShrinksCompressibleData) {
+  ChunkEncoder encoder;
+  std::vector<unsigned char> out;
+  for (int level : {1, 4, 9}) {
+    const std::vector<unsigned char> zeros = Data("zeros", 4096 * 8);
+    encoder.Encode(ChunkFilters{8, level, false}, zeros.data(), zeros.size(), out);
+    EXPECT_LT(out.size(), zeros.size() / 100) << "level " << level;
+    const std::vector<unsigned char> smooth = Data("smooth", 4096 * 8);
+    encoder.Encode(ChunkFilters{8, level, false}, smooth.data(), smooth.size(), out);
+    EXPECT_LT(out.size(), smooth.size() * 9 / 10) << "level " << level;
+    const std::vector<unsigned char> random = Data("random", 4096 * 8);
+    encoder.Encode(ChunkFilters{1, level, false}, random.data(), random.size(), out);
+    EXPECT_LE(out.size(), random.size() + 64) << "level " << level;
+  }
+}
+
+// A damaged chunk must not read back as data: the checksum (or the stream) catches it.
+TEST(ChunkFilters, ADamagedChunkFailsToDecode) {
+  ChunkEncoder encoder;
+  const ChunkFilters f{8, 4, true};
+  const std::vector<unsigned char> data = Data("smooth", 1024 * 8);
+  std::vector<unsigned char> ours;
+  encoder.Encode(f, data.data(), data.size(), ours);
+  ASSERT_EQ(HdfReadsBack(f, ours, 1024, 1024), data);
+  ours[ours.size() / 2] ^= 0x10;
+  EXPECT_TRUE(HdfReadsBack(f, ours, 1024, 1024).empty());
+}
+
 // A set's last chunk holds fewer rows than the chunk: HDF5 fills the rest with zeros
 // before the filters run, and so must the writer (episode_set_writer.cpp pads with zeros).
 TEST(ChunkFilters, APartialChunkIsTheDataPaddedWithZeros) {
   ChunkEncoder encoder;
-  for (bool checksum : {true, false}) {
-    const ChunkFilters f{8, 4, checksum};
-    const std::vector<unsigned char> data = Data("smooth", 37 * 8);
-    const Stored want = HdfStores(f, data, 100);
-    std::vector<unsigned char> padded = data;
-    padded.resize(100 * 8, 0);
-    std::vector<unsigned char> ours;
-    encoder.Encode(f, padded.data(), padded.size(), ours);
-    EXPECT_EQ(ours, want.bytes) << "checksum " << checksum;
+  for (int level : {0, 4}) {
+    for (bool checksum : {true, false}) {
+      const ChunkFilters f{8, level, checksum};
+      const std::vector<unsigned char> data = Data("smooth", 37 * 8);
+      std::vector<unsigned char> padded = data;
+      padded.resize(100 * 8, 0);
+      std::vector<unsigned char> ours;
+      encoder.Encode(f, padded.data(), padded.size(), ours);
+      EXPECT_EQ(HdfReadsBack(f, ours, 37, 100), data) << "level " << level << ", checksum " << checksum;
+      if (level == 0) {
+        EXPECT_EQ(ours, HdfStores(f, data, 100).bytes) << "checksum " << checksum;
+      }
+    }
   }
 }
 

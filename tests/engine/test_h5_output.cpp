@@ -555,10 +555,12 @@ TEST(H5Output, SameInputGivesByteIdenticalFiles) {
 
 // The writer filters chunks itself and stores them with H5Dwrite_chunk; HDF5's own path
 // (rows through H5Dwrite and its filters) is the reference. Both, and the staged path with
-// the compression on other threads in another order, must give the same file, byte for
-// byte, for every filter setting: chunks that split episodes, episodes over several
-// chunks, partial last chunks and episode_offset rewritten on every episode.
-TEST(H5Output, DirectChunkWritesGiveTheBytesOfHdf5sFilters) {
+// the compression on other threads in another order, must hold the same records, for every
+// filter setting: chunks that split episodes, episodes over several chunks, partial last
+// chunks and episode_offset rewritten on every episode. Direct and staged writes must give
+// the same file byte for byte; without deflate, so must HDF5's path (with deflate its zlib
+// writes other streams than the writer's libdeflate, engine/chunk_filters.h).
+TEST(H5Output, DirectChunkWritesHoldWhatHdf5sFiltersWrite) {
   TempDir dir;
   const auto records = MakeRecords();
   struct Case {
@@ -594,10 +596,22 @@ TEST(H5Output, DirectChunkWritesGiveTheBytesOfHdf5sFilters) {
     writer->Finish();
     out->Commit();
 
-    const std::string want = ReadAll(dir.File("hdf5.h5"));
-    ASSERT_GT(want.size(), 1000u);
-    EXPECT_TRUE(ReadAll(dir.File("direct.h5")) == want) << "direct writes differ";
-    EXPECT_TRUE(ReadAll(dir.File("staged.h5")) == want) << "staged writes differ";
+    const std::string direct = ReadAll(dir.File("direct.h5"));
+    ASSERT_GT(direct.size(), 1000u);
+    EXPECT_TRUE(ReadAll(dir.File("staged.h5")) == direct) << "staged and direct writes differ";
+    if (c.deflate == 0) {
+      EXPECT_TRUE(ReadAll(dir.File("hdf5.h5")) == direct) << "direct writes differ from HDF5's";
+    }
+    for (const char* name : {"hdf5.h5", "direct.h5", "staged.h5"}) {
+      SCOPED_TRACE(name);
+      auto reader = EpisodeSetReader::Open(dir.File(name));
+      ASSERT_EQ(reader->summary().num_episodes, static_cast<int64_t>(records.size()));
+      EpisodeRecord got;
+      for (const auto& want : records) {
+        reader->ReadEpisode(want.episode_index, got);
+        ExpectSameRecord(want, got);
+      }
+    }
   }
 }
 

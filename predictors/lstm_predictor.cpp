@@ -9,6 +9,15 @@
 #include <stdexcept>
 #include <utility>
 
+// The AVX-512 gate kernel (LstmGateKernel::kAvx512) is built where it gives the same bits
+// as the 8-lane one: x86-64 with FMA at the build's ISA level, GCC or Clang.
+#if defined(__x86_64__) && defined(__FMA__) && defined(__GNUC__)
+#define ENDOCP_LSTM_AVX512 1
+#include <immintrin.h>
+#else
+#define ENDOCP_LSTM_AVX512 0
+#endif
+
 #include "predictors/lstm_cell.h"
 
 namespace endocp {
@@ -74,8 +83,8 @@ void GateProductBlock(const float* A, const float* b, int rows, int depth, const
   }
 }
 
-void GateProduct(const float* A, const float* b, int rows, int depth, const float* in, int cols,
-                 float* z) {
+void GateProduct8(const float* A, const float* b, int rows, int depth, const float* in, int cols,
+                  float* z) {
   for (int c0 = 0; c0 < cols; c0 += kColBlock) {
     const float* x = in + c0 * depth;
     float* out = z + c0 * rows;
@@ -87,6 +96,74 @@ void GateProduct(const float* A, const float* b, int rows, int depth, const floa
     }
   }
 }
+
+#if ENDOCP_LSTM_AVX512
+// The same product with 16-lane AVX-512 registers: P panels (32 rows, two registers
+// each) at once for C columns, 2 P · C accumulators. Every z element is the same chain
+// as in GateProductBlock (bias, then one fused multiply-add per k in order, each rounded
+// once), so the two kernels give the same bits.
+template <int P, int C>
+__attribute__((target("avx512f"))) void PanelBlock16(const float* A, const float* b, int r,
+                                                     int rows, int depth, const float* in,
+                                                     float* z) {
+  constexpr int V = 2 * P;
+  __m512 acc[C][V];
+  for (int v = 0; v < V; ++v) {
+    const __m512 bias = _mm512_loadu_ps(b + r + 16 * v);
+    for (int c = 0; c < C; ++c) acc[c][v] = bias;
+  }
+  const float* a = A + static_cast<size_t>(r / kRowPad) * kRowPad * depth;
+  const size_t panel = static_cast<size_t>(kRowPad) * depth;  // floats per panel
+  for (int k = 0; k < depth; ++k, a += kRowPad) {
+    __m512 w[V];
+    for (int p = 0; p < P; ++p) {
+      w[2 * p] = _mm512_loadu_ps(a + p * panel);
+      w[2 * p + 1] = _mm512_loadu_ps(a + p * panel + 16);
+    }
+    for (int c = 0; c < C; ++c) {
+      const __m512 s = _mm512_set1_ps(in[static_cast<ptrdiff_t>(c) * depth + k]);
+      for (int v = 0; v < V; ++v) acc[c][v] = _mm512_fmadd_ps(w[v], s, acc[c][v]);
+    }
+  }
+  for (int c = 0; c < C; ++c)
+    for (int v = 0; v < V; ++v) _mm512_storeu_ps(z + c * rows + r + 16 * v, acc[c][v]);
+}
+
+template <int C>
+__attribute__((target("avx512f"))) void GateProductBlock16(const float* A, const float* b,
+                                                           int rows, int depth,
+                                                           const float* in, float* z) {
+  // 8 accumulators or more hide the FMA latency: 4 panels at once for one column.
+  constexpr int P = C == 1 ? 4 : 2;
+  int r = 0;
+  for (; r + P * kRowPad <= rows; r += P * kRowPad) PanelBlock16<P, C>(A, b, r, rows, depth, in, z);
+  for (; r + 2 * kRowPad <= rows; r += 2 * kRowPad) PanelBlock16<2, C>(A, b, r, rows, depth, in, z);
+  if (r < rows) PanelBlock16<1, C>(A, b, r, rows, depth, in, z);
+}
+
+__attribute__((target("avx512f"))) void GateProduct16(const float* A, const float* b, int rows,
+                                                      int depth, const float* in, int cols,
+                                                      float* z) {
+  for (int c0 = 0; c0 < cols; c0 += kColBlock) {
+    const float* x = in + c0 * depth;
+    float* out = z + c0 * rows;
+    switch (std::min(kColBlock, cols - c0)) {
+      case 1: GateProductBlock16<1>(A, b, rows, depth, x, out); break;
+      case 2: GateProductBlock16<2>(A, b, rows, depth, x, out); break;
+      case 3: GateProductBlock16<3>(A, b, rows, depth, x, out); break;
+      default: GateProductBlock16<4>(A, b, rows, depth, x, out); break;
+    }
+  }
+}
+
+bool CpuHasAvx512() {
+  static const bool has = [] {
+    __builtin_cpu_init();
+    return __builtin_cpu_supports("avx512f") != 0;
+  }();
+  return has;
+}
+#endif
 
 // Where A(r, k) lives: kRowPad-row panels one after the other, each depth × kRowPad with
 // the panel's kRowPad rows of column k contiguous.
@@ -122,10 +199,37 @@ LstmInferenceWeights::LstmInferenceWeights(const LstmModel& m) {
   for (int i = 0; i < kLstmOutputs; ++i) out_b_[i] = static_cast<float>(m.out_b()[i]);
 }
 
+bool LstmGateKernelAvailable(LstmGateKernel kernel) {
+  if (kernel == LstmGateKernel::kVector8) return true;
+#if ENDOCP_LSTM_AVX512
+  return CpuHasAvx512();
+#else
+  return false;
+#endif
+}
+
+LstmGateKernel LstmDefaultGateKernel() {
+  return LstmGateKernelAvailable(LstmGateKernel::kAvx512) ? LstmGateKernel::kAvx512
+                                                          : LstmGateKernel::kVector8;
+}
+
+void LstmGateProduct(LstmGateKernel kernel, const LstmInferenceWeights& w, int layer,
+                     const float* in, int cols, float* z) {
+#if ENDOCP_LSTM_AVX512
+  if (kernel == LstmGateKernel::kAvx512 && CpuHasAvx512()) {
+    GateProduct16(w.a(layer), w.b(layer), w.rows(), w.depth(layer), in, cols, z);
+    return;
+  }
+#endif
+  (void)kernel;
+  GateProduct8(w.a(layer), w.b(layer), w.rows(), w.depth(layer), in, cols, z);
+}
+
 void LstmCellStepBatch(const LstmInferenceWeights& w, int hidden, int layer, const float* in,
                        int cols, float* z, float* c, float* h) {
   const int rows = w.rows();
-  GateProduct(w.a(layer), w.b(layer), rows, w.depth(layer), in, cols, z);
+  static const LstmGateKernel kernel = LstmDefaultGateKernel();
+  LstmGateProduct(kernel, w, layer, in, cols, z);
   using Map = Eigen::Map<Eigen::MatrixXf, 0, Eigen::OuterStride<>>;
   Map gates(z, 4 * hidden, cols, Eigen::OuterStride<>(rows));
   Eigen::Map<Eigen::MatrixXf> cm(c, hidden, cols), hm(h, hidden, cols);

@@ -41,6 +41,21 @@ class LstmInferenceWeights {
   float out_b_[kLstmOutputs] = {};
 };
 
+// The gate product z = A_l in + b_l (rows × cols, leading dimension rows) has two
+// kernels. kVector8 uses 8-float vectors (AVX2 at the default ISA level) and runs
+// everywhere; kAvx512 uses 16-float AVX-512F registers and exists in x86-64 builds whose
+// ISA level has FMA (ENDOCP_LSTM_AVX512), where the CPU has AVX-512F. Both compute each
+// element as the same chain of fused multiply-adds, so they give the same bits and the
+// results do not depend on which machine a build runs on
+// (LstmPredictor.GateKernelsGiveTheSameBits). LstmCellStepBatch uses the default kernel:
+// kAvx512 where available.
+enum class LstmGateKernel { kVector8, kAvx512 };
+bool LstmGateKernelAvailable(LstmGateKernel kernel);
+LstmGateKernel LstmDefaultGateKernel();
+// Runs `kernel` (kVector8 if it is not available); `in` is (depth(layer), cols).
+void LstmGateProduct(LstmGateKernel kernel, const LstmInferenceWeights& w, int layer,
+                     const float* in, int cols, float* z);
+
 // One cell step of layer l for `cols` columns (≤ kMaxPredictedAgents) at once:
 //   z = A_l [x; h_prev] + b_l;  i, f, o = σ(z_i, z_f, z_o), g = tanh(z_g)
 //   c ← f ⊙ c + i ⊙ g;  h ← o ⊙ tanh(c)

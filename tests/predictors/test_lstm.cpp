@@ -311,6 +311,50 @@ TEST(LstmInference, BatchedCellStepMatchesTheEquationsAndEachColumnAlone) {
   }
 }
 
+// The two gate kernels give the same bits (the results must not depend on whether the
+// machine has AVX-512), and both equal the product summed in double to float accuracy.
+// Skips the comparison where the CPU or the build has only the 8-lane kernel.
+TEST(LstmInference, GateKernelsGiveTheSameBits) {
+  ASSERT_TRUE(LstmGateKernelAvailable(LstmGateKernel::kVector8));
+  const bool wide = LstmGateKernelAvailable(LstmGateKernel::kAvx512);
+  EXPECT_EQ(LstmDefaultGateKernel(), wide ? LstmGateKernel::kAvx512 : LstmGateKernel::kVector8);
+  // Hidden sizes whose padded row counts (32, 64, 160, 256, 512) take every panel block.
+  for (int hidden : {5, 16, 37, 64, 128}) {
+    auto model = RandomModel(2, hidden, 1, 90 + hidden, 0.4);
+    const LstmInferenceWeights w(*model);
+    const int rows = w.rows();
+    for (int l = 0; l < 2; ++l) {
+      const int depth = w.depth(l), in = model->layer_input(l);
+      for (int cols = 1; cols <= kMaxPredictedAgents; ++cols) {
+        std::vector<float> x(static_cast<size_t>(depth) * cols);
+        for (size_t i = 0; i < x.size(); ++i) x[i] = static_cast<float>(std::sin(0.37 * i + l));
+        std::vector<float> z8(static_cast<size_t>(rows) * cols), z16(z8.size());
+        LstmGateProduct(LstmGateKernel::kVector8, w, l, x.data(), cols, z8.data());
+        for (int col = 0; col < cols; ++col) {
+          const float* xc = x.data() + static_cast<size_t>(col) * depth;
+          for (int r = 0; r < 4 * hidden; ++r) {
+            double sum = model->b(l)[r];
+            for (int k = 0; k < in; ++k) sum += model->W(l)(r, k) * xc[k];
+            for (int k = 0; k < hidden; ++k) sum += model->U(l)(r, k) * xc[in + k];
+            ASSERT_NEAR(z8[static_cast<size_t>(col) * rows + r], sum, 1e-4 * (1 + std::abs(sum)))
+                << "hidden " << hidden << " layer " << l << " cols " << cols << " row " << r;
+          }
+        }
+        if (!wide) continue;
+        LstmGateProduct(LstmGateKernel::kAvx512, w, l, x.data(), cols, z16.data());
+        for (int col = 0; col < cols; ++col) {
+          // The padding rows beyond 4H are scratch; the 4H gate rows must match bit for bit.
+          EXPECT_EQ(0, std::memcmp(z8.data() + static_cast<size_t>(col) * rows,
+                                   z16.data() + static_cast<size_t>(col) * rows,
+                                   sizeof(float) * 4 * hidden))
+              << "hidden " << hidden << " layer " << l << " cols " << cols << " col " << col;
+        }
+      }
+    }
+  }
+  if (!wide) GTEST_SKIP() << "no AVX-512F here: only the 8-lane kernel was checked";
+}
+
 TEST(LstmInference, ZeroNetworkIsKinematicConstantVelocity) {
   LstmConfig c;
   c.hidden = 8;

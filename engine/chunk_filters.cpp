@@ -61,7 +61,7 @@ ChunkEncoder::ChunkEncoder() = default;
 ChunkEncoder::~ChunkEncoder() = default;
 
 void ChunkEncoder::Encode(const ChunkFilters& filters, const unsigned char* raw, size_t size,
-                          std::vector<unsigned char>& out) {
+                          ByteBuffer& out) {
   const unsigned char* data = raw;
   if (filters.element_size > 1 && size > filters.element_size) {
     shuffled_.resize(size);

@@ -14,11 +14,38 @@
 #include <cstddef>
 #include <cstdint>
 #include <memory>
+#include <new>
+#include <utility>
 #include <vector>
 
 struct libdeflate_compressor;
 
 namespace endocp {
+
+// An allocator whose value-initialisation does nothing, so that resizing a byte buffer up
+// does not zero the bytes it gains (they are written next). Every other operation is
+// std::allocator's.
+template <typename T>
+struct UninitializedAllocator : std::allocator<T> {
+  template <typename U>
+  struct rebind {
+    using other = UninitializedAllocator<U>;
+  };
+  UninitializedAllocator() = default;
+  template <typename U>
+  UninitializedAllocator(const UninitializedAllocator<U>&) noexcept {}
+  template <typename U>
+  void construct(U* p) noexcept {
+    ::new (static_cast<void*>(p)) U;  // default-initialised: indeterminate for bytes
+  }
+  template <typename U, typename... Args>
+  void construct(U* p, Args&&... args) {
+    ::new (static_cast<void*>(p)) U(std::forward<Args>(args)...);
+  }
+};
+
+// A chunk's bytes; resize() up leaves the new bytes unset.
+using ByteBuffer = std::vector<unsigned char, UninitializedAllocator<unsigned char>>;
 
 // The pipeline of one dataset, as its creation property list sets it.
 struct ChunkFilters {
@@ -44,7 +71,7 @@ class ChunkEncoder {
   // decode back to those bytes. Throws std::runtime_error
   // only if deflate fails (out of memory).
   void Encode(const ChunkFilters& filters, const unsigned char* raw, size_t size,
-              std::vector<unsigned char>& out);
+              ByteBuffer& out);
 
  private:
   struct CompressorDeleter {
@@ -53,7 +80,7 @@ class ChunkEncoder {
   // Kept between chunks, for the level compressor_level_.
   std::unique_ptr<libdeflate_compressor, CompressorDeleter> compressor_;
   int compressor_level_ = -1;
-  std::vector<unsigned char> shuffled_;  // (size) the shuffle's output
+  ByteBuffer shuffled_;  // (size) the shuffle's output
 };
 
 }  // namespace endocp

@@ -36,7 +36,7 @@ struct StagedChunk {
   hsize_t first_row = 0;  // chunk-aligned
   hsize_t rows = 0;       // rows that hold data (fewer than a chunk at the end of the set)
   std::vector<unsigned char> raw;     // (chunk_rows, inner...)
-  std::vector<unsigned char> stored;  // the filters' output (direct writes only)
+  ByteBuffer stored;  // the filters' output (direct writes only)
 };
 
 // The chunks staged for one episode, per column in write order, with the encoder that

@@ -91,8 +91,7 @@ Stored HdfStores(const ChunkFilters& f, const std::vector<unsigned char>& values
 // The `rows` elements HDF5 reads from a FilteredDataset whose one chunk is `encoded`,
 // stored as it is (filter mask 0). Empty if HDF5 cannot decode the chunk (a bad stream or
 // a checksum mismatch).
-std::vector<unsigned char> HdfReadsBack(const ChunkFilters& f,
-                                        const std::vector<unsigned char>& encoded,
+std::vector<unsigned char> HdfReadsBack(const ChunkFilters& f, const ByteBuffer& encoded,
                                         hsize_t rows, hsize_t chunk) {
   FilteredDataset d(f, rows, chunk);
   const hsize_t origin = 0;
@@ -127,7 +126,7 @@ std::vector<unsigned char> Data(const std::string& kind, size_t bytes) {
 
 TEST(ChunkFilters, HdfDecodesEveryEncodedChunkToItsData) {
   ChunkEncoder encoder;  // one encoder for every case: its reuse must not leak state
-  std::vector<unsigned char> ours;
+  ByteBuffer ours;
   int cases = 0;
   for (size_t element : {1, 2, 4, 8}) {
     for (int level : {0, 1, 4, 9}) {
@@ -146,7 +145,7 @@ TEST(ChunkFilters, HdfDecodesEveryEncodedChunkToItsData) {
             if (level == 0) {
               const Stored want = HdfStores(f, data, rows);
               ASSERT_EQ(want.mask, 0u) << "HDF5 skipped a filter";
-              ASSERT_EQ(ours, want.bytes) << what;
+              ASSERT_EQ(std::vector<unsigned char>(ours.begin(), ours.end()), want.bytes) << what;
             }
             ++cases;
           }
@@ -161,7 +160,7 @@ TEST(ChunkFilters, HdfDecodesEveryEncodedChunkToItsData) {
 // (shuffled together) shrink, and random bytes grow by no more than the stream's framing.
 TEST(ChunkFilters, DeflateShrinksCompressibleData) {
   ChunkEncoder encoder;
-  std::vector<unsigned char> out;
+  ByteBuffer out;
   for (int level : {1, 4, 9}) {
     const std::vector<unsigned char> zeros = Data("zeros", 4096 * 8);
     encoder.Encode(ChunkFilters{8, level, false}, zeros.data(), zeros.size(), out);
@@ -180,7 +179,7 @@ TEST(ChunkFilters, ADamagedChunkFailsToDecode) {
   ChunkEncoder encoder;
   const ChunkFilters f{8, 4, true};
   const std::vector<unsigned char> data = Data("smooth", 1024 * 8);
-  std::vector<unsigned char> ours;
+  ByteBuffer ours;
   encoder.Encode(f, data.data(), data.size(), ours);
   ASSERT_EQ(HdfReadsBack(f, ours, 1024, 1024), data);
   ours[ours.size() / 2] ^= 0x10;
@@ -197,11 +196,12 @@ TEST(ChunkFilters, APartialChunkIsTheDataPaddedWithZeros) {
       const std::vector<unsigned char> data = Data("smooth", 37 * 8);
       std::vector<unsigned char> padded = data;
       padded.resize(100 * 8, 0);
-      std::vector<unsigned char> ours;
+      ByteBuffer ours;
       encoder.Encode(f, padded.data(), padded.size(), ours);
       EXPECT_EQ(HdfReadsBack(f, ours, 37, 100), data) << "level " << level << ", checksum " << checksum;
       if (level == 0) {
-        EXPECT_EQ(ours, HdfStores(f, data, 100).bytes) << "checksum " << checksum;
+        EXPECT_EQ(std::vector<unsigned char>(ours.begin(), ours.end()), HdfStores(f, data, 100).bytes)
+            << "checksum " << checksum;
       }
     }
   }

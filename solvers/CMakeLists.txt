@@ -24,3 +24,8 @@ add_library(endocp_solvers
 )
 target_include_directories(endocp_solvers PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}>)
 target_link_libraries(endocp_solvers PUBLIC endocp_common Eigen3::Eigen PRIVATE PkgConfig::IPOPT)
+# glibc's vector math library: the native core's trigonometry, 4 stages per call, in
+# builds whose ISA level has AVX2 (native_eval.cpp). Public: the library is static.
+if(CMAKE_SYSTEM_NAME STREQUAL "Linux" AND CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64")
+  target_link_libraries(endocp_solvers PUBLIC mvec)
+endif()

@@ -7,6 +7,10 @@
 #include <limits>
 #include <optional>
 
+#if defined(__AVX2__)
+#include <immintrin.h>
+#endif
+
 #include "solvers/native_core.h"
 
 namespace endocp {
@@ -14,30 +18,46 @@ namespace native_detail {
 inline namespace ENDOCP_NATIVE_CORE_NS {
 namespace {
 
+// min(α, τ v_i / −Δ_i over the rows i < n with Δ_i < 0), for one block's rows: four rows
+// per AVX2 instruction, else one at a time with the same divisions (min is exact, so
+// both give the same α).
+double MinRatio(const IneqVec& v, const IneqVec& step, int n, double tau, double alpha) {
+#if defined(__AVX2__)
+  const __m256d vtau = _mm256_set1_pd(tau), zero = _mm256_setzero_pd();
+  __m256d best = _mm256_set1_pd(alpha);
+  for (int i = 0; i < n; i += 4) {  // kMaxIneq is a multiple of 4: the loads stay inside
+    const __m256d d = _mm256_loadu_pd(step.data() + i);
+    const __m256d lanes = _mm256_cmp_pd(_mm256_set_pd(i + 3, i + 2, i + 1, i),
+                                        _mm256_set1_pd(n), _CMP_LT_OQ);
+    const __m256d take = _mm256_and_pd(_mm256_cmp_pd(d, zero, _CMP_LT_OQ), lanes);
+    const __m256d ratio =
+        _mm256_div_pd(_mm256_mul_pd(vtau, _mm256_loadu_pd(v.data() + i)), _mm256_sub_pd(zero, d));
+    best = _mm256_blendv_pd(best, _mm256_min_pd(ratio, best), take);
+  }
+  alignas(32) double lane[4];
+  _mm256_store_pd(lane, best);
+  return std::min(std::min(lane[0], lane[1]), std::min(lane[2], lane[3]));
+#else
+  for (int i = 0; i < n; ++i) {
+    if (step(i) < 0.0) alpha = std::min(alpha, tau * v(i) / (0.0 - step(i)));
+  }
+  return alpha;
+#endif
+}
+
 // Largest step lengths in (0, 1] that keep t + αΔt ≥ (1 − τ) t and z + αΔz ≥ (1 − τ) z:
-// α = min(1, min over Δ < 0 of τ v / −Δ). The running minimum is kept as a fraction n/d
-// and compared by cross-multiplication, so only the final α costs a division.
+// α = min(1, min over Δ < 0 of τ v / −Δ).
 StepLengths StepToBoundary(const Context& c, double tau, const Workspace& w) {
-  double pn = 1.0, pd = 1.0, dn = 1.0, dd = 1.0;  // α_p = pn/pd, α_d = dn/dd
+  static_assert(kMaxIneq % 4 == 0, "MinRatio loads whole vectors of 4 rows");
+  StepLengths max_step;
+  max_step.primal = 1.0;
+  max_step.dual = 1.0;
   for (int k = 0; k < c.h; ++k) {
     const Iterate& pt = w.blk[k].cur;
     const Iterate& st = w.blk[k].step;
-    for (int i = 0; i < c.nineq; ++i) {
-      const double nt = tau * pt.t(i), dt = -st.t(i);
-      if (dt > 0.0 && nt * pd < pn * dt) {
-        pn = nt;
-        pd = dt;
-      }
-      const double nz = tau * pt.z(i), dz = -st.z(i);
-      if (dz > 0.0 && nz * dd < dn * dz) {
-        dn = nz;
-        dd = dz;
-      }
-    }
+    max_step.primal = MinRatio(pt.t, st.t, c.nineq, tau, max_step.primal);
+    max_step.dual = MinRatio(pt.z, st.z, c.nineq, tau, max_step.dual);
   }
-  StepLengths max_step;
-  max_step.primal = pn / pd;
-  max_step.dual = dn / dd;
   return max_step;
 }
 

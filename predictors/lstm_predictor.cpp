@@ -5,20 +5,27 @@
 
 #include <algorithm>
 #include <cstddef>
+#include <cstdint>
 #include <cstring>
 #include <stdexcept>
 #include <utility>
 
 // The AVX-512 gate kernel (LstmGateKernel::kAvx512) is built where it gives the same bits
 // as the 8-lane one: x86-64 with FMA at the build's ISA level, GCC or Clang.
-#if defined(__x86_64__) && defined(__FMA__) && defined(__GNUC__)
+#if defined(__x86_64__) && defined(__AVX2__) && defined(__FMA__) && defined(__GNUC__)
 #define ENDOCP_LSTM_AVX512 1
 #include <immintrin.h>
 #else
 #define ENDOCP_LSTM_AVX512 0
 #endif
+// The gates' 16-lane copy needs GCC's `#pragma GCC target` (elsewhere both kernels run the
+// 8-lane gates, which give the same bits).
+#if ENDOCP_LSTM_AVX512 && !defined(__clang__)
+#define ENDOCP_LSTM_AVX512_GATES 1
+#else
+#define ENDOCP_LSTM_AVX512_GATES 0
+#endif
 
-#include "predictors/lstm_cell.h"
 
 namespace endocp {
 
@@ -165,6 +172,130 @@ bool CpuHasAvx512() {
 }
 #endif
 
+// ---- The element-wise gates, fused: one pass per column over i, f, g, o, c and h.
+// exp is Cephes' expf (range reduction by ln 2 in two parts, a degree-5 polynomial, about
+// 1 ulp), written once over a lane type so that 1, 8 and 16 lanes do the same operations
+// on every element: the same bits whatever the width, the machine or the column count.
+
+// a · b + c, fused where the build has FMA (every lane type alike).
+#if defined(__FMA__)
+#define ENDOCP_GATE_FMA 1
+#else
+#define ENDOCP_GATE_FMA 0
+#endif
+
+struct Lane1 {
+  using V = float;
+  static constexpr int kWidth = 1;
+  static V Load(const float* p) { return *p; }
+  static void Store(float* p, V v) { *p = v; }
+  static V Set(float s) { return s; }
+  static V Add(V a, V b) { return a + b; }
+  static V Sub(V a, V b) { return a - b; }
+  static V Mul(V a, V b) { return a * b; }
+  static V Div(V a, V b) { return a / b; }
+  static V MulAdd(V a, V b, V c) {
+#if ENDOCP_GATE_FMA
+    return __builtin_fmaf(a, b, c);
+#else
+    return a * b + c;
+#endif
+  }
+  static V Min(V a, V b) { return a < b ? a : b; }  // minps: the second operand unless a < b
+  static V Max(V a, V b) { return a > b ? a : b; }
+  static V Round(V a) { return __builtin_nearbyintf(a); }  // to nearest, ties to even
+  static V Pow2(V n) {  // 2^n for an integral n in [−126, 127] (a NaN n gives 1, as cvtps2dq)
+    const std::int32_t i = n == n ? static_cast<std::int32_t>(n) : INT32_MIN;
+    const std::uint32_t bits = (static_cast<std::uint32_t>(i) + 127u) << 23;
+    float f;
+    std::memcpy(&f, &bits, sizeof f);
+    return f;
+  }
+};
+
+#if ENDOCP_LSTM_AVX512
+struct Lane8 {
+  using V = __m256;
+  static constexpr int kWidth = 8;
+  static V Load(const float* p) { return _mm256_loadu_ps(p); }
+  static void Store(float* p, V v) { _mm256_storeu_ps(p, v); }
+  static V Set(float s) { return _mm256_set1_ps(s); }
+  static V Add(V a, V b) { return _mm256_add_ps(a, b); }
+  static V Sub(V a, V b) { return _mm256_sub_ps(a, b); }
+  static V Mul(V a, V b) { return _mm256_mul_ps(a, b); }
+  static V Div(V a, V b) { return _mm256_div_ps(a, b); }
+  static V MulAdd(V a, V b, V c) { return _mm256_fmadd_ps(a, b, c); }
+  static V Min(V a, V b) { return _mm256_min_ps(a, b); }
+  static V Max(V a, V b) { return _mm256_max_ps(a, b); }
+  static V Round(V a) { return _mm256_round_ps(a, _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC); }
+  static V Pow2(V n) {
+    const __m256i e = _mm256_add_epi32(_mm256_cvtps_epi32(n), _mm256_set1_epi32(127));
+    return _mm256_castsi256_ps(_mm256_slli_epi32(e, 23));
+  }
+};
+
+#endif
+
+namespace gates {
+#include "predictors/lstm_gate_lanes.inc"
+}  // namespace gates
+
+#if ENDOCP_LSTM_AVX512
+void GateColumn8(const float* z, int n, float* c, float* h) {
+  int j = 0;
+  for (; j + 8 <= n; j += 8) gates::GateLanes<Lane8>(z, n, j, c, h);
+  for (; j < n; ++j) gates::GateLanes<Lane1>(z, n, j, c, h);
+}
+#endif
+
+#if ENDOCP_LSTM_AVX512_GATES
+#pragma GCC push_options
+#pragma GCC target("avx512f")
+namespace wide_gates {
+// The masked forms with every lane set: the unmasked ones start from
+// _mm512_undefined_*, which GCC 12 reports as maybe-uninitialised.
+struct Lane16 {
+  using V = __m512;
+  static constexpr int kWidth = 16;
+  static constexpr __mmask16 kAll = 0xffff;
+  static V Load(const float* p) { return _mm512_loadu_ps(p); }
+  static void Store(float* p, V v) { _mm512_storeu_ps(p, v); }
+  static V Set(float s) { return _mm512_set1_ps(s); }
+  static V Add(V a, V b) { return _mm512_add_ps(a, b); }
+  static V Sub(V a, V b) { return _mm512_sub_ps(a, b); }
+  static V Mul(V a, V b) { return _mm512_mul_ps(a, b); }
+  static V Div(V a, V b) { return _mm512_div_ps(a, b); }
+  static V MulAdd(V a, V b, V c) { return _mm512_fmadd_ps(a, b, c); }
+  static V Min(V a, V b) { return _mm512_mask_min_ps(a, kAll, a, b); }
+  static V Max(V a, V b) { return _mm512_mask_max_ps(a, kAll, a, b); }
+  static V Round(V a) {
+    return _mm512_mask_roundscale_ps(a, kAll, a, _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC);
+  }
+  static V Pow2(V n) {
+    const __m512i zero = _mm512_setzero_si512();
+    const __m512i e = _mm512_add_epi32(_mm512_mask_cvtps_epi32(zero, kAll, n), _mm512_set1_epi32(127));
+    return _mm512_castsi512_ps(_mm512_mask_slli_epi32(zero, kAll, e, 23));
+  }
+};
+
+#include "predictors/lstm_gate_lanes.inc"
+
+void GateColumn16(const float* z, int n, float* c, float* h) {
+  int j = 0;
+  for (; j + 16 <= n; j += 16) GateLanes<Lane16>(z, n, j, c, h);
+  for (; j + 8 <= n; j += 8) GateLanes<Lane8>(z, n, j, c, h);
+  for (; j < n; ++j) GateLanes<Lane1>(z, n, j, c, h);
+}
+}  // namespace wide_gates
+#pragma GCC pop_options
+#endif
+
+#if !ENDOCP_LSTM_AVX512
+void GateColumn1(const float* z, int n, float* c, float* h) {
+  for (int j = 0; j < n; ++j) gates::GateLanes<Lane1>(z, n, j, c, h);
+}
+#endif
+
 // Where A(r, k) lives: kRowPad-row panels one after the other, each depth × kRowPad with
 // the panel's kRowPad rows of column k contiguous.
 size_t PanelIndex(int r, int k, int depth) {
@@ -225,15 +356,32 @@ void LstmGateProduct(LstmGateKernel kernel, const LstmInferenceWeights& w, int l
   GateProduct8(w.a(layer), w.b(layer), w.rows(), w.depth(layer), in, cols, z);
 }
 
+void LstmCellStepBatch(LstmGateKernel kernel, const LstmInferenceWeights& w, int hidden,
+                       int layer, const float* in, int cols, float* z, float* c, float* h) {
+  const int rows = w.rows();
+  LstmGateProduct(kernel, w, layer, in, cols, z);
+  for (int col = 0; col < cols; ++col) {
+    const float* zc = z + static_cast<size_t>(col) * rows;
+    float* cc = c + static_cast<size_t>(col) * hidden;
+    float* hc = h + static_cast<size_t>(col) * hidden;
+#if ENDOCP_LSTM_AVX512_GATES
+    if (kernel == LstmGateKernel::kAvx512 && CpuHasAvx512()) {
+      wide_gates::GateColumn16(zc, hidden, cc, hc);
+    } else {
+      GateColumn8(zc, hidden, cc, hc);
+    }
+#elif ENDOCP_LSTM_AVX512
+    GateColumn8(zc, hidden, cc, hc);
+#else
+    GateColumn1(zc, hidden, cc, hc);
+#endif
+  }
+}
+
 void LstmCellStepBatch(const LstmInferenceWeights& w, int hidden, int layer, const float* in,
                        int cols, float* z, float* c, float* h) {
-  const int rows = w.rows();
   static const LstmGateKernel kernel = LstmDefaultGateKernel();
-  LstmGateProduct(kernel, w, layer, in, cols, z);
-  using Map = Eigen::Map<Eigen::MatrixXf, 0, Eigen::OuterStride<>>;
-  Map gates(z, 4 * hidden, cols, Eigen::OuterStride<>(rows));
-  Eigen::Map<Eigen::MatrixXf> cm(c, hidden, cols), hm(h, hidden, cols);
-  LstmCellGates(gates, cm, cm, LstmNoTanhC{}, hm);  // c in place
+  LstmCellStepBatch(kernel, w, hidden, layer, in, cols, z, c, h);
 }
 
 LstmPredictor::LstmPredictor(std::shared_ptr<const LstmModel> model)

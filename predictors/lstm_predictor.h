@@ -60,8 +60,13 @@ void LstmGateProduct(LstmGateKernel kernel, const LstmInferenceWeights& w, int l
 //   z = A_l [x; h_prev] + b_l;  i, f, o = σ(z_i, z_f, z_o), g = tanh(z_g)
 //   c ← f ⊙ c + i ⊙ g;  h ← o ⊙ tanh(c)
 // `in` (in_l + H, cols) holds [x; h_prev] per column; `z` (rows, cols) is scratch; `c`
-// (H, cols) is updated in place and `h` (H, cols) written. The gate arithmetic is
-// LstmCellGates (lstm_cell.h), the same code training runs.
+// (H, cols) is updated in place and `h` (H, cols) written. The element-wise gates are
+// fused in one pass per column, with their own float exp (Cephes' expf, about 1 ulp); they
+// agree with training's LstmCellGates (lstm_cell.h, Eigen's exp) to float rounding. With
+// `kernel`, that kernel's gate product and gates (the same bits either way); without, the
+// default kernel.
+void LstmCellStepBatch(LstmGateKernel kernel, const LstmInferenceWeights& w, int hidden,
+                       int layer, const float* in, int cols, float* z, float* c, float* h);
 void LstmCellStepBatch(const LstmInferenceWeights& w, int hidden, int layer, const float* in,
                        int cols, float* z, float* c, float* h);
 

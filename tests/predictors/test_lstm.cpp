@@ -4,6 +4,7 @@
 #include <unistd.h>
 
 #include <cmath>
+#include <limits>
 #include <cstdint>
 #include <cstring>
 #include <fstream>
@@ -289,20 +290,17 @@ TEST(LstmInference, BatchedCellStepMatchesTheEquationsAndEachColumnAlone) {
             EXPECT_NEAR(h[col * hidden + j], hn, 2e-5)
                 << "hidden " << hidden << " layer " << l << " cols " << cols << " col " << col;
           }
-          // The same column alone, into the same buffers: Eigen's element-wise exp takes a
-          // scalar path for the elements before the first 32-byte boundary and after the
-          // last full packet, so only the same addresses give the same bits.
+          // The same column alone gives the same bits: the gates do the same operations on
+          // every element, whatever its place among the lanes.
           const std::vector<float> h_batch = h, c_batch = c;
           std::copy(c0.begin(), c0.end(), c.begin());
           LstmCellStepBatch(w, hidden, l, xc, 1, z.data() + static_cast<size_t>(col) * rows,
                             c.data() + col * hidden, h.data() + col * hidden);
-          if (hidden % 8 == 0) {
-            EXPECT_EQ(0, std::memcmp(h.data() + col * hidden, h_batch.data() + col * hidden,
-                                     sizeof(float) * hidden))
-                << "hidden " << hidden << " layer " << l << " cols " << cols << " col " << col;
-            EXPECT_EQ(0, std::memcmp(c.data() + col * hidden, c_batch.data() + col * hidden,
-                                     sizeof(float) * hidden));
-          }
+          EXPECT_EQ(0, std::memcmp(h.data() + col * hidden, h_batch.data() + col * hidden,
+                                   sizeof(float) * hidden))
+              << "hidden " << hidden << " layer " << l << " cols " << cols << " col " << col;
+          EXPECT_EQ(0, std::memcmp(c.data() + col * hidden, c_batch.data() + col * hidden,
+                                   sizeof(float) * hidden));
           h = h_batch;
           c = c_batch;
         }
@@ -311,8 +309,9 @@ TEST(LstmInference, BatchedCellStepMatchesTheEquationsAndEachColumnAlone) {
   }
 }
 
-// The two gate kernels give the same bits (the results must not depend on whether the
-// machine has AVX-512), and both equal the product summed in double to float accuracy.
+// The two kernels give the same bits, gate product and gates (the results must not depend
+// on whether the machine has AVX-512); the product equals the one summed in double to
+// float accuracy.
 // Skips the comparison where the CPU or the build has only the 8-lane kernel.
 TEST(LstmInference, GateKernelsGiveTheSameBits) {
   ASSERT_TRUE(LstmGateKernelAvailable(LstmGateKernel::kVector8));
@@ -349,10 +348,49 @@ TEST(LstmInference, GateKernelsGiveTheSameBits) {
                                    sizeof(float) * 4 * hidden))
               << "hidden " << hidden << " layer " << l << " cols " << cols << " col " << col;
         }
+        // The whole cell step, gates included (16, 8 and 1 lanes in the AVX-512 kernel).
+        std::vector<float> c8(static_cast<size_t>(hidden) * cols), h8(c8.size());
+        for (size_t i = 0; i < c8.size(); ++i) c8[i] = static_cast<float>(std::cos(0.9 * i + l));
+        std::vector<float> c16 = c8, h16(c8.size());
+        LstmCellStepBatch(LstmGateKernel::kVector8, w, hidden, l, x.data(), cols, z8.data(),
+                          c8.data(), h8.data());
+        LstmCellStepBatch(LstmGateKernel::kAvx512, w, hidden, l, x.data(), cols, z16.data(),
+                          c16.data(), h16.data());
+        EXPECT_EQ(0, std::memcmp(c8.data(), c16.data(), sizeof(float) * c8.size()))
+            << "hidden " << hidden << " layer " << l << " cols " << cols;
+        EXPECT_EQ(0, std::memcmp(h8.data(), h16.data(), sizeof(float) * h8.size()))
+            << "hidden " << hidden << " layer " << l << " cols " << cols;
       }
     }
   }
   if (!wide) GTEST_SKIP() << "no AVX-512F here: only the 8-lane kernel was checked";
+}
+
+// The gates saturate without overflow for huge pre-activations and keep a NaN a NaN (the
+// predictor reports a non-finite prediction as a failure), in every lane of either kernel.
+TEST(LstmInference, GatesSaturateAndPropagateNaN) {
+  const int hidden = 37;  // 16 + 16 + 5 lanes in the AVX-512 kernel, 4 × 8 + 5 in the other
+  auto m = RandomModel(1, hidden, 1, 5, 0.0);  // zero weights: z = b, set below
+  const double big = 1e30;
+  const int64_t b = m->b_offset(0);
+  for (int r = 0; r < 4 * hidden; ++r) m->params()[b + r] = (r % hidden) % 2 == 0 ? big : -big;
+  m->params()[b + 2 * hidden + 3] = std::numeric_limits<double>::quiet_NaN();  // g of unit 3
+  const LstmInferenceWeights w(*m);
+  for (LstmGateKernel kernel : {LstmGateKernel::kVector8, LstmGateKernel::kAvx512}) {
+    std::vector<float> x(static_cast<size_t>(w.depth(0)), 0.0f), z(w.rows());
+    std::vector<float> c(hidden, 0.5f), h(hidden);
+    LstmCellStepBatch(kernel, w, hidden, 0, x.data(), 1, z.data(), c.data(), h.data());
+    for (int j = 0; j < hidden; ++j) {
+      if (j == 3) {
+        EXPECT_TRUE(std::isnan(c[j]) && std::isnan(h[j])) << "unit 3";
+        continue;
+      }
+      // Even units: i = f = o = 1, g = 1, so c = 0.5 + 1; odd: all gates 0, so c = 0.
+      const float want_c = j % 2 == 0 ? 1.5f : 0.0f;
+      EXPECT_NEAR(c[j], want_c, 1e-6f) << "unit " << j;
+      EXPECT_NEAR(h[j], j % 2 == 0 ? std::tanh(1.5f) : 0.0f, 1e-6f) << "unit " << j;
+    }
+  }
 }
 
 TEST(LstmInference, ZeroNetworkIsKinematicConstantVelocity) {

@@ -1,7 +1,7 @@
-// The LSTM cell's gate arithmetic: the one copy that inference (lstm_predictor.cpp, one
-// column) and training (the teacher-forced prefix column by column, the roll-outs a block
-// of windows at a time) both run, so the two compute the same bits. Templates on Eigen
-// expressions; nothing here allocates.
+// The LSTM cell's gate arithmetic as training runs it (the teacher-forced prefix column
+// by column, the roll-outs a block of windows at a time). Inference fuses the same
+// equations in lstm_gate_lanes.inc with its own exp; the two agree to float rounding.
+// Templates on Eigen expressions; nothing here allocates.
 #pragma once
 
 #include <type_traits>

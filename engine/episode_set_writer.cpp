@@ -39,8 +39,8 @@ struct StagedChunk {
   ByteBuffer stored;  // the filters' output (direct writes only)
 };
 
-// The chunks staged for one episode, per column in write order, with the encoder that
-// compresses them. Slots are reused from episode to episode, so their buffers stop growing.
+// The chunks staged for one episode, per column in write order. Slots are reused from
+// episode to episode, so their buffers stop growing.
 class SetChunks : public EpisodeChunks {
  public:
   SetChunks(const SetCore* owner, const std::vector<ChunkFilters>& filters, bool encode)
@@ -49,10 +49,13 @@ class SetChunks : public EpisodeChunks {
 
   void Encode() override {
     if (!encode_) return;  // HDF5 filters them (H5Settings::direct_chunk_write = false)
+    // One encoder per thread, not per slot: a deflate compressor holds about 650 KiB at
+    // level 4, and only as many slots as threads are compressed at once.
+    thread_local ChunkEncoder encoder;
     for (size_t c = 0; c < slots_.size(); ++c) {
       for (size_t i = 0; i < used_[c]; ++i) {
         StagedChunk& chunk = slots_[c][i];
-        encoder_.Encode(filters_[c], chunk.raw.data(), chunk.raw.size(), chunk.stored);
+        encoder.Encode(filters_[c], chunk.raw.data(), chunk.raw.size(), chunk.stored);
       }
     }
   }
@@ -78,7 +81,6 @@ class SetChunks : public EpisodeChunks {
   std::vector<std::vector<StagedChunk>> slots_;    // per column
   std::vector<size_t> used_;                       // per column: slots staged this episode
   int64_t episode_ = -1;                           // the episode staged in it
-  ChunkEncoder encoder_;
 };
 
 // The current chunk of one dataset, filled row by row; a chunk that fills is swapped into

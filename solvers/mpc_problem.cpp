@@ -91,8 +91,9 @@ double MpcProblem::MaxMarginShortfall(const MpcParameters& p, const MpcPlan& pla
   double worst = 0.0;
   for (int k = 0; k < horizon(); ++k) {
     for (int o = 0; o < p.num_obstacles; ++o) {
-      const double d = std::hypot(plan.x(0, k) - p.obstacle[o](0, k),
-                                  plan.x(1, k) - p.obstacle[o](1, k));
+      const double dx = plan.x(0, k) - p.obstacle[o](0, k);
+      const double dy = plan.x(1, k) - p.obstacle[o](1, k);
+      const double d = std::sqrt(dx * dx + dy * dy);  // no overflow at these distances
       worst = std::max(worst, Margin(p, o, k + 1) - d);
     }
   }

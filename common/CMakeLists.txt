@@ -6,6 +6,7 @@ add_library(endocp_common
   atomic_file.cpp
   bounds.cpp
   hdf5_write_driver.cpp
+  machine.cpp
 )
 target_include_directories(endocp_common PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}>)
 target_link_libraries(endocp_common PRIVATE fmt::fmt hdf5::hdf5)

@@ -17,6 +17,14 @@ class WriteFailure : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
+// An output path that cannot be written at all, before any work: its directory is missing
+// or refuses writes (permissions, a read-only mount), or it names a device, a FIFO, a
+// directory or a link. Bad input: every command exits 2 with the message.
+class OutputRefused : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
 // Stored data that failed its checksum on read (common/hdf5_handle.h throws it):
 // "<file>: dataset '<name>': checksum mismatch (the file is damaged)". Nothing read from
 // the damaged chunk is used; every command exits 1 with that line.
@@ -29,14 +37,42 @@ class DamagedData : public std::runtime_error {
 // covers: ENOSPC "the disk is full", EDQUOT, EFBIG, EIO.
 std::string DescribeWriteErrno(int err);
 
-// What every temporary name contains: "<final>.tmp-<pid>". A resume deletes such names.
+// What every temporary name contains: "<final>.tmp-<pid>-<16 hex digits>".
 inline constexpr char kTemporaryMarker[] = ".tmp-";
 
-// "<final_path>.tmp-<pid of this process>".
+// "<final_path>.tmp-<pid>-<16 random hex digits>": a new, unpredictable name on every call
+// (the kernel's getrandom), so that nobody can plant a file or a symbolic link under the
+// name a run is about to create. Create it with CreateExclusiveFile or mkdir, which fail
+// if anything is there, so an unlucky collision is an error, never an overwrite.
 std::string TemporaryPathFor(const std::string& final_path);
 
-// Whether a file name (no directory part) is one TemporaryPathFor makes, of any process.
+// Whether a file name (no directory part) is one TemporaryPathFor makes for `final_name`
+// (no directory part), of any process: "<final_name>.tmp-<digits>-<16 hex digits>". The
+// one-argument form accepts any final name.
 bool IsTemporaryName(const std::string& file_name);
+bool IsTemporaryNameFor(const std::string& file_name, const std::string& final_name);
+
+// Opens a new file for writing (mode 0666 & ~umask) with O_CREAT | O_EXCL | O_NOFOLLOW:
+// it fails, rather than follows or truncates, when anything (a file, a symbolic link, a
+// device) already has the name. Returns the descriptor (close-on-exec), or -1 with errno.
+int CreateExclusiveFile(const std::string& path);
+
+// Why `path` cannot be an output that endocp replaces, or "" when it can: it does not
+// exist, or it is a regular file (not a symbolic link). A device, a FIFO, a socket, a
+// directory or a symbolic link is refused, so that a rename never replaces /dev/null for
+// the whole machine and never replaces a link whose target the user meant to write. Reads
+// the entry itself (lstat), never what it points to.
+std::string OutputTargetProblem(const std::string& path);
+
+// "'<output>' cannot be written: directory '<dir>' does not exist|is not writable
+// (creating '<temp>': <strerror(err)>)": the refusal of a path whose directory refused the
+// creation of `temp` with `err`, whoever runs (root too: /proc, /sys, a read-only mount).
+std::string UnwritableOutputMessage(const std::string& output, const std::string& temp, int err);
+
+// Why the output `output` cannot be written because it is the input file `input` (the
+// same path, or another name of the same file: the same device and inode), or "".
+// Missing files are never the same.
+std::string SameFileProblem(const std::string& output, const std::string& input);
 
 // The directory that holds `path` ("." for a bare name, "/" for a file in the root).
 std::string ParentDirectory(const std::string& path);

@@ -85,6 +85,9 @@ H5FD_t* Open(const char* name, unsigned flags, hid_t /*fapl*/, haddr_t maxaddr) 
   if (flags & H5F_ACC_TRUNC) o_flags |= O_TRUNC;
   if (flags & H5F_ACC_CREAT) o_flags |= O_CREAT;
   if (flags & H5F_ACC_EXCL) o_flags |= O_EXCL;
+  // A file endocp creates is never reached through a symbolic link (a planted one would
+  // make the write land on its target).
+  if (o_flags & O_CREAT) o_flags |= O_NOFOLLOW;
   const int fd = ::open(name, o_flags | O_CLOEXEC, 0666);
   if (fd < 0) {
     PushErrno("Open", H5E_CANTOPENFILE, "unable to open file", errno);

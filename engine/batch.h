@@ -12,6 +12,7 @@
 #include <functional>
 
 #include "common/bounds.h"
+#include "common/machine.h"
 #include "engine/episode.h"
 #include "engine/metrics.h"
 
@@ -22,7 +23,7 @@ class EpisodeSetWriter;
 struct BatchSettings {
   int64_t num_episodes = 1000;  // E
   int64_t first_episode = 0;   // runs episodes first_episode … E − 1 (a resumed run skips the rest)
-  int threads = 0;             // worker threads; 0 = all cores
+  int threads = 0;             // worker threads; 0 = all cores, at most MaxWorkerThreads()
   int live_episodes = 0;       // episodes in flight; 0 = 4 × threads
   int write_queue = 0;         // finished records waiting for the writer; 0 = 2 × threads
 
@@ -36,6 +37,7 @@ struct BatchSettings {
     RequireField(first_episode >= 0 && first_episode < num_episodes, first_episode,
                  "BatchSettings.first_episode", "must be in [0, num_episodes)");
     RequireIn(threads, kThreadsBounds, "BatchSettings.threads");
+    RequireThreadCount(threads, "BatchSettings.threads");
   }
 };
 

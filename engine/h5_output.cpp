@@ -9,6 +9,7 @@
 
 #include <algorithm>
 #include <cerrno>
+#include <cstdlib>
 #include <cstring>
 #include <functional>
 #include <memory>
@@ -302,26 +303,25 @@ std::unique_ptr<H5Output> CreateOutput(const std::string& final_path,
         "{}: H5Settings need chunk_rows 1..65536 and deflate_level 0..9, got {} and {}", final_path,
         settings.chunk_rows, settings.deflate_level));
   }
-  if (final_path.empty()) throw std::runtime_error(OutputError(final_path, "empty path"));
+  if (final_path.empty()) throw OutputRefused(OutputError(final_path, "empty path"));
   const std::string dir = ParentDirectory(final_path);
 
   // Checked up front so a bad path fails before any simulation runs, with a plain reason
   // rather than HDF5's error stack.
   struct stat st {};
   if (stat(dir.c_str(), &st) != 0) {
-    throw std::runtime_error(OutputError(
+    throw OutputRefused(OutputError(
         final_path, fmt::format("directory '{}' does not exist ({})", dir, std::strerror(errno))));
   }
   if (!S_ISDIR(st.st_mode)) {
-    throw std::runtime_error(OutputError(final_path, fmt::format("'{}' is not a directory", dir)));
+    throw OutputRefused(OutputError(final_path, fmt::format("'{}' is not a directory", dir)));
   }
   if (access(dir.c_str(), W_OK | X_OK) != 0) {
-    throw std::runtime_error(OutputError(
+    throw OutputRefused(OutputError(
         final_path, fmt::format("directory '{}' is not writable ({})", dir, std::strerror(errno))));
   }
-  if (stat(final_path.c_str(), &st) == 0 && S_ISDIR(st.st_mode)) {
-    throw std::runtime_error(OutputError(final_path, "it is a directory"));
-  }
+  const std::string target = OutputTargetProblem(final_path);
+  if (!target.empty()) throw OutputRefused(OutputError(final_path, target));
 
   const std::string temp_path = TemporaryPathFor(final_path);
   const std::string what = fmt::format("file '{}'", temp_path);
@@ -329,10 +329,18 @@ std::unique_ptr<H5Output> CreateOutput(const std::string& final_path,
   // The file creation list is also the root group's creation list.
   CheckOk(H5Pset_obj_track_times(fcpl.get(), 0), final_path, what, "H5Pset_obj_track_times");
   Handle fapl = MakeFapl(final_path, what, true);
-  Handle file(H5Fcreate(temp_path.c_str(), H5F_ACC_TRUNC, fcpl.get(), fapl.get()), H5Fclose);
+  // Exclusive: the fresh name must not exist, and nothing planted there is followed.
+  Handle file(H5Fcreate(temp_path.c_str(), H5F_ACC_EXCL, fcpl.get(), fapl.get()), H5Fclose);
   if (!file.valid()) {
-    throw std::runtime_error(OutputError(
-        final_path, fmt::format("cannot create '{}': {}", temp_path, TakeHdf5Error())));
+    const std::string detail = TakeHdf5Error();
+    const size_t at = detail.find("errno = ");
+    const int err = at == std::string::npos ? 0 : std::atoi(detail.c_str() + at + 8);
+    if (!DescribeWriteErrno(err).empty()) {
+      throw WriteFailure(fmt::format("cannot write '{}' (creating '{}'): {}", final_path,
+                                     temp_path, DescribeWriteErrno(err)));
+    }
+    if (err != 0) throw OutputRefused(UnwritableOutputMessage(final_path, temp_path, err));
+    throw OutputRefused(OutputError(final_path, fmt::format("cannot create '{}': {}", temp_path, detail)));
   }
   return std::make_unique<H5OutputImpl>(final_path, temp_path, settings, std::move(file));
 }

@@ -2,8 +2,11 @@
 
 #include <fcntl.h>
 #include <sys/file.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
+#include <algorithm>
+#include <cctype>
 #include <cerrno>
 #include <cstring>
 #include <filesystem>
@@ -43,20 +46,130 @@ std::string ManifestText(const RunJournal::Identity& id) {
                      id.config_text, InputsText(id));
 }
 
-// Writes `text` to `path` atomically (common/atomic_file.h).
+// The exception for a failed write of `path`: WriteFailure (exit 1, "--resume once there is
+// room") when the system refused it for lack of room or a failing device, else a plain
+// runtime_error.
+[[noreturn]] void ThrowWriteError(const std::string& path, const std::string& what, int err) {
+  const std::string plain = DescribeWriteErrno(err);
+  if (!plain.empty()) throw WriteFailure(fmt::format("cannot write '{}' ({}): {}", path, what, plain));
+  throw std::runtime_error(fmt::format("{}: cannot write '{}': {}", path, what, std::strerror(err)));
+}
+
+// Writes `text` to `path` atomically (common/atomic_file.h), through a temporary file that
+// this call creates exclusively (a planted file or link under its name is never followed).
 void WriteAtomically(const std::string& path, const std::string& text) {
   const std::string temp = TemporaryPathFor(path);
-  {
-    std::ofstream out(temp, std::ios::binary | std::ios::trunc);
-    out << text;
-    out.flush();
-    if (!out) {
-      std::remove(temp.c_str());
-      throw std::runtime_error(fmt::format("{}: cannot write '{}'", path, temp));
+  const int fd = CreateExclusiveFile(temp);
+  if (fd < 0) ThrowWriteError(path, temp, errno);
+  size_t done = 0;
+  int err = 0;
+  while (done < text.size()) {
+    const ssize_t n = write(fd, text.data() + done, text.size() - done);
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) {
+      err = n < 0 ? errno : EIO;
+      break;
     }
+    done += static_cast<size_t>(n);
+  }
+  if (close(fd) != 0 && err == 0) err = errno;
+  if (err != 0) {
+    unlink(temp.c_str());
+    ThrowWriteError(path, temp, err);
   }
   const std::string failure = CommitAtomically(temp, path);
   if (!failure.empty()) throw std::runtime_error(fmt::format("{}: {}", path, failure));
+}
+
+// A unit name is "[s<seed>.]<kind><rest>" with a kind of kUnitKinds and characters of
+// [A-Za-z0-9_.-]; its file is "<name>.h5".
+constexpr const char* kUnitKinds[] = {"episodes.", "set.", "predictor.", "checkpoint"};
+
+bool IsUnitName(const std::string& name) {
+  for (char c : name) {
+    const bool ok = (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') || (c >= '0' && c <= '9') ||
+                    c == '_' || c == '.' || c == '-';
+    if (!ok) return false;
+  }
+  size_t at = 0;
+  if (name.size() > 2 && name[0] == 's' && std::isdigit(static_cast<unsigned char>(name[1]))) {
+    at = 1;
+    while (at < name.size() && std::isdigit(static_cast<unsigned char>(name[at]))) ++at;
+    if (at == name.size() || name[at] != '.') return false;
+    ++at;
+  }
+  for (const char* kind : kUnitKinds)
+    if (name.compare(at, std::strlen(kind), kind) == 0) return true;
+  return false;
+}
+
+bool IsUnitFileName(const std::string& name) {
+  constexpr char kExt[] = ".h5";
+  const size_t n = name.size(), e = sizeof kExt - 1;
+  return n > e && name.compare(n - e, e, kExt) == 0 && IsUnitName(name.substr(0, n - e));
+}
+
+// The journal's own entries: its three text files, its unit files (UnitPath's names) and
+// the temporaries of both. Everything else in a journal directory is someone else's.
+
+bool IsOwnEntry(const std::string& name) {
+  if (name == kManifest || name == kOwner || name == kToken) return true;
+  if (IsUnitFileName(name)) return true;
+  const size_t at = name.rfind(kTemporaryMarker);
+  if (at == std::string::npos || !IsTemporaryName(name)) return false;
+  const std::string base = name.substr(0, at);
+  return base == kManifest || base == kOwner || base == kToken || IsUnitFileName(base);
+}
+
+// The entries of `dir` that are not the journal's own, as "'name' (kind)": a file of the
+// journal's names that is not a regular file (a link, a directory) is someone else's too.
+std::vector<std::string> ForeignEntries(const std::string& dir) {
+  std::vector<std::string> foreign;
+  std::error_code ec;
+  for (fs::directory_iterator it(dir, ec), end; !ec && it != end; it.increment(ec)) {
+    const std::string name = it->path().filename().string();
+    const fs::file_status st = it->symlink_status(ec);
+    if (ec) break;
+    if (IsOwnEntry(name) && fs::is_regular_file(st)) continue;
+    const char* kind = fs::is_directory(st) ? "a directory"
+                       : fs::is_symlink(st) ? "a symbolic link"
+                       : fs::is_regular_file(st) ? "a file"
+                                                 : "a special file";
+    foreign.push_back(fmt::format("'{}' ({})", name, kind));
+  }
+  if (ec) foreign.push_back(fmt::format("(cannot list the directory: {})", ec.message()));
+  std::sort(foreign.begin(), foreign.end());
+  return foreign;
+}
+
+std::string ListSome(const std::vector<std::string>& items) {
+  constexpr size_t kShown = 4;
+  std::string text;
+  for (size_t i = 0; i < items.size() && i < kShown; ++i) text += (i ? ", " : "") + items[i];
+  if (items.size() > kShown) text += fmt::format(" and {} more", items.size() - kShown);
+  return text;
+}
+
+// Deletes the journal's own regular files in `dir` (never a link, a directory or another
+// name), then the directory if that emptied it. Returns the entries left, "" when none.
+std::string RemoveOwnEntries(const std::string& dir) {
+  std::error_code ec;
+  std::vector<fs::path> own;
+  for (fs::directory_iterator it(dir, ec), end; !ec && it != end; it.increment(ec)) {
+    const std::string name = it->path().filename().string();
+    const fs::file_status st = it->symlink_status(ec);
+    if (!ec && IsOwnEntry(name) && fs::is_regular_file(st)) own.push_back(it->path());
+  }
+  for (const fs::path& p : own) {
+    if (unlink(p.c_str()) != 0 && errno != ENOENT)
+      throw std::runtime_error(fmt::format("{}: cannot remove: {}", p.string(), std::strerror(errno)));
+  }
+  if (rmdir(dir.c_str()) == 0 || errno == ENOENT) return "";
+  const int err = errno;
+  const std::vector<std::string> foreign = ForeignEntries(dir);
+  if (foreign.empty())
+    throw std::runtime_error(fmt::format("{}: cannot remove: {}", dir, std::strerror(err)));
+  return ListSome(foreign);
 }
 
 std::string HostName() {
@@ -81,7 +194,8 @@ std::string DescribeOwner(const std::string& dir) {
 
 // Opens `dir` and takes its flock without waiting; -1 (errno set) when that fails.
 int TryLockDirectory(const std::string& dir) {
-  const int fd = open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+  // O_NOFOLLOW: a journal reached through a symbolic link is not one endocp made.
+  const int fd = open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_NOFOLLOW | O_CLOEXEC);
   if (fd < 0) return -1;
   if (flock(fd, LOCK_EX | LOCK_NB) != 0) {
     const int err = errno;
@@ -114,7 +228,13 @@ std::string FirstDifference(const std::string& a, const std::string& b) {
                          lb.substr(0, sp), lb.substr(sp + kDigits + 2), lb.substr(sp + 1, kDigits),
                          la.substr(sp + 1, kDigits));
     }
-    return fmt::format("the interrupted run has '{}', this one '{}'", la, lb);
+    // A line that one side lacks (the other reached its inputs or its end): say so rather
+    // than quote the header that follows the configuration.
+    const std::string header(kInputsHeader, sizeof kInputsHeader - 2);  // without '\n'
+    const auto quoted = [&](const std::string& l) {
+      return l == header || l == "(nothing)" ? std::string("no such line") : "'" + l + "'";
+    };
+    return fmt::format("the interrupted run has {}, this one {}", quoted(la), quoted(lb));
   }
 }
 
@@ -149,7 +269,13 @@ std::unique_ptr<RunJournal> RunJournal::Open(const std::string& output_path,
   // Two passes at most: a journal another run creates between our look and our rename is
   // handled as an existing one.
   for (int pass = 0; pass < 2; ++pass) {
-    if (fs::exists(j->dir_, ec)) {
+    const fs::file_status st = fs::symlink_status(j->dir_, ec);
+    if (fs::exists(st)) {
+      if (!fs::is_directory(st)) {
+        throw std::invalid_argument(fmt::format(
+            "'{}' exists and is {}, not a journal directory endocp made; move it away, then "
+            "rerun", j->dir_, fs::is_symlink(st) ? "a symbolic link" : "not a directory"));
+      }
       j->LockExisting();
       if (!resume) {
         throw std::invalid_argument(fmt::format(
@@ -161,39 +287,46 @@ std::unique_ptr<RunJournal> RunJournal::Open(const std::string& output_path,
       return j;
     }
     // The directory appears only with its manifest, its owner and its lock: built and
-    // locked under a temporary name, then renamed, so no other run can ever see it unlocked
-    // and a kill can never leave a journal without a manifest.
+    // locked under a fresh temporary name, then renamed, so no other run can ever see it
+    // unlocked and a kill can never leave a journal without a manifest. mkdir never
+    // follows a link and fails on any existing name.
     const std::string temp_dir = TemporaryPathFor(j->dir_);
-    fs::remove_all(temp_dir, ec);
-    if (!fs::create_directory(temp_dir, ec) && !ec) {
-      throw std::runtime_error(fmt::format("{}: cannot create the journal directory: it "
-                                           "appeared meanwhile", temp_dir));
+    if (mkdir(temp_dir.c_str(), 0777) != 0) {
+      const int err = errno;
+      if (!DescribeWriteErrno(err).empty()) ThrowWriteError(j->dir_, temp_dir, err);
+      throw std::runtime_error(UnwritableOutputMessage(output_path, temp_dir, err));
     }
-    if (ec) {
-      // Refused by the directory itself, whoever runs (root too: /proc, /sys, a read-only
-      // mount), so this names the output rather than the journal it was making.
-      const fs::path parent = fs::absolute(output_path).parent_path();
-      std::error_code exists_ec;
-      const bool missing = !fs::is_directory(parent, exists_ec);
-      throw std::runtime_error(fmt::format(
-          "'{}' cannot be written: directory '{}' {} (creating '{}': {})", output_path,
-          parent.string(), missing ? "does not exist" : "is not writable", temp_dir,
-          ec.message()));
-    }
+    // Until the rename, a failure removes what this call made (and only that).
+    struct Unmake {
+      const std::string& dir;
+      bool done = false;
+      ~Unmake() {
+        if (done) return;
+        try {
+          (void)RemoveOwnEntries(dir);
+        } catch (...) {  // nothing more can be done about a directory we cannot remove
+        }
+      }
+    } unmake{temp_dir};
     const int fd = TryLockDirectory(temp_dir);
     if (fd < 0) {
-      const std::string why = std::strerror(errno);
-      fs::remove_all(temp_dir, ec);
-      throw std::runtime_error(fmt::format("{}: cannot lock the journal directory: {}", temp_dir, why));
+      throw std::runtime_error(fmt::format("{}: cannot lock the journal directory: {}", temp_dir,
+                                           std::strerror(errno)));
     }
     j->lock_fd_ = fd;
     WriteAtomically(temp_dir + "/" + kManifest, ManifestText(identity));
     WriteAtomically(temp_dir + "/" + kOwner, OwnerText());
     const std::string failure = CommitAtomically(temp_dir, j->dir_);
-    if (failure.empty()) return j;
+    if (failure.empty()) {
+      unmake.done = true;
+      return j;
+    }
+    // CommitAtomically removed the temporary directory.
+    unmake.done = true;
     close(j->lock_fd_);
     j->lock_fd_ = -1;
-    if (!fs::exists(j->dir_, ec)) throw std::runtime_error(fmt::format("{}: {}", j->dir_, failure));
+    if (!fs::exists(fs::symlink_status(j->dir_, ec)))
+      throw std::runtime_error(fmt::format("{}: {}", j->dir_, failure));
   }
   throw std::runtime_error(fmt::format("{}: the journal directory keeps changing", j->dir_));
 }
@@ -236,16 +369,32 @@ void RunJournal::Reopen(const Identity& identity, const std::string& output_path
         "same options, input files and endocp, or delete '{}' to start again",
         what, difference, dir_));
   }
+  // Nothing in the directory may be someone else's: a resume deletes stale temporaries
+  // and, at the end, the journal's files, so it must know each entry is its own.
+  const std::vector<std::string> foreign = ForeignEntries(dir_);
+  if (!foreign.empty()) {
+    throw std::invalid_argument(fmt::format(
+        "--resume refused: '{}' holds {}, which endocp did not write there; move {} out of "
+        "the directory, then resume",
+        dir_, ListSome(foreign), foreign.size() == 1 ? "it" : "them"));
+  }
   resumed_ = true;
   // Under the lock, temporary files of writers that were killed are incomplete by
-  // definition: the units in flight, and the killed run's own output "<out>.tmp-<pid>".
+  // definition: the units in flight, and the killed run's own output "<out>.tmp-<pid>-…".
+  // Only regular files of those names go (a link or a directory is never endocp's).
   for (const auto& e : fs::directory_iterator(dir_)) {
-    if (IsTemporaryName(e.path().filename().string())) fs::remove(e.path(), ec);
+    if (IsTemporaryName(e.path().filename().string()) && e.is_regular_file(ec) &&
+        !e.is_symlink(ec)) {
+      fs::remove(e.path(), ec);
+    }
   }
   const fs::path out = fs::absolute(output_path);
-  const std::string stale = out.filename().string() + kTemporaryMarker;
+  const std::string out_name = out.filename().string();
   for (const auto& e : fs::directory_iterator(out.parent_path(), ec)) {
-    if (e.path().filename().string().rfind(stale, 0) == 0) fs::remove(e.path(), ec);
+    if (IsTemporaryNameFor(e.path().filename().string(), out_name) &&
+        fs::is_regular_file(e.symlink_status(ec))) {
+      fs::remove(e.path(), ec);
+    }
   }
   WriteAtomically(dir_ + "/" + kOwner, OwnerText());
 }
@@ -257,17 +406,14 @@ RunJournal::~RunJournal() {
 
 std::string RunJournal::UnitPath(const std::string& unit) const {
   const std::string name = unit_prefix_ + unit;
-  for (char c : name) {
-    const bool ok = (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') || (c >= '0' && c <= '9') ||
-                    c == '_' || c == '.' || c == '-';
-    if (!ok) throw std::invalid_argument("journal unit name '" + name + "' has a bad character");
-  }
+  if (!IsUnitName(name))
+    throw std::invalid_argument("journal unit name '" + name + "' is not one the journal knows");
   return dir_ + "/" + name + ".h5";
 }
 
 bool RunJournal::Has(const std::string& name) const {
   std::error_code ec;
-  return fs::is_regular_file(UnitPath(name), ec);
+  return fs::is_regular_file(fs::symlink_status(UnitPath(name), ec));
 }
 
 void RunJournal::WriteToken(const std::string& token) const {
@@ -293,12 +439,13 @@ std::unique_ptr<RunJournal> RunJournal::Attach(const std::string& output_path) {
   return j;
 }
 
-void RunJournal::Remove() {
+std::string RunJournal::Remove() {
   if (attached_) throw std::logic_error("RunJournal::Remove: the journal is another process's");
-  std::error_code ec;
-  fs::remove_all(dir_, ec);
-  if (ec) throw std::runtime_error(fmt::format("{}: cannot remove: {}", dir_, ec.message()));
+  const std::string left = RemoveOwnEntries(dir_);
   removed_ = true;
+  if (left.empty()) return "";
+  return fmt::format("'{}' was left in place: it holds {}, which endocp did not write there",
+                     dir_, left);
 }
 
 }  // namespace endocp

@@ -14,6 +14,12 @@
 // "owner.txt". A second run, or a --resume, of the same output while the owner lives is
 // refused and names the owner; the lock of a killed process is released by the kernel, so
 // a dead run never blocks a resume. Stale temporary files are deleted only under the lock.
+//
+// The journal deletes only what it made: its manifest, owner and token files, its unit
+// files (names of the kinds UnitPath accepts) and their temporaries, each only as a
+// regular file. A resume refuses a directory that holds anything else, naming it, and a
+// journal directory that is a symbolic link is refused before anything is read from it.
+// Temporary files are created exclusively under unpredictable names (common/atomic_file.h).
 #pragma once
 
 #include <cstdint>
@@ -52,8 +58,9 @@ class RunJournal {
   // a journal left by an earlier run is an error (std::invalid_argument: "rerun with
   // --resume or delete …"). With `resume`, an existing journal must have the same identity
   // (std::invalid_argument naming the first option, or the input file, that differs); a missing one is created (nothing to
-  // skip). Stale temporary files of killed writers are removed. std::runtime_error for
-  // I/O failures.
+  // skip). Stale temporary files of killed writers are removed. WriteFailure when the
+  // system refuses a write for lack of room (a full disk, a file-size limit), else
+  // std::runtime_error for I/O failures; a failed start leaves nothing behind.
   static std::unique_ptr<RunJournal> Open(const std::string& output_path,
                                           const Identity& identity, bool resume);
   // The journal of `output_path` that another process of the same run (MPI rank 0) holds:
@@ -68,8 +75,10 @@ class RunJournal {
 
   const std::string& directory() const { return dir_; }
   bool resumed() const { return resumed_; }  // an earlier run's journal was reopened
-  // Path of unit `name` ("[A-Za-z0-9_.-]+"), in the namespace set by set_unit_prefix; the
-  // unit is complete iff the file exists.
+  // Path of unit `name`, in the namespace set by set_unit_prefix; the unit is complete iff
+  // the file exists (a regular file, not a link). A name is "[s<digits>.]<kind>…" of the
+  // characters [A-Za-z0-9_.-], its kind one of "episodes.", "set.", "predictor.",
+  // "checkpoint"; any other name is std::invalid_argument.
   std::string UnitPath(const std::string& name) const;
   bool Has(const std::string& name) const;
   // Prepended to every unit name from now on (UnitPath, Has): one namespace of units per
@@ -80,9 +89,11 @@ class RunJournal {
   // the same token there, which it cannot if the directory it sees is not the holder's.
   void WriteToken(const std::string& token) const;
   bool ShowsToken(const std::string& token) const;
-  // Deletes the directory once the final output is committed (std::logic_error on an
-  // attached journal).
-  void Remove();
+  // Deletes the journal's own files (by name and kind: never a link, a directory or a file
+  // of another name) and then the directory, once the final output is committed
+  // (std::logic_error on an attached journal). Returns "" when the directory is gone, else a
+  // warning naming what someone else put there, which is left in place with the directory.
+  [[nodiscard]] std::string Remove();
 
  private:
   RunJournal() = default;

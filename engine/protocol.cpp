@@ -12,6 +12,7 @@
 
 #include "calibration/wasserstein.h"
 #include "common/enum_names.h"
+#include "common/machine.h"
 #include "common/stopwatch.h"
 #include "engine/batch.h"
 #include "engine/episode_set_reader.h"
@@ -63,6 +64,7 @@ void ProtocolSettings::Validate() const {
   if (!(run_ncp || run_bcp || run_icp || run_iscp || run_aci || !gamma_study.empty()))
     throw std::invalid_argument("no method selected");
   RequireIn(threads, kThreadsBounds, "ProtocolSettings.threads");
+  RequireThreadCount(threads, "ProtocolSettings.threads");
 }
 
 std::string GammaStudyName(double gamma) { return fmt::format("icp_gamma_{}", gamma); }

@@ -353,15 +353,18 @@ void WriteLstmModel(const LstmModel& model, int64_t location, const std::string&
 void SaveLstmModel(const LstmModel& model, const std::string& path, bool checksum) {
   model.Validate("SaveLstmModel");
   QuietHdf5();
+  const std::string target = OutputTargetProblem(path);
+  if (!target.empty()) Fail(path, "output", target);
   const std::string temp = TemporaryPathFor(path);
-  bool committed = false;
-  struct Cleanup {
+  bool created = false, committed = false;
+  struct Cleanup {  // removes only the temporary this call created
     const std::string& temp;
-    bool& committed;
+    const bool& created;
+    const bool& committed;
     ~Cleanup() {
-      if (!committed) std::remove(temp.c_str());
+      if (created && !committed) std::remove(temp.c_str());
     }
-  } cleanup{temp, committed};
+  } cleanup{temp, created, committed};
 
   {
     const std::string what = "file";
@@ -371,9 +374,11 @@ void SaveLstmModel(const LstmModel& model, const std::string& path, bool checksu
     CheckOk(H5Pset_libver_bounds(fapl.get(), H5F_LIBVER_V18, H5F_LIBVER_LATEST), path, what,
             "H5Pset_libver_bounds");
     CheckOk(h5::SetWriterAccess(fapl.get()), path, what, "H5Pset_fclose_degree/H5Pset_driver");
-    const hid_t fid = H5Fcreate(temp.c_str(), H5F_ACC_TRUNC, fcpl.get(), fapl.get());
+    // Exclusive: nothing planted under the fresh name is followed or truncated.
+    const hid_t fid = H5Fcreate(temp.c_str(), H5F_ACC_EXCL, fcpl.get(), fapl.get());
     if (fid < 0)
       Fail(path, "cannot create '" + temp + "'", TakeHdf5Error() + " (does the directory exist?)");
+    created = true;
     Handle file(fid, H5Fclose);
     WriteLstmModel(model, file.get(), path, checksum);
     CheckOk(H5Fflush(file.get(), H5F_SCOPE_GLOBAL), path, "file '" + temp + "'", "H5Fflush");

@@ -13,6 +13,7 @@
 #include <oneapi/tbb/partitioner.h>
 #include <oneapi/tbb/task_arena.h>
 
+#include "common/machine.h"
 #include "common/random.h"
 #include "common/stopwatch.h"
 #include "common/tsan_annotations.h"
@@ -204,6 +205,7 @@ void LstmTrainSettings::Validate() const {
   RequireIn(validation_fraction, kValidationFractionBounds, "LstmTrainSettings.validation_fraction");
   RequireIn(patience, kPatienceBounds, "LstmTrainSettings.patience");
   RequireIn(threads, kThreadsBounds, "LstmTrainSettings.threads");
+  RequireThreadCount(threads, "LstmTrainSettings.threads");
   RequireIn(gradient_chunks, kGradientChunksBounds, "LstmTrainSettings.gradient_chunks");
 }
 
@@ -212,13 +214,19 @@ struct LstmTrainer::Impl {
       : s(st), arena(st.threads > 0 ? st.threads : tbb::task_arena::automatic), episodes(source),
         ranks(processes != nullptr ? *processes : serial) {}
 
-  // Sizes Adam's moments (zero) and the batch-gradient buffers for num_params values.
+  // Sizes Adam's moments (zero) and the batch-gradient buffers for num_params values. A
+  // batch never holds more than the larger split's items, whatever batch_size says, so the
+  // buffers are bounded by the data (--batch 100000000 on 40 episodes sizes 40 sequences);
+  // every batch and chunk boundary is the same as with the full size.
   void InitOptimizer(int64_t num_params) {
+    const int64_t items = std::max<int64_t>(
+        1, static_cast<int64_t>(std::max(train_items.size(), validation_items.size())));
+    const int batch = static_cast<int>(std::min<int64_t>(s.batch_size, items));
     adam.m = Eigen::VectorXd::Zero(num_params);
     adam.v = Eigen::VectorXd::Zero(num_params);
     adam.step = 0;
     grad = Eigen::VectorXd::Zero(num_params);
-    const int chunks = std::min(s.gradient_chunks, s.batch_size);
+    const int chunks = std::min(s.gradient_chunks, batch);
     // Each chunk's column starts on a 64-byte boundary, as a vector of its own would: the
     // vectorised kernels that accumulate into it take another path for an unaligned head,
     // which would change the rounding.
@@ -229,7 +237,7 @@ struct LstmTrainer::Impl {
       chunk_grad = Eigen::MatrixXd::Zero(rows, chunks);
     }
     chunk_loss.assign(chunks, 0.0);
-    sequences.resize(s.batch_size);
+    sequences.resize(batch);
   }
 
   // The sequences of items b0 + [lo, hi) into sequences[lo, hi) (the part of the block

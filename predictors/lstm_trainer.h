@@ -32,7 +32,7 @@ struct LstmTrainSettings {
   int history = 0;                   // TBPTT segment length [steps]; 0 = whole episode
   int window_stride = 1;             // training prediction times every s steps [steps]
   int epochs = 40;                   // maximum passes over the training split
-  int batch_size = 16;               // agent-episodes per mini-batch
+  int batch_size = 16;               // agent-episodes per mini-batch (at most the split's)
   double learning_rate = 3e-3;       // Adam step size α in the first epoch
   double learning_rate_decay = 0.93; // α is multiplied by this after every epoch
   double beta1 = 0.9;                // Adam first-moment decay β₁
@@ -42,7 +42,7 @@ struct LstmTrainSettings {
   double validation_fraction = 0.1;  // share of episodes held out for early stopping
   int patience = 6;                  // epochs without validation improvement before stopping
   uint64_t seed = 1;                 // initialisation, split and shuffling
-  int threads = 0;                   // TBB threads; 0 = all cores (results do not depend on it)
+  int threads = 0;                   // TBB threads; 0 = all cores, at most MaxWorkerThreads() (results do not depend on it)
   int gradient_chunks = 8;           // fixed partition of each batch (the determinism unit)
   bool single_precision = true;      // network arithmetic in float (weights stay double); false = double
 

@@ -122,7 +122,7 @@ void WriteExport(const std::string& path, const Export& ex, const LstmTrainSetti
   h5::QuietHdf5();
   const std::string temp = TemporaryPathFor(path);
   {
-    h5::Handle file(H5Fcreate(temp.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT), H5Fclose);
+    h5::Handle file(H5Fcreate(temp.c_str(), H5F_ACC_EXCL, H5P_DEFAULT, H5P_DEFAULT), H5Fclose);
     if (!file.valid())
       throw std::runtime_error(fmt::format("{}: cannot create '{}': {}", path, temp, h5::TakeHdf5Error()));
     Writer w(path, file.get());

@@ -104,7 +104,7 @@ def test_bad_input_raises_with_the_programs_message(options, error, tmp_path, mo
     assert status == (2 if error is ValueError else 1)
     with pytest.raises(error) as e:
         endocp.simulate(dict(options, episodes=3), progress=False)
-    pid = re.compile(r"tmp-[0-9]+")  # a temporary name holds the process id
+    pid = re.compile(r"tmp-[0-9]+-[0-9a-f]{16}")  # a temporary name: the pid and 64 random bits
     assert pid.sub("tmp-PID", str(e.value)) == pid.sub("tmp-PID", want)
     assert os.listdir(tmp_path) == []  # nothing half-written, by either
 

@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cstdint>
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
 #include <iterator>
 #include <string>
@@ -121,6 +122,24 @@ TEST_F(Hdf5WriteDriver, WritesTheSameBytesAsSec2) {
     EXPECT_TRUE(a == b) << "sizes " << a.size() << " and " << b.size() << ", first difference at byte "
                         << first;
   }
+}
+
+// A file the driver creates is never reached through a symbolic link, with or without
+// H5F_ACC_EXCL: a link planted under the name (issue 29: endocp had overwritten the link's
+// target with HDF5 bytes) makes the create fail and the target keeps its bytes.
+TEST_F(Hdf5WriteDriver, CreatingThroughAPlantedLinkFailsAndLeavesItsTarget) {
+  h5::QuietHdf5();
+  { std::ofstream(Path("victim"), std::ios::binary) << "the victim's bytes"; }
+  std::filesystem::create_symlink(Path("victim"), Path("planted.h5"));
+  for (unsigned flags : {H5F_ACC_TRUNC, H5F_ACC_EXCL}) {
+    const hid_t fapl = Fapl(true);
+    const hid_t file = H5Fcreate(Path("planted.h5").c_str(), flags, H5P_DEFAULT, fapl);
+    H5Pclose(fapl);
+    EXPECT_LT(file, 0) << "flags " << flags;
+    if (file >= 0) H5Fclose(file);
+  }
+  EXPECT_EQ(ReadAll(Path("victim")), "the victim's bytes");
+  EXPECT_TRUE(std::filesystem::is_symlink(Path("planted.h5")));
 }
 
 TEST_F(Hdf5WriteDriver, FilesItWroteReadBackWithTheDefaultDriver) {

@@ -74,7 +74,7 @@ class CheckpointWriter : public test::ScratchDirTest {
     if (o.cancelled) return o;  // the output is dropped uncommitted, the journal stays
     checkpointed.Finish();
     output->Commit();
-    journal->Remove();
+    EXPECT_EQ(journal->Remove(), "");
     return o;
   }
 
@@ -120,7 +120,7 @@ TEST_F(CheckpointWriter, AStrayTemporaryAndATruncatedUnitAreRedoneToTheSameBytes
   const std::string parts = Path("x.h5.parts");
   // A killed writer's half-written unit beyond the committed ones (the reopened journal
   // deletes it; tests/engine/test_journal.cpp checks that) ...
-  const std::string stray = parts + "/episodes.32.h5" + std::string(kTemporaryMarker) + "4000000";
+  const std::string stray = parts + "/episodes.32.h5" + std::string(kTemporaryMarker) + "4000000-0123456789abcdef";
   ASSERT_TRUE(IsTemporaryName(fs::path(stray).filename().string()));
   { std::ofstream(stray, std::ios::binary) << "HDF\x89 half a unit"; }
   // ... and unit 8, committed, then cut to half its size (a damaged disk, a bad copy).

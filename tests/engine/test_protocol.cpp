@@ -145,7 +145,7 @@ std::string RunToFile(const ProtocolSettings& s, const std::string& path, Protoc
   ProtocolResult r = RunProtocol(s, *journal, *output, {}, nullptr);
   EXPECT_FALSE(r.cancelled);
   output->Commit();
-  journal->Remove();
+  EXPECT_EQ(journal->Remove(), "");
   if (out) *out = std::move(r);
   return path;
 }
@@ -373,7 +373,7 @@ TEST_F(Protocol, AnInterruptedRunResumesToTheSameBytes) {
       EXPECT_GT(r.units_resumed, 0);
     }
     output->Commit();
-    journal->Remove();
+    EXPECT_EQ(journal->Remove(), "");
     break;
   }
   EXPECT_GE(interruptions, 3);

@@ -11,9 +11,11 @@
 
 #include <fmt/format.h>
 
+#include "common/machine.h"
 #include "engine/batch.h"
 #include "engine/episode_sets.h"
 #include "engine/h5_output.h"
+#include "tools/endocp/console.h"
 #include "tools/endocp/commands.h"
 #include "tools/endocp/config_registry.h"
 #include "tools/endocp/output_mode.h"
@@ -192,8 +194,8 @@ std::function<int()> RegisterBench(CLI::App& app) {
   reg->Add("ipopt-episodes", o.ipopt_episodes, "Episodes per measurement with ipopt (slow)")
       ->check(Within(Bounds::Above(0)));
   reg->Add("solvers", o.solvers, "Solvers to measure, in order");
-  reg->Add("threads", o.threads, "Thread counts to measure (integers)")
-      ->check(Within(Bounds::Closed(1, 256)));
+  reg->Add("threads", o.threads, "Thread counts to measure (integers, at most 4 x the usable cores)")
+      ->check(Within(Bounds::AtLeast(1)));
   reg->Add("seed", o.episode.seed, "Run seed (every measurement runs the same episodes)");
   reg->AddFlag("write", o.write, "Also stream every episode to an HDF5 file in --scratch");
   reg->AddFlag("compare-checksum", o.compare_checksum,
@@ -219,6 +221,11 @@ std::function<int()> RegisterBench(CLI::App& app) {
     PredictorSettings predictor;
 
     if (o.compare_checksum && !o.write) throw UsageError("--compare-checksum needs --write");
+    for (const int t : o.threads) {
+      if (t > MaxWorkerThreads())
+        reg->Refuse(&o.threads, fmt::format("{} threads: at most 4 x the {} usable cores = {}", t,
+                                            UsableCores(), MaxWorkerThreads()));
+    }
     const CommandOutput console(o.output);
     std::vector<Row> rows;
     const std::vector<bool> checksums =
@@ -241,7 +248,7 @@ std::function<int()> RegisterBench(CLI::App& app) {
               writer = out->BeginSet("/", MakeSetInfo(es, "endocp bench"));
             }
             if (console.progress())
-              fmt::print(stderr, "bench: {} at {} thread(s), {} episodes{} ...\n", name, b.threads,
+              PrintErr("bench: {} at {} thread(s), {} episodes{} ...\n", name, b.threads,
                          b.num_episodes,
                          o.write ? (checksum ? ", writing with checksums" : ", writing without")
                                  : "");

@@ -33,6 +33,12 @@ std::function<int()> RegisterPlot(CLI::App& app);
 
 std::string LibraryVersions();
 
+// Refuses, as a UsageError (exit 2) naming `option`, an output path that exists and is not
+// a regular file (a device, a FIFO, a directory, a symbolic link) or that is one of
+// `inputs` under any name (the same device and inode). Commands call it before any work.
+void CheckOutputPath(const char* option, const std::string& out,
+                     const std::vector<std::string>& inputs = {});
+
 // "A:B", "A:" (to the end) or "" (everything) → [begin, end), end = −1 for "to the end".
 // A malformed or empty range is a UsageError naming `option`.
 void ParseEpisodeRange(const std::string& text, const char* option, int64_t& begin,
@@ -59,6 +65,10 @@ void FillBuildProvenance(RunProvenance& provenance);
 std::unique_ptr<RunJournal> OpenJournal(const std::string& out, const std::string& config_toml,
                                         bool resume,
                                         const std::vector<RunJournal::InputFile>& inputs = {});
+
+// RunJournal::Remove, with its warning (someone else's files left in the directory) on
+// stderr.
+void RemoveJournal(RunJournal& journal);
 
 // Creates the output file (an unwritable path is a UsageError: exit 2) and writes the run
 // provenance: version, commit, the effective configuration, library versions and seed, and

@@ -15,6 +15,7 @@
 #include "engine/h5_output.h"
 #include "tools/endocp/commands.h"
 #include "tools/endocp/config_file.h"
+#include "tools/endocp/console.h"
 #include "tools/endocp/processes.h"
 
 namespace endocp::cli {
@@ -58,25 +59,43 @@ std::vector<std::string> HoistConfig(int argc, char** argv) {
 int Fail(const endocp::Collective& ranks, const std::string& command, const char* kind,
          const char* what, int code, bool agreed) {
   if (!ranks.distributed()) {
-    fmt::print(stderr, "{}: {}: {}\n", command, kind, what);
+    endocp::cli::PrintErr("{}: {}: {}\n", command, kind, what);
     return code;
   }
   if (agreed || ranks.operations() == 0) {
-    if (ranks.rank() == 0) fmt::print(stderr, "{}: {}: {}\n", command, kind, what);
+    if (ranks.rank() == 0) endocp::cli::PrintErr("{}: {}: {}\n", command, kind, what);
     return code;
   }
-  fmt::print(stderr, "{} ({}): {}: {}\n", command, ranks.Describe(), kind, what);
+  endocp::cli::PrintErr("{} ({}): {}: {}\n", command, ranks.Describe(), kind, what);
   std::fflush(stderr);
   endocp::AbortProcesses(ranks, code);
 }
 
+// The exit status of a command that returned `code`: 1 instead of 0 when what it printed on
+// stdout did not all arrive there (a full device, a closed pipe), naming the cause.
+int CheckedExit(const std::string& command, int code) {
+  std::string why;
+  if (endocp::cli::StdoutWritten(&why)) return code;
+  endocp::cli::PrintErr("{}: failed: cannot write to standard output: {}\n", command, why);
+  return code == 0 ? 1 : code;
+}
+
+int RunCommand(int argc, char** argv, std::string& command);
+
 int main(int argc, char** argv) {
+  std::string command = "endocp";
+  const int code = RunCommand(argc, argv, command);
+  return CheckedExit(command, code);
+}
+
+// Parses the command line and runs the command; `command` becomes "endocp <name>".
+int RunCommand(int argc, char** argv, std::string& command) {
   endocp::DisableHdf5CloseAtExit();
   std::unique_ptr<endocp::Collective> processes;
   try {
     processes = endocp::StartProcesses(&argc, &argv);
   } catch (const std::exception& e) {
-    fmt::print(stderr, "endocp: error: {}\n", e.what());
+    endocp::cli::PrintErr("endocp: error: {}\n", e.what());
     return 2;
   }
   endocp::cli::SetProcesses(processes.get());
@@ -112,7 +131,6 @@ int main(int argc, char** argv) {
   std::vector<std::string> args = HoistConfig(argc, argv);
   std::vector<const char*> cargs{argv[0]};
   for (const std::string& a : args) cargs.push_back(a.c_str());
-  std::string command = "endocp";
   try {
     app.parse(static_cast<int>(cargs.size()), const_cast<char**>(cargs.data()));
     for (const CLI::App* sub : app.get_subcommands()) command += " " + sub->get_name();
@@ -134,21 +152,23 @@ int main(int argc, char** argv) {
     return Fail(ranks, command, e.code == 2 ? "error" : "failed", e.what(), e.code, true);
   } catch (const endocp::cli::UsageError& e) {
     return Fail(ranks, command, "error", e.what(), 2, false);
+  } catch (const endocp::OutputRefused& e) {
+    return Fail(ranks, command, "error", e.what(), 2, false);
   } catch (const std::invalid_argument& e) {
     return Fail(ranks, command, "error", e.what(), 2, false);
   } catch (const endocp::DamagedData& e) {
     if (ranks.distributed()) return Fail(ranks, command, "failed", e.what(), 1, false);
-    fmt::print(stderr, "{}: failed: {}\n", command, e.what());
+    endocp::cli::PrintErr("{}: failed: {}\n", command, e.what());
     if (std::strstr(e.what(), ".parts/") != nullptr) {
-      fmt::print(stderr, "{}: that unit of the journal is damaged: delete it, then run the same "
+      endocp::cli::PrintErr("{}: that unit of the journal is damaged: delete it, then run the same "
                          "command with --resume again to redo its work\n", command);
     }
     return 1;
   } catch (const endocp::WriteFailure& e) {
     if (ranks.distributed()) return Fail(ranks, command, "failed", e.what(), 1, false);
-    fmt::print(stderr, "{}: failed: {}\n", command, e.what());
+    endocp::cli::PrintErr("{}: failed: {}\n", command, e.what());
     if (command != "endocp calibrate" && command != "endocp bench" && command != "endocp merge") {
-      fmt::print(stderr, "{}: the completed work is kept in <out>.parts/; once there is room, "
+      endocp::cli::PrintErr("{}: the completed work is kept in <out>.parts/; once there is room, "
                          "run the same command again with --resume to continue\n", command);
     }
     return 1;

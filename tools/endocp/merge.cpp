@@ -6,7 +6,9 @@
 
 #include <fmt/format.h>
 
+#include "common/machine.h"
 #include "engine/shard_merge.h"
+#include "tools/endocp/console.h"
 #include "tools/endocp/commands.h"
 #include "tools/endocp/progress.h"
 #include "tools/endocp/validators.h"
@@ -42,13 +44,17 @@ std::function<int()> RegisterMerge(CLI::App& app) {
       ->check(CLI::ExistingFile);
   sub->add_option("--out", opts->out, "Merged HDF5 file; written to a temporary name, renamed "
                   "when complete")->required();
-  sub->add_option("--threads", opts->threads, "Threads that compress; 0 = all cores (the file "
+  sub->add_option("--threads", opts->threads, "Threads that compress; 0 = all cores, at most 4 x the usable cores (the file "
                   "does not depend on it)")
       ->check(Within(Bounds::AtLeast(0)));
   sub->add_flag("--no-progress", opts->no_progress, "Do not print progress");
 
   return [opts]() -> int {
     const MergeOptions& o = *opts;
+    if (o.threads > MaxWorkerThreads())
+      throw UsageError(fmt::format("--threads {}: at most 4 x the {} usable cores = {}", o.threads,
+                                   UsableCores(), MaxWorkerThreads()));
+    CheckOutputPath("--out", o.out, o.shards);
     ShardMergePlan plan;
     try {
       plan = PlanShardMerge(o.shards);
@@ -68,7 +74,7 @@ std::function<int()> RegisterMerge(CLI::App& app) {
       progress.Finish();
     }
     if (result.cancelled) {
-      fmt::print(stderr, "endocp merge: interrupted; nothing written to {}\n", o.out);
+      PrintErr("endocp merge: interrupted; nothing written to {}\n", o.out);
       return 130;
     }
     fmt::print("endocp merge: {} episodes from {} shard{} -> {}\n", plan.episodes,

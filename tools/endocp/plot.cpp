@@ -18,6 +18,7 @@
 
 #include <fmt/format.h>
 
+#include "tools/endocp/console.h"
 #include "tools/endocp/commands.h"
 #include "tools/endocp/output_mode.h"
 #include "tools/endocp/report_tool.h"
@@ -212,7 +213,7 @@ std::function<int()> RegisterPlot(CLI::App& app) {
     if (status != 0 && created && std::filesystem::is_empty(dir, ec)) std::filesystem::remove(dir, ec);
     if (status == 1 || status == 2) return status;  // the tool named the file, option or dataset
     if (status != 0) {
-      fmt::print(stderr, "endocp plot: failed: the plot tool ({} {}) {}\n", python.path, script,
+      PrintErr("endocp plot: failed: the plot tool ({} {}) {}\n", python.path, script,
                  status < 0 ? "did not finish" : fmt::format("exited with status {}", status));
       return 1;
     }

@@ -58,7 +58,7 @@ std::unique_ptr<RunJournal> OpenRunJournal(const std::string& out, const std::st
   for (int r = 0; r < ranks.size(); ++r)
     if (seen[r] != "1") blind += fmt::format("{}{}", blind.empty() ? "" : ", ", r);
   if (blind.empty()) return journal;
-  if (ranks.rank() == 0 && !journal->resumed()) journal->Remove();  // it holds nothing yet
+  if (ranks.rank() == 0 && !journal->resumed()) RemoveJournal(*journal);  // it holds nothing yet
   throw AgreedError(
       2, fmt::format("--out: the ranks do not share the journal directory '{}': rank(s) {} of {} "
                      "do not see the file 'ranks.txt' that rank 0 wrote there, so their work would be "

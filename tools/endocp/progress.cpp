@@ -4,6 +4,8 @@
 
 #include <fmt/format.h>
 
+#include "tools/endocp/console.h"
+
 namespace endocp::cli {
 
 Progress::Progress(std::string label, int64_t total, bool enabled)
@@ -25,16 +27,16 @@ void Progress::Update(int64_t done, const std::string& extra) {
                   total_, 100.0 * done / std::max<int64_t>(total_, 1), rate, elapsed, eta,
                   extra.empty() ? "" : "  ", extra);
   if (tty_) {
-    fmt::print(stderr, "\r\033[K{}", line);
+    PrintErr("\r\033[K{}", line);
   } else {
-    fmt::print(stderr, "[progress] {}\n", line);
+    PrintErr("[progress] {}\n", line);
   }
   std::fflush(stderr);
   printed_ = true;
 }
 
 void Progress::Finish() {
-  if (enabled_ && tty_ && printed_) fmt::print(stderr, "\n");
+  if (enabled_ && tty_ && printed_) PrintErr("\n");
 }
 
 }  // namespace endocp::cli

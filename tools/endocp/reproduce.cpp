@@ -11,6 +11,7 @@
 #include "engine/h5_output.h"
 #include "engine/journal.h"
 #include "engine/protocol.h"
+#include "tools/endocp/console.h"
 #include "tools/endocp/commands.h"
 #include "tools/endocp/config_file.h"
 #include "tools/endocp/config_registry.h"
@@ -324,7 +325,7 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
            "Method aci: radius [m] before any error is observed or while alpha <= 0");
   RegisterLstmOptions(*reg, ps.train, "train-");
   reg->Add("threads", ps.threads, Protocol::kThreadsBounds,
-           "Worker threads; 0 = all cores (results do not depend on it)", false);
+           "Worker threads; 0 = all cores, at most 4 x the usable cores (results do not depend on it)", false);
   reg->Add("out", o.out, "Run file (HDF5); written to a temporary name, renamed when complete",
            false);
   reg->Add("deflate", ps.storage.deflate_level, H5Settings::kDeflateLevelBounds,
@@ -381,6 +382,7 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
       return 0;
     }
 
+    CheckOutputPath("--out", o.out);
     const CommandOutput console(o.output);
     const std::string config = reg->ToToml("reproduce", true);
     // Under mpirun every rank runs the protocol alike, each set in blocks over the ranks and
@@ -442,7 +444,7 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
     }
     if (results.back().cancelled && ranks.rank() != 0) return 130;
     if (results.back().cancelled) {
-      fmt::print(stderr,
+      PrintErr(
                  "endocp reproduce: interrupted during {}{}; nothing written to {}; the completed "
                  "episode sets and predictors are kept in {}: add --resume to the same command "
                  "to continue\n",
@@ -460,7 +462,7 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
       if (ranks.rank() == 0) {
         try {
           output->Commit();
-          journal->Remove();
+          RemoveJournal(*journal);
         } catch (const std::exception& e) {
           failure = e.what();
         }
@@ -469,7 +471,7 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
       if (ranks.rank() != 0) return 0;  // the tables and the report are rank 0's
     } else {
       output->Commit();
-      journal->Remove();
+      RemoveJournal(*journal);
     }
     int64_t simulated = 0, resumed = 0;
     double training = 0, wall = 0;

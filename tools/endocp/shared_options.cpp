@@ -70,7 +70,8 @@ void RegisterLstmOptions(ConfigRegistry& reg, LstmTrainSettings& train, const st
           "Train on prediction times every S steps");
   reg.Add(p + "epochs", train.epochs, Train::kEpochsBounds, "Maximum epochs");
   reg.Add(p + "batch", train.batch_size, Train::kBatchSizeBounds,
-          "Mini-batch size [agent-episodes]");
+          "Mini-batch size [agent-episodes]; a batch holds at most the training split's "
+          "agent-episodes, which bounds its memory");
   reg.Add(p + "lr", train.learning_rate, Train::kLearningRateBounds,
           "Adam learning rate of the first epoch");
   reg.Add(p + "lr-decay", train.learning_rate_decay, Train::kLearningRateDecayBounds,

@@ -9,6 +9,7 @@
 #include <fmt/format.h>
 #include <oneapi/tbb/version.h>
 
+#include "common/atomic_file.h"
 #include "common/stopwatch.h"
 #include "engine/batch.h"
 #include "engine/checkpoint_writer.h"
@@ -16,6 +17,7 @@
 #include "engine/journal.h"
 #include "engine/shard_merge.h"
 #include "engine/h5_output.h"
+#include "tools/endocp/console.h"
 #include "tools/endocp/commands.h"
 #include "tools/endocp/config_registry.h"
 #include "tools/endocp/output_mode.h"
@@ -254,7 +256,7 @@ int SimulateDistributed(SimulateOptions& o, RunJournal& journal, EpisodeSetInfo 
   }
   if (AgreeOnOutcome(failure, cancelled)) {
     if (ranks.rank() == 0)
-      fmt::print(stderr,
+      PrintErr(
                  "endocp simulate: interrupted; nothing written to {}; the completed units are "
                  "kept in {}: run the same mpirun command with --resume to continue\n",
                  o.out, journal.directory());
@@ -300,7 +302,7 @@ int SimulateDistributed(SimulateOptions& o, RunJournal& journal, EpisodeSetInfo 
       } else {
         writer->Finish();
         output->Commit();
-        journal.Remove();
+        RemoveJournal(journal);
         result.metrics = merged.metrics;
       }
       result.metrics.solve_time_s = solve_time;
@@ -364,9 +366,16 @@ std::unique_ptr<RunJournal> OpenJournal(const std::string& out, const std::strin
                                         const std::vector<RunJournal::InputFile>& inputs) {
   try {
     return RunJournal::Open(out, {CodeVersion(), config_toml, inputs}, resume);
+  } catch (const WriteFailure&) {
+    throw;  // no room: exit 1, as for every refused write
   } catch (const std::runtime_error& e) {
     throw UsageError(std::string("--out: ") + e.what());  // e.g. a missing directory, exit 2
   }
+}
+
+void RemoveJournal(RunJournal& journal) {
+  const std::string left = journal.Remove();
+  if (!left.empty()) Warn(left);
 }
 
 std::function<int()> RegisterSimulate(CLI::App& app) {
@@ -386,7 +395,7 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
   reg->Add("episodes", o.batch.num_episodes, BatchSettings::kNumEpisodesBounds,
            "Number of episodes E to simulate");
   reg->Add("threads", o.batch.threads, BatchSettings::kThreadsBounds,
-           "Worker threads; 0 = all cores (results do not depend on it)", false);
+           "Worker threads; 0 = all cores, at most 4 x the usable cores (results do not depend on it)", false);
   reg->Add("set-id", episode.set_id, "Episode-set id, part of every episode's seed");
   reg->AddChoice("predictor", o.predictor.kind,
                  {PredictorKind::kConstantVelocity, PredictorKind::kLstm},
@@ -464,6 +473,10 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
       return 0;
     }
 
+    CheckOutputPath("--out", o.out,
+                    o.predictor.kind == PredictorKind::kLstm && !o.predictor.model_path.empty()
+                        ? std::vector<std::string>{o.predictor.model_path}
+                        : std::vector<std::string>{});
     const CommandOutput console(o.output);
     try {
       LoadPredictorModel(o.predictor);  // once; every worker shares the weights
@@ -520,7 +533,7 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
     batch.first_episode = begin + replayed;
     // A unit damaged after its commit is never replayed: say so, and simulate it again.
     if (!damaged.empty())
-      fmt::print(stderr, "endocp simulate: warning: {}; that unit and the ones after it are "
+      PrintErr("endocp simulate: warning: {}; that unit and the ones after it are "
                          "simulated again\n", damaged);
     if (journal->resumed())
       fmt::print("resuming: {} of {} episodes read back from {}\n", replayed, episodes,
@@ -539,7 +552,7 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
       progress.Finish();
     }
     if (result.cancelled) {
-      fmt::print(stderr,
+      PrintErr(
                  "endocp simulate: interrupted after {} of {} episodes; nothing written to {}; "
                  "the completed checkpoints are kept in {}: add --resume to the same command "
                  "to continue\n",
@@ -549,7 +562,7 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
     }
     checkpointed.Finish();
     output->Commit();
-    journal->Remove();
+    RemoveJournal(*journal);
     result.metrics = totals;  // every episode of the file; throughput stays this invocation's
     if (console.tables()) PrintSummary(o, result, o.out, shard);
     nlohmann::ordered_json doc = SimulateJson(result, es.num_agents(), ToString(o.solver.kind),

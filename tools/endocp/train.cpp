@@ -12,6 +12,7 @@
 #include "predictors/lstm_model.h"
 #include "predictors/lstm_trainer.h"
 #include "predictors/predictor.h"
+#include "tools/endocp/console.h"
 #include "tools/endocp/commands.h"
 #include "tools/endocp/config_registry.h"
 #include "tools/endocp/output_mode.h"
@@ -110,7 +111,7 @@ std::function<int()> RegisterTrain(CLI::App& app) {
   reg->Add("horizon", train.horizon, LstmTrainSettings::kHorizonBounds,
            "Prediction horizon H of the roll-out loss and the table [steps]");
   reg->Add("threads", train.threads, LstmTrainSettings::kThreadsBounds,
-           "Threads; 0 = all cores (the weights do not depend on it)", false);
+           "Threads; 0 = all cores, at most 4 x the usable cores (the weights do not depend on it)", false);
   reg->Add("cache-mb", o.cache_mb, "Memory for episodes kept after their first read [MiB]", false)
       ->check(Within(Bounds::AtLeast(0)));
   RegisterChecksumOption(*reg, o.no_checksum);
@@ -130,6 +131,7 @@ std::function<int()> RegisterTrain(CLI::App& app) {
       fmt::print("{}", reg->ToToml("train", false));
       return 0;
     }
+    CheckOutputPath("--out", o.out, o.data.paths);
     const CommandOutput console(o.output);
     TrainingDataSettings& data = o.data;
     data.cache_bytes = o.cache_mb << 20;
@@ -209,7 +211,7 @@ std::function<int()> RegisterTrain(CLI::App& app) {
     if (progress) progress->Finish();
     if (result.cancelled) {
       if (ranks.rank() != 0) return 130;
-      fmt::print(stderr,
+      PrintErr(
                  "endocp train: interrupted after {} epochs; no model written to {}; add "
                  "--resume to the same command to continue from the last completed epoch\n",
                  result.epochs.size(), o.out);
@@ -230,7 +232,7 @@ std::function<int()> RegisterTrain(CLI::App& app) {
       if (ranks.rank() == 0) {
         try {
           SaveLstmModel(*result.model, o.out, !o.no_checksum);
-          journal->Remove();
+          RemoveJournal(*journal);
         } catch (const std::exception& e) {
           failure = e.what();
         }
@@ -239,7 +241,7 @@ std::function<int()> RegisterTrain(CLI::App& app) {
       if (ranks.rank() != 0) return 0;  // the tables are rank 0's
     } else {
       SaveLstmModel(*result.model, o.out, !o.no_checksum);
-      journal->Remove();
+      RemoveJournal(*journal);
     }
     fmt::print("model written to {}\n", o.out);
 

@@ -10,7 +10,19 @@
 
 #include <fmt/format.h>
 
+#include "common/atomic_file.h"
+#include "tools/endocp/commands.h"
+
 namespace endocp::cli {
+
+void CheckOutputPath(const char* option, const std::string& out,
+                     const std::vector<std::string>& inputs) {
+  std::string problem = OutputTargetProblem(out);
+  for (size_t i = 0; i < inputs.size() && problem.empty(); ++i)
+    problem = SameFileProblem(out, inputs[i]);
+  if (!problem.empty()) throw UsageError(fmt::format("{}: {}; nothing was written", option, problem));
+}
+
 namespace {
 
 // The whole text as a double; false if it is not a number.

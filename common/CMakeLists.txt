@@ -5,6 +5,7 @@
 add_library(endocp_common
   atomic_file.cpp
   bounds.cpp
+  hdf5_storage_check.cpp
   hdf5_write_driver.cpp
   machine.cpp
 )

@@ -55,8 +55,12 @@ class Handle {
 // silences it for its calling thread and reports errors through exceptions instead.
 inline void QuietHdf5() { H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr); }
 
-// What TakeHdf5Error returns when a chunk failed its Fletcher-32 check on read.
+// What TakeHdf5Error returns when a chunk failed its Fletcher-32 check on read, and when
+// metadata (an object header, with a compact dataset's values or an object's attributes
+// and links in it) failed its checksum.
 inline constexpr char kChecksumMismatch[] = "checksum mismatch (the file is damaged)";
+inline constexpr char kMetadataChecksumMismatch[] =
+    "metadata checksum mismatch (the file is damaged)";
 
 using endocp::DamagedData;  // common/atomic_file.h
 
@@ -68,6 +72,7 @@ inline std::string TakeHdf5Error() {
   struct Found {
     std::string innermost;
     bool checksum = false;
+    bool metadata = false;
   } found;
   H5Ewalk2(
       H5E_DEFAULT, H5E_WALK_UPWARD,
@@ -75,32 +80,64 @@ inline std::string TakeHdf5Error() {
         auto* f = static_cast<Found*>(data);
         if (err->desc == nullptr) return 0;
         if (n == 0) f->innermost = err->desc;
-        if (std::string(err->desc).find("Fletcher32 checksum") != std::string::npos)
-          f->checksum = true;
+        const std::string desc = err->desc;
+        if (desc.find("Fletcher32 checksum") != std::string::npos) f->checksum = true;
+        if (desc.find("incorrect metadata checksum") != std::string::npos) f->metadata = true;
         return 0;
       },
       &found);
   H5Eclear2(H5E_DEFAULT);
   if (found.checksum) return kChecksumMismatch;
+  if (found.metadata) return kMetadataChecksumMismatch;
   return found.innermost.empty() ? std::string("unknown HDF5 error") : found.innermost;
 }
 
-// Throws DamagedData "<file>: <what>: checksum mismatch ..." if `detail` (from
+// Throws DamagedData "<file>: <what>: [metadata ]checksum mismatch ..." if `detail` (from
 // TakeHdf5Error) is a checksum failure; does nothing otherwise.
 inline void ThrowIfDamaged(const std::string& file, const std::string& what,
                            const std::string& detail) {
-  if (detail == kChecksumMismatch) throw DamagedData(file + ": " + what + ": " + detail);
+  if (detail == kChecksumMismatch || detail == kMetadataChecksumMismatch)
+    throw DamagedData(file + ": " + what + ": " + detail);
 }
 
-// Sets `dcpl` to store a fixed-size dataset of `dims` as one chunk with the Fletcher-32
-// filter, so a written-once dataset carries a checksum too. An empty or scalar dataset
-// stays contiguous: it stores no data to check (and HDF5 refuses a chunk larger than a
-// zero-length dimension). Returns false if HDF5 refused.
-inline bool SetWholeDatasetChecksum(hid_t dcpl, const hsize_t* dims, int rank) {
+// Keeps an object's attributes (and, for a group or the file's root, its links) in its
+// object header instead of in a fractal heap: version-2 object headers carry a checksum
+// that libhdf5 checks on every read, while a fractal heap's blocks carry none, so a flipped
+// byte there changed an attribute's value or a dataset's name without an error. An
+// attribute too large for a header message (64 KiB) still goes to dense storage: libhdf5
+// moves it there itself. `cpl` is a file, group or dataset creation list. Returns false if
+// HDF5 refused.
+inline bool SetCompactMetadata(hid_t cpl, bool links) {
+  constexpr unsigned kMaxCompact = 65535;  // the largest count libhdf5 accepts
+  if (H5Pset_attr_phase_change(cpl, kMaxCompact, 0) < 0) return false;
+  return !links || H5Pset_link_phase_change(cpl, kMaxCompact, 0) >= 0;
+}
+
+// The largest written-once dataset kept inside its object header (compact layout).
+inline constexpr size_t kCompactDatasetBytes = size_t{16} << 10;
+
+// Sets `dcpl` for a dataset of `dims` with elements of `element_bytes` that is written
+// once, whole (scales, radii, run-file arrays, model weights), so that no byte of it lies
+// where a damaged index could move it unnoticed:
+//   - up to kCompactDatasetBytes: compact, its values inside the object header, which the
+//     header's own checksum covers (no chunk index at all);
+//   - larger: one chunk, shuffled and deflated (a chunk address that a flipped index byte
+//     moves onto zeros or metadata then fails to inflate), with the Fletcher-32 filter when
+//     `checksum`.
+// An empty or scalar dataset stays contiguous (it stores nothing an index could lose).
+// Returns false if HDF5 refused.
+inline bool SetWrittenOnceLayout(hid_t dcpl, const hsize_t* dims, int rank, size_t element_bytes,
+                                 bool checksum) {
   if (rank < 1) return true;
-  for (int i = 0; i < rank; ++i)
+  size_t bytes = element_bytes;
+  for (int i = 0; i < rank; ++i) {
     if (dims[i] == 0) return true;
-  return H5Pset_chunk(dcpl, rank, dims) >= 0 && H5Pset_fletcher32(dcpl) >= 0;
+    bytes *= static_cast<size_t>(dims[i]);
+  }
+  if (bytes <= kCompactDatasetBytes) return H5Pset_layout(dcpl, H5D_COMPACT) >= 0;
+  constexpr unsigned kDeflateLevel = 4;
+  return H5Pset_chunk(dcpl, rank, dims) >= 0 && H5Pset_shuffle(dcpl) >= 0 &&
+         H5Pset_deflate(dcpl, kDeflateLevel) >= 0 && (!checksum || H5Pset_fletcher32(dcpl) >= 0);
 }
 
 // Throws for a failed HDF5 call `op` on object `what` (e.g. "dataset '/state'") of `file`.

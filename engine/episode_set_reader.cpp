@@ -15,6 +15,7 @@
 
 #include <fmt/format.h>
 
+#include "common/hdf5_storage_check.h"
 #include "engine/episode_record.h"
 #include "engine/h5_metadata.h"
 #include "engine/h5_schema.h"
@@ -127,6 +128,7 @@ class H5EpisodeSetReader : public EpisodeSetReader {
     out.status = CheckedStatus(e, status);
     out.solve_time_s = std::numeric_limits<double>::quiet_NaN();
     if (out.status != EpisodeStatus::kNonFiniteState) CheckFinite(e, first, out);
+    CheckScores(e, out);
   }
 
  private:
@@ -264,6 +266,9 @@ class H5EpisodeSetReader : public EpisodeSetReader {
       }
       chunk_bytes = static_cast<size_t>(bytes);
     }
+    // The index is checked before any read: a damaged one reads as zeros, or crashes
+    // libhdf5's Fletcher-32 filter (common/hdf5_storage_check.h).
+    h5::RequireSoundStorage(probe.get(), file_name_, what);
     // Give datasets with large chunks a cache of two chunks, so reading episode by episode
     // decompresses each chunk once instead of once per episode.
     if (2 * chunk_bytes > kDefaultChunkCacheBytes) {
@@ -408,6 +413,22 @@ class H5EpisodeSetReader : public EpisodeSetReader {
     check(steps_[kState], r.state.data(), r.num_rows, 4 * n);
     check(steps_[kControl], r.control.data(), r.num_rows - 1, 2 * n);
     check(steps_[kPrediction], r.prediction.data(), r.num_rows - 1, 2 * n * h);
+  }
+
+  // Stored scores are errors: never NaN, never negative, and finite but in an episode the
+  // simulator stopped as non_finite_state (a state that became infinite). Anything else
+  // (written with a valid checksum, or edited) is refused rather than handed to a user.
+  void CheckScores(int64_t e, const EpisodeRecord& r) const {
+    const bool non_finite = r.status == EpisodeStatus::kNonFiniteState;
+    const int h = r.horizon;
+    for (size_t i = 0; i < r.scores.size(); ++i) {
+      const double u = r.scores[i];
+      if (u >= 0 && (std::isfinite(u) || non_finite)) continue;
+      throw std::runtime_error(fmt::format(
+          "{}: dataset '{}': episode {} holds U[{}][{}] = {}, where a score is a distance: "
+          "finite and >= 0 (the file was edited or damaged)",
+          file_name_, episodes_[kScores].name, e, i / h, i % h + 1, u));
+    }
   }
 
   void ReadOffsets(int64_t e, int64_t range[2]) {

@@ -328,6 +328,7 @@ std::unique_ptr<H5Output> CreateOutput(const std::string& final_path,
   Handle fcpl(CheckId(H5Pcreate(H5P_FILE_CREATE), final_path, what, "H5Pcreate"), H5Pclose);
   // The file creation list is also the root group's creation list.
   CheckOk(H5Pset_obj_track_times(fcpl.get(), 0), final_path, what, "H5Pset_obj_track_times");
+  CheckOk(h5::SetCompactMetadata(fcpl.get(), true) ? 0 : -1, final_path, what, "H5Pset_*_phase_change");
   Handle fapl = MakeFapl(final_path, what, true);
   // Exclusive: the fresh name must not exist, and nothing planted there is followed.
   Handle file(H5Fcreate(temp_path.c_str(), H5F_ACC_EXCL, fcpl.get(), fapl.get()), H5Fclose);

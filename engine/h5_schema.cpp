@@ -442,6 +442,7 @@ Handle MakeDcpl(const std::string& file, const std::string& what) {
   Handle dcpl(CheckId(H5Pcreate(H5P_DATASET_CREATE), file, what, "H5Pcreate"), H5Pclose);
   // Creation/modification times would make two runs with the same input differ.
   CheckOk(H5Pset_obj_track_times(dcpl.get(), 0), file, what, "H5Pset_obj_track_times");
+  CheckOk(h5::SetCompactMetadata(dcpl.get(), false) ? 0 : -1, file, what, "H5Pset_attr_phase_change");
   return dcpl;
 }
 
@@ -454,8 +455,8 @@ void WriteFixedDataset(hid_t group, const std::string& file, const std::string& 
                        "H5Screate_simple"),
                H5Sclose);
   Handle dcpl = MakeDcpl(file, what);
-  if (checksum && !h5::SetWholeDatasetChecksum(dcpl.get(), dims.data(), rank))
-    ThrowHdf5(file, what, "H5Pset_fletcher32");
+  if (!h5::SetWrittenOnceLayout(dcpl.get(), dims.data(), rank, H5Tget_size(file_type), checksum))
+    ThrowHdf5(file, what, "H5Pset_layout/H5Pset_chunk");
   Handle dset(CheckId(H5Dcreate2(group, name, file_type, space.get(), H5P_DEFAULT, dcpl.get(),
                                  H5P_DEFAULT),
                       file, what, "H5Dcreate2"),
@@ -491,6 +492,7 @@ Handle OpenOrCreateGroup(hid_t file_id, const std::string& file, const std::stri
   if (group_name == "/") return current;
   Handle gcpl(CheckId(H5Pcreate(H5P_GROUP_CREATE), file, what, "H5Pcreate"), H5Pclose);
   CheckOk(H5Pset_obj_track_times(gcpl.get(), 0), file, what, "H5Pset_obj_track_times");
+  CheckOk(h5::SetCompactMetadata(gcpl.get(), true) ? 0 : -1, file, what, "H5Pset_*_phase_change");
   size_t pos = 1;
   while (pos < group_name.size()) {
     const size_t slash = std::min(group_name.find('/', pos), group_name.size());

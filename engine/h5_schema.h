@@ -264,8 +264,9 @@ Handle MakeFapl(const std::string& path, const std::string& what, bool writer);
 // Dataset creation without timestamps.
 Handle MakeDcpl(const std::string& file, const std::string& what);
 
-// A fixed-size dataset written once (the set description, run-file arrays); `checksum`
-// stores it as one chunk with the Fletcher-32 filter (h5::SetWholeDatasetChecksum).
+// A fixed-size dataset written once (the set description, run-file arrays): compact when
+// small, else one deflated chunk, with the Fletcher-32 filter when `checksum`
+// (h5::SetWrittenOnceLayout).
 void WriteFixedDataset(hid_t group, const std::string& file, const std::string& full_name,
                        const char* name, hid_t file_type, hid_t mem_type,
                        const std::vector<hsize_t>& dims, const void* data, bool checksum);

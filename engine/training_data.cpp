@@ -9,6 +9,7 @@
 #include "engine/episode_set_reader.h"
 #include "engine/h5_output.h"
 #include "common/hdf5_handle.h"
+#include "common/hdf5_storage_check.h"
 
 namespace endocp {
 
@@ -128,6 +129,8 @@ std::vector<double> ReadVector(hid_t file, const std::string& path, const char* 
     CheckpointError(path, fmt::format("dataset '{}': expected {} values, found {}", name, expected,
                                       n));
   }
+  const std::string storage = h5::StorageProblem(d.get());
+  if (!storage.empty()) throw DamagedData(fmt::format("{}: dataset '/{}': {}", path, name, storage));
   std::vector<double> v(n);
   if (n > 0 && H5Dread(d.get(), H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT, v.data()) < 0)
     CheckpointError(path, fmt::format("dataset '{}' cannot be read as float64", name));

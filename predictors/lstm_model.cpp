@@ -17,6 +17,7 @@
 
 #include "common/atomic_file.h"
 #include "common/hdf5_handle.h"
+#include "common/hdf5_storage_check.h"
 #include "common/hdf5_write_driver.h"
 
 namespace endocp {
@@ -140,6 +141,7 @@ class Writer {
   void Group(const std::string& name) {
     Handle gcpl(CheckId(H5Pcreate(H5P_GROUP_CREATE), label_, name, "H5Pcreate"), H5Pclose);
     CheckOk(H5Pset_obj_track_times(gcpl.get(), 0), label_, name, "H5Pset_obj_track_times");
+    CheckOk(h5::SetCompactMetadata(gcpl.get(), true) ? 0 : -1, label_, name, "H5Pset_*_phase_change");
     Handle g(CheckId(H5Gcreate2(loc_, Relative(name), H5P_DEFAULT, gcpl.get(), H5P_DEFAULT), label_,
                      "group '" + name + "'", "H5Gcreate2"),
              H5Gclose);
@@ -162,8 +164,9 @@ class Writer {
                  H5Sclose);
     Handle dcpl(CheckId(H5Pcreate(H5P_DATASET_CREATE), label_, what, "H5Pcreate"), H5Pclose);
     CheckOk(H5Pset_obj_track_times(dcpl.get(), 0), label_, what, "H5Pset_obj_track_times");
-    if (checksum_ && !h5::SetWholeDatasetChecksum(dcpl.get(), dims, cols == 0 ? 1 : 2))
-      h5::ThrowHdf5(label_, what, "H5Pset_fletcher32");
+    CheckOk(h5::SetCompactMetadata(dcpl.get(), false) ? 0 : -1, label_, what, "H5Pset_attr_phase_change");
+    if (!h5::SetWrittenOnceLayout(dcpl.get(), dims, cols == 0 ? 1 : 2, sizeof(double), checksum_))
+      h5::ThrowHdf5(label_, what, "H5Pset_layout/H5Pset_chunk");
     Handle ds(CheckId(H5Dcreate2(loc_, Relative(name), H5T_IEEE_F64LE, space.get(), H5P_DEFAULT,
                                  dcpl.get(), H5P_DEFAULT),
                       label_, what, "H5Dcreate2"),
@@ -270,6 +273,8 @@ class Reader {
     if (rank != want_rank || dims[0] != static_cast<hsize_t>(rows) ||
         (cols != 0 && dims[1] != static_cast<hsize_t>(cols)))
       Fail(label_, what, fmt::format("expected shape {}, found {}", want, found));
+    const std::string storage = h5::StorageProblem(ds.get());
+    if (!storage.empty()) throw DamagedData(label_ + ": " + what + ": " + storage);
     std::vector<double> c_order(static_cast<size_t>(rows) * std::max(cols, 1));
     CheckOk(H5Dread(ds.get(), H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT, c_order.data()),
             label_, what, "H5Dread");
@@ -370,6 +375,7 @@ void SaveLstmModel(const LstmModel& model, const std::string& path, bool checksu
     const std::string what = "file";
     Handle fcpl(CheckId(H5Pcreate(H5P_FILE_CREATE), path, what, "H5Pcreate"), H5Pclose);
     CheckOk(H5Pset_obj_track_times(fcpl.get(), 0), path, what, "H5Pset_obj_track_times");
+    CheckOk(h5::SetCompactMetadata(fcpl.get(), true) ? 0 : -1, path, what, "H5Pset_*_phase_change");
     Handle fapl(CheckId(H5Pcreate(H5P_FILE_ACCESS), path, what, "H5Pcreate"), H5Pclose);
     CheckOk(H5Pset_libver_bounds(fapl.get(), H5F_LIBVER_V18, H5F_LIBVER_LATEST), path, what,
             "H5Pset_libver_bounds");

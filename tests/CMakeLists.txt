@@ -74,6 +74,14 @@ find_package(nlohmann_json 3.11 REQUIRED)
 target_link_libraries(test_json_output PRIVATE nlohmann_json::nlohmann_json hdf5::hdf5)
 target_link_libraries(test_plot PRIVATE nlohmann_json::nlohmann_json)
 
+# The corruption sweep (tests/corruption/corruption_sweep.cpp): every metadata byte of a
+# small file flipped in turn, through verify and a reader. The suite runs it on a sample of
+# the bytes; scripts/corruption_sweep.sh runs every byte (docs/fuzzing.md, "Metadata
+# corruption").
+add_executable(corruption_sweep corruption/corruption_sweep.cpp)
+target_link_libraries(corruption_sweep PRIVATE endocp_engine hdf5::hdf5 hdf5::hdf5_hl)
+target_include_directories(corruption_sweep PRIVATE ${PROJECT_SOURCE_DIR})
+
 # Fuzz targets and the seed corpus they replay as tests (docs/fuzzing.md).
 add_subdirectory(fuzz)
 

@@ -4,9 +4,11 @@
 // line naming the file and the dataset; flipped metadata gives a message, never a crash.
 #include <hdf5.h>
 
+#include <cmath>
 #include <cstdint>
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 #include <sstream>
 #include <string>
 #include <utility>
@@ -30,6 +32,7 @@ namespace fs = std::filesystem;
 using ::testing::HasSubstr;
 using endocp::test::CommandResult;
 using endocp::test::DamageChunk;
+using endocp::test::DamageData;
 using endocp::test::Endocp;
 using endocp::test::FlipByte;
 using endocp::test::HeaderAddress;
@@ -99,12 +102,14 @@ TEST_F(Checksum, EveryDatasetKindOfASimulateFileCatchesAFlippedByte) {
   ASSERT_NO_THROW(ReadAll(clean));
   // float64 trajectories, int64 offsets, enum int8 labels, int8 flags, float64 per-episode
   // values and the written-once set description.
+  // /q is compact (its values in its object header, under the header's checksum).
   for (const std::string dataset : {"/state", "/prediction", "/episode_offset", "/status",
                                     "/solve_status", "/collided", "/scores", "/q"}) {
-    const std::string bad = DamageChunk(clean, dataset, Path("bad.h5"));
+    const std::string bad = DamageData(clean, dataset, Path("bad.h5"));
     const endocp::FileCheck c = endocp::VerifyFile(bad);
     ASSERT_FALSE(c.problems.empty()) << dataset;
-    EXPECT_THAT(c.problems[0], HasSubstr("dataset '" + dataset + "': checksum mismatch"));
+    EXPECT_THAT(c.problems[0], HasSubstr("'" + dataset + "': "));
+    EXPECT_THAT(c.problems[0], HasSubstr("checksum mismatch"));
     try {
       ReadAll(bad);
       ADD_FAILURE() << dataset << ": the reader used damaged data";
@@ -114,7 +119,7 @@ TEST_F(Checksum, EveryDatasetKindOfASimulateFileCatchesAFlippedByte) {
     }
     const CommandResult v = Endocp("verify " + Quote(bad));
     EXPECT_EQ(v.code, 1) << v.output;
-    EXPECT_THAT(v.output, HasSubstr("dataset '" + dataset + "': checksum mismatch"));
+    EXPECT_THAT(v.output, HasSubstr("'" + dataset + "': "));
     ExpectOneChecksumLine(EndocpStderr("calibrate --in " + Quote(bad)), bad, dataset,
                           "calibrate, " + dataset);
   }
@@ -136,11 +141,12 @@ TEST_F(Checksum, DamagedModelWeightsFailToLoadWithExitOne) {
   ASSERT_NO_THROW(endocp::LoadLstmModel(clean));
   EXPECT_EQ(endocp::VerifyFile(clean).kind, "model file");
   for (const std::string dataset : {"/lstm/layer_0/w_input", "/normalization/input_std"}) {
-    const std::string bad = DamageChunk(clean, dataset, Path("bad_model.h5"));
+    const std::string bad = DamageData(clean, dataset, Path("bad_model.h5"));
     EXPECT_THROW(endocp::LoadLstmModel(bad), endocp::h5::DamagedData) << dataset;
     const endocp::FileCheck c = endocp::VerifyFile(bad);
     ASSERT_FALSE(c.problems.empty()) << dataset;
-    EXPECT_THAT(c.problems[0], HasSubstr("dataset '" + dataset + "': checksum mismatch"));
+    EXPECT_THAT(c.problems[0], HasSubstr("'" + dataset + "': "));
+    EXPECT_THAT(c.problems[0], HasSubstr("checksum mismatch"));
     ExpectOneChecksumLine(EndocpStderr("simulate --episodes 1 --agents 2 --predictor lstm "
                                        "--no-progress --model " + Quote(bad) + " --out " +
                                        Quote(Path("s.h5"))),
@@ -164,15 +170,32 @@ TEST_F(Checksum, RunFileArraysCarryChecksums) {
   EXPECT_TRUE(c.problems.empty()) << ::testing::PrintToString(c.problems);
   EXPECT_EQ(c.kind, "run file");
   EXPECT_EQ(c.datasets, 4);
-  EXPECT_EQ(c.datasets_with_data, 3);
-  EXPECT_EQ(c.checksummed, 3);  // the empty one stores nothing to check
+  // Small arrays are compact: their values are in their object headers, under the
+  // headers' checksums, not in chunks (the empty one stores nothing at all).
+  EXPECT_EQ(c.datasets_with_data, 0);
+  EXPECT_EQ(c.checksummed, 0);
   for (const std::string dataset : {"/methods/icp/q", "/methods/icp/rank_k",
                                     "/methods/icp/test_set"}) {
-    const std::string bad = DamageChunk(path, dataset, Path("bad_run.h5"));
+    const std::string bad = DamageData(path, dataset, Path("bad_run.h5"));
     const CommandResult v = Endocp("verify " + Quote(bad));
     EXPECT_EQ(v.code, 1) << v.output;
-    EXPECT_THAT(v.output, HasSubstr(bad + ": dataset '" + dataset + "': checksum mismatch"));
+    EXPECT_THAT(v.output, HasSubstr(bad + ": object '" + dataset + "': cannot open: metadata "
+                                    "checksum mismatch"));
   }
+  // A large array is one deflated chunk with the Fletcher-32 filter.
+  {
+    auto out = endocp::H5Output::Create(path, endocp::H5Settings{});
+    out->WriteProvenance({"v", "c", "[reproduce]\n", "libs", 7, "", "", ""});
+    out->SetStringAttr("/", "format", "endocp-run");
+    out->WriteDoubles("/methods/icp/q", {200, 2, 10}, std::vector<double>(4000, 0.25));
+    out->Commit();
+  }
+  const endocp::FileCheck big = endocp::VerifyFile(path);
+  EXPECT_TRUE(big.problems.empty()) << ::testing::PrintToString(big.problems);
+  EXPECT_EQ(big.checksummed, 1);
+  const std::string bad = DamageData(path, "/methods/icp/q", Path("bad_run.h5"));
+  EXPECT_THAT(Endocp("verify " + Quote(bad)).output,
+              HasSubstr(bad + ": dataset '/methods/icp/q': checksum mismatch"));
 }
 
 TEST_F(Checksum, CheckpointUnitsAreRecognisedAndChecked) {
@@ -229,6 +252,135 @@ TEST_F(Checksum, FlippedMetadataGivesAMessageNeverACrash) {
     EXPECT_EQ(c.code, 1) << s.what << "\n" << c.output;
     EXPECT_EQ(Lines(c.output).size(), 1u) << s.what << "\n" << c.output;
     EXPECT_THAT(c.output, HasSubstr(bad)) << s.what;
+  }
+}
+
+// Fletcher-32 covers a chunk's bytes, not the index that says which chunk is where. Three
+// one-field edits of the version-1 B-tree key of /state's first chunk (issue 29), each at
+// an offset computed from the file: the chunk moved to another place (it had read as
+// zeros, verify OK, calibrate q = 5 m), a key that only the read path trips over (the same
+// zeros), and a stored size of 2 bytes (every reader had died of SIGSEGV in libhdf5's
+// Fletcher-32 filter). Each is found before libhdf5 reads, by verify and by every reader.
+TEST_F(Checksum, AChunkIndexDamagedInAnyFieldIsFoundBeforeAnyRead) {
+  const std::string clean = Simulate("clean.h5");
+  const endocp::test::Extent chunk = endocp::test::FirstChunk(clean, "/state");
+  const uint64_t key = endocp::test::ChunkKeyOffset(clean, chunk.address, 3);
+  ASSERT_GT(key, 0u) << "no B-tree key for /state's first chunk";
+  struct Edit {
+    const char* what;
+    uint64_t at;    // the byte flipped (XOR 0xFF), or, with size, where `value` goes
+    int size;       // 0: flip; else the field's width
+    uint64_t value;
+  };
+  const Edit edits[] = {
+      {"the chunk's place (axis 1)", key + 8 + 8, 0, 0},
+      {"the key's element-bytes coordinate", key + 8 + 8 * 3 + 7, 0, 0},
+      {"a stored size of 2 bytes", key, 4, 2},
+  };
+  for (const Edit& e : edits) {
+    SCOPED_TRACE(e.what);
+    const std::string bad = Path("index.h5");
+    fs::copy_file(clean, bad, fs::copy_options::overwrite_existing);
+    if (e.size == 0) {
+      std::fstream io(bad, std::ios::in | std::ios::out | std::ios::binary);
+      io.seekg(static_cast<std::streamoff>(e.at));
+      const char c = static_cast<char>(io.get());
+      io.seekp(static_cast<std::streamoff>(e.at));
+      io.put(static_cast<char>(c ^ 0xFF));
+    } else {
+      endocp::test::WriteLe(bad, e.at, e.value, e.size);
+    }
+    const endocp::FileCheck check = endocp::VerifyFile(bad);
+    ASSERT_EQ(check.problems.size(), 1u) << ::testing::PrintToString(check.problems);
+    EXPECT_THAT(check.problems[0], HasSubstr("dataset '/state': damaged chunk index"));
+    for (const std::string& command :
+         {"verify " + Quote(bad), "calibrate --in " + Quote(bad),
+          "train --epochs 1 --hidden 4 --layers 1 --no-progress --out " + Quote(Path("m.h5")) +
+              " --data " + Quote(bad),
+          "merge " + Quote(bad) + " --no-progress --out " + Quote(Path("merged.h5"))}) {
+      const CommandResult r = Endocp(command);
+      EXPECT_EQ(r.code, 1) << command << "\n" << r.output;
+      EXPECT_THAT(r.output, HasSubstr("dataset '/state': damaged chunk index")) << command;
+    }
+    EXPECT_FALSE(fs::exists(Path("m.h5")));
+    EXPECT_FALSE(fs::exists(Path("merged.h5")));
+  }
+}
+
+// Stored scores that are not distances (NaN, an infinity, a negative value), written with a
+// valid checksum, had passed verify and reached users through endocp.scores; every reader
+// refuses them.
+TEST_F(Checksum, StoredScoresThatAreNotTheTrajectoriesAreRefused) {
+  const std::string clean = Simulate("clean.h5");
+  const double values[] = {std::nan(""), INFINITY, -0.5};
+  for (double v : values) {
+    SCOPED_TRACE(v);
+    const std::string bad = Path("scores.h5");
+    fs::copy_file(clean, bad, fs::copy_options::overwrite_existing);
+    {
+      const hid_t f = H5Fopen(bad.c_str(), H5F_ACC_RDWR, H5P_DEFAULT);
+      const hid_t d = H5Dopen2(f, "/scores", H5P_DEFAULT);
+      const hid_t space = H5Dget_space(d);
+      const hsize_t at[3] = {2, 1, 3}, one[3] = {1, 1, 1};
+      H5Sselect_hyperslab(space, H5S_SELECT_SET, at, nullptr, one, nullptr);
+      const hid_t mem = H5Screate_simple(3, one, nullptr);
+      ASSERT_GE(H5Dwrite(d, H5T_NATIVE_DOUBLE, mem, space, H5P_DEFAULT, &v), 0);
+      H5Sclose(mem);
+      H5Sclose(space);
+      H5Dclose(d);
+      H5Fclose(f);
+    }
+    const CommandResult r = Endocp("verify " + Quote(bad));
+    EXPECT_EQ(r.code, 1) << r.output;
+    EXPECT_THAT(r.output, HasSubstr("dataset '/scores': episode 2 holds U[1][4]")) << r.output;
+    EXPECT_THROW(ReadAll(bad), std::runtime_error);
+  }
+}
+
+// Metadata outside the chunks: the provenance attributes and the dataset names (kept in
+// checksummed object headers), and the dimension lists in the global heap (no checksum;
+// read by endocp first, without libhdf5, whose reader had crashed on a damaged object
+// size). A flip in each is a message from verify, never an OK and never a crash.
+TEST_F(Checksum, FlippedAttributesNamesAndDimensionListsAreFoundNeverACrash) {
+  const std::string clean = Simulate("clean.h5");
+  const size_t config = endocp::test::FindInFile(clean, "[simulate]");
+  const size_t name = endocp::test::FindInFile(clean, "solve_iterations");
+  const size_t heap = endocp::test::FindInFile(clean, "GCOL");
+  ASSERT_NE(config, std::string::npos);
+  ASSERT_NE(name, std::string::npos);
+  ASSERT_NE(heap, std::string::npos);
+  struct Spot {
+    const char* what;
+    uint64_t at;
+  };
+  // The collection's objects (16-byte header, then 8 bytes: one reference each) run up to
+  // the free space (index 0). The last is live: libhdf5 leaves the lists that a later
+  // attachment replaced in place, and those were written earlier.
+  uint64_t last = heap + 16;
+  {
+    std::ifstream in(clean, std::ios::binary);
+    const std::string bytes{std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
+    for (uint64_t at = heap + 16; bytes[at] != 0 || bytes[at + 1] != 0; at += 24) last = at;
+  }
+  const Spot spots[] = {
+      {"the stored configuration", config + 3},
+      {"a dataset's name", name + 2},
+      {"a dimension list's size", last + 8},
+      {"a dimension list's reference", last + 16 + 1},
+      {"a dimension list's index", last},
+  };
+  for (const Spot& s : spots) {
+    const std::string bad = Path("meta.h5");
+    fs::copy_file(clean, bad, fs::copy_options::overwrite_existing);
+    std::fstream io(bad, std::ios::in | std::ios::out | std::ios::binary);
+    io.seekg(static_cast<std::streamoff>(s.at));
+    const char c = static_cast<char>(io.get());
+    io.seekp(static_cast<std::streamoff>(s.at));
+    io.put(static_cast<char>(c ^ 0xFF));
+    io.close();
+    const CommandResult v = Endocp("verify " + Quote(bad));
+    EXPECT_EQ(v.code, 1) << s.what << "\n" << v.output;
+    EXPECT_THAT(v.output, HasSubstr("DAMAGED")) << s.what << "\n" << v.output;
   }
 }
 

@@ -256,10 +256,11 @@ TEST_F(CrashSafety, ReproduceSurvivesKillNineAndResumesToTheSameBytes) {
   EXPECT_THAT(ok.output, HasSubstr("OK (run file, "));
   EXPECT_THAT(ok.output, HasSubstr("checksummed yes)"));
   const std::string weights = "/predictors/bcp/lstm/layer_0/w_input";
-  DamageChunk(Path("clean.h5"), weights, Path("damaged.h5"));
+  DamageData(Path("clean.h5"), weights, Path("damaged.h5"));
   const CommandResult bad = Endocp("verify " + Path("damaged.h5"));
   EXPECT_EQ(bad.code, 1) << bad.output;
-  EXPECT_THAT(bad.output, HasSubstr("dataset '" + weights + "': checksum mismatch"));
+  EXPECT_THAT(bad.output, HasSubstr("'" + weights + "': "));  // compact: in its header
+  EXPECT_THAT(bad.output, HasSubstr("checksum mismatch"));
   fs::remove(Path("damaged.h5"));
   EXPECT_EQ(KillNineAndResume(args, Path("killed.h5"), 2026, 3), 3);
   EXPECT_TRUE(ReadFile(Path("clean.h5")) == ReadFile(Path("killed.h5")))

@@ -425,7 +425,10 @@ TEST(HostileEpisodeSet, BillionEpisodesDeclaredFailFastWithBoundedMemory) {
     for (DatasetVariant& d : r.datasets) d.layout = layout;
     const std::string path = Build(dir, "e1e9-layout" + std::to_string(layout) + ".h5", r);
     SCOPED_TRACE("layout " + std::to_string(layout));
-    ExpectSetRefused(ReadSet(path), {path, "dataset '", "expected"});
+    // Refused by the shape checks ("expected ...") or, where the extents are consistent, by
+    // the chunk index check: the stored chunks are far fewer than the extent implies.
+    const SetOutcomes o = ReadSet(path);
+    ExpectSetRefused(o, {path, "dataset '"});
   }
 }
 

@@ -121,6 +121,18 @@ TEST_F(Journal, RemoveDeletesTheDirectoryAndANewRunStartsAfresh) {
   EXPECT_FALSE(again->resumed());
 }
 
+// A line only one side has (a shard's episode range against a whole run) is quoted as it
+// is, and the other side as having none: the refusal had quoted the header of the input
+// files as the old value.
+TEST_F(Journal, ResumeRefusalOfALineOnlyOneSideHasQuotesIt) {
+  const std::string out = Path("run.h5");
+  const RunJournal::Identity shard{"endocp test", id_.config_text + "episode-range = \"0:10\"\n"};
+  { auto first = RunJournal::Open(out, shard, false); }
+  const std::string why = Refusal(out, id_, true);
+  EXPECT_THAT(why, HasSubstr("the interrupted run has 'episode-range = \"0:10\"', this one no such line"));
+  EXPECT_THAT(why, ::testing::Not(HasSubstr("--- input files ---")));
+}
+
 // A killed run's journal directory into which someone put their own files: a resume
 // refuses it, naming them, and deletes nothing (issue 29: resume had deleted a note, a
 // 2.6 MB HDF5 file and a subfolder without a word).

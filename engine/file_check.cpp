@@ -81,11 +81,20 @@ std::string Parent(const std::string& path) {
   return slash == 0 ? "/" : path.substr(0, slash);
 }
 
-// The absolute names of every object below group `group` (named `prefix`), depth first in
-// name order as H5Lvisit gives them, but one group at a time: an object whose header cannot
-// be read is still listed (the caller names it), where H5Lvisit would stop at it. False if
-// a group's own link list cannot be read to the end.
-bool ObjectNames(hid_t group, const std::string& prefix, std::vector<std::string>* names) {
+// An object below the root: its absolute name and, when its header could not be read the
+// first time it was opened, why (libhdf5 1.10 opens a header that failed its checksum the
+// second time it is asked, from what its cache kept of the first attempt, so only the
+// first answer counts).
+struct ObjectName {
+  std::string name;
+  std::string open_error;
+};
+
+// Every object below group `group` (named `prefix`), depth first in name order as H5Lvisit
+// gives them, but one group at a time: an object whose header cannot be read is still
+// listed, with why, where H5Lvisit would stop at it. False if a group's own link list
+// cannot be read to the end.
+bool ObjectNames(hid_t group, const std::string& prefix, std::vector<ObjectName>* names) {
   std::vector<std::string> children;
   const herr_t rc = H5Literate(
       group, H5_INDEX_NAME, H5_ITER_INC, nullptr,
@@ -95,10 +104,11 @@ bool ObjectNames(hid_t group, const std::string& prefix, std::vector<std::string
       },
       &children);
   bool complete = rc >= 0;
+  H5Eclear2(H5E_DEFAULT);
   for (const std::string& child : children) {
     const std::string name = prefix + "/" + child;
-    names->push_back(name);
     Handle obj(H5Oopen(group, child.c_str(), H5P_DEFAULT), H5Oclose);
+    names->push_back({name, obj.valid() ? "" : h5::TakeHdf5Error()});
     if (obj.valid() && H5Iget_type(obj.get()) == H5I_GROUP)
       complete = ObjectNames(obj.get(), name, names) && complete;
     H5Eclear2(H5E_DEFAULT);
@@ -171,12 +181,16 @@ class Checker {
     ReadAttributes(root.get(), "/");
     if (layout_.root_format == kLstmModelFormat) layout_.model_groups.push_back("/");
     H5Eclear2(H5E_DEFAULT);
-    std::vector<std::string> names;
+    std::vector<ObjectName> names;
     if (!ObjectNames(root.get(), "", &names)) {
       Problem(fmt::format("{}: group structure: cannot be read to the end: {}", path_,
                           h5::TakeHdf5Error()));
     }
-    for (const std::string& name : names) {
+    for (const auto& [name, open_error] : names) {
+      if (!open_error.empty()) {
+        Problem(fmt::format("{}: object '{}': cannot open: {}", path_, name, open_error));
+        continue;
+      }
       Handle obj(H5Oopen(file, name.c_str() + 1, H5P_DEFAULT), H5Oclose);
       if (!obj.valid()) {
         Problem(fmt::format("{}: object '{}': cannot open: {}", path_, name, h5::TakeHdf5Error()));

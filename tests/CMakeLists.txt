@@ -81,6 +81,23 @@ target_link_libraries(test_plot PRIVATE nlohmann_json::nlohmann_json)
 add_executable(corruption_sweep corruption/corruption_sweep.cpp)
 target_link_libraries(corruption_sweep PRIVATE endocp_engine hdf5::hdf5 hdf5::hdf5_hl)
 target_include_directories(corruption_sweep PRIVATE ${PROJECT_SOURCE_DIR})
+# A sample of the metadata bytes (a prime stride, so each structure is hit at several
+# offsets): about 550 cases of the set file, 300 of the model file (the full sweep is
+# docs/fuzzing.md's); sanitizer builds take a quarter of them.
+if(ENDOCP_SANITIZE STREQUAL "")
+  set(endocp_sweep_stride_set 151)
+  set(endocp_sweep_stride_model 61)
+else()
+  set(endocp_sweep_stride_set 601)
+  set(endocp_sweep_stride_model 241)
+endif()
+foreach(kind set model)
+  add_test(NAME Corruption.MetadataSweepOfA_${kind}_file
+    COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/corruption/sweep_test.sh $<TARGET_FILE:endocp>
+            $<TARGET_FILE:corruption_sweep> ${CMAKE_CURRENT_BINARY_DIR}/corruption_${kind}
+            ${kind} ${endocp_sweep_stride_${kind}})
+  set_tests_properties(Corruption.MetadataSweepOfA_${kind}_file PROPERTIES TIMEOUT ${ENDOCP_TEST_TIMEOUT})
+endforeach()
 
 # Fuzz targets and the seed corpus they replay as tests (docs/fuzzing.md).
 add_subdirectory(fuzz)

@@ -61,6 +61,19 @@ def test_scores_errors_carry_the_programs_messages(cv_file, data_dir):
     assert str(e.value) == want
 
 
+@pytest.mark.parametrize("value", [float("nan"), float("inf"), -0.5])
+def test_stored_scores_that_are_not_distances_are_refused(cv_file, data_dir, value):
+    # Written through h5py, so every checksum is intact: the value itself is refused.
+    bad = data_dir / "bad_scores.h5"
+    bad.write_bytes(open(cv_file, "rb").read())
+    with h5py.File(bad, "r+") as f:
+        f["scores"][3, 1, 4] = value
+    with pytest.raises(OSError) as e:
+        endocp.scores(str(bad))
+    assert "dataset '/scores': episode 3 holds U[1][5]" in str(e.value)
+    assert "finite and >= 0" in str(e.value)
+
+
 def brute_force_q(u, p, joint):
     """q[j, k] = the p-th smallest score of column (j, k), by a full sort."""
     k_count, n, h = u.shape

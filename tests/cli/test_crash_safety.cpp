@@ -332,25 +332,30 @@ constexpr char kFirstInterrupt[] = "signal again to abort";
 // What the clean stop prints once the episodes in flight are written.
 constexpr char kResumeHint[] = "add --resume";
 
+// SIGTERM (a scheduler's, a `kill`) stops a run exactly as Ctrl-C does.
 TEST_F(CrashSafety, CtrlCStopsCleanlyAndResumeGivesTheSameBytes) {
   const std::string args = SimulateUnits(12, 12, 2);
   const CommandResult clean = Endocp(args + " --out " + Path("clean.h5"));
   ASSERT_EQ(clean.code, 0) << clean.output;
-  {
-    Child child(args + " --out " + Path("int.h5"));
-    ASSERT_TRUE(WaitForUnits(child, Path("int.h5"), 3)) << child.output();
-    child.Signal(SIGINT);
-    EXPECT_EQ(child.Wait(), 130) << child.output();
-    EXPECT_THAT(child.output(), HasSubstr(kResumeHint));
+  for (const int sig : {SIGINT, SIGTERM}) {
+    SCOPED_TRACE(sig == SIGINT ? "SIGINT" : "SIGTERM");
+    {
+      Child child(args + " --out " + Path("int.h5"));
+      ASSERT_TRUE(WaitForUnits(child, Path("int.h5"), 3)) << child.output();
+      child.Signal(sig);
+      EXPECT_EQ(child.Wait(), 130) << child.output();
+      EXPECT_THAT(child.output(), HasSubstr(kResumeHint));
+    }
+    // No output and no temporary file; the completed checkpoints stay for --resume.
+    EXPECT_FALSE(fs::exists(Path("int.h5")));
+    EXPECT_TRUE(fs::exists(Path("int.h5.parts/manifest.txt")));
+    ExpectNoTemporaryFiles();
+    const CommandResult resumed = Endocp(args + " --out " + Path("int.h5") + " --resume");
+    ASSERT_EQ(resumed.code, 0) << resumed.output;
+    EXPECT_TRUE(ReadFile(Path("clean.h5")) == ReadFile(Path("int.h5")));
+    EXPECT_FALSE(fs::exists(Path("int.h5.parts")));
+    fs::remove(Path("int.h5"));
   }
-  // No output and no temporary file; the completed checkpoints stay for --resume.
-  EXPECT_FALSE(fs::exists(Path("int.h5")));
-  EXPECT_TRUE(fs::exists(Path("int.h5.parts/manifest.txt")));
-  ExpectNoTemporaryFiles();
-  const CommandResult resumed = Endocp(args + " --out " + Path("int.h5") + " --resume");
-  ASSERT_EQ(resumed.code, 0) << resumed.output;
-  EXPECT_TRUE(ReadFile(Path("clean.h5")) == ReadFile(Path("int.h5")));
-  EXPECT_FALSE(fs::exists(Path("int.h5.parts")));
 }
 
 // A unit damaged on disk is never replayed into the output: the resume names the unit and

@@ -50,6 +50,7 @@ import os
 import re
 import shutil
 import sys
+import tempfile
 import textwrap
 from typing import Dict, List, Optional
 
@@ -831,8 +832,9 @@ def main(argv=None) -> int:
         out_dir = os.path.join(os.path.dirname(os.path.abspath(args.file)), f"{stem}_plots")
     manifest = plot(pf, args, out_dir)
     if args.manifest:
-        tmp = f"{args.manifest}.tmp-{os.getpid()}"
-        with open(tmp, "w", encoding="utf-8") as out:
+        fd, tmp = tempfile.mkstemp(prefix=os.path.basename(args.manifest) + ".tmp-",
+                                   dir=os.path.dirname(os.path.abspath(args.manifest)))
+        with os.fdopen(fd, "w", encoding="utf-8") as out:
             json.dump(manifest, out, default=str)
         os.replace(tmp, args.manifest)
     return 0

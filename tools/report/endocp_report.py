@@ -63,6 +63,7 @@ import argparse
 import dataclasses
 import os
 import sys
+import tempfile
 from typing import Dict, List, Optional
 
 import h5py
@@ -409,7 +410,10 @@ def write_atomically(out_dir: str, name: str, write) -> str:
     so a failure never leaves a partial file under the final name. Returns the final path."""
     path = os.path.join(out_dir, name)
     stem, ext = os.path.splitext(name)
-    tmp = os.path.join(out_dir, f".{stem}.tmp-{os.getpid()}{ext}")
+    # An unpredictable name, created exclusively (mkstemp: O_CREAT | O_EXCL), so that a link
+    # planted under a guessable name is never written through.
+    fd, tmp = tempfile.mkstemp(prefix=f".{stem}.tmp-{os.getpid()}-", suffix=ext, dir=out_dir)
+    os.close(fd)
     try:
         write(tmp)
         os.replace(tmp, path)

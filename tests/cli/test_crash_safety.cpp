@@ -534,6 +534,22 @@ TEST_F(WriteLimit, SimulateFinalFileLaterUnitAndFirstUnit) {
   ExpectResumeGives(args, out, Path("clean.h5"));
 }
 
+// A limit of 100 bytes stops the journal's start itself (its manifest holds the whole
+// configuration): exit 1 as for every refused write, and nothing is left, neither the
+// journal nor its temporary directory (which had stayed forever, with exit 2).
+TEST_F(WriteLimit, AJournalThatCannotStartLeavesNothing) {
+  for (const std::string& args : {std::string("simulate --episodes 20 --no-progress"),
+                                  std::string("reproduce --no-progress --no-report")}) {
+    const CommandResult r = endocp::test::Run("trap '' XFSZ; exec prlimit --fsize=100 " +
+                                              std::string(ENDOCP_BINARY) + " " + args +
+                                              " --out " + Path("x.h5"));
+    EXPECT_EQ(r.code, 1) << args << "\n" << r.output;
+    EXPECT_THAT(r.output, HasSubstr("the file is too large")) << r.output;
+    for (const auto& e : fs::directory_iterator(dir_)) ADD_FAILURE() << "left behind: " << e.path();
+    fs::remove_all(Path("x.h5.parts"));
+  }
+}
+
 TEST_F(WriteLimit, TrainModelFile) {
   ASSERT_EQ(Endocp("simulate --episodes 100 --seed 3 --no-progress --out " + Path("data.h5")).code, 0);
   // Three layers of one unit: the model file (a group and three datasets per layer) is

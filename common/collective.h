@@ -104,4 +104,37 @@ inline bool AgreeOnOutcome(Collective& c, const std::string& failure, bool cance
   return any_cancelled;
 }
 
+// The exit status of a failure for the processes of a run: 2 for bad input
+// (std::invalid_argument), 1 for anything else. RunOnRoot's default classifier.
+inline int ExitCodeOf(const std::exception& e) {
+  return dynamic_cast<const std::invalid_argument*>(&e) != nullptr ? 2 : 1;
+}
+
+// Runs `work` on process `root` alone (rank 0 writes a file, commits a unit, removes the
+// journal), and makes every process end alike: an exception of `work` is rethrown as it is
+// with one process, and with several is thrown on every process as AgreedError with
+// `exit_code(e)` and e's message (rank 0 prints it). The other processes wait in the
+// broadcast; nothing else is exchanged. Not for work that other processes take part in.
+template <class Work, class Code = int (*)(const std::exception&)>
+void RunOnRoot(Collective& c, Work&& work, Code&& exit_code = ExitCodeOf, int root = 0) {
+  if (!c.distributed()) {
+    work();
+    return;
+  }
+  std::string outcome;  // "" = done, else "<exit code> <message>"
+  if (c.rank() == root) {
+    try {
+      work();
+    } catch (const AgreedError& e) {
+      outcome = std::to_string(e.code) + " " + e.what();
+    } catch (const std::exception& e) {
+      outcome = std::to_string(exit_code(e)) + " " + e.what();
+    }
+  }
+  c.Broadcast(outcome, root);
+  if (outcome.empty()) return;
+  const size_t space = outcome.find(' ');
+  throw AgreedError(std::stoi(outcome.substr(0, space)), outcome.substr(space + 1));
+}
+
 }  // namespace endocp

@@ -17,6 +17,7 @@ add_library(endocp_engine
   training_data.cpp
   journal.cpp
   checkpoint_writer.cpp
+  set_run.cpp
   shard_merge.cpp
   file_check.cpp
   protocol.cpp

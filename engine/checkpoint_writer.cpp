@@ -2,24 +2,22 @@
 
 #include <stdexcept>
 #include <string>
+#include <utility>
 
 #include <fmt/format.h>
 
 #include "engine/episode_set_reader.h"
 
 namespace endocp {
-namespace {
-
-std::string UnitName(int64_t first) { return fmt::format("episodes.{}", first); }
-
-}  // namespace
+std::string CheckpointUnitName(int64_t first) { return fmt::format("episodes.{}", first); }
 
 CheckpointedSetWriter::CheckpointedSetWriter(EpisodeSetWriter& final_writer,
                                              const RunJournal& journal, const EpisodeSetInfo& info,
                                              int64_t chunk, int64_t first,
-                                             AggregateMetrics* totals)
+                                             AggregateMetrics* totals, UnitNamer namer,
+                                             H5Settings unit_storage)
     : final_(final_writer), journal_(journal), info_(info), chunk_(chunk), next_index_(first),
-      totals_(totals) {
+      totals_(totals), namer_(std::move(namer)), unit_storage_(unit_storage) {
   if (chunk < 1) throw std::invalid_argument("checkpoint chunk must be >= 1 episode");
   info_.first_episode_index = 0;  // a unit's indices restart at 0
 }
@@ -39,9 +37,7 @@ void CheckpointedSetWriter::AppendStaged(const EpisodeRecord& record, EpisodeChu
 void CheckpointedSetWriter::AppendToUnit(const EpisodeRecord& record) {
   if (totals_ != nullptr) totals_->Add(record);
   if (!unit_) {
-    H5Settings raw;
-    raw.deflate_level = 0;
-    unit_ = H5Output::Create(journal_.UnitPath(UnitName(next_index_)), raw);
+    unit_ = H5Output::Create(journal_.UnitPath(namer_(next_index_)), unit_storage_);
     unit_set_ = unit_->BeginSet("/", info_);
     unit_count_ = 0;
   }
@@ -64,17 +60,22 @@ void CheckpointedSetWriter::CommitUnit() {
 
 void CheckpointedSetWriter::Finish() {
   final_.Finish();
+  Close();
+}
+
+void CheckpointedSetWriter::Close() {
   unit_set_.reset();
   unit_.reset();  // destroyed uncommitted: its temporary file is removed
 }
 
 int64_t ReplayCheckpoints(const RunJournal& journal, const EpisodeSetInfo& info,
                           int64_t max_episodes, EpisodeSetWriter& writer,
-                          AggregateMetrics& metrics, std::string* damaged) {
+                          AggregateMetrics& metrics, std::string* damaged,
+                          const UnitNamer& namer) {
   int64_t done = 0;
   EpisodeRecord rec;
-  while (done < max_episodes && journal.Has(UnitName(done))) {
-    const std::string path = journal.UnitPath(UnitName(done));
+  while (done < max_episodes && journal.Has(namer(done))) {
+    const std::string path = journal.UnitPath(namer(done));
     // The whole unit is read once before any of it is replayed (the writer cannot take
     // back an append, and a second read costs less than holding a unit in memory): a unit
     // that cannot be read (damaged after its commit) ends the replay, and the run

@@ -5,6 +5,7 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <string>
 
@@ -14,17 +15,29 @@
 
 namespace endocp {
 
+// The journal unit name of the unit whose first episode is `first` (counted from the
+// set's first episode): "episodes.<first>" for simulate's checkpoints.
+using UnitNamer = std::function<std::string(int64_t first)>;
+std::string CheckpointUnitName(int64_t first);  // "episodes.<first>"
+
 class CheckpointedSetWriter final : public EpisodeSetWriter {
  public:
-  // Appends go to `final_writer` and to unit "episodes.<first index>" of `journal`, one unit
-  // per `chunk` episodes, starting at episode `first` (counted from the set's first episode,
-  // info.first_episode_index, which is 0 but in a shard). Units are written uncompressed
-  // (they are temporary) and committed (fsync, rename) as soon as they are full.
-  // Every record is also added to `totals` when it is not null.
+  // Appends go to `final_writer` and to a unit of `journal` (named by `namer`), one unit per
+  // `chunk` episodes, starting at episode `first` (counted from the set's first episode,
+  // info.first_episode_index, which is 0 but in a shard). Units are written with
+  // `unit_storage` (uncompressed: they are temporary) and committed (fsync, rename) as soon
+  // as they are full. Every record is also added to `totals` when it is not null.
   CheckpointedSetWriter(EpisodeSetWriter& final_writer, const RunJournal& journal,
                         const EpisodeSetInfo& info, int64_t chunk, int64_t first,
-                        AggregateMetrics* totals);
+                        AggregateMetrics* totals, UnitNamer namer = CheckpointUnitName,
+                        H5Settings unit_storage = UnitStorage());
   ~CheckpointedSetWriter() override;
+  // The storage of a unit: the defaults without compression.
+  static H5Settings UnitStorage() {
+    H5Settings raw;
+    raw.deflate_level = 0;
+    return raw;
+  }
   void Append(const EpisodeRecord& record) override;
   // The final writer's chunks are staged and compressed off the writer's thread; the
   // units (uncompressed) are written by AppendStaged.
@@ -35,6 +48,9 @@ class CheckpointedSetWriter final : public EpisodeSetWriter {
   void AppendStaged(const EpisodeRecord& record, EpisodeChunks& chunks) override;
   // Finishes the final set; a partly filled unit is dropped (the run is complete anyway).
   void Finish() override;
+  // Drops a partly filled unit (its temporary file is removed) and leaves the final set as
+  // it is: the end of a batch whose set another call finishes.
+  void Close();
   // Commits the unit being filled, if any. Full units are committed as they fill; call it
   // for the set's last unit, shorter than `chunk`, when the units are all the output there
   // is (a rank of a distributed run).
@@ -53,6 +69,8 @@ class CheckpointedSetWriter final : public EpisodeSetWriter {
   std::unique_ptr<EpisodeSetWriter> unit_set_;
   int64_t unit_count_ = 0;             // episodes in the unit being filled
   AggregateMetrics* totals_;
+  UnitNamer namer_;
+  H5Settings unit_storage_;
   EpisodeRecord scratch_;              // the record re-indexed for the unit
 };
 
@@ -66,6 +84,7 @@ class CheckpointedSetWriter final : public EpisodeSetWriter {
 // `info` (N, H).
 int64_t ReplayCheckpoints(const RunJournal& journal, const EpisodeSetInfo& info,
                           int64_t max_episodes, EpisodeSetWriter& writer, AggregateMetrics& metrics,
-                          std::string* damaged = nullptr);
+                          std::string* damaged = nullptr,
+                          const UnitNamer& namer = CheckpointUnitName);
 
 }  // namespace endocp

@@ -19,6 +19,7 @@
 #include "engine/episode_sets.h"
 #include "engine/h5_output.h"
 #include "engine/journal.h"
+#include "engine/set_run.h"
 #include "predictors/lstm_model.h"
 
 namespace endocp {
@@ -356,14 +357,9 @@ class Runner {
       if (s_.run_iscp) RunIscp(cv);
       if (s_.run_aci) RunAci();
       // Rank 0 writes the run file; every rank learns whether it could.
-      std::string failure;
-      try {
+      RunOnRoot(ranks_, [&] {
         if (out_ != nullptr) Assemble();
-      } catch (const std::exception& e) {
-        if (!ranks_.distributed()) throw;
-        failure = e.what();
-      }
-      AgreeOnOutcome(ranks_, failure, false);
+      });
     } catch (const Cancelled&) {
       result_.cancelled = true;
     }
@@ -602,8 +598,7 @@ class Runner {
     copies_.push_back({file, "/set", data.path});
     const bool keep_states = spec.role == SetRole::kTraining;
     if (Held(unit)) return ReadSet(file, std::move(data), keep_states);
-    if (ranks_.distributed()) return SimulateSetInBlocks(spec, unit, file, std::move(data), keep_states);
-    return SimulateSet(spec, file, std::move(data), keep_states);
+    return SimulateSet(spec, unit, file, std::move(data), keep_states);
   }
 
   // Whether the journal holds `unit`, as rank 0 sees it (one answer for every rank).
@@ -625,105 +620,52 @@ class Runner {
     return es;
   }
 
-  SetData SimulateSet(const SetSpec& spec, const std::string& file, SetData data,
-                      bool keep_states) {
-    const EpisodeSettings es = SetEpisodes(spec);
-    std::unique_ptr<H5Output> part = H5Output::Create(file, s_.storage);
-    std::unique_ptr<EpisodeSetWriter> writer =
-        part->BeginSet("/set", MakeSetInfo(es, spec.description));
-    CollectingWriter tee(*writer, keep_states, es.aci.enabled);
-    BatchSettings batch;
-    batch.num_episodes = spec.episodes;
-    batch.threads = s_.threads;
-    if (obs_.begin) obs_.begin(spec.name, spec.episodes);
-    const BatchResult r = RunBatch(
-        es, s_.solver, spec.predictor, batch, &tee,
-        [&](int64_t done, int64_t total, const AggregateMetrics& m) {
-          if (obs_.progress) obs_.progress(done, total, ProgressDetail(m));
-        },
-        cancel_);
-    if (obs_.end) obs_.end();
-    if (r.cancelled) throw Cancelled{};  // `part` is destroyed uncommitted: nothing is left
-    tee.Finish();
-    part->Commit();
-    result_.episodes_simulated += r.episodes_done;
-    return Collected(std::move(data), tee);
-  }
-
-  // A set simulated by every rank, each its block of the episodes (BlockOf), into a unit
-  // "<unit>.part.<first>-<last>" of its own (uncompressed; a resumed run keeps the blocks
-  // that were committed); rank 0 then joins the blocks, in order, into the set's unit,
-  // which thus holds the bytes one process writes, and every rank reads the set back.
-  SetData SimulateSetInBlocks(const SetSpec& spec, const std::string& unit,
-                              const std::string& file, SetData data, bool keep_states) {
-    const EpisodeSettings es = SetEpisodes(spec);
-    const EpisodeSetInfo info = MakeSetInfo(es, spec.description);
-    const auto block_unit = [&](Block b) {
-      return fmt::format("{}.part.{}-{}", unit, b.first, b.last);
+  // Set `spec` simulated (engine/set_run.h) into its unit `file`, which rank 0 commits to the
+  // journal: one process writes it directly and keeps what the protocol needs of it as it
+  // goes; several each simulate a block of it into a unit of their own
+  // ("<unit>.part.<first>-<last>"), which rank 0 joins into the set's unit, and every rank
+  // reads the set back.
+  SetData SimulateSet(const SetSpec& spec, const std::string& unit, const std::string& file,
+                      SetData data, bool keep_states) {
+    SetRunSpec run;
+    run.episode = SetEpisodes(spec);
+    run.solver = s_.solver;
+    run.predictor = spec.predictor;
+    run.info = MakeSetInfo(run.episode, spec.description);
+    run.end = spec.episodes;
+    run.threads = s_.threads;
+    run.unit_prefix = unit + ".part";
+    run.unit_storage = s_.storage;
+    run.unit_storage.deflate_level = 0;  // temporary, like every checkpoint unit
+    run.remove_units = true;             // the set's unit holds them once joined
+    std::unique_ptr<H5Output> part;
+    std::unique_ptr<EpisodeSetWriter> writer;
+    RunOnRoot(ranks_, [&] {
+      part = H5Output::Create(file, s_.storage);
+      writer = part->BeginSet("/set", run.info);
+    });
+    std::unique_ptr<CollectingWriter> tee;
+    if (!ranks_.distributed())
+      tee = std::make_unique<CollectingWriter>(*writer, keep_states, run.episode.aci.enabled);
+    SetRunObserver observer;
+    observer.begin = [&](int64_t total) {
+      if (obs_.begin) obs_.begin(spec.name, total);
     };
-    const Block mine = BlockOf(spec.episodes, ranks_.rank(), ranks_.size());
-    std::string failure;
-    bool cancelled = false;
-    int64_t simulated = 0;
-    try {
-      if (mine.last > mine.first && !journal_.Has(block_unit(mine))) {
-        H5Settings raw = s_.storage;
-        raw.deflate_level = 0;  // temporary, like every checkpoint unit
-        std::unique_ptr<H5Output> part = H5Output::Create(journal_.UnitPath(block_unit(mine)), raw);
-        EpisodeSetInfo block_info = info;
-        block_info.first_episode_index = mine.first;
-        std::unique_ptr<EpisodeSetWriter> writer = part->BeginSet("/set", block_info);
-        BatchSettings batch;
-        batch.first_episode = mine.first;
-        batch.num_episodes = mine.last;
-        batch.threads = s_.threads;
-        if (obs_.begin) obs_.begin(spec.name, mine.last - mine.first);
-        const BatchResult r = RunBatch(
-            es, s_.solver, spec.predictor, batch, writer.get(),
-            [&](int64_t done, int64_t, const AggregateMetrics& m) {
-              if (obs_.progress) obs_.progress(done - mine.first, mine.last - mine.first, ProgressDetail(m));
-            },
-            cancel_);
-        if (obs_.end) obs_.end();
-        cancelled = r.cancelled;
-        if (!cancelled) {
-          writer->Finish();
-          part->Commit();
-        }
-        simulated = r.episodes_done;
-      }
-    } catch (const std::exception& e) {
-      failure = e.what();
-    }
-    if (AgreeOnOutcome(ranks_, failure, cancelled)) throw Cancelled{};
-    for (const std::string& n : GatherStrings(ranks_, std::to_string(simulated)))
-      result_.episodes_simulated += std::stoll(n);
-    failure.clear();
-    if (ranks_.rank() == 0) {
-      try {
-        std::unique_ptr<H5Output> joined = H5Output::Create(file, s_.storage);
-        std::unique_ptr<EpisodeSetWriter> writer = joined->BeginSet("/set", info);
-        EpisodeRecord rec;
-        std::vector<std::string> blocks;
-        for (int r = 0; r < ranks_.size(); ++r) {
-          const Block b = BlockOf(spec.episodes, r, ranks_.size());
-          if (b.last == b.first) continue;
-          blocks.push_back(journal_.UnitPath(block_unit(b)));
-          std::unique_ptr<EpisodeSetReader> reader = EpisodeSetReader::Open(blocks.back(), "/set");
-          for (int64_t e = 0; e < b.last - b.first; ++e) {
-            reader->ReadEpisode(e, rec);
-            rec.episode_index = b.first + e;
-            writer->Append(rec);
-          }
-        }
-        writer->Finish();
-        joined->Commit();
-        for (const std::string& b : blocks) std::remove(b.c_str());  // the unit holds them now
-      } catch (const std::exception& e) {
-        failure = e.what();
-      }
-    }
-    AgreeOnOutcome(ranks_, failure, false);
+    observer.progress = [&](int64_t done, int64_t total, const AggregateMetrics& m) {
+      if (obs_.progress) obs_.progress(done, total, ProgressDetail(m));
+    };
+    observer.end = [&] {
+      if (obs_.end) obs_.end();
+    };
+    const SetRunResult r = RunEpisodeSet(run, &journal_, tee ? tee.get() : writer.get(), ranks_,
+                                         observer, cancel_);
+    if (r.cancelled) throw Cancelled{};  // `part` is destroyed uncommitted: nothing is left
+    result_.episodes_simulated += r.simulated;
+    RunOnRoot(ranks_, [&] {
+      writer->Finish();
+      part->Commit();
+    });
+    if (tee) return Collected(std::move(data), *tee);
     return ReadSet(file, std::move(data), keep_states, false);
   }
 
@@ -795,20 +737,13 @@ class Runner {
         "validation loss {} m^2",
         name, count, ts.seed, r.best_epoch, r.epochs.size(), r.best_validation_loss);
     // Every rank has the same model; rank 0 commits it.
-    std::string failure;
-    try {
-      if (ranks_.rank() == 0) {
-        std::unique_ptr<H5Output> part = H5Output::Create(file, s_.storage);
-        part->WithGroup("/model", [&](int64_t id) {
-          WriteLstmModel(*r.model, id, file + ":/model", s_.storage.checksum);
-        });
-        part->Commit();
-      }
-    } catch (const std::exception& e) {
-      if (!ranks_.distributed()) throw;
-      failure = e.what();
-    }
-    AgreeOnOutcome(ranks_, failure, false);
+    RunOnRoot(ranks_, [&] {
+      std::unique_ptr<H5Output> part = H5Output::Create(file, s_.storage);
+      part->WithGroup("/model", [&](int64_t id) {
+        WriteLstmModel(*r.model, id, file + ":/model", s_.storage.checksum);
+      });
+      part->Commit();
+    });
     Log(fmt::format("  predictor {}: {} episodes, {} epochs (best {}), validation loss {:.5f} m^2, "
                     "{:.1f} s",
                     name, count, r.epochs.size(), r.best_epoch, r.best_validation_loss, secs));

@@ -6,6 +6,7 @@
 
 #include <fmt/format.h>
 
+#include "common/atomic_file.h"
 #include "tools/endocp/commands.h"
 
 namespace endocp::cli {
@@ -24,6 +25,13 @@ std::string FreshToken() {
 }  // namespace
 
 Collective& Processes() { return *g_processes; }
+
+int CliExitCode(const std::exception& e) {
+  if (dynamic_cast<const UsageError*>(&e) != nullptr ||
+      dynamic_cast<const OutputRefused*>(&e) != nullptr)
+    return 2;
+  return ExitCodeOf(e);
+}
 void SetProcesses(Collective* processes) { g_processes = processes != nullptr ? processes : &g_serial; }
 
 std::unique_ptr<RunJournal> OpenRunJournal(const std::string& out, const std::string& config_toml,

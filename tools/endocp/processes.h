@@ -6,6 +6,7 @@
 
 #include <memory>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "common/collective.h"
@@ -31,6 +32,17 @@ void SetProcesses(Collective* processes);  // not owned; null restores the seria
 std::unique_ptr<RunJournal> OpenRunJournal(const std::string& out, const std::string& config_toml,
                                            bool resume,
                                            const std::vector<RunJournal::InputFile>& inputs = {});
+
+// The exit status main() gives an exception: 2 for bad input (UsageError,
+// std::invalid_argument, an output that cannot be written), 1 for every other failure.
+int CliExitCode(const std::exception& e);
+
+// RunOnRoot (common/collective.h) over the run's processes, with CliExitCode: `work` on
+// rank 0 (writing the output, committing, removing the journal), every rank ending alike.
+template <class Work>
+void OnRoot(Work&& work) {
+  RunOnRoot(Processes(), std::forward<Work>(work), CliExitCode);
+}
 
 // AgreeOnOutcome (common/collective.h) over the run's processes.
 inline bool AgreeOnOutcome(const std::string& failure, bool cancelled) {

@@ -390,7 +390,7 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
     Collective& ranks = Processes();
     std::unique_ptr<RunJournal> journal = OpenRunJournal(o.out, config, o.resume);
     std::unique_ptr<H5Output> output;
-    if (ranks.rank() == 0) output = CreateOutput(o.out, ps.storage, config, seeds[0]);
+    OnRoot([&] { output = CreateOutput(o.out, ps.storage, config, seeds[0]); });
     if (journal->resumed()) fmt::print("resuming the interrupted run in {}\n", journal->directory());
 
     fmt::print("endocp reproduce: {} agents ({}), eps = {}, delta = {}, phi = {}, methods {}, "
@@ -457,22 +457,11 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
       summary = Summarize(seeds, results);
       if (output) WriteSeedSummary(summary, *output);
     }
-    if (ranks.distributed()) {
-      std::string failure;  // the other ranks wait for rank 0's commit, so all end alike
-      if (ranks.rank() == 0) {
-        try {
-          output->Commit();
-          RemoveJournal(*journal);
-        } catch (const std::exception& e) {
-          failure = e.what();
-        }
-      }
-      AgreeOnOutcome(failure, false);
-      if (ranks.rank() != 0) return 0;  // the tables and the report are rank 0's
-    } else {
+    OnRoot([&] {  // the other ranks wait for rank 0's commit, so all end alike
       output->Commit();
       RemoveJournal(*journal);
-    }
+    });
+    if (ranks.rank() != 0) return 0;  // the tables and the report are rank 0's
     int64_t simulated = 0, resumed = 0;
     double training = 0, wall = 0;
     for (const ProtocolResult& r : results) {

@@ -12,10 +12,9 @@
 #include "common/atomic_file.h"
 #include "common/stopwatch.h"
 #include "engine/batch.h"
-#include "engine/checkpoint_writer.h"
 #include "engine/episode_sets.h"
 #include "engine/journal.h"
-#include "engine/shard_merge.h"
+#include "engine/set_run.h"
 #include "engine/h5_output.h"
 #include "tools/endocp/console.h"
 #include "tools/endocp/commands.h"
@@ -148,186 +147,46 @@ void PrintSummary(const SimulateOptions& o, const BatchResult& r, const std::str
 }
 
 
-// An episode-set writer that keeps nothing: a rank of a distributed run writes only the
-// journal's units (CheckpointedSetWriter), and rank 0 builds the file from them.
-class DiscardingSetWriter final : public EpisodeSetWriter {
- public:
-  void Append(const EpisodeRecord&) override { ++count_; }
-  void Finish() override {}
-  int64_t num_episodes() const override { return count_; }
-
- private:
-  int64_t count_ = 0;
+struct SimulateRun {
+  SetRunResult result;
+  double wall_time_s = 0;  // the simulation and, under MPI, the join [s]
 };
 
-// simulate under mpirun. The set's units (--checkpoint-episodes episodes each; the last
-// may be shorter) that the journal does not hold yet are split into R contiguous blocks,
-// rank r taking block r; each rank simulates its units into the shared journal, and rank 0
-// then builds the file from every unit, exactly as a resume does, so the file is the
-// one-process run's, byte for byte, for any R and thread count. Returns the exit code.
-int SimulateDistributed(SimulateOptions& o, RunJournal& journal, EpisodeSetInfo info,
-                        int64_t begin, int64_t end, const std::string& config,
-                        const RunProvenance& shard, const CommandOutput& console) {
+// RunEpisodeSet with the command's progress lines: this process's episodes, the resume
+// note, and under MPI rank 0's join of the units.
+SimulateRun RunSimulation(const SetRunSpec& spec, RunJournal& journal, EpisodeSetWriter* writer,
+                          const SimulateOptions& o, const CommandOutput& console) {
   Collective& ranks = Processes();
-  const int64_t episodes = end - begin, chunk = o.checkpoint_episodes;
-  const int64_t units = (episodes + chunk - 1) / chunk;
-  // Rank 0 creates the output first, as one process does, so an unwritable --out stops
-  // every rank before any work.
-  std::unique_ptr<H5Output> output;
-  {
-    std::string refused;
-    if (ranks.rank() == 0) {
-      try {
-        output = CreateOutput(o.out, o.h5, config, o.episode.seed, shard.is_shard() ? &shard : nullptr);
-      } catch (const UsageError& e) {
-        refused = e.what();
-      }
-    }
-    ranks.Broadcast(refused, 0);
-    if (!refused.empty()) throw AgreedError(2, refused);
-  }
-  // Rank 0 lists the missing units, so every rank acts on one listing.
-  std::string missing_text;
-  if (ranks.rank() == 0) {
-    int64_t held = 0;
-    for (int64_t u = 0; u < units; ++u) {
-      if (journal.Has(fmt::format("episodes.{}", u * chunk))) {
-        ++held;
-      } else {
-        missing_text += fmt::format("{} ", u);
-      }
-    }
-    if (journal.resumed())
-      fmt::print("resuming: {} of {} units of {} episodes are in {}; {} ranks simulate the "
-                 "other {}\n",
-                 held, units, chunk, journal.directory(), ranks.size(), units - held);
-  }
-  ranks.Broadcast(missing_text, 0);
-  std::vector<int64_t> missing;
-  {
-    std::istringstream in(missing_text);
-    for (int64_t u; in >> u;) missing.push_back(u);
-  }
-  const Block mine = BlockOf(static_cast<int64_t>(missing.size()), ranks.rank(), ranks.size());
-  int64_t my_episodes = 0;
-  for (int64_t i = mine.first; i < mine.last; ++i)
-    my_episodes += std::min(chunk, episodes - missing[i] * chunk);
-
-  // This rank's units, in runs of consecutive units, each one batch.
-  std::string failure;
-  bool cancelled = false;
-  BatchResult mine_result;
-  double solve_time = 0.0;  // [s] of this rank's solves (the units do not store it)
+  const bool show = !o.no_progress && console.progress();
+  std::unique_ptr<Progress> progress;
+  SetRunObserver obs;
+  obs.begin = [&](int64_t total) {
+    progress = std::make_unique<Progress>(
+        ranks.distributed() && ranks.rank() == 0
+            ? fmt::format("episodes (rank 0 of {})", ranks.size())
+            : std::string("episodes"),
+        total, show);
+  };
+  obs.progress = [&](int64_t done, int64_t, const AggregateMetrics& m) {
+    progress->Update(done, ProgressDetail(m));
+  };
+  obs.end = [&] { progress->Finish(); };
+  obs.resumed = [&](int64_t held, int64_t total) {
+    fmt::print("resuming: {} of {} episodes read back from {}{}\n", held, total,
+               journal.directory(),
+               ranks.distributed() ? fmt::format("; {} ranks simulate the others", ranks.size())
+                                   : "");
+  };
+  obs.join_begin = [&](int64_t total) {
+    progress = std::make_unique<Progress>("assembling episodes", total, show);
+  };
+  obs.join_progress = [&](int64_t done, int64_t) { progress->Update(done); };
+  obs.join_end = [&] { progress->Finish(); };
   const Stopwatch clock;
-  try {
-    Progress progress(ranks.rank() == 0 ? fmt::format("episodes (rank 0 of {})", ranks.size())
-                                        : "episodes",
-                      my_episodes, !o.no_progress && console.progress());
-    int64_t done_before = 0;
-    for (int64_t i = mine.first; i < mine.last && !cancelled;) {
-      int64_t j = i + 1;
-      while (j < mine.last && missing[j] == missing[j - 1] + 1) ++j;
-      const int64_t first = missing[i] * chunk;                      // in the set
-      const int64_t last = std::min(episodes, (missing[j - 1] + 1) * chunk);
-      DiscardingSetWriter discard;
-      AggregateMetrics totals;
-      CheckpointedSetWriter units_writer(discard, journal, info, chunk, first, &totals);
-      BatchSettings batch = o.batch;
-      batch.first_episode = begin + first;
-      batch.num_episodes = begin + last;
-      const BatchResult r = RunBatch(
-          o.episode, o.solver, o.predictor, batch, &units_writer,
-          [&](int64_t done, int64_t, const AggregateMetrics&) {
-            progress.Update(done_before + done - batch.first_episode, ProgressDetail(totals));
-          },
-          &g_cancel);
-      cancelled = r.cancelled;
-      if (!cancelled && last == episodes) units_writer.CommitUnit();  // the short last one
-      units_writer.Finish();
-      done_before += r.episodes_done;
-      mine_result.episodes_done += r.episodes_done;
-      solve_time += totals.solve_time_s;
-      mine_result.threads = r.threads;
-      i = j;
-    }
-    progress.Finish();
-  } catch (const std::exception& e) {
-    failure = e.what();
-  }
-  if (AgreeOnOutcome(failure, cancelled)) {
-    if (ranks.rank() == 0)
-      PrintErr(
-                 "endocp simulate: interrupted; nothing written to {}; the completed units are "
-                 "kept in {}: run the same mpirun command with --resume to continue\n",
-                 o.out, journal.directory());
-    return 130;
-  }
-  const double wall = clock.Seconds();
-  const std::vector<std::string> counts = GatherStrings(
-      ranks, fmt::format("{} {:a}", mine_result.episodes_done, solve_time));
-  BatchResult result = mine_result;
-  result.episodes_done = 0;
-  solve_time = 0.0;
-  for (const std::string& c : counts) {  // in rank order
-    std::istringstream in(c);
-    int64_t n = 0;
-    std::string t;
-    in >> n >> t;
-    result.episodes_done += n;
-    solve_time += std::strtod(t.c_str(), nullptr);
-  }
-  result.wall_time_s = wall;
-
-  // Rank 0 builds the file from the units, in order; the others wait for its outcome.
-  failure.clear();
-  const Stopwatch assembly;
-  if (ranks.rank() == 0) {
-    try {
-      // The units in order, through the merge's pipeline: compressed on rank 0's threads.
-      ShardMergePlan plan;
-      plan.info = info;
-      plan.storage = o.h5;
-      plan.episodes = episodes;
-      for (int64_t u = 0; u < units; ++u)
-        plan.shards.push_back({journal.UnitPath(fmt::format("episodes.{}", u * chunk)), u * chunk,
-                               std::min(episodes, (u + 1) * chunk), 0});
-      std::unique_ptr<EpisodeSetWriter> writer = output->BeginSet("/", info);
-      Progress progress("assembling episodes", episodes, !o.no_progress && console.progress());
-      const ShardMergeResult merged = StreamEpisodes(
-          plan, *writer, [&](int64_t done, int64_t) { progress.Update(done); }, &g_cancel,
-          o.batch.threads);
-      progress.Finish();
-      if (merged.cancelled) {
-        failure = "interrupted while writing the file from the units; --resume writes it again";
-      } else {
-        writer->Finish();
-        output->Commit();
-        RemoveJournal(journal);
-        result.metrics = merged.metrics;
-      }
-      result.metrics.solve_time_s = solve_time;
-    } catch (const std::exception& e) {
-      failure = e.what();
-    }
-  }
-  AgreeOnOutcome(failure, false);
-  if (ranks.rank() != 0) return 0;
-  const double assembly_s = assembly.Seconds();
-  if (console.tables()) {
-    PrintSummary(o, result, o.out, shard);
-    fmt::print("  {:<28}{:.1f} s (rank 0 wrote the file from the {} ranks' units)\n",
-               "assembly", assembly_s, ranks.size());
-  }
-  nlohmann::ordered_json doc = SimulateJson(result, o.episode.num_agents(),
-                                            ToString(o.solver.kind), ToString(o.predictor.kind), o.out);
-  doc["ranks"] = ranks.size();
-  doc["assembly_s"] = assembly_s;
-  if (shard.is_shard()) {
-    doc["episode_range"] = {shard.shard_begin, shard.shard_end};
-    doc["run_episodes"] = shard.shard_run_episodes;
-  }
-  console.Emit(doc);
-  return 0;
+  SimulateRun run;
+  run.result = RunEpisodeSet(spec, &journal, writer, ranks, obs, &g_cancel);
+  run.wall_time_s = clock.Seconds();
+  return run;
 }
 
 }  // namespace
@@ -512,61 +371,63 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
     const std::string journal_config =
         shard.is_shard() ? config + fmt::format("episode-range = \"{}:{}\"\n", begin, end) : config;
     std::unique_ptr<RunJournal> journal = OpenRunJournal(o.out, journal_config, o.resume, inputs);
-    const char* description =
-        es.aci.enabled ? "endocp simulate; radii from ACI online (q unused)" : "endocp simulate";
-    if (Processes().distributed()) {
-      EpisodeSetInfo set = MakeSetInfo(es, description);
-      set.first_episode_index = begin;
-      return SimulateDistributed(o, *journal, set, begin, end, config, shard, console);
-    }
-    std::unique_ptr<H5Output> output =
-        CreateOutput(o.out, o.h5, config, es.seed, shard.is_shard() ? &shard : nullptr);
-    EpisodeSetInfo info = MakeSetInfo(es, description);
-    info.first_episode_index = begin;
-    std::unique_ptr<EpisodeSetWriter> writer = output->BeginSet("/", info);
-
-    // Completed checkpoints of an interrupted run go into the output first, unchanged.
-    AggregateMetrics totals;
-    std::string damaged;
-    const int64_t replayed = ReplayCheckpoints(*journal, info, episodes, *writer, totals, &damaged);
-    batch.num_episodes = end;
-    batch.first_episode = begin + replayed;
-    // A unit damaged after its commit is never replayed: say so, and simulate it again.
-    if (!damaged.empty())
-      PrintErr("endocp simulate: warning: {}; that unit and the ones after it are "
-                         "simulated again\n", damaged);
-    if (journal->resumed())
-      fmt::print("resuming: {} of {} episodes read back from {}\n", replayed, episodes,
-                 journal->directory());
-    CheckpointedSetWriter checkpointed(*writer, *journal, info, o.checkpoint_episodes, replayed,
-                                       &totals);
-    BatchResult result;
-    if (replayed < episodes) {
-      Progress progress("episodes", episodes, !o.no_progress && console.progress());
-      result = RunBatch(
-          es, o.solver, o.predictor, batch, &checkpointed,
-          [&](int64_t done, int64_t, const AggregateMetrics&) {
-            progress.Update(done - begin, ProgressDetail(totals));
-          },
-          &g_cancel);
-      progress.Finish();
+    Collective& ranks = Processes();
+    // Rank 0 creates the output before any work, so an unwritable --out stops every rank.
+    std::unique_ptr<H5Output> output;
+    std::unique_ptr<EpisodeSetWriter> writer;
+    SetRunSpec spec;
+    spec.episode = es;
+    spec.solver = o.solver;
+    spec.predictor = o.predictor;
+    spec.info = MakeSetInfo(
+        es, es.aci.enabled ? "endocp simulate; radii from ACI online (q unused)" : "endocp simulate");
+    spec.info.first_episode_index = begin;
+    spec.begin = begin;
+    spec.end = end;
+    spec.threads = batch.threads;
+    spec.unit_episodes = o.checkpoint_episodes;
+    OnRoot([&] {
+      output = CreateOutput(o.out, o.h5, config, es.seed, shard.is_shard() ? &shard : nullptr);
+      writer = output->BeginSet("/", spec.info);
+    });
+    const SimulateRun run = RunSimulation(spec, *journal, writer.get(), o, console);
+    const SetRunResult& result = run.result;
+    if (!result.damaged.empty()) {
+      // A unit damaged after its commit is never replayed: say so, and simulate it again.
+      Warn(fmt::format("simulate: {}; that unit and the ones after it are simulated again",
+                       result.damaged));
     }
     if (result.cancelled) {
-      PrintErr(
-                 "endocp simulate: interrupted after {} of {} episodes; nothing written to {}; "
+      if (ranks.rank() == 0)
+        PrintErr("endocp simulate: interrupted after {} of {} episodes; nothing written to {}; "
                  "the completed checkpoints are kept in {}: add --resume to the same command "
-                 "to continue\n",
-                 replayed + result.episodes_done, episodes, o.out,
-                 journal->directory());
+                 "(the same mpirun command, under MPI) to continue\n",
+                 result.replayed + result.simulated, episodes, o.out, journal->directory());
       return 130;  // `output` is destroyed uncommitted: its temporary file is removed
     }
-    checkpointed.Finish();
-    output->Commit();
-    RemoveJournal(*journal);
-    result.metrics = totals;  // every episode of the file; throughput stays this invocation's
-    if (console.tables()) PrintSummary(o, result, o.out, shard);
-    nlohmann::ordered_json doc = SimulateJson(result, es.num_agents(), ToString(o.solver.kind),
+    OnRoot([&] {
+      writer->Finish();
+      output->Commit();
+      RemoveJournal(*journal);
+    });
+    if (ranks.rank() != 0) return 0;
+    BatchResult summary;  // the file's metrics, this invocation's throughput
+    summary.metrics = result.metrics;
+    summary.episodes_done = result.simulated;
+    summary.wall_time_s = run.wall_time_s;
+    summary.threads = result.threads;
+    if (console.tables()) {
+      PrintSummary(o, summary, o.out, shard);
+      if (ranks.distributed())
+        fmt::print("  {:<28}{:.1f} s (rank 0 wrote the file from the {} ranks' units)\n",
+                   "assembly", result.join_s, ranks.size());
+    }
+    nlohmann::ordered_json doc = SimulateJson(summary, es.num_agents(), ToString(o.solver.kind),
                                               ToString(o.predictor.kind), o.out);
+    if (ranks.distributed()) {
+      doc["ranks"] = ranks.size();
+      doc["assembly_s"] = result.join_s;
+    }
     if (shard.is_shard()) {
       doc["episode_range"] = {shard.shard_begin, shard.shard_end};
       doc["run_episodes"] = shard.shard_run_episodes;

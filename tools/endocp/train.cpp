@@ -226,23 +226,11 @@ std::function<int()> RegisterTrain(CLI::App& app) {
         fmt::format("# result: best_epoch = {}, best_validation_loss = {}, epochs = {}\n",
                     result.best_epoch, result.best_validation_loss, result.epochs.size()) +
         "# build: " + BuildSummary() + "\n";
-    if (ranks.distributed()) {
-      // The other ranks wait for rank 0's write, so that every rank ends alike.
-      std::string failure;
-      if (ranks.rank() == 0) {
-        try {
-          SaveLstmModel(*result.model, o.out, !o.no_checksum);
-          RemoveJournal(*journal);
-        } catch (const std::exception& e) {
-          failure = e.what();
-        }
-      }
-      AgreeOnOutcome(failure, false);
-      if (ranks.rank() != 0) return 0;  // the tables are rank 0's
-    } else {
+    OnRoot([&] {  // the other ranks wait for rank 0's write, so that every rank ends alike
       SaveLstmModel(*result.model, o.out, !o.no_checksum);
       RemoveJournal(*journal);
-    }
+    });
+    if (ranks.rank() != 0) return 0;  // the tables are rank 0's
     fmt::print("model written to {}\n", o.out);
 
     const std::shared_ptr<const LstmModel> model = result.model;

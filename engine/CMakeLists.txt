@@ -21,6 +21,9 @@ add_library(endocp_engine
   shard_merge.cpp
   file_check.cpp
   protocol.cpp
+  protocol_metrics.cpp
+  protocol_units.cpp
+  run_file.cpp
 )
 target_include_directories(endocp_engine PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}>)
 target_link_libraries(endocp_engine

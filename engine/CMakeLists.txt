@@ -1,5 +1,7 @@
 # engine: scenarios, the episode loop, the parallel batch runner and the HDF5 writer.
 # Links solvers, predictors and calibration; only tools, tests and bench link it.
+# Boost.Math (header-only): the Student-t quantile of the intervals over seeds.
+find_package(Boost 1.74 REQUIRED)
 add_library(endocp_engine
   episode_record.cpp
   chunk_filters.cpp
@@ -24,8 +26,9 @@ add_library(endocp_engine
   protocol_metrics.cpp
   protocol_units.cpp
   run_file.cpp
+  seed_study.cpp
 )
 target_include_directories(endocp_engine PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}>)
 target_link_libraries(endocp_engine
   PUBLIC endocp_common endocp_solvers endocp_predictors endocp_calibration TBB::tbb Eigen3::Eigen
-  PRIVATE hdf5::hdf5 hdf5::hdf5_hl fmt::fmt PkgConfig::LIBDEFLATE)
+  PRIVATE hdf5::hdf5 hdf5::hdf5_hl fmt::fmt PkgConfig::LIBDEFLATE Boost::headers)

@@ -356,6 +356,72 @@ std::unique_ptr<H5Output> H5Output::Create(const std::string& final_path,
   return h5_detail::CreateOutput(final_path, settings);
 }
 
+namespace {
+
+class GroupContent final : public H5Content {
+ public:
+  GroupContent(H5Content& base, std::string group) : base_(base), group_(std::move(group)) {}
+  std::unique_ptr<EpisodeSetWriter> BeginSet(const std::string& group,
+                                             const EpisodeSetInfo& info) override {
+    return base_.BeginSet(In(group), info);
+  }
+  void WriteDoubles(const std::string& path, const std::vector<int64_t>& dims,
+                    const std::vector<double>& values) override {
+    base_.WriteDoubles(In(path), dims, values);
+  }
+  void WriteInts(const std::string& path, const std::vector<int64_t>& dims,
+                 const std::vector<int64_t>& values) override {
+    base_.WriteInts(In(path), dims, values);
+  }
+  void WriteStrings(const std::string& path, const std::vector<std::string>& values) override {
+    base_.WriteStrings(In(path), values);
+  }
+  void MarkScale(const std::string& path) override { base_.MarkScale(In(path)); }
+  void DescribeArray(const std::string& path, const std::string& units,
+                     const std::string& long_name,
+                     const std::vector<std::string>& scale_paths) override {
+    std::vector<std::string> scales;
+    for (const std::string& p : scale_paths) scales.push_back(In(p));
+    base_.DescribeArray(In(path), units, long_name, scales);
+  }
+  void SetStringAttr(const std::string& group, const std::string& name,
+                     const std::string& value) override {
+    base_.SetStringAttr(In(group), name, value);
+  }
+  void SetDoubleAttr(const std::string& group, const std::string& name, double value) override {
+    base_.SetDoubleAttr(In(group), name, value);
+  }
+  void SetIntAttr(const std::string& group, const std::string& name, int64_t value) override {
+    base_.SetIntAttr(In(group), name, value);
+  }
+  void SetIntArrayAttr(const std::string& group, const std::string& name,
+                       const std::vector<int64_t>& values) override {
+    base_.SetIntArrayAttr(In(group), name, values);
+  }
+  void WithGroup(const std::string& path, const std::function<void(int64_t)>& write) override {
+    base_.WithGroup(In(path), write);
+  }
+  void CopyGroup(const std::string& src_file, const std::string& src_group,
+                 const std::string& dst_group) override {
+    base_.CopyGroup(src_file, src_group, In(dst_group));
+  }
+
+ private:
+  std::string In(const std::string& path) const {
+    if (path.empty() || path[0] != '/')
+      throw std::invalid_argument("GroupView: path '" + path + "' is not absolute");
+    return path == "/" ? group_ : group_ + path;
+  }
+  H5Content& base_;
+  std::string group_;
+};
+
+}  // namespace
+
+std::unique_ptr<H5Content> GroupView(H5Content& base, const std::string& group) {
+  return std::make_unique<GroupContent>(base, group);
+}
+
 void DisableHdf5CloseAtExit() { H5dont_atexit(); }
 
 std::string Hdf5Version() {

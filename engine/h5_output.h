@@ -85,22 +85,20 @@ class EpisodeSetWriter {
   virtual int64_t num_episodes() const = 0;
 };
 
-class H5Output {
+// What a run's results are written into: episode sets and run-level content at absolute
+// paths. An output file (H5Output) is one; a view of a group of one (GroupView) is another,
+// which the protocol of one seed of a multi-seed study writes into.
+class H5Content {
  public:
-  // Creates the temporary file next to final_path. Throws std::runtime_error with the
-  // path and reason if the directory is missing or not writable.
-  static std::unique_ptr<H5Output> Create(const std::string& final_path,
-                                          const H5Settings& settings);
-  virtual ~H5Output() = default;
-  virtual void WriteProvenance(const RunProvenance& provenance) = 0;
+  virtual ~H5Content() = default;
   // group "/" writes the set at the file root (as `simulate` does).
   virtual std::unique_ptr<EpisodeSetWriter> BeginSet(const std::string& group,
                                                      const EpisodeSetInfo& info) = 0;
   // Run-level content beside the episode sets (the `endocp reproduce` run file). Paths are
-  // absolute ("/methods/icp/q"); missing parent groups are created. Arrays are small and
-  // written once, contiguous, row-major with the given dims. Strings are fixed-length and
-  // NUL-padded (so files stay byte-reproducible), tagged UTF-8 if every value is valid UTF-8
-  // and ASCII (raw bytes) otherwise.
+  // absolute ("/methods/icp/q"); missing parent groups are created. Arrays are written
+  // once, compact when small (h5::SetWrittenOnceLayout), row-major with the given dims.
+  // Strings are fixed-length and NUL-padded (so files stay byte-reproducible), tagged UTF-8
+  // if every value is valid UTF-8 and ASCII (raw bytes) otherwise.
   virtual void WriteDoubles(const std::string& path, const std::vector<int64_t>& dims,
                             const std::vector<double>& values) = 0;
   virtual void WriteInts(const std::string& path, const std::vector<int64_t>& dims,
@@ -131,11 +129,25 @@ class H5Output {
   // are created. Used to assemble a run file from journal units.
   virtual void CopyGroup(const std::string& src_file, const std::string& src_group,
                          const std::string& dst_group) = 0;
+};
 
+// One output file: its content, and its life (the provenance, the atomic commit).
+class H5Output : public H5Content {
+ public:
+  // Creates the temporary file next to final_path. Throws OutputRefused with the path and
+  // reason if the directory is missing or not writable, or final_path is not a regular file.
+  static std::unique_ptr<H5Output> Create(const std::string& final_path,
+                                          const H5Settings& settings);
+  virtual void WriteProvenance(const RunProvenance& provenance) = 0;
   // Closes, fsyncs and atomically renames to the final path.
   virtual void Commit() = 0;
   virtual const std::string& temp_path() const = 0;
 };
+
+// A view of `base` in which every absolute path is inside `group` ("/x" -> "<group>/x",
+// "/" -> "<group>"): what RunProtocol writes for one seed of a multi-seed study, in the
+// single-seed layout inside /seeds/<seed>. The base must outlive the view.
+std::unique_ptr<H5Content> GroupView(H5Content& base, const std::string& group);
 
 // Version of the HDF5 library linked in, e.g. "1.10.8".
 std::string Hdf5Version();

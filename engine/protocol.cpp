@@ -354,7 +354,7 @@ class Runner {
 }  // namespace
 
 ProtocolResult RunProtocol(const ProtocolSettings& settings, RunJournal& journal,
-                           H5Output* output, const ProtocolObserver& observer,
+                           H5Content* output, const ProtocolObserver& observer,
                            const std::atomic<bool>* cancel, Collective* processes) {
   settings.Validate();
   Collective& ranks = processes != nullptr ? *processes : OneProcess();

@@ -189,12 +189,12 @@ struct ProtocolObserver {
 // and only rank 0 is given `output` (the others pass null). The result is the one-process
 // run's, byte for byte. A failure on any rank is thrown on all as AgreedError.
 ProtocolResult RunProtocol(const ProtocolSettings& settings, RunJournal& journal,
-                           H5Output* output, const ProtocolObserver& observer,
+                           H5Content* output, const ProtocolObserver& observer,
                            const std::atomic<bool>* cancel,
                            Collective* processes = nullptr);
 // The one-process form.
 inline ProtocolResult RunProtocol(const ProtocolSettings& settings, RunJournal& journal,
-                                  H5Output& output, const ProtocolObserver& observer,
+                                  H5Content& output, const ProtocolObserver& observer,
                                   const std::atomic<bool>* cancel) {
   return RunProtocol(settings, journal, &output, observer, cancel, nullptr);
 }

@@ -34,7 +34,7 @@ struct ColumnMeta {
 // The dataset `path` of shape `dims` (leading dimension = one row per iteration), holding
 // field(r) of every iteration r in order, described by `meta`; the scales are in `scales`.
 template <class T, class Field>
-void WriteColumn(H5Output& out, const std::string& path, const std::vector<int64_t>& dims,
+void WriteColumn(H5Content& out, const std::string& path, const std::vector<int64_t>& dims,
                  const std::vector<IterationResult>& iterations, Field field,
                  const ColumnMeta& meta, const std::string& scales) {
   std::vector<T> column;
@@ -50,7 +50,7 @@ void WriteColumn(H5Output& out, const std::string& path, const std::vector<int64
 }
 
 // The coordinates of a method's rows, agents, steps and end statuses, as dimension scales.
-void WriteMethodScales(H5Output& out, const std::string& g, int64_t rows, int64_t n,
+void WriteMethodScales(H5Content& out, const std::string& g, int64_t rows, int64_t n,
                        int64_t h) {
   auto range = [](int64_t first, int64_t count) {
     std::vector<int64_t> v(static_cast<size_t>(count));
@@ -78,7 +78,7 @@ void WriteMethodScales(H5Output& out, const std::string& g, int64_t rows, int64_
 }
 
 // One row per iteration: radii, estimates, Δq, W₁, the rank choice and the test set.
-void WriteIterations(H5Output& out, const std::string& g,
+void WriteIterations(H5Content& out, const std::string& g,
                      const std::vector<IterationResult>& its, int64_t n, int64_t h) {
   const int64_t rows = static_cast<int64_t>(its.size());
   using R = const IterationResult&;
@@ -115,7 +115,7 @@ void WriteIterations(H5Output& out, const std::string& g,
 }
 
 // One row per iteration: the test set's evaluation metrics.
-void WriteMetrics(H5Output& out, const std::string& g, const std::vector<IterationResult>& its,
+void WriteMetrics(H5Content& out, const std::string& g, const std::vector<IterationResult>& its,
                   int64_t h) {
   const std::string mg = g + "/metrics";
   const int64_t rows = static_cast<int64_t>(its.size());
@@ -153,7 +153,7 @@ void WriteMetrics(H5Output& out, const std::string& g, const std::vector<Iterati
 }
 
 // /methods/<name>: its attributes, the coordinates, then the iteration and metric columns.
-void WriteMethod(H5Output& out, const MethodResult& m, int n, int h) {
+void WriteMethod(H5Content& out, const MethodResult& m, int n, int h) {
   const std::string g = "/methods/" + m.name;
   out.SetDoubleAttr(g, "gamma", m.gamma);
   out.SetIntAttr(g, "iterations", static_cast<int64_t>(m.rows.size()) - 1);
@@ -167,14 +167,14 @@ void WriteMethod(H5Output& out, const MethodResult& m, int n, int h) {
 }
 
 // The online radii's settings, as the aci method ran them.
-void WriteAciAttributes(H5Output& out, const ProtocolSettings& s, const std::string& g) {
+void WriteAciAttributes(H5Content& out, const ProtocolSettings& s, const std::string& g) {
   out.SetDoubleAttr(g, "aci_epsilon", s.conformal.epsilon);
   out.SetDoubleAttr(g, "aci_eta", s.aci.learning_rate);
   out.SetIntAttr(g, "aci_window", s.aci.window);
   out.SetDoubleAttr(g, "aci_cap", s.aci.radius_cap);
 }
 
-void WriteRootAttributes(H5Output& out, const ProtocolSettings& s, const ProtocolResult& r) {
+void WriteRootAttributes(H5Content& out, const ProtocolSettings& s, const ProtocolResult& r) {
   const int n = r.num_agents;
   out.SetStringAttr("/", "format", kRunFileFormat);
   out.SetIntAttr("/", "num_agents", n);
@@ -206,7 +206,7 @@ void WriteRootAttributes(H5Output& out, const ProtocolSettings& s, const Protoco
 
 }  // namespace
 
-void WriteRunFile(H5Output& out, const ProtocolSettings& settings, const ProtocolResult& result,
+void WriteRunFile(H5Content& out, const ProtocolSettings& settings, const ProtocolResult& result,
                   const std::vector<protocol::UnitCopy>& units) {
   WriteRootAttributes(out, settings, result);
   for (const protocol::UnitCopy& c : units) out.CopyGroup(c.file, c.src, c.dst);

@@ -14,7 +14,7 @@ namespace endocp {
 // Writes the whole run file into `out` (which the caller commits): the root attributes of
 // `settings` and `result`, every unit of `units` in order (groups /sets/…, /predictors/…),
 // then /methods/<name> for every method of `result`.
-void WriteRunFile(H5Output& out, const ProtocolSettings& settings, const ProtocolResult& result,
+void WriteRunFile(H5Content& out, const ProtocolSettings& settings, const ProtocolResult& result,
                   const std::vector<protocol::UnitCopy>& units);
 
 }  // namespace endocp

@@ -44,7 +44,7 @@ add_library(endocp_cli STATIC
   endocp/validators.cpp
   endocp/paper_tables.cpp
   endocp/reproduce.cpp
-  endocp/seed_study.cpp
+  endocp/seed_tables.cpp
   endocp/verify.cpp
   endocp/merge.cpp
   endocp/processes.cpp
@@ -56,9 +56,6 @@ target_include_directories(endocp_cli PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(endocp_cli PUBLIC endocp_engine CLI11::CLI11 fmt::fmt TBB::tbb
   nlohmann_json::nlohmann_json)
 target_link_libraries(endocp_cli PRIVATE endocp_build_info tomlplusplus::tomlplusplus)
-# Boost.Math (header-only): the Student-t quantile of the intervals over seeds.
-find_package(Boost 1.74 REQUIRED)
-target_link_libraries(endocp_cli PRIVATE Boost::headers)
 
 # The report tool is found relative to the binary (tools/endocp/report_tool.h): the data
 # directory relative to the bin directory, which the build tree mirrors by staging the

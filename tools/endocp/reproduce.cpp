@@ -11,6 +11,7 @@
 #include "engine/h5_output.h"
 #include "engine/journal.h"
 #include "engine/protocol.h"
+#include "engine/seed_study.h"
 #include "tools/endocp/console.h"
 #include "tools/endocp/commands.h"
 #include "tools/endocp/config_file.h"
@@ -20,7 +21,7 @@
 #include "tools/endocp/processes.h"
 #include "tools/endocp/progress.h"
 #include "tools/endocp/report_tool.h"
-#include "tools/endocp/seed_study.h"
+#include "tools/endocp/seed_tables.h"
 #include "tools/endocp/shared_options.h"
 #include "tools/endocp/summary_json.h"
 
@@ -427,36 +428,26 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
     };
     // One protocol run per seed: with --seeds each in its own journal namespace and run-file
     // group; without, the single-seed run at the root.
-    std::vector<ProtocolResult> results;
-    for (const uint64_t seed : seeds) {
-      ProtocolSettings run = ps;
-      std::unique_ptr<H5Output> view;
-      if (multi) {
-        run.episode.seed = seed;
-        journal->set_unit_prefix(SeedUnitPrefix(seed));
-        if (output) view = GroupView(*output, SeedGroup(seed));
-        fmt::print("\nseed {} ({} of {})\n", seed, results.size() + 1, seeds.size());
-        std::fflush(stdout);
-      }
-      results.push_back(RunProtocol(run, *journal, multi ? view.get() : output.get(), obs,
-                                    &g_cancel, &ranks));
-      if (results.back().cancelled) break;
-    }
-    if (results.back().cancelled && ranks.rank() != 0) return 130;
-    if (results.back().cancelled) {
+    const SeedStudyResult study = RunSeedStudy(
+        ps, seeds, multi, *journal, output.get(), obs,
+        [&](uint64_t seed, size_t index) {
+          if (!multi) return;
+          fmt::print("\nseed {} ({} of {})\n", seed, index + 1, seeds.size());
+          std::fflush(stdout);
+        },
+        &g_cancel, &ranks);
+    const std::vector<ProtocolResult>& results = study.runs;
+    if (study.cancelled && ranks.rank() != 0) return 130;
+    if (study.cancelled) {
       PrintErr(
-                 "endocp reproduce: interrupted during {}{}; nothing written to {}; the completed "
-                 "episode sets and predictors are kept in {}: add --resume to the same command "
-                 "to continue\n",
-                 multi ? fmt::format("seed {}, ", seeds[results.size() - 1]) : "", stage, o.out,
-                 journal->directory());
+          "endocp reproduce: interrupted during {}{}; nothing written to {}; the completed "
+          "episode sets and predictors are kept in {}: add --resume to the same command to "
+          "continue\n",
+          multi ? fmt::format("seed {}, ", seeds[results.size() - 1]) : "", stage, o.out,
+          journal->directory());
       return 130;  // `output` is destroyed uncommitted: its temporary file is removed
     }
-    SeedSummary summary;
-    if (multi) {
-      summary = Summarize(seeds, results);
-      if (output) WriteSeedSummary(summary, *output);
-    }
+    const SeedSummary& summary = study.summary;
     OnRoot([&] {  // the other ranks wait for rank 0's commit, so all end alike
       output->Commit();
       RemoveJournal(*journal);

@@ -1,20 +1,22 @@
-// `endocp reproduce --seeds LIST`: the protocol once per run seed, its tables as mean ± 95 %
-// Student-t intervals over the seeds, and the multi-seed run file (docs/file_format.md,
-// "Multi-seed run files").
+// The seed study (`reproduce --seeds LIST`): the protocol once per run seed, each exactly
+// what one run with that seed gives, its tables aggregated as mean ± 95 % Student-t
+// intervals over the seeds, and the multi-seed run file (docs/file_format.md, "Multi-seed
+// run files"). The command and the Python module run it through RunSeedStudy.
 #pragma once
 
 #include <array>
+#include <atomic>
 #include <cstdint>
-#include <memory>
 #include <string>
 #include <vector>
 
-#include <nlohmann/json.hpp>
-
+#include "common/collective.h"
 #include "engine/h5_output.h"
 #include "engine/protocol.h"
 
-namespace endocp::cli {
+namespace endocp {
+
+class RunJournal;
 
 // The seeds of a list such as "1-10", "1,3,7" or "2-4,9" (every element of `items` is such a
 // list), in the order given. Throws std::invalid_argument saying what is wrong: an empty
@@ -26,11 +28,6 @@ std::vector<uint64_t> ParseSeedList(const std::vector<std::string>& items);
 // The journal's unit namespace and the run-file group of seed `seed`.
 std::string SeedUnitPrefix(uint64_t seed);  // "s<seed>."
 std::string SeedGroup(uint64_t seed);       // "/seeds/<seed>"
-
-// A view of `base` in which every absolute path is inside `group` ("/x" -> "<group>/x",
-// "/" -> "<group>"), so that RunProtocol writes the single-seed layout inside the group.
-// Commit and WriteProvenance belong to the base: the view refuses them (std::logic_error).
-std::unique_ptr<H5Output> GroupView(H5Output& base, const std::string& group);
 
 // Mean and 95 % Student-t interval mean ± half_width of the finite values of a cell, with
 // half_width = t_{0.975, n-1} s / sqrt(n) (s the sample standard deviation); n = how many
@@ -68,15 +65,25 @@ struct SeedSummary {
 SeedSummary Summarize(const std::vector<uint64_t>& seeds, const std::vector<ProtocolResult>& runs);
 
 // The root summary of a multi-seed run file (after every seed's group is written).
-void WriteSeedSummary(const SeedSummary& s, H5Output& out);
+void WriteSeedSummary(const SeedSummary& s, H5Content& out);
 
-// Every table as "mean ± half-width | paper", a '*' after the paper's value where it lies
-// outside the interval.
-void PrintSeedTables(const SeedSummary& s, int64_t test_episodes);
+struct SeedStudyResult {
+  std::vector<ProtocolResult> runs;  // one per seed, in order (up to the interrupted one)
+  SeedSummary summary;               // of every seed; empty when cancelled
+  bool cancelled = false;
+};
 
-// --json of a multi-seed run (docs/json.md): "seeds", "aggregate" (every table's intervals)
-// and "per_seed" (each seed's ReproduceJson).
-nlohmann::ordered_json SeedStudyJson(const SeedSummary& s, const std::vector<ProtocolResult>& runs,
-                                     const std::string& run_file);
+// Before each seed's protocol: (seed, its position 0, 1, …).
+using SeedObserver = std::function<void(uint64_t seed, size_t index)>;
 
-}  // namespace endocp::cli
+// Runs `settings` once per seed of `seeds` (settings.episode.seed replaced), each in its own
+// journal namespace (SeedUnitPrefix) and run-file group (SeedGroup) of `output` (rank 0's;
+// null on the other processes), then writes the summary. One seed: the single-seed run at
+// the root, without a summary. The caller writes the provenance and commits. Stops at the
+// first cancelled seed. Throws what RunProtocol throws.
+SeedStudyResult RunSeedStudy(const ProtocolSettings& settings, const std::vector<uint64_t>& seeds,
+                             bool multi_seed_layout, RunJournal& journal, H5Content* output,
+                             const ProtocolObserver& observer, const SeedObserver& on_seed,
+                             const std::atomic<bool>* cancel, Collective* processes);
+
+}  // namespace endocp

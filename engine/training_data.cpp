@@ -60,6 +60,13 @@ H5TrajectorySource::H5TrajectorySource(const TrainingDataSettings& settings)
       position += sum.num_episodes;
       sets_.push_back(std::move(set));
     }
+    // A range past the data is refused, not cut silently to what there is.
+    if (settings.episode_end > position) {
+      throw std::invalid_argument(fmt::format(
+          "{}{}: group '{}' holds {} episodes, fewer than the range [{}, {}) asks for",
+          first_path, settings.paths.size() > 1 ? " and the other files" : "", group, position,
+          settings.episode_begin, settings.episode_end));
+    }
   }
   if (!(std::isfinite(dt_) && dt_ > 0))
     throw std::runtime_error(fmt::format("{}: attribute 'dt': expected a finite Δ > 0 [s], found {}",

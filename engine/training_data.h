@@ -37,7 +37,8 @@ struct TrainingDataSettings {
 class H5TrajectorySource final : public TrajectorySource {
  public:
   // Throws std::runtime_error naming the file and dataset for a bad file,
-  // std::invalid_argument for a bad range, mixed Δ or no episodes.
+  // std::invalid_argument for a bad range (one that reaches past a set's episodes
+  // included), mixed Δ or no episodes.
   explicit H5TrajectorySource(const TrainingDataSettings& settings);
   ~H5TrajectorySource() override;
 

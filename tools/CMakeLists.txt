@@ -38,6 +38,7 @@ add_library(endocp_cli STATIC
   endocp/config_registry.cpp
   endocp/output_mode.cpp
   endocp/console.cpp
+  endocp/outputs.cpp
   endocp/progress.cpp
   endocp/shared_options.cpp
   endocp/summary_json.cpp

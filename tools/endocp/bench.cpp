@@ -5,6 +5,7 @@
 #include <cmath>
 #include <map>
 #include <memory>
+#include <optional>
 #include <sstream>
 #include <utility>
 #include <vector>
@@ -178,6 +179,98 @@ nlohmann::ordered_json BenchJson(const Summary& s, const std::vector<ChecksumCos
   return doc;
 }
 
+void Bind(ConfigRegistry& reg, BenchOptions& o) {
+  reg.Add("agents", o.episode.scenario.num_agents, ScenarioSettings::kNumAgentsBounds,
+           "Agents per episode");
+  reg.Add("episodes", o.episodes, "Episodes per measurement (solvers other than ipopt)")
+      ->check(Within(Bounds::Above(0)));
+  reg.Add("ipopt-episodes", o.ipopt_episodes, "Episodes per measurement with ipopt (slow)")
+      ->check(Within(Bounds::Above(0)));
+  reg.Add("solvers", o.solvers, "Solvers to measure, in order");
+  reg.Add("threads", o.threads, "Thread counts to measure (integers, at most 4 x the usable cores)")
+      ->check(Within(Bounds::AtLeast(1)));
+  reg.Add("seed", o.episode.seed, "Run seed (every measurement runs the same episodes)");
+  reg.AddFlag("write", o.write, "Also stream every episode to an HDF5 file in --scratch");
+  reg.AddFlag("compare-checksum", o.compare_checksum,
+               "With --write: run every measurement twice, with and without Fletcher-32 "
+               "checksums, and print the wall-time ratio");
+  reg.Add("repeat", o.repeat, "Repetitions of every measurement (the ratios are medians)")
+      ->check(Within(Bounds::Closed(1, 1000)));
+  reg.Add("scratch", o.scratch, "Directory for --write output (deleted afterwards)");
+  RegisterOutputOptions(reg, o.output, "Print the measurements and ratios as JSON");
+}
+
+// Every measurement: each solver at each thread count (and with and without checksums),
+// --repeat times; nullopt when interrupted.
+std::optional<std::vector<Row>> Measure(BenchOptions& o, const CommandOutput& console) {
+  const EpisodeSettings& es = o.episode;
+  const PredictorSettings predictor;
+  const std::vector<bool> checksums =
+      o.compare_checksum ? std::vector<bool>{true, false} : std::vector<bool>{true};
+  std::vector<Row> rows;
+  for (int rep = 0; rep < o.repeat; ++rep) {
+    for (const std::string& name : o.solvers) {
+      SolverSettings solver;
+      solver.kind = ParseSolverKind(name);
+      for (const int t : o.threads) {
+        for (const bool checksum : checksums) {
+          BatchSettings b;
+          b.threads = t;
+          b.num_episodes = name == "ipopt" ? o.ipopt_episodes : o.episodes;
+          std::unique_ptr<H5Output> out;
+          std::unique_ptr<EpisodeSetWriter> writer;
+          if (o.write) {
+            H5Settings h5;
+            h5.checksum = checksum;
+            out = H5Output::Create(o.scratch + "/endocp-bench.h5", h5);
+            writer = out->BeginSet("/", MakeSetInfo(es, "endocp bench"));
+          }
+          if (console.progress())
+            PrintErr("bench: {} at {} thread(s), {} episodes{} ...\n", name, b.threads,
+                     b.num_episodes,
+                     o.write ? (checksum ? ", writing with checksums" : ", writing without") : "");
+          Row row{name, b.threads, checksum,
+                  RunBatch(es, solver, predictor, b, writer.get(), {}, &g_cancel)};
+          if (row.result.cancelled) return std::nullopt;
+          rows.push_back(std::move(row));
+          // `out` is destroyed uncommitted: the scratch file is removed.
+        }
+      }
+    }
+  }
+
+  return rows;
+}
+
+int Run(BenchOptions& o, const ConfigRegistry& reg) {
+  EpisodeSettings& es = o.episode;
+  reg.Validate(es.scenario);  // N first: q is sized by it
+  es.q.assign(static_cast<size_t>(es.num_agents()) * es.horizon(), 0.0);
+  es.others_use_q = es.num_agents() > 2;
+  reg.Validate(es);
+  if (o.print_config) {
+    fmt::print("{}", reg.ToToml("bench", false));
+    return 0;
+  }
+  if (o.compare_checksum && !o.write) throw UsageError("--compare-checksum needs --write");
+  for (const int t : o.threads) {
+    if (t > MaxWorkerThreads())
+      reg.Refuse(&o.threads, fmt::format("{} threads: at most 4 x the {} usable cores = {}", t,
+                                         UsableCores(), MaxWorkerThreads()));
+  }
+  const CommandOutput console(o.output);
+  const std::optional<std::vector<Row>> rows = Measure(o, console);
+  if (!rows) return 130;
+  const Summary summary = Summarise(*rows);
+  const std::vector<ChecksumCost> costs = ChecksumCosts(*rows);
+  if (console.tables()) {
+    PrintTable(summary, o.compare_checksum);
+    if (o.compare_checksum) PrintChecksumCost(costs);
+  }
+  console.Emit(BenchJson(summary, costs, o));
+  return 0;
+}
+
 }  // namespace
 
 std::function<int()> RegisterBench(CLI::App& app) {
@@ -186,91 +279,9 @@ std::function<int()> RegisterBench(CLI::App& app) {
       "Measure end-to-end engine throughput (episodes/s, solves/s) for each solver at each\n"
       "thread count, on the same seeded episodes, and print the speed-ups and the solver\n"
       "throughput ratio. Example: endocp bench --solvers native ipopt --threads 1 2");
-  BenchOptions& o = *opts;
-  reg->Add("agents", o.episode.scenario.num_agents, ScenarioSettings::kNumAgentsBounds,
-           "Agents per episode");
-  reg->Add("episodes", o.episodes, "Episodes per measurement (solvers other than ipopt)")
-      ->check(Within(Bounds::Above(0)));
-  reg->Add("ipopt-episodes", o.ipopt_episodes, "Episodes per measurement with ipopt (slow)")
-      ->check(Within(Bounds::Above(0)));
-  reg->Add("solvers", o.solvers, "Solvers to measure, in order");
-  reg->Add("threads", o.threads, "Thread counts to measure (integers, at most 4 x the usable cores)")
-      ->check(Within(Bounds::AtLeast(1)));
-  reg->Add("seed", o.episode.seed, "Run seed (every measurement runs the same episodes)");
-  reg->AddFlag("write", o.write, "Also stream every episode to an HDF5 file in --scratch");
-  reg->AddFlag("compare-checksum", o.compare_checksum,
-               "With --write: run every measurement twice, with and without Fletcher-32 "
-               "checksums, and print the wall-time ratio");
-  reg->Add("repeat", o.repeat, "Repetitions of every measurement (the ratios are medians)")
-      ->check(Within(Bounds::Closed(1, 1000)));
-  reg->Add("scratch", o.scratch, "Directory for --write output (deleted afterwards)");
-  RegisterOutputOptions(*reg, o.output, "Print the measurements and ratios as JSON");
-  AddPrintConfigFlag(sub, o.print_config);
-
-  return [opts = opts, reg = reg]() -> int {
-    BenchOptions& o = *opts;
-    EpisodeSettings& es = o.episode;
-    reg->Validate(es.scenario);  // N first: q is sized by it
-    es.q.assign(static_cast<size_t>(es.num_agents()) * es.horizon(), 0.0);
-    es.others_use_q = es.num_agents() > 2;
-    reg->Validate(es);
-    if (o.print_config) {
-      fmt::print("{}", reg->ToToml("bench", false));
-      return 0;
-    }
-    PredictorSettings predictor;
-
-    if (o.compare_checksum && !o.write) throw UsageError("--compare-checksum needs --write");
-    for (const int t : o.threads) {
-      if (t > MaxWorkerThreads())
-        reg->Refuse(&o.threads, fmt::format("{} threads: at most 4 x the {} usable cores = {}", t,
-                                            UsableCores(), MaxWorkerThreads()));
-    }
-    const CommandOutput console(o.output);
-    std::vector<Row> rows;
-    const std::vector<bool> checksums =
-        o.compare_checksum ? std::vector<bool>{true, false} : std::vector<bool>{true};
-    for (int rep = 0; rep < o.repeat; ++rep) {
-      for (const std::string& name : o.solvers) {
-        SolverSettings solver;
-        solver.kind = ParseSolverKind(name);
-        for (const int t : o.threads) {
-          for (const bool checksum : checksums) {
-            BatchSettings b;
-            b.threads = t;
-            b.num_episodes = name == "ipopt" ? o.ipopt_episodes : o.episodes;
-            std::unique_ptr<H5Output> out;
-            std::unique_ptr<EpisodeSetWriter> writer;
-            if (o.write) {
-              H5Settings h5;
-              h5.checksum = checksum;
-              out = H5Output::Create(o.scratch + "/endocp-bench.h5", h5);
-              writer = out->BeginSet("/", MakeSetInfo(es, "endocp bench"));
-            }
-            if (console.progress())
-              PrintErr("bench: {} at {} thread(s), {} episodes{} ...\n", name, b.threads,
-                         b.num_episodes,
-                         o.write ? (checksum ? ", writing with checksums" : ", writing without")
-                                 : "");
-            Row row{name, b.threads, checksum,
-                    RunBatch(es, solver, predictor, b, writer.get(), {}, &g_cancel)};
-            if (row.result.cancelled) return 130;
-            rows.push_back(std::move(row));
-            // `out` is destroyed uncommitted: the scratch file is removed.
-          }
-        }
-      }
-    }
-
-    const Summary summary = Summarise(rows);
-    const std::vector<ChecksumCost> costs = ChecksumCosts(rows);
-    if (console.tables()) {
-      PrintTable(summary, o.compare_checksum);
-      if (o.compare_checksum) PrintChecksumCost(costs);
-    }
-    console.Emit(BenchJson(summary, costs, o));
-    return 0;
-  };
+  Bind(*reg, *opts);
+  AddPrintConfigFlag(sub, opts->print_config);
+  return [opts = opts, reg = reg]() -> int { return Run(*opts, *reg); };
 }
 
 }  // namespace endocp::cli

@@ -4,8 +4,11 @@
 #include <cstring>
 #include <unistd.h>
 
+#include <exception>
+#include <functional>
 #include <memory>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <fmt/format.h>
@@ -88,6 +91,69 @@ int main(int argc, char** argv) {
   return CheckedExit(command, code);
 }
 
+// The exit status of the exception the command ended with (the mapping every command
+// shares): usage errors 2, failures 1; a damaged unit or a refused write gets a hint.
+int ExitFor(std::exception_ptr error, const endocp::Collective& ranks, const std::string& command) {
+  using endocp::cli::PrintErr;
+  try {
+    std::rethrow_exception(error);
+  } catch (const endocp::AgreedError& e) {
+    return Fail(ranks, command, e.code == 2 ? "error" : "failed", e.what(), e.code, true);
+  } catch (const endocp::cli::UsageError& e) {
+    return Fail(ranks, command, "error", e.what(), 2, false);
+  } catch (const endocp::OutputRefused& e) {
+    return Fail(ranks, command, "error", e.what(), 2, false);
+  } catch (const std::invalid_argument& e) {
+    return Fail(ranks, command, "error", e.what(), 2, false);
+  } catch (const endocp::DamagedData& e) {
+    if (ranks.distributed()) return Fail(ranks, command, "failed", e.what(), 1, false);
+    PrintErr("{}: failed: {}\n", command, e.what());
+    if (std::strstr(e.what(), ".parts/") != nullptr) {
+      PrintErr("{}: that unit of the journal is damaged: delete it, then run the same command "
+               "with --resume again to redo its work\n", command);
+    }
+    return 1;
+  } catch (const endocp::WriteFailure& e) {
+    if (ranks.distributed()) return Fail(ranks, command, "failed", e.what(), 1, false);
+    PrintErr("{}: failed: {}\n", command, e.what());
+    if (command != "endocp calibrate" && command != "endocp bench" && command != "endocp merge") {
+      PrintErr("{}: the completed work is kept in <out>.parts/; once there is room, run the "
+               "same command again with --resume to continue\n", command);
+    }
+    return 1;
+  } catch (const std::exception& e) {
+    return Fail(ranks, command, "failed", e.what(), 1, false);
+  }
+}
+
+// The program's app and every command, each registered with its run function.
+struct Program {
+  CLI::App app{
+      "endocp: safe multi-agent planning under endogenous distribution shift.\n"
+      "Runs batches of interactive bicycle-agent episodes (each agent an MPC that keeps clear\n"
+      "of the others' predicted positions, tightened by conformal radii q) in parallel, and\n"
+      "streams every trajectory and prediction into one HDF5 file.",
+      "endocp"};
+  std::vector<std::pair<std::string, std::function<int()>>> commands;
+
+  Program() {
+    const std::string version = endocp::cli::VersionText();
+    app.set_version_flag("--version", version);
+    endocp::cli::AddConfigOption(app);  // before the subcommands, which share its reader
+    app.require_subcommand(1);
+    app.footer("Run 'endocp <command> --help' for the options of a command.");
+    commands = {{"simulate", endocp::cli::RegisterSimulate(app)},
+                {"train", endocp::cli::RegisterTrain(app)},
+                {"bench", endocp::cli::RegisterBench(app)},
+                {"calibrate", endocp::cli::RegisterCalibrate(app)},
+                {"reproduce", endocp::cli::RegisterReproduce(app)},
+                {"verify", endocp::cli::RegisterVerify(app)},
+                {"merge", endocp::cli::RegisterMerge(app)},
+                {"plot", endocp::cli::RegisterPlot(app)}};
+    for (CLI::App* sub : app.get_subcommands({})) sub->set_version_flag("--version", version);
+  }
+};
+
 // Parses the command line and runs the command; `command` becomes "endocp <name>".
 int RunCommand(int argc, char** argv, std::string& command) {
   endocp::DisableHdf5CloseAtExit();
@@ -100,28 +166,7 @@ int RunCommand(int argc, char** argv, std::string& command) {
   }
   endocp::cli::SetProcesses(processes.get());
   const endocp::Collective& ranks = *processes;
-  CLI::App app{
-      "endocp: safe multi-agent planning under endogenous distribution shift.\n"
-      "Runs batches of interactive bicycle-agent episodes (each agent an MPC that keeps clear\n"
-      "of the others' predicted positions, tightened by conformal radii q) in parallel, and\n"
-      "streams every trajectory and prediction into one HDF5 file.",
-      "endocp"};
-  const std::string version = endocp::cli::VersionText();
-  app.set_version_flag("--version", version);
-  endocp::cli::AddConfigOption(app);  // before the subcommands, which share its reader
-  app.require_subcommand(1);
-  app.footer("Run 'endocp <command> --help' for the options of a command.");
-
-  const auto simulate = endocp::cli::RegisterSimulate(app);
-  const auto train = endocp::cli::RegisterTrain(app);
-  const auto bench = endocp::cli::RegisterBench(app);
-  const auto calibrate = endocp::cli::RegisterCalibrate(app);
-  const auto reproduce = endocp::cli::RegisterReproduce(app);
-  const auto verify = endocp::cli::RegisterVerify(app);
-  const auto merge = endocp::cli::RegisterMerge(app);
-  const auto plot = endocp::cli::RegisterPlot(app);
-  for (CLI::App* sub : app.get_subcommands({})) sub->set_version_flag("--version", version);
-
+  Program program;
   struct sigaction sa {};
   sa.sa_handler = OnSignal;
   sigemptyset(&sa.sa_mask);
@@ -132,47 +177,17 @@ int RunCommand(int argc, char** argv, std::string& command) {
   std::vector<const char*> cargs{argv[0]};
   for (const std::string& a : args) cargs.push_back(a.c_str());
   try {
-    app.parse(static_cast<int>(cargs.size()), const_cast<char**>(cargs.data()));
-    for (const CLI::App* sub : app.get_subcommands()) command += " " + sub->get_name();
-    if (app.got_subcommand("simulate")) return simulate();
-    if (app.got_subcommand("train")) return train();
-    if (app.got_subcommand("bench")) return bench();
-    if (app.got_subcommand("calibrate")) return calibrate();
-    if (app.got_subcommand("reproduce")) return reproduce();
-    if (app.got_subcommand("verify")) return verify();
-    if (app.got_subcommand("merge")) return merge();
-    if (app.got_subcommand("plot")) return plot();
+    program.app.parse(static_cast<int>(cargs.size()), const_cast<char**>(cargs.data()));
+    for (const CLI::App* sub : program.app.get_subcommands()) command += " " + sub->get_name();
+    for (const auto& [name, run] : program.commands)
+      if (program.app.got_subcommand(name)) return run();
     return 2;
   } catch (const CLI::ParseError& e) {
     // --help/--version exit 0; every usage error exits 2, like the checks below. Every
     // rank parses the same line: rank 0 prints.
     if (ranks.rank() != 0) return e.get_exit_code() == 0 ? 0 : 2;
-    return app.exit(e) == 0 ? 0 : 2;
-  } catch (const endocp::AgreedError& e) {
-    return Fail(ranks, command, e.code == 2 ? "error" : "failed", e.what(), e.code, true);
-  } catch (const endocp::cli::UsageError& e) {
-    return Fail(ranks, command, "error", e.what(), 2, false);
-  } catch (const endocp::OutputRefused& e) {
-    return Fail(ranks, command, "error", e.what(), 2, false);
-  } catch (const std::invalid_argument& e) {
-    return Fail(ranks, command, "error", e.what(), 2, false);
-  } catch (const endocp::DamagedData& e) {
-    if (ranks.distributed()) return Fail(ranks, command, "failed", e.what(), 1, false);
-    endocp::cli::PrintErr("{}: failed: {}\n", command, e.what());
-    if (std::strstr(e.what(), ".parts/") != nullptr) {
-      endocp::cli::PrintErr("{}: that unit of the journal is damaged: delete it, then run the same "
-                         "command with --resume again to redo its work\n", command);
-    }
-    return 1;
-  } catch (const endocp::WriteFailure& e) {
-    if (ranks.distributed()) return Fail(ranks, command, "failed", e.what(), 1, false);
-    endocp::cli::PrintErr("{}: failed: {}\n", command, e.what());
-    if (command != "endocp calibrate" && command != "endocp bench" && command != "endocp merge") {
-      endocp::cli::PrintErr("{}: the completed work is kept in <out>.parts/; once there is room, "
-                         "run the same command again with --resume to continue\n", command);
-    }
-    return 1;
-  } catch (const std::exception& e) {
-    return Fail(ranks, command, "failed", e.what(), 1, false);
+    return program.app.exit(e) == 0 ? 0 : 2;
+  } catch (...) {
+    return ExitFor(std::current_exception(), ranks, command);
   }
 }

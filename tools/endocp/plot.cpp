@@ -18,6 +18,8 @@
 
 #include <fmt/format.h>
 
+#include "common/atomic_file.h"
+
 #include "tools/endocp/console.h"
 #include "tools/endocp/commands.h"
 #include "tools/endocp/output_mode.h"
@@ -125,12 +127,8 @@ const char kHelp[] =
     "  endocp plot reproduce-2agent.h5 --set icp/iter_1/test --set icp/iter_2/test\n"
     "  endocp plot run.h5 --animate 4 --python /usr/bin/python3 --json";
 
-}  // namespace
-
-std::function<int()> RegisterPlot(CLI::App& app) {
-  auto opts = std::make_shared<PlotOptions>();
-  PlotOptions& o = *opts;
-  CLI::App* sub = app.add_subcommand("plot", kHelp);
+// The options, bound to `o`.
+void Bind(CLI::App* sub, PlotOptions& o) {
   sub->add_option("file", o.file, "HDF5 file written by endocp simulate, merge or reproduce")
       ->required();
   sub->add_option("--out", o.out, "Directory for the figures (created if needed); default: "
@@ -166,60 +164,69 @@ std::function<int()> RegisterPlot(CLI::App& app) {
   sub->add_flag("--quiet", o.output.quiet, "Print nothing but errors and warnings (with "
                 "--json, the document still goes to stdout)");
 
-  return [opts]() -> int {
-    const PlotOptions& o = *opts;
-    int64_t first = 0, end = -1;
-    ParseEpisodeRange(o.episodes, "--episodes", first, end);
-    CheckSteps(o.steps);
-    CheckFile(o.file);
-    const PythonChoice python = FindPython(o.python, std::getenv("ENDOCP_PYTHON"),
-                                           std::getenv("PATH"));
-    if (python.path.empty()) {
-      if (python.source == "--python") throw UsageError(python.error);
-      throw std::runtime_error(python.error);
-    }
-    const std::string script = FindDataFile("report/endocp_plot.py");
-    if (script.empty())
-      throw std::runtime_error("the plot tool (share/endocp/report/endocp_plot.py beside this "
-                               "binary) is missing");
-    const std::string missing = MissingReportModule(python.path);
-    if (!missing.empty())
-      throw std::runtime_error(fmt::format(
-          "{} (from {}) cannot import {} (apt-get install python3-{}, or choose another Python "
-          "with --python or ENDOCP_PYTHON)", python.path, python.source, missing, missing));
-    bool created = false;
-    const std::string dir = PrepareOut(o, created);
-
-    const CommandOutput console(o.output);
-    const std::string manifest = fmt::format("{}/.plot-manifest.tmp-{}.json", dir, getpid());
-    std::vector<std::string> argv = {python.path, script, o.file, "--out", dir,
-                                     "--prog", "endocp plot", "--steps", o.steps,
-                                     "--animation", o.animation, "--dpi", std::to_string(o.dpi),
-                                     "--manifest", manifest};
-    if (!o.episodes.empty()) argv.insert(argv.end(), {"--episodes", o.episodes});
-    if (o.animate >= 0) argv.insert(argv.end(), {"--animate", std::to_string(o.animate)});
-    for (const std::string& s : o.sets) argv.insert(argv.end(), {"--set", s});
-    if (o.output.quiet) argv.push_back("--quiet");
-    const int status = RunProgram(argv);
-    std::string doc_text;
-    {
-      std::ifstream in(manifest);
-      std::stringstream buf;
-      buf << in.rdbuf();
-      doc_text = buf.str();
-    }
-    std::remove(manifest.c_str());
-    std::error_code ec;
-    if (status != 0 && created && std::filesystem::is_empty(dir, ec)) std::filesystem::remove(dir, ec);
-    if (status == 1 || status == 2) return status;  // the tool named the file, option or dataset
-    if (status != 0) {
-      PrintErr("endocp plot: failed: the plot tool ({} {}) {}\n", python.path, script,
-                 status < 0 ? "did not finish" : fmt::format("exited with status {}", status));
-      return 1;
-    }
-    if (o.output.json) console.Emit(nlohmann::ordered_json::parse(doc_text));
-    return 0;
-  };
 }
+
+int Run(const PlotOptions& o) {
+  int64_t first = 0, end = -1;
+  ParseEpisodeRange(o.episodes, "--episodes", first, end);
+  CheckSteps(o.steps);
+  CheckFile(o.file);
+  const PythonChoice python = FindPython(o.python, std::getenv("ENDOCP_PYTHON"),
+                                         std::getenv("PATH"));
+  if (python.path.empty()) {
+    if (python.source == "--python") throw UsageError(python.error);
+    throw std::runtime_error(python.error);
+  }
+  const std::string script = FindDataFile("report/endocp_plot.py");
+  if (script.empty())
+    throw std::runtime_error("the plot tool (share/endocp/report/endocp_plot.py beside this "
+                             "binary) is missing");
+  const std::string missing = MissingReportModule(python.path);
+  if (!missing.empty())
+    throw std::runtime_error(fmt::format(
+        "{} (from {}) cannot import {} (apt-get install python3-{}, or choose another Python "
+        "with --python or ENDOCP_PYTHON)", python.path, python.source, missing, missing));
+  bool created = false;
+  const std::string dir = PrepareOut(o, created);
+
+  const CommandOutput console(o.output);
+  const std::string manifest = TemporaryPathFor(dir + "/.plot-manifest.json");
+  std::vector<std::string> argv = {python.path, script, o.file, "--out", dir,
+                                   "--prog", "endocp plot", "--steps", o.steps,
+                                   "--animation", o.animation, "--dpi", std::to_string(o.dpi),
+                                   "--manifest", manifest};
+  if (!o.episodes.empty()) argv.insert(argv.end(), {"--episodes", o.episodes});
+  if (o.animate >= 0) argv.insert(argv.end(), {"--animate", std::to_string(o.animate)});
+  for (const std::string& s : o.sets) argv.insert(argv.end(), {"--set", s});
+  if (o.output.quiet) argv.push_back("--quiet");
+  const int status = RunProgram(argv);
+  std::string doc_text;
+  {
+    std::ifstream in(manifest);
+    std::stringstream buf;
+    buf << in.rdbuf();
+    doc_text = buf.str();
+  }
+  std::remove(manifest.c_str());
+  std::error_code ec;
+  if (status != 0 && created && std::filesystem::is_empty(dir, ec)) std::filesystem::remove(dir, ec);
+  if (status == 1 || status == 2) return status;  // the tool named the file, option or dataset
+  if (status != 0) {
+    PrintErr("endocp plot: failed: the plot tool ({} {}) {}\n", python.path, script,
+               status < 0 ? "did not finish" : fmt::format("exited with status {}", status));
+    return 1;
+  }
+  if (o.output.json) console.Emit(nlohmann::ordered_json::parse(doc_text));
+  return 0;
+}
+
+}  // namespace
+
+std::function<int()> RegisterPlot(CLI::App& app) {
+  auto opts = std::make_shared<PlotOptions>();
+  Bind(app.add_subcommand("plot", kHelp), *opts);
+  return [opts]() -> int { return Run(*opts); };
+}
+
 
 }  // namespace endocp::cli

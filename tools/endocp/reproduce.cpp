@@ -244,6 +244,279 @@ void RunReport(const std::string& run, const std::string& dir, const std::string
     fmt::print("figures: the report tool failed; run it by hand to see why:\n  {}\n", manual);
 }
 
+// The agents' use of CP: who uses it, ε, δ, the rank rule and the score.
+void BindConformal(ConfigRegistry& reg, ProtocolSettings& ps) {
+  reg.AddFlag("others-use-q", ps.episode.others_use_q,
+               "Agents 1..N-1 also plan with conformal radii (the paper's 3-agent setup); "
+               "default: only the ego does");
+  reg.Add("eps", ps.conformal.epsilon, ConformalSettings::kProbabilityBounds,
+           "Target misdetection probability epsilon");
+  reg.Add("delta", ps.conformal.delta, ConformalSettings::kProbabilityBounds,
+           "Probability delta that a calibration set is unlucky (Beta adjustment)");
+  RegisterRankOption(reg, ps.conformal.rank);
+  reg.AddChoice("score", ps.score_mode, {ScoreMode::kPerAgent, ScoreMode::kJoint},
+                 "Radii per predicted agent (per-agent) or one set for all (joint)");
+}
+
+// The episode budgets of the methods.
+void BindBudgets(ConfigRegistry& reg, ProtocolSettings& ps) {
+  using Protocol = ProtocolSettings;
+  reg.Add("tune-episodes", ps.tune_episodes, Protocol::kEpisodeCountBounds,
+           "|D_tune^BCP|: episodes the BCP/ICP predictor is trained on");
+  reg.Add("cal-episodes", ps.cal_episodes, Protocol::kEpisodeCountBounds,
+           "|D_cal^BCP|: BCP's calibration episodes");
+  reg.Add("iteration-cal", ps.iteration_cal, Protocol::kEpisodeCountBounds,
+           "K: calibration episodes per ICP/ISCP iteration");
+  reg.Add("iteration-tune", ps.iteration_tune, Protocol::kEpisodeCountBounds,
+           "K_tune: training episodes added per ISCP iteration");
+  reg.Add("test-episodes", ps.test_episodes, Protocol::kEpisodeCountBounds,
+           "Test episodes of every evaluation (the same scenarios for every method and "
+           "iteration)");
+}
+
+// Algorithm 1: smoothing, stopping, the iteration caps and the γ study.
+void BindIteration(ConfigRegistry& reg, ProtocolSettings& ps) {
+  using Protocol = ProtocolSettings;
+  reg.Add("gamma-icp", ps.gamma_icp, Protocol::kGammaBounds, "Smoothing gamma of ICP");
+  reg.Add("gamma-iscp", ps.gamma_iscp, Protocol::kGammaBounds, "Smoothing gamma of ISCP");
+  reg.Add("phi", ps.phi, Protocol::kPhiBounds, "Stop when dq <= phi [m]");
+  reg.AddChoice("stop-rule", ps.stop_rule, {StopRule::kQHat, StopRule::kQ},
+                 "What dq is: qhat = ||q_hat^(r) - q^(r-1)||, Algorithm 1's dq (the default); q "
+                 "= ||q^(r) - q^(r-1)||, the paper's convergence equation (= gamma times the "
+                 "former unless radii are capped, so it stops no later). The run file and the "
+                 "tables give the iteration at which each rule stops");
+  reg.AddChoice("iscp-first-calibration", ps.iscp_first_calibration,
+                 {IscpFirstCalibration::kIgnore, IscpFirstCalibration::kInteractive},
+                 "The policy of ISCP's r = 1 calibration set. Algorithm 1 collects D_cal^(r) "
+                 "with pi(q^(r-1)), and ISCP's iteration 0 is 'agents ignoring other agents': "
+                 "ignore = the agents ignore each other (the default, q^(0)'s policy as iteration "
+                 "0 runs it); interactive = pi(0), the agents avoid each other's predictions");
+  reg.Add("max-iterations", ps.max_iterations, Protocol::kMaxIterationsBounds,
+           "Iteration cap of ICP and ISCP when dq never reaches phi");
+  reg.Add("extra-iterations", ps.extra_iterations, Protocol::kExtraIterationsBounds,
+           "Iterations to run past the stop (the paper's gamma study); the tables still "
+           "report the stop");
+  reg.Add("min-iterations", ps.min_iterations, Protocol::kMinIterationsBounds,
+           "Run at least this many iterations whatever dq says (with max-iterations equal to "
+           "it: a fixed number, as the paper's gamma study runs past its stop); 0 = stop by "
+           "the rule alone");
+  reg.Add("gamma-study", ps.gamma_study,
+           "The paper's gamma study: run ICP once more for each smoothing gamma listed, in "
+           "(0, 1], as method icp_gamma_<gamma> with the BCP predictor and ICP's row 0; "
+           "printed as its own tables (configs/paper-3agent-gamma.toml)");
+  reg.Add("radius-cap", ps.radius_cap, Protocol::kRadiusCapBounds,
+           "Deployed radius when a calibration set is too small for (eps, delta) and q_hat = "
+           "inf [m]");
+}
+
+// Which methods run, and ACI's online radii.
+void BindMethods(ConfigRegistry& reg, ReproduceOptions& o) {
+  ProtocolSettings& ps = o.protocol;
+  reg.Add("methods", o.methods, "Methods to run, any of ncp bcp icp iscp aci (aci: the online "
+           "baseline beyond the paper; the gamma study's runs come in addition)")
+      ->check(CLI::IsMember(MethodNames(ps, false)));
+  reg.Add("aci-eta", ps.aci.learning_rate, AciSettings::kLearningRateBounds,
+           "Method aci: learning rate eta of alpha <- alpha + eta (eps - err) per (agent j, "
+           "step k)");
+  reg.Add("aci-window", ps.aci.window, AciSettings::kWindowBounds,
+           "Method aci: the most recent k-step errors whose quantile is the radius");
+  reg.Add("aci-cap", ps.aci.radius_cap, AciSettings::kRadiusCapBounds,
+           "Method aci: radius [m] before any error is observed or while alpha <= 0");
+}
+
+// Threads, the run file, its figures, the seeds and the journal.
+void BindFiles(ConfigRegistry& reg, ReproduceOptions& o) {
+  ProtocolSettings& ps = o.protocol;
+  using Protocol = ProtocolSettings;
+  reg.Add("threads", ps.threads, Protocol::kThreadsBounds,
+           "Worker threads; 0 = all cores, at most 4 x the usable cores (results do not depend on it)", false);
+  reg.Add("out", o.out, "Run file (HDF5); written to a temporary name, renamed when complete",
+           false);
+  reg.Add("deflate", ps.storage.deflate_level, H5Settings::kDeflateLevelBounds,
+           "HDF5 gzip level 0..9", true);
+  RegisterChecksumOption(reg, o.no_checksum);
+  reg.Add("report-dir", o.report_dir, "Directory for the figures; empty = <out without .h5>_report",
+           false);
+  reg.AddFlag("no-report", o.no_report, "Do not draw the figures", false);
+  reg.Add("python", o.python,
+           "Python interpreter for the figures (needs h5py, numpy, matplotlib); empty = "
+           "$ENDOCP_PYTHON if set, else python3 on PATH",
+           false);
+  reg.AddFlag("no-progress", o.no_progress, "Do not print progress", false);
+  RegisterOutputOptions(reg, o.output, "Print every method's rows (metrics beside the paper's, "
+                        "radii, convergence) and the run's totals as JSON");
+  reg.Add("seeds", o.seeds,
+           "Run the whole protocol once per run seed of this list (e.g. 1-10, 1,3,7 or "
+           "2-4,9; each as --seed gives it) and print every table as mean +- the 95 % "
+           "Student-t interval over the seeds beside the paper's value, with '*' where the "
+           "paper's value is outside it. One run file: seed s under /seeds/<s>/ (the "
+           "single-seed layout), the aggregated tables under /summary (docs/file_format.md). "
+           "Overrides a config file's seed; refused with --seed on the command line");
+  reg.AddFlag("resume", o.resume, "Continue an interrupted run with this --out from its last "
+               "completed episode set or predictor (same options required); the result is "
+               "identical to an uninterrupted run", false);
+}
+
+// Every setting checked, in order (N and H first: q is sized by them), and the seeds: one
+// run with --seed, or the list of --seeds.
+std::vector<uint64_t> Validate(ReproduceOptions& o, const ConfigRegistry& reg, CLI::App* sub) {
+  ProtocolSettings& ps = o.protocol;
+  reg.Validate(ps.episode.scenario);
+  reg.Validate(ps.episode.mpc);
+  ps.episode.q.assign(static_cast<size_t>(ps.episode.num_agents()) * ps.episode.horizon(), 0.0);
+  ps.train.horizon = ps.episode.horizon();
+  for (const Method& m : kMethods)
+    ps.*m.run = std::find(o.methods.begin(), o.methods.end(), m.name) != o.methods.end();
+  ps.storage.checksum = !o.no_checksum;
+  reg.Validate(ps);
+  if (o.seeds.empty()) return {ps.episode.seed};
+  const CLI::Option* seed = sub->get_option("--seed");
+  if (seed->count() > 0 && ConfigFileReader::OriginIn(sub, seed).empty())
+    reg.Refuse(&o.seeds, "give either --seed (one run) or --seeds (one run per seed), not both");
+  try {
+    return ParseSeedList(o.seeds);
+  } catch (const std::invalid_argument& e) {
+    reg.Refuse(&o.seeds, e.what());
+  }
+}
+
+// The run's first lines: the setup and the open readings in force.
+void PrintHeader(const ReproduceOptions& o) {
+  const ProtocolSettings& ps = o.protocol;
+  fmt::print("endocp reproduce: {} agents ({}), eps = {}, delta = {}, phi = {}, methods {}, "
+             "output {}\n",
+             ps.episode.num_agents(),
+             ps.episode.others_use_q ? "every agent uses CP" : "only the ego uses CP",
+             ps.conformal.epsilon, ps.conformal.delta, ps.phi, fmt::join(o.methods, " "), o.out);
+  fmt::print("  open readings (docs/reproduction.md): rank = {}, stop-rule = {}, "
+             "iscp-first-calibration = {}, on-collision = {}, collision-distance = {} m\n",
+             ToString(ps.conformal.rank), ToString(ps.stop_rule),
+             ToString(ps.iscp_first_calibration), ToString(ps.episode.on_collision),
+             ps.episode.collision_distance);
+  std::fflush(stdout);
+}
+
+// The progress line of every unit, and the protocol's result lines on stdout.
+class ProgressLines {
+ public:
+  explicit ProgressLines(bool show) : show_(show) {
+    obs_.begin = [this](const std::string& what, int64_t total) {
+      stage_ = what;
+      progress_ = std::make_unique<Progress>(fmt::format("[{:3.0f}s] {}", clock_.Seconds(), what),
+                                             total, show_);
+    };
+    obs_.progress = [this](int64_t done, int64_t, const std::string& detail) {
+      if (progress_) progress_->Update(done, detail);
+    };
+    obs_.end = [this] {
+      if (progress_) progress_->Finish();
+      progress_.reset();
+    };
+    obs_.log = [](const std::string& line) {
+      fmt::print("{}\n", line);
+      std::fflush(stdout);
+    };
+  }
+  const ProtocolObserver& observer() const { return obs_; }
+  const std::string& stage() const { return stage_; }  // the unit in progress or last begun
+
+ private:
+  bool show_;
+  Stopwatch clock_;
+  std::unique_ptr<Progress> progress_;
+  std::string stage_;
+  ProtocolObserver obs_;
+};
+
+// The tables (unless --json or --quiet), the totals, the figures and the --json document.
+void Report(const ReproduceOptions& o, const SeedStudyResult& study, bool multi,
+            const CommandOutput& console) {
+  const std::vector<ProtocolResult>& results = study.runs;
+  int64_t simulated = 0, resumed = 0;
+  double training = 0, wall = 0;
+  for (const ProtocolResult& r : results) {
+    simulated += r.episodes_simulated;
+    resumed += r.units_resumed;
+    training += r.training_time_s;
+    wall += r.wall_time_s;
+  }
+  if (console.tables()) {
+    if (multi) {
+      PrintSeedTables(study.summary, o.protocol.test_episodes);
+    } else {
+      PrintTables(results[0], o);
+      PrintGammaStudy(results[0]);
+    }
+  }
+  fmt::print("\n{} episodes simulated, {:.0f} s training, {:.0f} s wall{}; run file {}\n",
+             simulated, training, wall,
+             resumed > 0 ? fmt::format(" ({} units read back from the interrupted run)", resumed)
+                         : "",
+             o.out);
+  std::string report_dir;  // where the figures were asked for; empty with --no-report
+  if (!o.no_report) {
+    report_dir = o.report_dir;
+    if (report_dir.empty()) {
+      report_dir = o.out;
+      if (report_dir.size() > 3 && report_dir.compare(report_dir.size() - 3, 3, ".h5") == 0)
+        report_dir.resize(report_dir.size() - 3);
+      report_dir += "_report";
+    }
+    RunReport(o.out, report_dir, o.python);
+  }
+  nlohmann::ordered_json doc = multi ? SeedStudyJson(study.summary, results, o.out)
+                                     : ReproduceJson(results[0], o.out);
+  doc["report_dir"] = report_dir.empty() ? nlohmann::ordered_json(nullptr)
+                                         : nlohmann::ordered_json(report_dir);
+  console.Emit(doc);
+}
+
+int Run(ReproduceOptions& o, const ConfigRegistry& reg, CLI::App* sub) {
+  const std::vector<uint64_t> seeds = Validate(o, reg, sub);
+  const bool multi = !o.seeds.empty();
+  if (o.print_config) {
+    fmt::print("{}", reg.ToToml("reproduce", false));
+    return 0;
+  }
+  CheckOutputPath("--out", o.out);
+  const CommandOutput console(o.output);
+  const std::string config = reg.ToToml("reproduce", true);
+  // Under mpirun every rank runs the protocol alike, each set in blocks over the ranks and
+  // each training data-parallel over them; rank 0 alone writes the run file.
+  Collective& ranks = Processes();
+  std::unique_ptr<RunJournal> journal = OpenRunJournal(o.out, config, o.resume);
+  std::unique_ptr<H5Output> output;
+  OnRoot([&] { output = CreateOutput(o.out, o.protocol.storage, config, seeds[0]); });
+  if (journal->resumed()) fmt::print("resuming the interrupted run in {}\n", journal->directory());
+  PrintHeader(o);
+  ProgressLines lines(!o.no_progress && console.progress());
+  // One protocol run per seed: with --seeds each in its own journal namespace and run-file
+  // group; without, the single-seed run at the root.
+  const SeedStudyResult study = RunSeedStudy(
+      o.protocol, seeds, multi, *journal, output.get(), lines.observer(),
+      [&](uint64_t seed, size_t index) {
+        if (!multi) return;
+        fmt::print("\nseed {} ({} of {})\n", seed, index + 1, seeds.size());
+        std::fflush(stdout);
+      },
+      &g_cancel, &ranks);
+  if (study.cancelled) {
+    if (ranks.rank() == 0)
+      PrintErr("endocp reproduce: interrupted during {}{}; nothing written to {}; the completed "
+               "episode sets and predictors are kept in {}: add --resume to the same command to "
+               "continue\n",
+               multi ? fmt::format("seed {}, ", seeds[study.runs.size() - 1]) : "", lines.stage(),
+               o.out, journal->directory());
+    return 130;  // `output` is destroyed uncommitted: its temporary file is removed
+  }
+  OnRoot([&] {  // the other ranks wait for rank 0's commit, so all end alike
+    output->Commit();
+    RemoveJournal(*journal);
+  });
+  if (ranks.rank() == 0) Report(o, study, multi, console);  // the tables and the report are rank 0's
+  return 0;
+}
+
 }  // namespace
 
 std::function<int()> RegisterReproduce(CLI::App& app) {
@@ -260,236 +533,15 @@ std::function<int()> RegisterReproduce(CLI::App& app) {
       "  endocp reproduce --config configs/paper-3agent.toml\n"
       "Protocol and every choice the paper leaves open: docs/protocol.md.");
   ReproduceOptions& o = *opts;
-  ProtocolSettings& ps = o.protocol;
-  using Protocol = ProtocolSettings;
-  RegisterWorldOptions(*reg, ps.episode, ps.solver);
-  reg->AddFlag("others-use-q", ps.episode.others_use_q,
-               "Agents 1..N-1 also plan with conformal radii (the paper's 3-agent setup); "
-               "default: only the ego does");
-  reg->Add("eps", ps.conformal.epsilon, ConformalSettings::kProbabilityBounds,
-           "Target misdetection probability epsilon");
-  reg->Add("delta", ps.conformal.delta, ConformalSettings::kProbabilityBounds,
-           "Probability delta that a calibration set is unlucky (Beta adjustment)");
-  RegisterRankOption(*reg, ps.conformal.rank);
-  reg->AddChoice("score", ps.score_mode, {ScoreMode::kPerAgent, ScoreMode::kJoint},
-                 "Radii per predicted agent (per-agent) or one set for all (joint)");
-  reg->Add("tune-episodes", ps.tune_episodes, Protocol::kEpisodeCountBounds,
-           "|D_tune^BCP|: episodes the BCP/ICP predictor is trained on");
-  reg->Add("cal-episodes", ps.cal_episodes, Protocol::kEpisodeCountBounds,
-           "|D_cal^BCP|: BCP's calibration episodes");
-  reg->Add("iteration-cal", ps.iteration_cal, Protocol::kEpisodeCountBounds,
-           "K: calibration episodes per ICP/ISCP iteration");
-  reg->Add("iteration-tune", ps.iteration_tune, Protocol::kEpisodeCountBounds,
-           "K_tune: training episodes added per ISCP iteration");
-  reg->Add("test-episodes", ps.test_episodes, Protocol::kEpisodeCountBounds,
-           "Test episodes of every evaluation (the same scenarios for every method and "
-           "iteration)");
-  reg->Add("gamma-icp", ps.gamma_icp, Protocol::kGammaBounds, "Smoothing gamma of ICP");
-  reg->Add("gamma-iscp", ps.gamma_iscp, Protocol::kGammaBounds, "Smoothing gamma of ISCP");
-  reg->Add("phi", ps.phi, Protocol::kPhiBounds, "Stop when dq <= phi [m]");
-  reg->AddChoice("stop-rule", ps.stop_rule, {StopRule::kQHat, StopRule::kQ},
-                 "What dq is: qhat = ||q_hat^(r) - q^(r-1)||, Algorithm 1's dq (the default); q "
-                 "= ||q^(r) - q^(r-1)||, the paper's convergence equation (= gamma times the "
-                 "former unless radii are capped, so it stops no later). The run file and the "
-                 "tables give the iteration at which each rule stops");
-  reg->AddChoice("iscp-first-calibration", ps.iscp_first_calibration,
-                 {IscpFirstCalibration::kIgnore, IscpFirstCalibration::kInteractive},
-                 "The policy of ISCP's r = 1 calibration set. Algorithm 1 collects D_cal^(r) "
-                 "with pi(q^(r-1)), and ISCP's iteration 0 is 'agents ignoring other agents': "
-                 "ignore = the agents ignore each other (the default, q^(0)'s policy as iteration "
-                 "0 runs it); interactive = pi(0), the agents avoid each other's predictions");
-  reg->Add("max-iterations", ps.max_iterations, Protocol::kMaxIterationsBounds,
-           "Iteration cap of ICP and ISCP when dq never reaches phi");
-  reg->Add("extra-iterations", ps.extra_iterations, Protocol::kExtraIterationsBounds,
-           "Iterations to run past the stop (the paper's gamma study); the tables still "
-           "report the stop");
-  reg->Add("min-iterations", ps.min_iterations, Protocol::kMinIterationsBounds,
-           "Run at least this many iterations whatever dq says (with max-iterations equal to "
-           "it: a fixed number, as the paper's gamma study runs past its stop); 0 = stop by "
-           "the rule alone");
-  reg->Add("gamma-study", ps.gamma_study,
-           "The paper's gamma study: run ICP once more for each smoothing gamma listed, in "
-           "(0, 1], as method icp_gamma_<gamma> with the BCP predictor and ICP's row 0; "
-           "printed as its own tables (configs/paper-3agent-gamma.toml)");
-  reg->Add("radius-cap", ps.radius_cap, Protocol::kRadiusCapBounds,
-           "Deployed radius when a calibration set is too small for (eps, delta) and q_hat = "
-           "inf [m]");
-  reg->Add("methods", o.methods, "Methods to run, any of ncp bcp icp iscp aci (aci: the online "
-           "baseline beyond the paper; the gamma study's runs come in addition)")
-      ->check(CLI::IsMember(MethodNames(ps, false)));
-  reg->Add("aci-eta", ps.aci.learning_rate, AciSettings::kLearningRateBounds,
-           "Method aci: learning rate eta of alpha <- alpha + eta (eps - err) per (agent j, "
-           "step k)");
-  reg->Add("aci-window", ps.aci.window, AciSettings::kWindowBounds,
-           "Method aci: the most recent k-step errors whose quantile is the radius");
-  reg->Add("aci-cap", ps.aci.radius_cap, AciSettings::kRadiusCapBounds,
-           "Method aci: radius [m] before any error is observed or while alpha <= 0");
-  RegisterLstmOptions(*reg, ps.train, "train-");
-  reg->Add("threads", ps.threads, Protocol::kThreadsBounds,
-           "Worker threads; 0 = all cores, at most 4 x the usable cores (results do not depend on it)", false);
-  reg->Add("out", o.out, "Run file (HDF5); written to a temporary name, renamed when complete",
-           false);
-  reg->Add("deflate", ps.storage.deflate_level, H5Settings::kDeflateLevelBounds,
-           "HDF5 gzip level 0..9", true);
-  RegisterChecksumOption(*reg, o.no_checksum);
-  reg->Add("report-dir", o.report_dir, "Directory for the figures; empty = <out without .h5>_report",
-           false);
-  reg->AddFlag("no-report", o.no_report, "Do not draw the figures", false);
-  reg->Add("python", o.python,
-           "Python interpreter for the figures (needs h5py, numpy, matplotlib); empty = "
-           "$ENDOCP_PYTHON if set, else python3 on PATH",
-           false);
-  reg->AddFlag("no-progress", o.no_progress, "Do not print progress", false);
-  RegisterOutputOptions(*reg, o.output, "Print every method's rows (metrics beside the paper's, "
-                        "radii, convergence) and the run's totals as JSON");
-  reg->Add("seeds", o.seeds,
-           "Run the whole protocol once per run seed of this list (e.g. 1-10, 1,3,7 or "
-           "2-4,9; each as --seed gives it) and print every table as mean +- the 95 % "
-           "Student-t interval over the seeds beside the paper's value, with '*' where the "
-           "paper's value is outside it. One run file: seed s under /seeds/<s>/ (the "
-           "single-seed layout), the aggregated tables under /summary (docs/file_format.md). "
-           "Overrides a config file's seed; refused with --seed on the command line");
-  reg->AddFlag("resume", o.resume, "Continue an interrupted run with this --out from its last "
-               "completed episode set or predictor (same options required); the result is "
-               "identical to an uninterrupted run", false);
+  RegisterWorldOptions(*reg, o.protocol.episode, o.protocol.solver);
+  BindConformal(*reg, o.protocol);
+  BindBudgets(*reg, o.protocol);
+  BindIteration(*reg, o.protocol);
+  BindMethods(*reg, o);
+  RegisterLstmOptions(*reg, o.protocol.train, "train-");
+  BindFiles(*reg, o);
   AddPrintConfigFlag(sub, o.print_config);
-
-  return [opts = opts, reg = reg, sub = sub]() -> int {
-    ReproduceOptions& o = *opts;
-    ProtocolSettings& ps = o.protocol;
-    reg->Validate(ps.episode.scenario);  // N and H first: q is sized by them
-    reg->Validate(ps.episode.mpc);
-    ps.episode.q.assign(static_cast<size_t>(ps.episode.num_agents()) * ps.episode.horizon(), 0.0);
-    ps.train.horizon = ps.episode.horizon();
-    for (const Method& m : kMethods)
-      ps.*m.run = std::find(o.methods.begin(), o.methods.end(), m.name) != o.methods.end();
-    ps.storage.checksum = !o.no_checksum;
-    reg->Validate(ps);
-    const bool multi = !o.seeds.empty();
-    std::vector<uint64_t> seeds{ps.episode.seed};
-    if (multi) {
-      const CLI::Option* seed = sub->get_option("--seed");
-      if (seed->count() > 0 && ConfigFileReader::OriginIn(sub, seed).empty())
-        reg->Refuse(&o.seeds, "give either --seed (one run) or --seeds (one run per seed), "
-                              "not both");
-      try {
-        seeds = ParseSeedList(o.seeds);
-      } catch (const std::invalid_argument& e) {
-        reg->Refuse(&o.seeds, e.what());
-      }
-    }
-    if (o.print_config) {
-      fmt::print("{}", reg->ToToml("reproduce", false));
-      return 0;
-    }
-
-    CheckOutputPath("--out", o.out);
-    const CommandOutput console(o.output);
-    const std::string config = reg->ToToml("reproduce", true);
-    // Under mpirun every rank runs the protocol alike, each set in blocks over the ranks and
-    // each training data-parallel over them; rank 0 alone writes the run file.
-    Collective& ranks = Processes();
-    std::unique_ptr<RunJournal> journal = OpenRunJournal(o.out, config, o.resume);
-    std::unique_ptr<H5Output> output;
-    OnRoot([&] { output = CreateOutput(o.out, ps.storage, config, seeds[0]); });
-    if (journal->resumed()) fmt::print("resuming the interrupted run in {}\n", journal->directory());
-
-    fmt::print("endocp reproduce: {} agents ({}), eps = {}, delta = {}, phi = {}, methods {}, "
-               "output {}\n",
-               ps.episode.num_agents(),
-               ps.episode.others_use_q ? "every agent uses CP" : "only the ego uses CP",
-               ps.conformal.epsilon, ps.conformal.delta, ps.phi, fmt::join(o.methods, " "), o.out);
-    fmt::print("  open readings (docs/reproduction.md): rank = {}, stop-rule = {}, "
-               "iscp-first-calibration = {}, on-collision = {}, collision-distance = {} m\n",
-               ToString(ps.conformal.rank), ToString(ps.stop_rule),
-               ToString(ps.iscp_first_calibration), ToString(ps.episode.on_collision),
-               ps.episode.collision_distance);
-    std::fflush(stdout);
-    const Stopwatch clock;
-    std::unique_ptr<Progress> progress;
-    std::string stage;
-    ProtocolObserver obs;
-    obs.begin = [&](const std::string& what, int64_t total) {
-      const double t = clock.Seconds();
-      stage = what;
-      progress = std::make_unique<Progress>(fmt::format("[{:3.0f}s] {}", t, what), total,
-                                            !o.no_progress && console.progress());
-    };
-    obs.progress = [&](int64_t done, int64_t, const std::string& detail) {
-      if (progress) progress->Update(done, detail);
-    };
-    obs.end = [&] {
-      if (progress) progress->Finish();
-      progress.reset();
-    };
-    obs.log = [&](const std::string& line) {
-      fmt::print("{}\n", line);
-      std::fflush(stdout);
-    };
-    // One protocol run per seed: with --seeds each in its own journal namespace and run-file
-    // group; without, the single-seed run at the root.
-    const SeedStudyResult study = RunSeedStudy(
-        ps, seeds, multi, *journal, output.get(), obs,
-        [&](uint64_t seed, size_t index) {
-          if (!multi) return;
-          fmt::print("\nseed {} ({} of {})\n", seed, index + 1, seeds.size());
-          std::fflush(stdout);
-        },
-        &g_cancel, &ranks);
-    const std::vector<ProtocolResult>& results = study.runs;
-    if (study.cancelled && ranks.rank() != 0) return 130;
-    if (study.cancelled) {
-      PrintErr(
-          "endocp reproduce: interrupted during {}{}; nothing written to {}; the completed "
-          "episode sets and predictors are kept in {}: add --resume to the same command to "
-          "continue\n",
-          multi ? fmt::format("seed {}, ", seeds[results.size() - 1]) : "", stage, o.out,
-          journal->directory());
-      return 130;  // `output` is destroyed uncommitted: its temporary file is removed
-    }
-    const SeedSummary& summary = study.summary;
-    OnRoot([&] {  // the other ranks wait for rank 0's commit, so all end alike
-      output->Commit();
-      RemoveJournal(*journal);
-    });
-    if (ranks.rank() != 0) return 0;  // the tables and the report are rank 0's
-    int64_t simulated = 0, resumed = 0;
-    double training = 0, wall = 0;
-    for (const ProtocolResult& r : results) {
-      simulated += r.episodes_simulated;
-      resumed += r.units_resumed;
-      training += r.training_time_s;
-      wall += r.wall_time_s;
-    }
-    if (console.tables()) {
-      if (multi)
-        PrintSeedTables(summary, ps.test_episodes);
-      else
-        PrintTables(results[0], o);
-      if (!multi) PrintGammaStudy(results[0]);
-    }
-    fmt::print("\n{} episodes simulated, {:.0f} s training, {:.0f} s wall{}; run file {}\n",
-               simulated, training, wall,
-               resumed > 0 ? fmt::format(" ({} units read back from the interrupted run)", resumed)
-                           : "",
-               o.out);
-    std::string report_dir;  // where the figures were asked for; empty with --no-report
-    if (!o.no_report) {
-      std::string& dir = report_dir = o.report_dir;
-      if (dir.empty()) {
-        dir = o.out;
-        if (dir.size() > 3 && dir.compare(dir.size() - 3, 3, ".h5") == 0) dir.resize(dir.size() - 3);
-        dir += "_report";
-      }
-      RunReport(o.out, dir, o.python);
-    }
-    nlohmann::ordered_json doc = multi ? SeedStudyJson(summary, results, o.out)
-                                       : ReproduceJson(results[0], o.out);
-    doc["report_dir"] = report_dir.empty() ? nlohmann::ordered_json(nullptr)
-                                           : nlohmann::ordered_json(report_dir);
-    console.Emit(doc);
-    return 0;
-  };
+  return [opts = opts, reg = reg, sub = sub]() -> int { return Run(*opts, *reg, sub); };
 }
 
 }  // namespace endocp::cli

@@ -5,19 +5,16 @@
 #include <sstream>
 #include <vector>
 
-#include <Eigen/Core>
 #include <fmt/format.h>
-#include <oneapi/tbb/version.h>
 
-#include "common/atomic_file.h"
 #include "common/stopwatch.h"
 #include "engine/batch.h"
 #include "engine/episode_sets.h"
 #include "engine/journal.h"
-#include "engine/set_run.h"
 #include "engine/h5_output.h"
-#include "tools/endocp/console.h"
+#include "engine/set_run.h"
 #include "tools/endocp/commands.h"
+#include "tools/endocp/console.h"
 #include "tools/endocp/config_registry.h"
 #include "tools/endocp/output_mode.h"
 #include "tools/endocp/processes.h"
@@ -191,51 +188,235 @@ SimulateRun RunSimulation(const SetRunSpec& spec, RunJournal& journal, EpisodeSe
 
 }  // namespace
 
-std::string LibraryVersions() {
-  return fmt::format("tbb={}, eigen={}.{}.{}, ipopt={}, hdf5={}, fmt={}.{}.{}",
-                     TBB_runtime_version(), EIGEN_WORLD_VERSION, EIGEN_MAJOR_VERSION,
-                     EIGEN_MINOR_VERSION, IpoptVersion(), Hdf5Version(), FMT_VERSION / 10000,
-                     FMT_VERSION / 100 % 100, FMT_VERSION % 100);
+namespace {
+
+// The agents' run: episodes, threads, the predictor and the radii.
+void BindRun(ConfigRegistry& reg, SimulateOptions& o) {
+  EpisodeSettings& episode = o.episode;
+  reg.Add("episodes", o.batch.num_episodes, BatchSettings::kNumEpisodesBounds,
+           "Number of episodes E to simulate");
+  reg.Add("threads", o.batch.threads, BatchSettings::kThreadsBounds,
+           "Worker threads; 0 = all cores, at most 4 x the usable cores (results do not depend on it)", false);
+  reg.Add("set-id", episode.set_id, "Episode-set id, part of every episode's seed");
+  reg.AddChoice("predictor", o.predictor.kind,
+                 {PredictorKind::kConstantVelocity, PredictorKind::kLstm},
+                 "Trajectory predictor: cv (constant velocity) or lstm (needs --model)");
+  reg.Add("model", o.predictor.model_path,
+           "LSTM model file from 'endocp train' (with --predictor lstm)");
+  reg.Add("q", o.q, "Conformal radii [m]: one value, or H values (step 1..H), used for every "
+           "predicted agent");
+  reg.Add("q-agent", o.q_agent, "Per-agent radii 'J=R' or 'J=R1,...,RH' overriding --q for "
+           "predicted agent J; repeatable");
+  reg.AddFlag("others-use-q", episode.others_use_q,
+               "Agents 1..N-1 also tighten with q (default: they plan with q = 0)");
+  reg.AddFlag("ignore-others", episode.ignore_others,
+               "Agents plan without collision constraints (ISCP iteration 0)");
 }
 
-std::unique_ptr<H5Output> CreateOutput(const std::string& path, const H5Settings& settings,
-                                       const std::string& config_toml, uint64_t seed,
-                                       const RunProvenance* shard) {
+void BindAci(ConfigRegistry& reg, AciSettings& aci) {
+  reg.AddFlag("aci", aci.enabled,
+               "Online adaptive CP (ACI, Gibbs & Candes 2021) instead of the fixed --q: per "
+               "predicted agent j and step k, alpha += eta (eps - err) after each observed "
+               "k-step error, radius = (1 - alpha) quantile of the last --aci-window errors");
+  reg.Add("aci-epsilon", aci.epsilon, AciSettings::kEpsilonBounds,
+           "ACI's target miscoverage eps, also its initial alpha");
+  reg.Add("aci-eta", aci.learning_rate, AciSettings::kLearningRateBounds,
+           "ACI's learning rate eta (larger adapts faster and swings more)");
+  reg.Add("aci-window", aci.window, AciSettings::kWindowBounds,
+           "ACI's window: the most recent k-step errors kept per (j, k)");
+  reg.Add("aci-cap", aci.radius_cap, AciSettings::kRadiusCapBounds,
+           "ACI's radius [m] while alpha <= 0 or before any error is observed (where the quantile would be infinite)");
+}
+
+void BindFaults(ConfigRegistry& reg, FaultSettings& faults) {
+  reg.Add("fault-solve-fail", faults.solve_fail_fraction, FaultSettings::kFractionBounds,
+           "For testing fault isolation: fraction of MPC solves made to fail (the agent "
+           "applies the fallback plan)");
+  reg.Add("fault-solve-nan", faults.solve_nan_fraction, FaultSettings::kFractionBounds,
+           "For testing fault isolation: fraction of MPC solves made to return a NaN plan "
+           "(detected, counted as failures, fallback applied)");
+  reg.Add("fault-predictor-nan", faults.predictor_nan_fraction, FaultSettings::kFractionBounds,
+           "For testing fault isolation: fraction of (step, agent) predictions replaced by NaN "
+           "(replaced by 'stays where it is')");
+  reg.Add("fault-seed", faults.seed,
+           "For testing fault isolation: seed of the injected faults (independent of --seed)");
+}
+
+// The output file, its storage, the shard and the journal.
+void BindFiles(ConfigRegistry& reg, SimulateOptions& o) {
+  reg.Add("out", o.out, "Output HDF5 file; written to a temporary name, renamed when complete",
+           false);
+  reg.Add("chunk-rows", o.h5.chunk_rows, H5Settings::kChunkRowsBounds,
+           "HDF5 chunk length of per-step datasets [rows]");
+  reg.Add("deflate", o.h5.deflate_level, H5Settings::kDeflateLevelBounds,
+           "HDF5 gzip level 0..9", true);
+  RegisterChecksumOption(reg, o.no_checksum);
+  reg.AddFlag("no-progress", o.no_progress, "Do not print progress", false);
+  reg.Add("episode-range", o.episode_range,
+           "Run only episodes A..B-1 of the run's E = --episodes episodes, as a shard: the same "
+           "episodes, bit for bit, as in the whole run; 'endocp merge' joins the shards into "
+           "the whole run's file (e.g. 0:250, 250:500, ... for a job array)", false);
+  RegisterOutputOptions(reg, o.output, "Print the summary (metrics, throughput) as JSON");
+  reg.Add("checkpoint-episodes", o.checkpoint_episodes, "Episodes per crash-safe checkpoint in "
+           "<out>.parts/ (a kill loses at most this many)", false)
+      ->check(Within(Bounds::Above(0)));
+  reg.AddFlag("resume", o.resume, "Continue an interrupted run with this --out from its last "
+               "checkpoint (same options required); the file is identical to an uninterrupted "
+               "run's", false);
+}
+
+// Every settings struct, in order: N and H first, since BuildRadii sizes q by them.
+void Validate(SimulateOptions& o, const ConfigRegistry& reg) {
+  EpisodeSettings& es = o.episode;
+  reg.Validate(es.scenario);
+  reg.Validate(es.mpc);
+  es.q = BuildRadii(o, reg);
+  reg.Validate(es);
+  // The set stores ACI's per-episode columns, so resumed and distributed runs report them.
+  if (es.aci.enabled) reg.Validate(es.aci);
+  reg.Validate(o.solver);
+  reg.Validate(o.batch);
+  o.h5.checksum = !o.no_checksum;
+  reg.Validate(o.h5);
+}
+
+// The model, loaded once (every worker shares the weights): no model given is exit 2; a
+// missing, hostile or damaged file one line naming it, exit 1.
+void LoadModel(PredictorSettings& predictor) {
+  try {
+    LoadPredictorModel(predictor);
+  } catch (const std::invalid_argument& e) {
+    throw UsageError(std::string("--model: ") + e.what());
+  } catch (const std::exception& e) {
+    throw std::runtime_error(std::string("--model: ") + e.what());
+  }
+}
+
+// The shard --episode-range names: episodes [begin, end) of the run's E, each keeping its
+// global index, and with it its seed. Not a shard without the option.
+RunProvenance ShardOf(const SimulateOptions& o, const ConfigRegistry& reg) {
+  const int64_t run_episodes = o.batch.num_episodes;
+  RunProvenance shard;
+  if (o.episode_range.empty()) return shard;
+  ParseEpisodeRange(o.episode_range, "--episode-range", shard.shard_begin, shard.shard_end);
+  if (shard.shard_end < 0) shard.shard_end = run_episodes;
+  if (shard.shard_end > run_episodes || shard.shard_begin >= shard.shard_end)
+    reg.Refuse(&o.episode_range,
+               fmt::format("'{}' is not inside the run's episodes [0, {}) (--episodes {})",
+                           o.episode_range, run_episodes, run_episodes));
+  shard.shard_run_episodes = run_episodes;
+  return shard;
+}
+
+SetRunSpec SpecOf(const SimulateOptions& o, int64_t begin, int64_t end) {
+  const EpisodeSettings& es = o.episode;
+  SetRunSpec spec;
+  spec.episode = es;
+  spec.solver = o.solver;
+  spec.predictor = o.predictor;
+  spec.info = MakeSetInfo(
+      es, es.aci.enabled ? "endocp simulate; radii from ACI online (q unused)" : "endocp simulate");
+  spec.info.first_episode_index = begin;
+  spec.begin = begin;
+  spec.end = end;
+  spec.threads = o.batch.threads;
+  spec.unit_episodes = o.checkpoint_episodes;
+  return spec;
+}
+
+// The summary for people (rank 0, unless --json or --quiet) and the --json document.
+void Report(const SimulateOptions& o, const SimulateRun& run, const RunProvenance& shard,
+            const CommandOutput& console) {
+  const SetRunResult& result = run.result;
+  const Collective& ranks = Processes();
+  BatchResult summary;  // the file's metrics, this invocation's throughput
+  summary.metrics = result.metrics;
+  summary.episodes_done = result.simulated;
+  summary.wall_time_s = run.wall_time_s;
+  summary.threads = result.threads;
+  if (console.tables()) {
+    PrintSummary(o, summary, o.out, shard);
+    if (ranks.distributed())
+      fmt::print("  {:<28}{:.1f} s (rank 0 wrote the file from the {} ranks' units)\n",
+                 "assembly", result.join_s, ranks.size());
+  }
+  nlohmann::ordered_json doc = SimulateJson(summary, o.episode.num_agents(),
+                                            ToString(o.solver.kind), ToString(o.predictor.kind),
+                                            o.out);
+  if (ranks.distributed()) {
+    doc["ranks"] = ranks.size();
+    doc["assembly_s"] = result.join_s;
+  }
+  if (shard.is_shard()) {
+    doc["episode_range"] = {shard.shard_begin, shard.shard_end};
+    doc["run_episodes"] = shard.shard_run_episodes;
+  }
+  if (o.episode.aci.enabled) {
+    const AggregateMetrics& m = result.metrics;
+    doc["aci_mean_radius_m"] = m.MeanRadius();
+    doc["aci_miss_rate"] = m.MissRate();
+    doc["aci_step_miss_rate"] = m.StepMissRate();
+  }
+  console.Emit(doc);
+}
+
+int Run(SimulateOptions& o, const ConfigRegistry& reg) {
+  Validate(o, reg);
+  if (o.print_config) {
+    fmt::print("{}", reg.ToToml("simulate", false));
+    return 0;
+  }
+  const bool lstm = o.predictor.kind == PredictorKind::kLstm;
+  CheckOutputPath("--out", o.out,
+                  lstm && !o.predictor.model_path.empty()
+                      ? std::vector<std::string>{o.predictor.model_path}
+                      : std::vector<std::string>{});
+  const CommandOutput console(o.output);
+  LoadModel(o.predictor);
+  const RunProvenance shard = ShardOf(o, reg);
+  const int64_t begin = shard.is_shard() ? shard.shard_begin : 0;
+  const int64_t end = shard.is_shard() ? shard.shard_end : o.batch.num_episodes;
+  const std::string config = reg.ToToml("simulate", true);
+  // The range is not in the stored config (a merged file must have the whole run's), but a
+  // resume must be of the same shard.
+  const std::string journal_config =
+      shard.is_shard() ? config + fmt::format("episode-range = \"{}:{}\"\n", begin, end) : config;
+  std::vector<RunJournal::InputFile> inputs;
+  if (lstm) inputs.push_back({"--model", o.predictor.model_path});
+  std::unique_ptr<RunJournal> journal = OpenRunJournal(o.out, journal_config, o.resume, inputs);
+  const SetRunSpec spec = SpecOf(o, begin, end);
+  // Rank 0 creates the output before any work, so an unwritable --out stops every rank.
   std::unique_ptr<H5Output> output;
-  try {
-    output = H5Output::Create(path, settings);
-  } catch (const std::runtime_error& e) {
-    throw UsageError(std::string("--out: ") + e.what());  // an unwritable path, exit 2
+  std::unique_ptr<EpisodeSetWriter> writer;
+  OnRoot([&] {
+    output = CreateOutput(o.out, o.h5, config, o.episode.seed, shard.is_shard() ? &shard : nullptr);
+    writer = output->BeginSet("/", spec.info);
+  });
+  const SimulateRun run = RunSimulation(spec, *journal, writer.get(), o, console);
+  const SetRunResult& result = run.result;
+  if (!result.damaged.empty()) {
+    // A unit damaged after its commit is never replayed: say so, and simulate it again.
+    Warn(fmt::format("simulate: {}; that unit and the ones after it are simulated again",
+                     result.damaged));
   }
-  RunProvenance prov;
-  FillBuildProvenance(prov);
-  prov.config_text = config_toml;
-  prov.seed = seed;
-  if (shard != nullptr) {
-    prov.shard_begin = shard->shard_begin;
-    prov.shard_end = shard->shard_end;
-    prov.shard_run_episodes = shard->shard_run_episodes;
+  if (result.cancelled) {
+    if (Processes().rank() == 0)
+      PrintErr("endocp simulate: interrupted after {} of {} episodes; nothing written to {}; "
+               "the completed checkpoints are kept in {}: add --resume to the same command "
+               "(the same mpirun command, under MPI) to continue\n",
+               result.replayed + result.simulated, end - begin, o.out, journal->directory());
+    return 130;  // `output` is destroyed uncommitted: its temporary file is removed
   }
-  output->WriteProvenance(prov);
-  return output;
+  OnRoot([&] {
+    writer->Finish();
+    output->Commit();
+    RemoveJournal(*journal);
+  });
+  if (Processes().rank() == 0) Report(o, run, shard, console);
+  return 0;
 }
 
-std::unique_ptr<RunJournal> OpenJournal(const std::string& out, const std::string& config_toml,
-                                        bool resume,
-                                        const std::vector<RunJournal::InputFile>& inputs) {
-  try {
-    return RunJournal::Open(out, {CodeVersion(), config_toml, inputs}, resume);
-  } catch (const WriteFailure&) {
-    throw;  // no room: exit 1, as for every refused write
-  } catch (const std::runtime_error& e) {
-    throw UsageError(std::string("--out: ") + e.what());  // e.g. a missing directory, exit 2
-  }
-}
-
-void RemoveJournal(RunJournal& journal) {
-  const std::string left = journal.Remove();
-  if (!left.empty()) Warn(left);
-}
+}  // namespace
 
 std::function<int()> RegisterSimulate(CLI::App& app) {
   auto [opts, sub, reg] = AddSubcommand<SimulateOptions>(
@@ -247,200 +428,13 @@ std::function<int()> RegisterSimulate(CLI::App& app) {
       "radii q, the others use q only with --others-use-q (the paper's 3-agent setup).\n"
       "Example: endocp simulate --agents 2 --episodes 1000 --q 0.4 --out run.h5");
   SimulateOptions& o = *opts;
-  EpisodeSettings& episode = o.episode;
-  FaultSettings& faults = o.episode.faults;
-
-  RegisterWorldOptions(*reg, episode, o.solver);
-  reg->Add("episodes", o.batch.num_episodes, BatchSettings::kNumEpisodesBounds,
-           "Number of episodes E to simulate");
-  reg->Add("threads", o.batch.threads, BatchSettings::kThreadsBounds,
-           "Worker threads; 0 = all cores, at most 4 x the usable cores (results do not depend on it)", false);
-  reg->Add("set-id", episode.set_id, "Episode-set id, part of every episode's seed");
-  reg->AddChoice("predictor", o.predictor.kind,
-                 {PredictorKind::kConstantVelocity, PredictorKind::kLstm},
-                 "Trajectory predictor: cv (constant velocity) or lstm (needs --model)");
-  reg->Add("model", o.predictor.model_path,
-           "LSTM model file from 'endocp train' (with --predictor lstm)");
-  reg->Add("q", o.q, "Conformal radii [m]: one value, or H values (step 1..H), used for every "
-           "predicted agent");
-  reg->Add("q-agent", o.q_agent, "Per-agent radii 'J=R' or 'J=R1,...,RH' overriding --q for "
-           "predicted agent J; repeatable");
-  reg->AddFlag("others-use-q", episode.others_use_q,
-               "Agents 1..N-1 also tighten with q (default: they plan with q = 0)");
-  AciSettings& aci = episode.aci;
-  reg->AddFlag("aci", aci.enabled,
-               "Online adaptive CP (ACI, Gibbs & Candes 2021) instead of the fixed --q: per "
-               "predicted agent j and step k, alpha += eta (eps - err) after each observed "
-               "k-step error, radius = (1 - alpha) quantile of the last --aci-window errors");
-  reg->Add("aci-epsilon", aci.epsilon, AciSettings::kEpsilonBounds,
-           "ACI's target miscoverage eps, also its initial alpha");
-  reg->Add("aci-eta", aci.learning_rate, AciSettings::kLearningRateBounds,
-           "ACI's learning rate eta (larger adapts faster and swings more)");
-  reg->Add("aci-window", aci.window, AciSettings::kWindowBounds,
-           "ACI's window: the most recent k-step errors kept per (j, k)");
-  reg->Add("aci-cap", aci.radius_cap, AciSettings::kRadiusCapBounds,
-           "ACI's radius [m] while alpha <= 0 or before any error is observed (where the quantile would be infinite)");
-  reg->AddFlag("ignore-others", episode.ignore_others,
-               "Agents plan without collision constraints (ISCP iteration 0)");
-  reg->Add("fault-solve-fail", faults.solve_fail_fraction, FaultSettings::kFractionBounds,
-           "For testing fault isolation: fraction of MPC solves made to fail (the agent "
-           "applies the fallback plan)");
-  reg->Add("fault-solve-nan", faults.solve_nan_fraction, FaultSettings::kFractionBounds,
-           "For testing fault isolation: fraction of MPC solves made to return a NaN plan "
-           "(detected, counted as failures, fallback applied)");
-  reg->Add("fault-predictor-nan", faults.predictor_nan_fraction, FaultSettings::kFractionBounds,
-           "For testing fault isolation: fraction of (step, agent) predictions replaced by NaN "
-           "(replaced by 'stays where it is')");
-  reg->Add("fault-seed", faults.seed,
-           "For testing fault isolation: seed of the injected faults (independent of --seed)");
-  reg->Add("out", o.out, "Output HDF5 file; written to a temporary name, renamed when complete",
-           false);
-  reg->Add("chunk-rows", o.h5.chunk_rows, H5Settings::kChunkRowsBounds,
-           "HDF5 chunk length of per-step datasets [rows]");
-  reg->Add("deflate", o.h5.deflate_level, H5Settings::kDeflateLevelBounds,
-           "HDF5 gzip level 0..9", true);
-  RegisterChecksumOption(*reg, o.no_checksum);
-  reg->AddFlag("no-progress", o.no_progress, "Do not print progress", false);
-  reg->Add("episode-range", o.episode_range,
-           "Run only episodes A..B-1 of the run's E = --episodes episodes, as a shard: the same "
-           "episodes, bit for bit, as in the whole run; 'endocp merge' joins the shards into "
-           "the whole run's file (e.g. 0:250, 250:500, ... for a job array)", false);
-  RegisterOutputOptions(*reg, o.output, "Print the summary (metrics, throughput) as JSON");
-  reg->Add("checkpoint-episodes", o.checkpoint_episodes, "Episodes per crash-safe checkpoint in "
-           "<out>.parts/ (a kill loses at most this many)", false)
-      ->check(Within(Bounds::Above(0)));
-  reg->AddFlag("resume", o.resume, "Continue an interrupted run with this --out from its last "
-               "checkpoint (same options required); the file is identical to an uninterrupted "
-               "run's", false);
+  RegisterWorldOptions(*reg, o.episode, o.solver);
+  BindRun(*reg, o);
+  BindAci(*reg, o.episode.aci);
+  BindFaults(*reg, o.episode.faults);
+  BindFiles(*reg, o);
   AddPrintConfigFlag(sub, o.print_config);
-
-  return [opts = opts, reg = reg]() -> int {
-    SimulateOptions& o = *opts;
-    EpisodeSettings& es = o.episode;
-    reg->Validate(es.scenario);  // N and H first: BuildRadii sizes q by them
-    reg->Validate(es.mpc);
-    es.q = BuildRadii(o, *reg);
-    reg->Validate(es);
-    // The set stores ACI's per-episode columns, so resumed and distributed runs report them.
-    if (es.aci.enabled) reg->Validate(es.aci);
-    reg->Validate(o.solver);
-    reg->Validate(o.batch);
-    o.h5.checksum = !o.no_checksum;
-    reg->Validate(o.h5);
-    if (o.print_config) {
-      fmt::print("{}", reg->ToToml("simulate", false));
-      return 0;
-    }
-
-    CheckOutputPath("--out", o.out,
-                    o.predictor.kind == PredictorKind::kLstm && !o.predictor.model_path.empty()
-                        ? std::vector<std::string>{o.predictor.model_path}
-                        : std::vector<std::string>{});
-    const CommandOutput console(o.output);
-    try {
-      LoadPredictorModel(o.predictor);  // once; every worker shares the weights
-    } catch (const std::invalid_argument& e) {
-      throw UsageError(std::string("--model: ") + e.what());  // no model given: exit 2
-    } catch (const std::exception& e) {
-      // A missing, hostile or damaged model file: one line naming it, exit 1.
-      throw std::runtime_error(std::string("--model: ") + e.what());
-    }
-    // A shard runs episodes [begin, end) of the run's E: the batch counts from 0 to end and
-    // starts at begin, so every episode keeps its global index, and with it its seed.
-    BatchSettings& batch = o.batch;
-    const int64_t run_episodes = batch.num_episodes;
-    RunProvenance shard;
-    if (!o.episode_range.empty()) {
-      ParseEpisodeRange(o.episode_range, "--episode-range", shard.shard_begin, shard.shard_end);
-      if (shard.shard_end < 0) shard.shard_end = run_episodes;
-      if (shard.shard_end > run_episodes || shard.shard_begin >= shard.shard_end)
-        reg->Refuse(&o.episode_range,
-                    fmt::format("'{}' is not inside the run's episodes [0, {}) (--episodes {})",
-                                o.episode_range, run_episodes, run_episodes));
-      shard.shard_run_episodes = run_episodes;
-    }
-    const int64_t begin = shard.is_shard() ? shard.shard_begin : 0;
-    const int64_t end = shard.is_shard() ? shard.shard_end : run_episodes;
-    const int64_t episodes = end - begin;
-
-    const std::string config = reg->ToToml("simulate", true);
-    std::vector<RunJournal::InputFile> inputs;
-    if (o.predictor.kind == PredictorKind::kLstm) inputs.push_back({"--model", o.predictor.model_path});
-    // The range is not in the stored config (a merged file must have the whole run's), but a
-    // resume must be of the same shard.
-    const std::string journal_config =
-        shard.is_shard() ? config + fmt::format("episode-range = \"{}:{}\"\n", begin, end) : config;
-    std::unique_ptr<RunJournal> journal = OpenRunJournal(o.out, journal_config, o.resume, inputs);
-    Collective& ranks = Processes();
-    // Rank 0 creates the output before any work, so an unwritable --out stops every rank.
-    std::unique_ptr<H5Output> output;
-    std::unique_ptr<EpisodeSetWriter> writer;
-    SetRunSpec spec;
-    spec.episode = es;
-    spec.solver = o.solver;
-    spec.predictor = o.predictor;
-    spec.info = MakeSetInfo(
-        es, es.aci.enabled ? "endocp simulate; radii from ACI online (q unused)" : "endocp simulate");
-    spec.info.first_episode_index = begin;
-    spec.begin = begin;
-    spec.end = end;
-    spec.threads = batch.threads;
-    spec.unit_episodes = o.checkpoint_episodes;
-    OnRoot([&] {
-      output = CreateOutput(o.out, o.h5, config, es.seed, shard.is_shard() ? &shard : nullptr);
-      writer = output->BeginSet("/", spec.info);
-    });
-    const SimulateRun run = RunSimulation(spec, *journal, writer.get(), o, console);
-    const SetRunResult& result = run.result;
-    if (!result.damaged.empty()) {
-      // A unit damaged after its commit is never replayed: say so, and simulate it again.
-      Warn(fmt::format("simulate: {}; that unit and the ones after it are simulated again",
-                       result.damaged));
-    }
-    if (result.cancelled) {
-      if (ranks.rank() == 0)
-        PrintErr("endocp simulate: interrupted after {} of {} episodes; nothing written to {}; "
-                 "the completed checkpoints are kept in {}: add --resume to the same command "
-                 "(the same mpirun command, under MPI) to continue\n",
-                 result.replayed + result.simulated, episodes, o.out, journal->directory());
-      return 130;  // `output` is destroyed uncommitted: its temporary file is removed
-    }
-    OnRoot([&] {
-      writer->Finish();
-      output->Commit();
-      RemoveJournal(*journal);
-    });
-    if (ranks.rank() != 0) return 0;
-    BatchResult summary;  // the file's metrics, this invocation's throughput
-    summary.metrics = result.metrics;
-    summary.episodes_done = result.simulated;
-    summary.wall_time_s = run.wall_time_s;
-    summary.threads = result.threads;
-    if (console.tables()) {
-      PrintSummary(o, summary, o.out, shard);
-      if (ranks.distributed())
-        fmt::print("  {:<28}{:.1f} s (rank 0 wrote the file from the {} ranks' units)\n",
-                   "assembly", result.join_s, ranks.size());
-    }
-    nlohmann::ordered_json doc = SimulateJson(summary, es.num_agents(), ToString(o.solver.kind),
-                                              ToString(o.predictor.kind), o.out);
-    if (ranks.distributed()) {
-      doc["ranks"] = ranks.size();
-      doc["assembly_s"] = result.join_s;
-    }
-    if (shard.is_shard()) {
-      doc["episode_range"] = {shard.shard_begin, shard.shard_end};
-      doc["run_episodes"] = shard.shard_run_episodes;
-    }
-    if (es.aci.enabled) {
-      const AggregateMetrics& m = result.metrics;
-      doc["aci_mean_radius_m"] = m.MeanRadius();
-      doc["aci_miss_rate"] = m.MissRate();
-      doc["aci_step_miss_rate"] = m.StepMissRate();
-    }
-    console.Emit(doc);
-    return 0;
-  };
+  return [opts = opts, reg = reg]() -> int { return Run(*opts, *reg); };
 }
 
 }  // namespace endocp::cli

@@ -83,6 +83,230 @@ std::vector<Row> Compare(const std::shared_ptr<const LstmModel>& model, Trajecto
   return rows;
 }
 
+// --data, --group and the two ranges.
+void BindData(ConfigRegistry& reg, TrainOptions& o) {
+  reg.Add("data", o.data.paths, "HDF5 file written by endocp simulate; repeat it (or give "
+          "several files after one --data) to read several files as one, in order, e.g. the "
+          "shards of a sharded run: the same model as from their merged file")
+      ->required();
+  reg.Add("group", o.data.groups, "Episode sets (groups) in --data to train on; repeatable");
+  reg.Add("episodes", o.episodes, "Episode range A:B of every group for training and validation "
+          "(empty = all; a range past the data is refused)");
+  reg.Add("test-episodes", o.test_episodes, "Held-out range A:B (or A:) of every group, only "
+          "for the final ADE/FDE table; must not overlap --episodes");
+}
+
+// The model, its training and the run's files.
+void BindTraining(ConfigRegistry& reg, TrainOptions& o) {
+  LstmTrainSettings& train = o.train;
+  reg.Add("out", o.out, "Output model file (HDF5, written atomically)", false);
+  RegisterLstmOptions(reg, train, "");
+  reg.Add("neighbours", o.neighbours, "Nearest other agents in the features; -1 = N-1 of the "
+          "data")->check(Within(Bounds::Closed(-1, kLstmMaxNeighbours)));
+  reg.Add("horizon", train.horizon, LstmTrainSettings::kHorizonBounds,
+          "Prediction horizon H of the roll-out loss and the table [steps]");
+  reg.Add("threads", train.threads, LstmTrainSettings::kThreadsBounds,
+          "Threads; 0 = all cores, at most 4 x the usable cores (the weights do not depend on "
+          "it)", false);
+  reg.Add("cache-mb", o.cache_mb, "Memory for episodes kept after their first read [MiB]", false)
+      ->check(Within(Bounds::AtLeast(0)));
+  RegisterChecksumOption(reg, o.no_checksum);
+  reg.AddFlag("no-progress", o.no_progress, "Do not print the progress line", false);
+  RegisterOutputOptions(reg, o.output, "Print every epoch, the outcome and the ADE/FDE tables "
+                        "as JSON");
+  reg.AddFlag("resume", o.resume, "Continue an interrupted training with this --out from its "
+              "last completed epoch (same options and data required); the model file is "
+              "identical to an uninterrupted run's", false);
+}
+
+// The training and held-out data, both opened and their ranges checked before any work.
+struct TrainData {
+  std::unique_ptr<H5TrajectorySource> train;
+  std::unique_ptr<H5TrajectorySource> test;  // null without --test-episodes
+};
+
+TrainData OpenData(TrainOptions& o) {
+  TrainingDataSettings& data = o.data;
+  data.cache_bytes = o.cache_mb << 20;
+  ParseEpisodeRange(o.episodes, "--episodes", data.episode_begin, data.episode_end);
+  TrainData d;
+  if (!o.test_episodes.empty()) {
+    TrainingDataSettings test = data;
+    ParseEpisodeRange(o.test_episodes, "--test-episodes", test.episode_begin, test.episode_end);
+    const bool disjoint = (data.episode_end >= 0 && test.episode_begin >= data.episode_end) ||
+                          (test.episode_end >= 0 && data.episode_begin >= test.episode_end);
+    if (!disjoint)
+      throw UsageError(fmt::format("--test-episodes '{}' overlaps --episodes '{}'",
+                                   o.test_episodes, o.episodes.empty() ? "(all)" : o.episodes));
+    try {
+      d.test = std::make_unique<H5TrajectorySource>(test);
+    } catch (const std::invalid_argument& e) {
+      throw UsageError(std::string("--test-episodes: ") + e.what());
+    }
+  }
+  try {
+    d.train = std::make_unique<H5TrajectorySource>(data);
+  } catch (const std::invalid_argument& e) {
+    throw UsageError(std::string("--episodes: ") + e.what());
+  }
+  int max_others = 0;
+  for (int64_t i = 0; i < d.train->size(); ++i)
+    max_others = std::max(max_others, d.train->num_agents(i) - 1);
+  o.train.model.neighbours =
+      o.neighbours >= 0 ? o.neighbours : std::min(max_others, kLstmMaxNeighbours);
+  o.train.Validate();
+  return d;
+}
+
+// The interrupted run's last checkpoint, if the journal holds one (every rank reads it).
+std::unique_ptr<LstmTrainCheckpoint> ResumeFrom(RunJournal& journal) {
+  Collective& ranks = Processes();
+  std::string has_checkpoint = journal.Has("checkpoint") ? "1" : "0";
+  ranks.Broadcast(has_checkpoint, 0);  // one decision for every rank
+  if (has_checkpoint != "1") return nullptr;
+  std::unique_ptr<LstmTrainCheckpoint> from;
+  std::string failure;
+  try {
+    from = std::make_unique<LstmTrainCheckpoint>(LoadTrainCheckpoint(journal.UnitPath("checkpoint")));
+  } catch (const std::exception& e) {
+    if (!ranks.distributed()) throw;
+    failure = e.what();
+  }
+  AgreeOnOutcome(failure, false);
+  fmt::print("resuming after epoch {} (best so far: epoch {}, val {:.6f} m^2)\n",
+             from->optimizer.epoch, from->best_epoch, from->best_loss);
+  return from;
+}
+
+// TrainLstm with the progress line and one line per epoch.
+LstmTrainResult Train(const TrainOptions& o, TrajectorySource& source, RunJournal& journal,
+                      const CommandOutput& console) {
+  const LstmTrainSettings& s = o.train;
+  std::unique_ptr<LstmTrainCheckpoint> resume_from = ResumeFrom(journal);
+  std::unique_ptr<Progress> progress;
+  int epoch_now = resume_from ? resume_from->optimizer.epoch + 1 : 1;
+  auto on_batch = [&](int64_t done, int64_t total) {
+    if (!progress)
+      progress = std::make_unique<Progress>(fmt::format("epoch {}", epoch_now), total,
+                                            !o.no_progress && console.progress());
+    progress->Update(done, "agent-episodes");
+  };
+  auto on_epoch = [&](const LstmEpochReport& r) {
+    if (progress) progress->Finish();
+    progress.reset();
+    epoch_now = r.epoch + 1;
+    fmt::print("epoch {:>3}/{}  train {:.6f} m^2  val {:.6f} m^2  {:>6.1f} s  {:>8.0f} "
+               "windows/s{}\n",
+               r.epoch, s.epochs, r.train_loss, r.validation_loss, r.seconds,
+               r.windows_per_second, r.improved ? "  *best" : "");
+    std::fflush(stdout);
+  };
+  const std::string checkpoint_path = journal.UnitPath("checkpoint");
+  Collective& ranks = Processes();
+  LstmTrainResult result = TrainLstm(
+      source, s, on_epoch, on_batch, &g_cancel, resume_from.get(),
+      [&](const LstmTrainCheckpoint& c) {
+        if (ranks.rank() == 0) SaveTrainCheckpoint(c, checkpoint_path);
+      },
+      &ranks);
+  if (progress) progress->Finish();
+  return result;
+}
+
+// The ADE/FDE tables of the validation split and the held-out range (empty when absent).
+struct Tables {
+  std::vector<Row> validation, test;
+};
+
+Tables Evaluate(const TrainOptions& o, const LstmTrainResult& result, TrainData& data) {
+  const LstmTrainSettings& s = o.train;
+  Tables t;
+  if (!result.validation_episodes.empty())
+    t.validation = Compare(result.model, *data.train, result.validation_episodes, s.horizon, s.threads);
+  if (data.test) {
+    std::vector<int64_t> all(data.test->size());
+    for (int64_t i = 0; i < data.test->size(); ++i) all[i] = i;
+    t.test = Compare(result.model, *data.test, all, s.horizon, s.threads);
+  }
+  return t;
+}
+
+// The tables printed (unless --json or --quiet), and as the document's "validation" and
+// "test" (null when absent).
+nlohmann::ordered_json Show(const TrainOptions& o, const LstmTrainResult& result, const Tables& t,
+                            const TrainData& data, const CommandOutput& console) {
+  const int h = o.train.horizon;
+  nlohmann::ordered_json tables = {{"validation", nullptr}, {"test", nullptr}};
+  if (!t.validation.empty()) {
+    const size_t n = result.validation_episodes.size();
+    if (console.tables()) PrintTable(fmt::format("Validation split: {} episodes", n), t.validation, h);
+    tables["validation"] = DisplacementTableJson("validation split", n, t.validation);
+  }
+  if (!t.test.empty()) {
+    const int64_t n = data.test->size();
+    if (console.tables())
+      PrintTable(fmt::format("Held-out episodes {}: {} episodes", o.test_episodes, n), t.test, h);
+    tables["test"] = DisplacementTableJson(o.test_episodes, n, t.test);
+  }
+  return tables;
+}
+
+int Run(TrainOptions& o, const ConfigRegistry& reg) {
+  const LstmTrainSettings& s = o.train;
+  reg.Validate(s);
+  if (o.print_config) {
+    fmt::print("{}", reg.ToToml("train", false));
+    return 0;
+  }
+  CheckOutputPath("--out", o.out, o.data.paths);
+  const CommandOutput console(o.output);
+  TrainData data = OpenData(o);
+  const TrainingDataSettings& d = o.data;
+  fmt::print("endocp train: {} episodes from {} ({} group{}), dt {} s, {} layer(s) x {} hidden, "
+             "{} neighbour(s), H = {}\n",
+             data.train->size(), d.paths.size() == 1 ? d.paths[0] : fmt::format("{} files", d.paths.size()),
+             d.groups.size(), d.groups.size() == 1 ? "" : "s", data.train->dt(),
+             s.model.num_layers, s.model.hidden, s.model.neighbours, s.horizon);
+  // Every completed epoch is checkpointed in <out>.parts/ (atomically), so a killed run
+  // loses at most the epoch in flight and --resume continues it. Under mpirun every rank
+  // trains on the same data, each its block of every batch's gradient chunks; rank 0 holds
+  // the journal, saves the checkpoints and writes the model.
+  const std::string config = reg.ToToml("train", true);
+  std::unique_ptr<RunJournal> journal = OpenRunJournal(o.out, config, o.resume, DataInputs(d.paths));
+  LstmTrainResult result = Train(o, *data.train, *journal, console);
+  if (result.cancelled) {
+    if (Processes().rank() == 0)
+      PrintErr("endocp train: interrupted after {} epochs; no model written to {}; add "
+               "--resume to the same command to continue from the last completed epoch\n",
+               result.epochs.size(), o.out);
+    return 130;
+  }
+  fmt::print("{} after {} epochs in {:.1f} s; best epoch {} (val {:.6f} m^2)\n",
+             result.stopped_early ? "stopped early" : "finished", result.epochs.size(),
+             result.seconds, result.best_epoch, result.best_validation_loss);
+  result.model->training_info =
+      config +
+      fmt::format("# result: best_epoch = {}, best_validation_loss = {}, epochs = {}\n",
+                  result.best_epoch, result.best_validation_loss, result.epochs.size()) +
+      "# build: " + BuildSummary() + "\n";
+  // The tables before the model file: a failure in them leaves nothing at --out.
+  Tables tables;
+  if (Processes().rank() == 0) tables = Evaluate(o, result, data);
+  OnRoot([&] {  // the other ranks wait for rank 0's write, so that every rank ends alike
+    SaveLstmModel(*result.model, o.out, !o.no_checksum);
+    RemoveJournal(*journal);
+  });
+  if (Processes().rank() != 0) return 0;  // the tables are rank 0's
+  fmt::print("model written to {}\n", o.out);
+  nlohmann::ordered_json doc = {{"data", d.paths},           {"groups", d.groups},
+                                {"episodes", data.train->size()}, {"dt_s", data.train->dt()},
+                                {"layers", s.model.num_layers}, {"hidden", s.model.hidden},
+                                {"neighbours", s.model.neighbours}, {"horizon", s.horizon}};
+  doc.update(TrainJson(result, o.out, Show(o, result, tables, data, console)));
+  console.Emit(doc);
+  return 0;
+}
+
 }  // namespace
 
 std::function<int()> RegisterTrain(CLI::App& app) {
@@ -91,181 +315,13 @@ std::function<int()> RegisterTrain(CLI::App& app) {
       "Train the LSTM trajectory predictor on episodes written by 'endocp simulate' (BPTT\n"
       "through the recursive H-step roll-out, Adam, early stopping on a seeded validation\n"
       "split) and write the model to an HDF5 file for 'endocp simulate --predictor lstm'.\n"
-      "Ends with an ADE/FDE table against constant velocity (docs/predictor.md).\n"
-      "Example: endocp train --data run.h5 --episodes 0:1000 --test-episodes 1000: --out lstm.h5");
-  TrainOptions& o = *opts;
-  LstmTrainSettings& train = o.train;
-  reg->Add("data", o.data.paths, "HDF5 file written by endocp simulate; repeat it (or give "
-           "several files after one --data) to read several files as one, in order, e.g. the "
-           "shards of a sharded run: the same model as from their merged file")
-      ->required();
-  reg->Add("group", o.data.groups, "Episode sets (groups) in --data to train on; repeatable");
-  reg->Add("episodes", o.episodes, "Episode range A:B of every group for training and validation "
-           "(empty = all)");
-  reg->Add("test-episodes", o.test_episodes, "Held-out range A:B (or A:) of every group, only "
-           "for the final ADE/FDE table; must not overlap --episodes");
-  reg->Add("out", o.out, "Output model file (HDF5, written atomically)", false);
-  RegisterLstmOptions(*reg, train, "");
-  reg->Add("neighbours", o.neighbours, "Nearest other agents in the features; -1 = N-1 of the "
-           "data")->check(Within(Bounds::Closed(-1, kLstmMaxNeighbours)));
-  reg->Add("horizon", train.horizon, LstmTrainSettings::kHorizonBounds,
-           "Prediction horizon H of the roll-out loss and the table [steps]");
-  reg->Add("threads", train.threads, LstmTrainSettings::kThreadsBounds,
-           "Threads; 0 = all cores, at most 4 x the usable cores (the weights do not depend on it)", false);
-  reg->Add("cache-mb", o.cache_mb, "Memory for episodes kept after their first read [MiB]", false)
-      ->check(Within(Bounds::AtLeast(0)));
-  RegisterChecksumOption(*reg, o.no_checksum);
-  reg->AddFlag("no-progress", o.no_progress, "Do not print the progress line", false);
-  RegisterOutputOptions(*reg, o.output, "Print every epoch, the outcome and the ADE/FDE tables "
-                        "as JSON");
-  reg->AddFlag("resume", o.resume, "Continue an interrupted training with this --out from its "
-               "last completed epoch (same options and data required); the model file is "
-               "identical to an uninterrupted run's", false);
-  AddPrintConfigFlag(sub, o.print_config);
-
-  return [opts = opts, reg = reg]() -> int {
-    TrainOptions& o = *opts;
-    LstmTrainSettings& s = o.train;
-    reg->Validate(s);
-    if (o.print_config) {
-      fmt::print("{}", reg->ToToml("train", false));
-      return 0;
-    }
-    CheckOutputPath("--out", o.out, o.data.paths);
-    const CommandOutput console(o.output);
-    TrainingDataSettings& data = o.data;
-    data.cache_bytes = o.cache_mb << 20;
-    ParseEpisodeRange(o.episodes, "--episodes", data.episode_begin, data.episode_end);
-    TrainingDataSettings test = data;
-    const bool has_test = !o.test_episodes.empty();
-    if (has_test) {
-      ParseEpisodeRange(o.test_episodes, "--test-episodes", test.episode_begin, test.episode_end);
-      const bool disjoint = (data.episode_end >= 0 && test.episode_begin >= data.episode_end) ||
-                            (test.episode_end >= 0 && data.episode_begin >= test.episode_end);
-      if (!disjoint)
-        throw UsageError(fmt::format("--test-episodes '{}' overlaps --episodes '{}'",
-                                     o.test_episodes, o.episodes.empty() ? "(all)" : o.episodes));
-    }
-    H5TrajectorySource source(data);
-
-    int max_others = 0;
-    for (int64_t i = 0; i < source.size(); ++i) max_others = std::max(max_others, source.num_agents(i) - 1);
-    s.model.neighbours = o.neighbours >= 0 ? o.neighbours : std::min(max_others, kLstmMaxNeighbours);
-    s.Validate();
-
-    fmt::print("endocp train: {} episodes from {} ({} group{}), dt {} s, {} layer(s) x {} hidden, "
-               "{} neighbour(s), H = {}\n",
-               source.size(),
-               data.paths.size() == 1 ? data.paths[0]
-                                      : fmt::format("{} files", data.paths.size()),
-               data.groups.size(), data.groups.size() == 1 ? "" : "s",
-               source.dt(), s.model.num_layers, s.model.hidden, s.model.neighbours, s.horizon);
-    std::unique_ptr<Progress> progress;
-    int epoch_now = 1;
-    auto on_batch = [&](int64_t done, int64_t total) {
-      if (!progress)
-        progress = std::make_unique<Progress>(fmt::format("epoch {}", epoch_now), total,
-                                              !o.no_progress && console.progress());
-      progress->Update(done, "agent-episodes");
-    };
-    auto on_epoch = [&](const LstmEpochReport& r) {
-      if (progress) progress->Finish();
-      progress.reset();
-      epoch_now = r.epoch + 1;
-      fmt::print("epoch {:>3}/{}  train {:.6f} m^2  val {:.6f} m^2  {:>6.1f} s  {:>8.0f} windows/s{}\n",
-                 r.epoch, s.epochs, r.train_loss, r.validation_loss, r.seconds,
-                 r.windows_per_second, r.improved ? "  *best" : "");
-      std::fflush(stdout);
-    };
-    // Every completed epoch is checkpointed in <out>.parts/ (atomically), so a killed run
-    // loses at most the epoch in flight and --resume continues it.
-    const std::string config = reg->ToToml("train", true);
-    // Under mpirun every rank trains on the same data, each its block of every batch's
-    // gradient chunks; rank 0 holds the journal, saves the checkpoints and writes the model.
-    Collective& ranks = Processes();
-    std::unique_ptr<RunJournal> journal =
-        OpenRunJournal(o.out, config, o.resume, DataInputs(data.paths));
-    const std::string checkpoint_path = journal->UnitPath("checkpoint");
-    std::string has_checkpoint = journal->Has("checkpoint") ? "1" : "0";
-    ranks.Broadcast(has_checkpoint, 0);  // one decision for every rank
-    std::unique_ptr<LstmTrainCheckpoint> resume_from;
-    if (has_checkpoint == "1") {
-      std::string failure;
-      try {
-        resume_from = std::make_unique<LstmTrainCheckpoint>(LoadTrainCheckpoint(checkpoint_path));
-      } catch (const std::exception& e) {
-        if (!ranks.distributed()) throw;
-        failure = e.what();
-      }
-      AgreeOnOutcome(failure, false);
-      epoch_now = resume_from->optimizer.epoch + 1;
-      fmt::print("resuming after epoch {} (best so far: epoch {}, val {:.6f} m^2)\n",
-                 resume_from->optimizer.epoch, resume_from->best_epoch, resume_from->best_loss);
-    }
-    LstmTrainResult result = TrainLstm(
-        source, s, on_epoch, on_batch, &g_cancel, resume_from.get(),
-        [&](const LstmTrainCheckpoint& c) {
-          if (ranks.rank() == 0) SaveTrainCheckpoint(c, checkpoint_path);
-        },
-        &ranks);
-    if (progress) progress->Finish();
-    if (result.cancelled) {
-      if (ranks.rank() != 0) return 130;
-      PrintErr(
-                 "endocp train: interrupted after {} epochs; no model written to {}; add "
-                 "--resume to the same command to continue from the last completed epoch\n",
-                 result.epochs.size(), o.out);
-      return 130;
-    }
-    fmt::print("{} after {} epochs in {:.1f} s; best epoch {} (val {:.6f} m^2)\n",
-               result.stopped_early ? "stopped early" : "finished", result.epochs.size(),
-               result.seconds, result.best_epoch, result.best_validation_loss);
-
-    result.model->training_info =
-        config +
-        fmt::format("# result: best_epoch = {}, best_validation_loss = {}, epochs = {}\n",
-                    result.best_epoch, result.best_validation_loss, result.epochs.size()) +
-        "# build: " + BuildSummary() + "\n";
-    OnRoot([&] {  // the other ranks wait for rank 0's write, so that every rank ends alike
-      SaveLstmModel(*result.model, o.out, !o.no_checksum);
-      RemoveJournal(*journal);
-    });
-    if (ranks.rank() != 0) return 0;  // the tables are rank 0's
-    fmt::print("model written to {}\n", o.out);
-
-    const std::shared_ptr<const LstmModel> model = result.model;
-    nlohmann::ordered_json tables = {{"validation", nullptr}, {"test", nullptr}};
-    if (!result.validation_episodes.empty()) {
-      const std::vector<Row> rows =
-          Compare(model, source, result.validation_episodes, s.horizon, s.threads);
-      if (console.tables())
-        PrintTable(fmt::format("Validation split: {} episodes", result.validation_episodes.size()),
-                   rows, s.horizon);
-      tables["validation"] = DisplacementTableJson("validation split",
-                                                   result.validation_episodes.size(), rows);
-    }
-    if (has_test) {
-      H5TrajectorySource held_out(test);
-      std::vector<int64_t> all(held_out.size());
-      for (int64_t i = 0; i < held_out.size(); ++i) all[i] = i;
-      const std::vector<Row> rows = Compare(model, held_out, all, s.horizon, s.threads);
-      if (console.tables())
-        PrintTable(fmt::format("Held-out episodes {}: {} episodes", o.test_episodes, all.size()),
-                   rows, s.horizon);
-      tables["test"] = DisplacementTableJson(o.test_episodes, held_out.size(), rows);
-    }
-    nlohmann::ordered_json doc = {{"data", data.paths},
-                                  {"groups", data.groups},
-                                  {"episodes", source.size()},
-                                  {"dt_s", source.dt()},
-                                  {"layers", s.model.num_layers},
-                                  {"hidden", s.model.hidden},
-                                  {"neighbours", s.model.neighbours},
-                                  {"horizon", s.horizon}};
-    doc.update(TrainJson(result, o.out, std::move(tables)));
-    console.Emit(doc);
-    return 0;
-  };
+      "Ends with an ADE/FDE table against constant velocity (docs/predictor.md). Every range\n"
+      "and input is checked before any training.\n"
+      "Example: endocp train --data run.h5 --episodes 0:800 --test-episodes 800:1000 --out lstm.h5");
+  BindData(*reg, *opts);
+  BindTraining(*reg, *opts);
+  AddPrintConfigFlag(sub, opts->print_config);
+  return [opts = opts, reg = reg]() -> int { return Run(*opts, *reg); };
 }
 
 }  // namespace endocp::cli

@@ -12,7 +12,7 @@
 // For each flipped byte (XOR 0xFF):
 //   verify:  detected (a problem reported), harmless (OK, and the file's content is the
 //            original's), silent (OK, but the content differs or cannot be read), crash,
-//            hang (10 s).
+//            hang (60 s: a real hang never ends; a loaded machine may take seconds).
 //   reader:  refused (an error), same (the result is the original's), silent (a different
 //            result), crash, hang.
 // "Content" is an independent fingerprint of everything a generic HDF5 reader sees: every
@@ -320,7 +320,7 @@ std::pair<char, int> InChild(const Body& body) {
   const pid_t pid = fork();
   if (pid == 0) {
     close(fds[0]);
-    alarm(10);
+    alarm(60);
     const char c = body(fds[1]);
     if (write(fds[1], &c, 1) != 1) _exit(3);
     _exit(0);

@@ -1,6 +1,7 @@
 # python: the endocp Python module (docs/python.md), built with pybind11 from the same
-# libraries as the endocp program. simulate() drives the CLI's own simulate command
-# (endocp_cli) in-process, so every option, check and message is the program's.
+# libraries as the endocp program. simulate(), train() and reproduce() run the CLI's own
+# commands (endocp_cli) in-process, their options set one by one, so every option, check
+# and message is the program's.
 #
 # The interpreter is Python3_EXECUTABLE when given (-DPython3_EXECUTABLE=...); otherwise
 # Debian's /usr/bin/python3, whose python3-numpy and python3-pytest the tests use, if it
@@ -29,6 +30,7 @@ endif()
 pybind11_add_module(endocp_python NO_EXTRAS module.cpp cli_runner.cpp)
 set_target_properties(endocp_python PROPERTIES OUTPUT_NAME endocp)  # import endocp
 target_include_directories(endocp_python PRIVATE ${PROJECT_SOURCE_DIR})
+target_compile_definitions(endocp_python PRIVATE ENDOCP_PYTHON_EXECUTABLE="${Python3_EXECUTABLE}")
 target_link_libraries(endocp_python PRIVATE endocp_cli endocp_engine)
 # Export only PyInit_endocp: the static libraries' symbols (endocp's, fmt's) stay inside,
 # so they cannot clash with another extension module's in the same process.

@@ -5,13 +5,17 @@
 
 #include <atomic>
 #include <cstdio>
+#include <functional>
+#include <memory>
 #include <mutex>
 #include <optional>
+#include <stdexcept>
 
 #include <CLI/CLI.hpp>
 
 #include "tools/endocp/commands.h"
 #include "tools/endocp/config_file.h"
+#include "tools/endocp/output_mode.h"
 
 namespace endocp::cli {
 std::atomic<bool> g_cancel{false};  // defined in main.cpp, which the module does not link
@@ -20,7 +24,7 @@ std::atomic<bool> g_cancel{false};  // defined in main.cpp, which the module doe
 namespace endocp::python {
 namespace {
 
-std::mutex g_run_mutex;  // one command at a time: g_cancel and the signal handler are global
+std::mutex g_run_mutex;  // one command at a time: g_cancel, the handler and the sink are global
 
 void OnSigint(int) {
   if (endocp::cli::g_cancel.exchange(true)) return;  // already stopping
@@ -49,9 +53,27 @@ class CancelOnSigint {
   bool installed_ = false;
 };
 
+// While alive, --json's document goes to `doc`.
+class CaptureDocument {
+ public:
+  explicit CaptureDocument(nlohmann::ordered_json& doc) {
+    endocp::cli::SetDocumentSink([&doc](const nlohmann::ordered_json& d) { doc = d; });
+  }
+  ~CaptureDocument() { endocp::cli::SetDocumentSink(nullptr); }
+  CaptureDocument(const CaptureDocument&) = delete;
+  CaptureDocument& operator=(const CaptureDocument&) = delete;
+};
+
+std::function<int()> Register(const std::string& command, CLI::App& app) {
+  if (command == "simulate") return endocp::cli::RegisterSimulate(app);
+  if (command == "train") return endocp::cli::RegisterTrain(app);
+  if (command == "reproduce") return endocp::cli::RegisterReproduce(app);
+  throw std::invalid_argument("no command '" + command + "' in the module");
+}
+
 }  // namespace
 
-CliRun RunSimulate(const std::vector<std::string>& args, bool cancel_on_sigint) {
+CommandRun RunCommand(const CommandCall& call) {
   const std::lock_guard<std::mutex> lock(g_run_mutex);
   // The command prints with C stdio; flush it so that its lines come before whatever the
   // caller prints next, even after an exception.
@@ -64,26 +86,37 @@ CliRun RunSimulate(const std::vector<std::string>& args, bool cancel_on_sigint) 
   endocp::cli::g_cancel = false;
   CLI::App app{"endocp (the Python module's in-process run)", "endocp"};
   endocp::cli::AddConfigOption(app);  // before the subcommand, which shares its reader
-  app.require_subcommand(1);
-  const std::function<int()> simulate = endocp::cli::RegisterSimulate(app);
-
-  std::vector<const char*> argv{"endocp"};
-  for (const std::string& a : args) argv.push_back(a.c_str());
-  CliRun run;
-  try {
-    app.parse(static_cast<int>(argv.size()), const_cast<char**>(argv.data()));
-  } catch (const CLI::ParseError& e) {
-    if (e.get_exit_code() != 0) throw;
-    app.exit(e);  // --help: printed on stdout, as by the program
-    return run;
+  const std::function<int()> run = Register(call.command, app);
+  CLI::App* sub = app.get_subcommand(call.command);
+  const auto reader = std::dynamic_pointer_cast<endocp::cli::ConfigFileReader>(
+      sub->get_config_formatter());
+  const std::string origin = "endocp." + call.command + "()";
+  for (const auto& [key, words] : call.options) {
+    // --print-config is a switch of the run, not part of the configuration a file holds.
+    if (key == "print-config") {
+      CLI::Option* flag = sub->get_option("--print-config");
+      flag->clear();
+      flag->add_result(words);
+      flag->run_callback();
+      continue;
+    }
+    reader->SetValue(sub, key, words, origin);
   }
-  const CLI::App* sub = app.get_subcommand("simulate");
-  run.out = sub->get_option("--out")->as<std::string>();
+  // The document is the call's result; --print-config prints the configuration as given.
+  if (sub->get_option("--print-config")->count() == 0)
+    reader->SetValue(sub, "json", {"true"}, origin);
+  if (!call.config_file.empty()) reader->ApplyFile(call.config_file);
+  for (const CLI::Option* option : sub->get_options()) {
+    if (option->get_required() && option->count() == 0)
+      throw std::invalid_argument(option->get_name() + " is required");
+  }
+  CommandRun result;
+  result.out = sub->get_option("--out")->as<std::string>();
+  CaptureDocument capture(result.document);
   std::optional<CancelOnSigint> sigint;
-  if (cancel_on_sigint) sigint.emplace();
-  run.status = simulate();
-  run.ran = sub->get_option("--print-config")->count() == 0;
-  return run;
+  if (call.cancel_on_sigint) sigint.emplace();
+  result.status = run();
+  return result;
 }
 
 }  // namespace endocp::python

@@ -41,7 +41,7 @@ def data_dir(tmp_path_factory):
 def cv_file(data_dir):
     """40 episodes of 3 agents with constant-velocity prediction, made by the module."""
     return endocp.simulate({"agents": 3, "episodes": 40, "seed": 7, "quiet": True,
-                            "out": str(data_dir / "cv.h5")}, progress=False)
+                            "out": str(data_dir / "cv.h5")}, progress=False)["output"]
 
 
 @pytest.fixture(scope="session")

@@ -1,5 +1,7 @@
 """endocp.simulate against the endocp program: the same file byte for byte, the same
-messages for bad input, nothing left behind; progress, Ctrl-C and the GIL."""
+messages for bad input, nothing left behind, the summary as --json gives it; progress,
+Ctrl-C and the GIL."""
+import json
 import os
 import re
 import signal
@@ -31,16 +33,21 @@ def assert_same_file(made_by_program, made_by_module):
     assert a == b
 
 
-def test_returns_the_path_and_writes_the_programs_bytes(tmp_path):
-    status, _, err = run_cli("simulate", "--agents", "2", "--episodes", "15", "--seed", "11",
-                             "--q", "0.3", "--threads", "1", "--no-progress", "--quiet",
-                             "--out", tmp_path / "cli.h5")
+def test_returns_the_summary_and_writes_the_programs_bytes(tmp_path):
+    status, text, err = run_cli("simulate", "--agents", "2", "--episodes", "15", "--seed", "11",
+                                "--q", "0.3", "--threads", "1", "--no-progress", "--json",
+                                "--out", tmp_path / "cli.h5")
     assert status == 0, err
     out = str(tmp_path / "module.h5")
     got = endocp.simulate({"agents": 2, "episodes": 15, "seed": 11, "q": 0.3, "threads": 2,
                            "quiet": True, "out": out}, progress=False)
-    assert got == out
+    assert got["output"] == out
     assert_same_file(tmp_path / "cli.h5", tmp_path / "module.h5")
+    # The summary is the program's --json document: the same metrics of the same file.
+    want = json.loads(text)
+    for key in ("episodes", "agents", "solver", "predictor", "collision_rate", "success_rate",
+                "episode_status", "solve_status"):
+        assert got[key] == want[key], key
 
 
 def test_list_values_keywords_and_underscores(tmp_path):
@@ -63,25 +70,24 @@ def test_toml_config_file_with_keyword_overrides(tmp_path):
                              "--out", tmp_path / "cli.h5")
     assert status == 0, err
     got = endocp.simulate(config, episodes=4, out=str(tmp_path / "module.h5"), progress=False)
-    assert got == str(tmp_path / "module.h5")
+    assert got["output"] == str(tmp_path / "module.h5")
     assert_same_file(tmp_path / "cli.h5", tmp_path / "module.h5")
     assert not (tmp_path / "from_file.h5").exists()
     # The file as an option, as the program takes --config after the command's name too.
     endocp.simulate({"config": config, "episodes": 4, "out": str(tmp_path / "option.h5")},
                     progress=False)
     assert_same_file(tmp_path / "cli.h5", tmp_path / "option.h5")
-    assert endocp.simulate(config, progress=False) == str(tmp_path / "from_file.h5")
+    assert endocp.simulate(config, progress=False)["output"] == str(tmp_path / "from_file.h5")
     assert (tmp_path / "from_file.h5").exists()
 
 
-def test_print_config_and_help_print_the_programs_text_and_return_none(capfd, tmp_path):
+def test_print_config_prints_the_programs_text_and_returns_none(capfd, tmp_path):
     status, want, _ = run_cli("simulate", "--agents", "4", "--print-config")
     assert status == 0
     assert endocp.simulate({"agents": 4, "print_config": True}) is None
     assert capfd.readouterr().out == want
-    assert endocp.simulate({"help": True}) is None
-    assert "--episodes" in capfd.readouterr().out
     assert os.listdir(tmp_path) == []
+    assert "--json document" in endocp.simulate.__doc__
 
 
 @pytest.mark.parametrize("options,error", [
@@ -104,6 +110,9 @@ def test_bad_input_raises_with_the_programs_message(options, error, tmp_path, mo
     assert status == (2 if error is ValueError else 1)
     with pytest.raises(error) as e:
         endocp.simulate(dict(options, episodes=3), progress=False)
+    if "bogus" in options:  # no command line: the module names the key it does not know
+        assert str(e.value) == "endocp.simulate(): 'bogus' is not an option of 'endocp simulate'"
+        return
     pid = re.compile(r"tmp-[0-9]+-[0-9a-f]{16}")  # a temporary name: the pid and 64 random bits
     assert pid.sub("tmp-PID", str(e.value)) == pid.sub("tmp-PID", want)
     assert os.listdir(tmp_path) == []  # nothing half-written, by either
@@ -125,7 +134,7 @@ def test_bad_config_file_raises_with_the_programs_message(tmp_path):
 
 
 def test_values_the_module_cannot_pass_raise_value_error():
-    with pytest.raises(ValueError, match="--agents: expected a number, string, path, bool or list"):
+    with pytest.raises(ValueError, match="simulate: agents: expected a number, string, path, bool or list"):
         endocp.simulate({"agents": object()})
     with pytest.raises(ValueError, match="both in the dict and as a keyword"):
         endocp.simulate({"episodes": 3}, episodes=4)
@@ -140,10 +149,11 @@ def test_values_the_module_cannot_pass_raise_value_error():
 
 @pytest.mark.parametrize("progress", [True, False])
 def test_progress_flag(progress, tmp_path, capfd):
-    endocp.simulate({"episodes": 5, "out": str(tmp_path / "p.h5")}, progress=progress)
+    got = endocp.simulate({"episodes": 5, "out": str(tmp_path / "p.h5")}, progress=progress)
     captured = capfd.readouterr()
     assert ("[progress] episodes 5/5" in captured.err) == progress
-    assert "endocp simulate: 5 episodes" in captured.out  # the summary table, on stdout
+    assert got["episodes"] == 5
+    assert "endocp simulate: 5 episodes" not in captured.out  # the summary is the dict
 
 
 def test_gil_is_released_while_simulate_runs(tmp_path):
@@ -240,7 +250,7 @@ def test_a_file_name_that_is_not_utf8_keeps_its_bytes(tmp_path):
     name = os.fsdecode(b"run-\xff.h5")  # a str with a surrogate escape, as os.listdir gives
     got = endocp.simulate({"episodes": 3, "quiet": True, "out": str(tmp_path / name)},
                           progress=False)
-    assert got == str(tmp_path / name)
+    assert got["output"] == str(tmp_path / name)
     assert os.listdir(tmp_path) == [name]
     assert os.fsencode(name) in os.listdir(os.fsencode(tmp_path))
-    assert endocp.scores(os.fsencode(got)).shape == (3, 2, 10)  # bytes paths too
+    assert endocp.scores(os.fsencode(got["output"])).shape == (3, 2, 10)  # bytes paths too

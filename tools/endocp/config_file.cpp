@@ -2,6 +2,8 @@
 
 #include <algorithm>
 #include <cstdint>
+#include <cstring>
+#include <fstream>
 #include <limits>
 #include <memory>
 #include <optional>
@@ -43,6 +45,22 @@ size_t EditDistance(const std::string& a, const std::string& b) {
     }
   }
   return row[b.size()];
+}
+
+// "; did you mean K?" for the key of `keys` (a map by name) at most 2 edits from `key`,
+// else "".
+template <class Keys>
+std::string DidYouMean(const std::string& key, const Keys& keys) {
+  std::string hint;
+  size_t best = 3;
+  for (const auto& [candidate, unused] : keys) {
+    const size_t d = EditDistance(key, candidate);
+    if (d < best && d < key.size()) {
+      best = d;
+      hint = fmt::format("; did you mean {}?", candidate);
+    }
+  }
+  return hint;
 }
 
 bool IsList(ConfigType t) { return t == ConfigType::kDoubleList || t == ConfigType::kStringList; }
@@ -390,7 +408,42 @@ struct ConfigFileReader::Item {
 };
 
 std::vector<CLI::ConfigItem> ConfigFileReader::from_config(std::istream& input) const {
-  const std::string path = NextPath();
+  ApplyStream(NextPath(), input);
+  return {};
+}
+
+void ConfigFileReader::ApplyFile(const std::string& path) const {
+  std::ifstream input(path, std::ios::binary);
+  if (!input) throw CLI::FileError::Missing(path);  // the command line's message for --config
+  ApplyStream(path, input);
+}
+
+void ConfigFileReader::SetValue(const CLI::App* sub, const std::string& key,
+                                const std::vector<std::string>& inputs,
+                                const std::string& origin) const {
+  const auto section = sections_.find(sub->get_name());
+  if (section == sections_.end())
+    throw std::invalid_argument(fmt::format("{}: 'endocp {}' has no options", origin, sub->get_name()));
+  const auto found = section->second.keys.find(key);
+  if (found == section->second.keys.end()) {
+    const std::string hint = DidYouMean(key, section->second.keys);
+    throw std::invalid_argument(fmt::format("{}: '{}' is not an option of 'endocp {}'{}", origin,
+                                            key, sub->get_name(), hint));
+  }
+  const Key& k = found->second;
+  if (!IsList(k.type) && inputs.size() != 1)
+    throw std::invalid_argument(fmt::format("{}: {} takes one value, got {}", origin, key,
+                                            inputs.size()));
+  if (IsList(k.type) && inputs.empty()) return;  // the default: an empty list
+  CLI::Option* option = k.option;
+  option->clear();
+  option->add_result(inputs);
+  // The checks and the conversion, as for the command line, with its messages; the value
+  // counts as the command line's (a later config file does not override it).
+  option->run_callback();
+}
+
+void ConfigFileReader::ApplyStream(const std::string& path, std::istream& input) const {
   std::string text;
   char buffer[1 << 16];
   while (input.read(buffer, sizeof buffer), input.gcount() > 0) {
@@ -415,7 +468,6 @@ std::vector<CLI::ConfigItem> ConfigFileReader::from_config(std::istream& input) 
     return std::tie(a.line, a.column) < std::tie(b.line, b.column);
   });
   for (const Item& item : items) Apply(path, item);
-  return {};
 }
 
 void ConfigFileReader::Apply(const std::string& path, const Item& item) const {
@@ -443,14 +495,7 @@ void ConfigFileReader::Apply(const std::string& path, const Item& item) const {
       hint = fmt::format(": 'endocp {}' has no option --{} (it is a key of {})", sub->get_name(),
                          key, elsewhere);
     } else {
-      size_t best = 3;  // suggest keys at most 2 edits away
-      for (const auto& [candidate, unused] : section->second.keys) {
-        const size_t d = EditDistance(key, candidate);
-        if (d < best && d < key.size()) {
-          best = d;
-          hint = fmt::format("; did you mean {}?", candidate);
-        }
-      }
+      hint = DidYouMean(key, section->second.keys);
     }
     fail(fmt::format("{}: unknown key{}", name, hint));
   }

@@ -63,6 +63,16 @@ class ConfigFileReader : public CLI::Config {
   // are applied here so that an error in any of them can name the file, line and key.
   std::vector<CLI::ConfigItem> from_config(std::istream& input) const override;
 
+  // For callers that bind options without a command line (the Python module): the values
+  // of a TOML config file applied as --config applies them (options already set win), and
+  // one option of `sub` set by its key from `inputs` (as many words as the command line
+  // would give it; "true"/"false" for a flag), with the option's checks and messages.
+  // Errors: CLI::ConfigError for a bad file, CLI::ParseError for a value the option refuses
+  // (as the command line's), std::invalid_argument naming `origin` for an unknown key.
+  void ApplyFile(const std::string& path) const;
+  void SetValue(const CLI::App* sub, const std::string& key, const std::vector<std::string>& inputs,
+                const std::string& origin) const;
+
   // Not used: endocp prints its configuration with ConfigRegistry::ToToml.
   std::string to_config(const CLI::App*, bool, bool, std::string) const override { return ""; }
 
@@ -79,6 +89,7 @@ class ConfigFileReader : public CLI::Config {
   std::string NextPath() const;
   struct Item;  // one key or table of the document (config_file.cpp)
   void Apply(const std::string& path, const Item& item) const;
+  void ApplyStream(const std::string& path, std::istream& input) const;
   std::string KnownSections() const;
 
   CLI::App* app_;

@@ -9,6 +9,7 @@
 #include <cstdio>
 #include <cstring>
 #include <stdexcept>
+#include <utility>
 
 namespace endocp::cli {
 
@@ -20,10 +21,20 @@ void RegisterOutputOptions(ConfigRegistry& reg, OutputSettings& out, const std::
               "tables (with --json, the document still goes to stdout)", false);
 }
 
+namespace {
+DocumentSink& Sink() {
+  static DocumentSink sink;
+  return sink;
+}
+}  // namespace
+
+void SetDocumentSink(DocumentSink sink) { Sink() = std::move(sink); }
+
 CommandOutput::CommandOutput(const OutputSettings& settings) : settings_(settings) {
   // Under mpirun only rank 0 reports; the others print errors alone.
   if (Processes().rank() != 0) settings_ = {false, true};
   if (!settings_.json && !settings_.quiet) return;
+  if (Sink() && !settings_.quiet) return;  // the document goes to the sink: stdout stays
   std::fflush(stdout);
   const int target = settings_.json ? dup(STDERR_FILENO) : open("/dev/null", O_WRONLY | O_CLOEXEC);
   saved_stdout_ = target < 0 ? -1 : fcntl(STDOUT_FILENO, F_DUPFD_CLOEXEC, 3);
@@ -47,6 +58,10 @@ CommandOutput::~CommandOutput() {
 
 void CommandOutput::Emit(const nlohmann::ordered_json& doc) const {
   if (!settings_.json) return;
+  if (Sink()) {
+    Sink()(doc);
+    return;
+  }
   const std::string text = doc.dump(2, ' ', false, nlohmann::ordered_json::error_handler_t::replace) + "\n";
   const int fd = saved_stdout_ >= 0 ? saved_stdout_ : STDOUT_FILENO;
   std::fflush(stdout);

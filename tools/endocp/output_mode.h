@@ -4,6 +4,7 @@
 // errors and warnings. With both, stdout carries the document and stderr only errors.
 #pragma once
 
+#include <functional>
 #include <string>
 
 #include <nlohmann/json.hpp>
@@ -20,6 +21,12 @@ struct OutputSettings {
 // Registers --quiet and, when `json_help` (what the document holds) is not empty, --json.
 // Neither is a provenance key: they change what is printed, never a result.
 void RegisterOutputOptions(ConfigRegistry& reg, OutputSettings& out, const std::string& json_help);
+
+// Where --json's document goes instead of stdout while a sink is set (the Python module,
+// which returns it as a dict): the sink gets it, and stdout is left alone. One command runs
+// at a time in a process that sets one.
+using DocumentSink = std::function<void(const nlohmann::ordered_json& doc)>;
+void SetDocumentSink(DocumentSink sink);  // empty: stdout again
 
 // The command's stdout while it runs. With --json (or --quiet), file descriptor 1 points at
 // stderr (or /dev/null) from construction to destruction, so every line printed for

@@ -58,12 +58,14 @@ if [ "$fast" -eq 1 ]; then exit 0; fi
 # ENDOCP_SANITIZE=address compiles with -fsanitize=address,undefined
 # -fno-sanitize-recover=undefined (CMakeLists.txt). The options below turn every report
 # (ASan, LeakSanitizer, UBSan) into an abort, which ctest reports as a failed test; the
-# endocp processes that tests/cli starts inherit them.
+# endocp processes that tests/cli starts inherit them. tests/lsan.supp names the one leak
+# that is not ours (HDF5's, on a damaged object header) and why it can only name the library.
 stage "asan+ubsan: configure + build (build-asan/)"
 cmake -S . -B build-asan -DCMAKE_BUILD_TYPE=RelWithDebInfo -DENDOCP_SANITIZE=address \
   -DENDOCP_BUILD_BENCH=OFF
 cmake --build build-asan -j2
 stage "asan+ubsan: ctest"
+LSAN_OPTIONS="suppressions=$PWD/tests/lsan.supp:print_suppressions=0" \
 ASAN_OPTIONS="halt_on_error=1:abort_on_error=1:detect_leaks=1:check_initialization_order=1:strict_init_order=1:detect_stack_use_after_return=1" \
 UBSAN_OPTIONS="halt_on_error=1:abort_on_error=1:print_stacktrace=1" \
   ctest --test-dir build-asan --output-on-failure -j2

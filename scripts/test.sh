@@ -9,7 +9,8 @@
 # 3. TSan (build-tsan/): only the programs whose tests run threads, and only those tests.
 #    Debian's libtbb is not instrumented; tests/tsan.supp says what is suppressed and why.
 #
-# Sanitizer builds are RelWithDebInfo, so reports carry file:line, and skip the benchmarks.
+# Sanitizer builds are RelWithDebInfo with line tables only (-g1), so reports carry file:line,
+# and skip the benchmarks.
 # The first failing stage stops the script with a non-zero status.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -60,6 +61,9 @@ if [ "$fast" -eq 1 ]; then exit 0; fi
 # (ASan, LeakSanitizer, UBSan) into an abort, which ctest reports as a failed test; the
 # endocp processes that tests/cli starts inherit them. tests/lsan.supp names the one leak
 # that is not ours (HDF5's, on a damaged object header) and why it can only name the library.
+# Left out of this stage: the two tests whose time goes to matplotlib drawing every figure
+# of a run (Python, not instrumented); the C++ they reach is what Plot.* and Cli.* run here.
+asan_skip='^(Plot\.ARunFileGetsEveryFigurePerMethod|Python\.ReportGammaStudyAndCaseFigures)$'
 stage "asan+ubsan: configure + build (build-asan/)"
 cmake -S . -B build-asan -DCMAKE_BUILD_TYPE=RelWithDebInfo -DENDOCP_SANITIZE=address \
   -DENDOCP_BUILD_BENCH=OFF
@@ -68,7 +72,7 @@ stage "asan+ubsan: ctest"
 LSAN_OPTIONS="suppressions=$PWD/tests/lsan.supp:print_suppressions=0" \
 ASAN_OPTIONS="halt_on_error=1:abort_on_error=1:detect_leaks=1:check_initialization_order=1:strict_init_order=1:detect_stack_use_after_return=1" \
 UBSAN_OPTIONS="halt_on_error=1:abort_on_error=1:print_stacktrace=1" \
-  ctest --test-dir build-asan --output-on-failure -j2
+  ctest --test-dir build-asan --output-on-failure -j2 -E "$asan_skip"
 
 # ---------------------------------------------------------------- 3. TSan
 # The test programs that start threads (TBB pipelines and parallel_for, std::thread) and,

@@ -20,11 +20,20 @@ function(endocp_add_tests folder library)
     add_executable(${name} ${src})
     target_link_libraries(${name} PRIVATE ${library} GTest::gtest GTest::gtest_main GTest::gmock)
     target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR})
+    # The test programs themselves at -O1 (the libraries they test keep the build's level):
+    # their code is assertions and set-up, and they compile in half to three quarters of the
+    # time (test_checksum.cpp 7.5 s at -O1, 14.6 s at -O3; 11.9 s and 19.8 s under ASan at
+    # -O1 -g1 and -O2 -g). Tests that compare the library's floating-point results bit for
+    # bit with a reference they compute themselves keep the build's level: -O2 and above
+    # contract a * b + c into a fused multiply-add, -O1 does not.
+    if(NOT name IN_LIST ENDOCP_BIT_EXACT_TESTS)
+      target_compile_options(${name} PRIVATE -O1)
+    endif()
     target_compile_definitions(${name} PRIVATE
       ENDOCP_BINARY="$<TARGET_FILE:endocp>"
       ENDOCP_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
     set(serial FALSE)
-    if(name IN_LIST ENDOCP_SERIAL_TESTS)
+    if(name IN_LIST ENDOCP_SERIAL_TESTS AND ENDOCP_SANITIZE STREQUAL "")
       set(serial TRUE)
     endif()
     gtest_discover_tests(${name} DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT ${ENDOCP_TEST_TIMEOUT}
@@ -32,8 +41,14 @@ function(endocp_add_tests folder library)
   endforeach()
 endfunction()
 
+# Programs whose tests recompute the library's arithmetic and compare bit for bit.
+set(ENDOCP_BIT_EXACT_TESTS test_adaptive_conformal test_aci_episode)
+
 # Programs whose tests kill processes or measure a whole machine's worth of work: ctest
 # runs each of their tests alone (RUN_SERIAL), so a parallel neighbour cannot skew them.
+# Their checks wait for what the program prints (up to minutes), never for a time, so
+# sanitizer builds, which look for memory and thread errors and measure nothing, run them
+# beside the others: alone they left a core idle for a third of the ASan stage.
 set(ENDOCP_SERIAL_TESTS test_crash_safety test_memory test_mpi)
 
 endocp_add_tests(common endocp_common)

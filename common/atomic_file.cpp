@@ -96,6 +96,28 @@ std::string OutputTargetProblem(const std::string& path) {
          "; endocp writes only a new file or over a regular file";
 }
 
+std::string InputFileProblem(const std::string& path) {
+  struct stat st {};
+  if (stat(path.c_str(), &st) != 0) {
+    if (errno == ENOENT || errno == ENOTDIR) return "'" + path + "' does not exist";
+    return "'" + path + "' cannot be read: " + std::strerror(errno);
+  }
+  if (S_ISDIR(st.st_mode)) return "'" + path + "' is a directory, not a file";
+  const int fd = open(path.c_str(), O_RDONLY | O_CLOEXEC | O_NONBLOCK);
+  if (fd < 0) return "'" + path + "' cannot be read: " + std::strerror(errno);
+  close(fd);
+  return "";
+}
+
+void RequireInputFile(const std::string& path) {
+  errno = 0;
+  const std::string problem = InputFileProblem(path);
+  if (problem.empty()) return;
+  struct stat st {};
+  const int error = stat(path.c_str(), &st) != 0 ? errno : S_ISDIR(st.st_mode) ? EISDIR : EACCES;
+  throw InputFileError(problem, error);
+}
+
 std::string UnwritableOutputMessage(const std::string& output, const std::string& temp, int err) {
   std::error_code ec;
   const std::filesystem::path parent = std::filesystem::absolute(output, ec).parent_path();

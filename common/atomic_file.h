@@ -69,6 +69,22 @@ std::string OutputTargetProblem(const std::string& path);
 // creation of `temp` with `err`, whoever runs (root too: /proc, /sys, a read-only mount).
 std::string UnwritableOutputMessage(const std::string& output, const std::string& temp, int err);
 
+// Why `path` cannot be an input file, or "" when it can be opened for reading: "'<path>'
+// does not exist", "'<path>' is a directory, not a file" or "'<path>' cannot be read:
+// <strerror>". Every command's input options and the readers give this one message.
+std::string InputFileProblem(const std::string& path);
+
+// Thrown by the readers for an input file InputFileProblem refuses: a bad argument (the
+// commands exit 2), with the errno of the failed stat or open (ENOENT for a missing file,
+// EISDIR for a directory), so that the Python module can raise FileNotFoundError and kin.
+struct InputFileError : std::invalid_argument {
+  InputFileError(const std::string& what, int error) : std::invalid_argument(what), error(error) {}
+  int error;
+};
+
+// Throws InputFileError if InputFileProblem(path) is not "".
+void RequireInputFile(const std::string& path);
+
 // Why the output `output` cannot be written because it is the input file `input` (the
 // same path, or another name of the same file: the same device and inode), or "".
 // Missing files are never the same.

@@ -8,6 +8,7 @@ add_library(endocp_engine
   h5_schema.cpp
   episode_set_writer.cpp
   episode_set_reader.cpp
+  repeated_sets.cpp
   h5_output.cpp
   scenario.cpp
   fault_injection.cpp

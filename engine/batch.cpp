@@ -308,12 +308,16 @@ void CheckBatch(const EpisodeSettings& episode, const BatchSettings& batch) {
 
 }  // namespace
 
+int BatchThreads(int requested) {
+  return requested > 0 ? requested : tbb::info::default_concurrency();
+}
+
 BatchResult RunBatch(const EpisodeSettings& episode, const SolverSettings& solver,
                      const PredictorSettings& predictor, const BatchSettings& batch,
                      EpisodeSetWriter* writer, const ProgressCallback& progress,
                      const std::atomic<bool>* cancel) {
   CheckBatch(episode, batch);
-  const int threads = batch.threads > 0 ? batch.threads : tbb::info::default_concurrency();
+  const int threads = BatchThreads(batch.threads);
   // 4 per thread: the stages after `run` are in order, so a long episode holds back the
   // ones issued after it; with 2 per thread a 2-thread run with writing idled about 10 %
   // of its time waiting for a token (docs/performance.md, "Parallel compression").

@@ -49,6 +49,10 @@ struct BatchResult {
   int threads = 0;
 };
 
+// The worker threads a batch asked for `requested` threads runs on: `requested`, or for 0
+// TBB's default (the cores this process may use).
+int BatchThreads(int requested);
+
 // Called by the writer thread after each episode, in index order; `done` counts from episode
 // 0 (first_episode + episodes written), `so_far` covers this call's episodes.
 using ProgressCallback = std::function<void(int64_t done, int64_t total,

@@ -10,6 +10,7 @@
 #include "calibration/scores.h"
 #include "common/enum_names.h"
 #include "engine/episode_set_reader.h"
+#include "engine/repeated_sets.h"
 
 namespace endocp {
 
@@ -69,13 +70,15 @@ CalibrationResult CalibrateFromFiles(const std::vector<std::string>& paths,
                                      ScoreMode mode) {
   settings.Validate();
   if (paths.empty()) throw std::invalid_argument("calibration: no file given");
+  // Every file is opened and checked, and the set checked for repeated episodes, before
+  // any score is computed.
   int n = 0, h = 0;
-  std::vector<double> scores;
-  EpisodeRecord rec;
+  std::vector<std::unique_ptr<EpisodeSetReader>> readers;
+  std::vector<SetInput> inputs;
   for (const std::string& path : paths) {
-    std::unique_ptr<EpisodeSetReader> reader = EpisodeSetReader::Open(path, group);
-    const EpisodeSetSummary& s = reader->summary();
-    if (&path == &paths.front()) {
+    readers.push_back(EpisodeSetReader::Open(path, group));
+    const EpisodeSetSummary& s = readers.back()->summary();
+    if (readers.size() == 1) {
       n = s.num_agents;
       h = s.horizon;
     } else if (s.num_agents != n || s.horizon != h) {
@@ -83,6 +86,16 @@ CalibrationResult CalibrateFromFiles(const std::vector<std::string>& paths,
                                            path, group, s.num_agents, s.horizon, paths.front(), n,
                                            h));
     }
+    inputs.push_back({path, group, s.num_episodes});
+  }
+  if (const std::string repeated = RepeatedEpisodesProblem(inputs); !repeated.empty())
+    throw RepeatedEpisodes(repeated);
+  std::vector<double> scores;
+  EpisodeRecord rec;
+  for (size_t f = 0; f < paths.size(); ++f) {
+    const std::string& path = paths[f];
+    EpisodeSetReader* reader = readers[f].get();
+    const EpisodeSetSummary& s = reader->summary();
     const size_t cell = static_cast<size_t>(n) * h;
     const size_t first = scores.size();
     scores.resize(first + static_cast<size_t>(s.num_episodes) * cell);

@@ -34,7 +34,9 @@ CalibrationResult CalibrateFromFile(const std::string& path, const std::string& 
 
 // The same over several files read as one set: the episodes of `group` in each file, in
 // this order (the shards of a sharded run give what their merged file gives). Every file
-// must have the same N and H (std::runtime_error naming the file otherwise).
+// must have the same N and H (std::runtime_error naming the file otherwise), and no two
+// may hold the same episodes (RepeatedEpisodes, engine/repeated_sets.h: the same file
+// twice, or copies of one run). Every file is opened and checked before any is scored.
 CalibrationResult CalibrateFromFiles(const std::vector<std::string>& paths,
                                      const std::string& group, const ConformalSettings& settings,
                                      ScoreMode mode);

@@ -15,15 +15,85 @@
 
 #include <fmt/format.h>
 
+#include "common/atomic_file.h"
 #include "common/hdf5_storage_check.h"
 #include "engine/episode_record.h"
 #include "engine/h5_metadata.h"
 #include "engine/h5_schema.h"
 #include "engine/h5_util.h"
+#include "predictors/lstm_model.h"
 #include "solvers/mpc_solver.h"
 
 namespace endocp::h5_detail {
 namespace {
+
+// The episode sets below `loc` (named `prefix`): the groups that hold a 'state' link, in
+// name order, at most `depth` levels down and at most kMaxListed of them. A link list that
+// cannot be read ends the search there, quietly: this only names what a user may give.
+constexpr size_t kMaxListed = 64;
+void FindSets(hid_t loc, const std::string& prefix, int depth, std::vector<std::string>* out) {
+  std::vector<std::string> children;
+  H5Literate(
+      loc, H5_INDEX_NAME, H5_ITER_INC, nullptr,
+      [](hid_t, const char* name, const H5L_info_t* info, void* data) -> herr_t {
+        auto* names = static_cast<std::vector<std::string>*>(data);
+        if (info->type == H5L_TYPE_HARD) names->push_back(name);
+        return names->size() < kMaxListed ? 0 : 1;
+      },
+      &children);
+  H5Eclear2(H5E_DEFAULT);
+  for (const std::string& child : children) {
+    if (out->size() >= kMaxListed) return;
+    Handle g(H5Gopen2(loc, child.c_str(), H5P_DEFAULT), H5Gclose);
+    if (!g.valid()) {
+      H5Eclear2(H5E_DEFAULT);
+      continue;
+    }
+    const std::string name = (prefix == "/" ? "" : prefix) + "/" + child;
+    if (H5Lexists(g.get(), "state", H5P_DEFAULT) > 0) {
+      out->push_back(name);
+    } else if (depth > 1) {
+      FindSets(g.get(), name, depth - 1, out);
+    }
+    H5Eclear2(H5E_DEFAULT);
+  }
+}
+
+// "; its episode sets are groups: give one with --group, e.g. --group /sets/icp/iter_1/cal
+// (it holds 12: …)" when the file has sets below the root, else "".
+std::string SetsHint(hid_t file) {
+  std::vector<std::string> sets;
+  FindSets(file, "/", 4, &sets);
+  if (sets.empty()) return "";
+  // The example: a calibration set if there is one, as calibrate is the usual reader.
+  std::string example = sets.front();
+  for (const std::string& s : sets)
+    if (s.size() > 4 && s.compare(s.size() - 4, 4, "/cal") == 0) {
+      example = s;
+      break;
+    }
+  std::string list;
+  for (size_t i = 0; i < sets.size() && i < 6; ++i) list += (i ? ", " : "") + sets[i];
+  if (sets.size() > 6) list += ", …";
+  return fmt::format("; its episode sets are groups: give one with --group (Python: group=), "
+                     "e.g. --group {} (it holds {}{}: {})",
+                     example, sets.size() >= kMaxListed ? "at least " : "", sets.size(),
+                     list);
+}
+
+// The root's `format` attribute, or "" if it has none (or none that reads as a string).
+std::string RootFormat(hid_t root, const std::string& file) {
+  if (H5Aexists(root, "format") <= 0) {
+    H5Eclear2(H5E_DEFAULT);
+    return "";
+  }
+  try {
+    return ReadStringAttribute(root, file, "/", "format");
+  } catch (const std::exception&) {
+    H5Eclear2(H5E_DEFAULT);
+    return "";
+  }
+}
 
 // Offsets are validated in blocks of this many values so Open's memory does not grow with E.
 constexpr hsize_t kOffsetScanBlock = 4096;
@@ -35,6 +105,7 @@ class H5EpisodeSetReader : public EpisodeSetReader {
  public:
   H5EpisodeSetReader(const std::string& path, const std::string& group)
       : file_name_(path), group_name_(NormalizeGroup(group)) {
+    RequireInputFile(path);
     const std::string fwhat = "file";
     Handle fapl = MakeFapl(path, fwhat, false);
     file_ = Handle(H5Fopen(path.c_str(), H5F_ACC_RDONLY, fapl.get()), H5Fclose);
@@ -46,11 +117,12 @@ class H5EpisodeSetReader : public EpisodeSetReader {
         group_name_ == "/" ? 1 : H5Lexists(file_.get(), group_name_.c_str(), H5P_DEFAULT);
     if (exists <= 0) {
       H5Eclear2(H5E_DEFAULT);
-      throw std::runtime_error(fmt::format("{}: {}: not found", path, gwhat));
+      throw std::runtime_error(fmt::format("{}: {}: not found{}", path, gwhat, SetsHint(file_.get())));
     }
     group_ = Handle(CheckId(H5Gopen2(file_.get(), group_name_.c_str(), H5P_DEFAULT), path,
                             gwhat, "H5Gopen2"),
                     H5Gclose);
+    if (group_name_ == "/") RefuseOtherKinds();
     ReadDescription();
     OpenDatasets();
     ScanOffsets();
@@ -143,6 +215,27 @@ class H5EpisodeSetReader : public EpisodeSetReader {
                              const std::string& found) const {
     throw std::runtime_error(fmt::format("{}: dataset '{}': expected {}, found {}", file_name_,
                                          name, expected, found));
+  }
+
+  // A model or run file given where an episode set is read: say what the file is and,
+  // for a run file, which groups hold its sets, rather than which attribute is missing.
+  void RefuseOtherKinds() {
+    const std::string format = RootFormat(group_.get(), file_name_);
+    if (format == kLstmModelFormat) {
+      throw SetInputError(fmt::format(
+          "{}: a model file (endocp train wrote it), not an episode set: give a file that "
+          "endocp simulate, merge or reproduce wrote (a model goes to --model)",
+          file_name_));
+    }
+    if (format == kRunFileFormat || H5Lexists(group_.get(), "state", H5P_DEFAULT) == 0) {
+      H5Eclear2(H5E_DEFAULT);
+      const std::string hint = SetsHint(file_.get());
+      if (!hint.empty()) {
+        throw SetInputError(fmt::format(
+            "{}: group '/' holds no episode set{}", file_name_, hint));
+      }
+    }
+    H5Eclear2(H5E_DEFAULT);
   }
 
   void ReadDescription() {

@@ -3,6 +3,7 @@
 
 #include <cstdint>
 #include <memory>
+#include <stdexcept>
 #include <string>
 
 #include "engine/episode_record.h"
@@ -13,6 +14,15 @@ namespace endocp {
 // Reads the root attributes written by H5Output::WriteProvenance. Throws
 // std::runtime_error naming the file and attribute if one is missing or mistyped.
 RunProvenance ReadRunProvenance(const std::string& path);
+
+// An input file given where an episode set is read that is the wrong argument, not a
+// damaged file: a model file, or a run file read at '/' (the message lists its sets'
+// groups), thrown by EpisodeSetReader::Open (which throws InputFileError for a file that
+// does not exist or cannot be read); or inputs that repeat episodes (RepeatedEpisodes).
+// Commands report it as an error of the option that named the file (exit 2).
+struct SetInputError : std::invalid_argument {
+  using std::invalid_argument::invalid_argument;
+};
 
 struct EpisodeSetSummary {
   int num_agents = 0;           // N

@@ -8,6 +8,9 @@
 
 namespace endocp {
 
+// The root `format` attribute of a run file (docs/file_format.md, "Run files").
+inline constexpr char kRunFileFormat[] = "endocp-run";
+
 // The file layout version written as the `format_version` attribute of the root and of
 // every set group. Version 2 added the per-episode `scores` and `predictor_failures`;
 // version 3 the self-description (units and long_name on every dataset, dimension scales,

@@ -26,9 +26,6 @@ namespace endocp {
 
 class RunJournal;
 
-// The root `format` attribute of a run file (docs/file_format.md, "Run files").
-inline constexpr char kRunFileFormat[] = "endocp-run";
-
 // The protocol's predictor training: smaller and shorter than LstmTrainSettings' defaults
 // (those of `endocp train`), so that the six trainings of a 2-agent run take about three
 // minutes (docs/protocol.md).

@@ -119,7 +119,7 @@ SetRunResult RunInOneProcess(const SetRunSpec& s, RunJournal* journal, EpisodeSe
   }
   result.simulated = r.episodes_done;
   result.cancelled = r.cancelled;
-  result.threads = r.threads;
+  result.threads = BatchThreads(s.threads);
   result.simulate_s = clock.Seconds();
   return result;
 }
@@ -203,7 +203,8 @@ SetRunResult RunOverProcesses(const SetRunSpec& s, RunJournal& journal, EpisodeS
     failure = e.what();
   }
   result.cancelled = AgreeOnOutcome(ranks, failure, mine_result.cancelled);
-  result.threads = mine_result.threads;
+  // What each rank runs on, also on a rank that had no unit left to simulate.
+  result.threads = BatchThreads(s.threads);
   result.simulate_s = clock.Seconds();
   if (result.cancelled) return result;
   // The simulated counts and solve times, added in rank order (the units store no times).

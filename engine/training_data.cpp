@@ -8,6 +8,7 @@
 
 #include "engine/episode_set_reader.h"
 #include "engine/h5_output.h"
+#include "engine/repeated_sets.h"
 #include "common/hdf5_handle.h"
 #include "common/hdf5_storage_check.h"
 
@@ -68,6 +69,10 @@ H5TrajectorySource::H5TrajectorySource(const TrainingDataSettings& settings)
           settings.episode_begin, settings.episode_end));
     }
   }
+  std::vector<SetInput> inputs;
+  for (const Set& set : sets_) inputs.push_back({set.path, set.group, set.reader->summary().num_episodes});
+  if (const std::string repeated = RepeatedEpisodesProblem(inputs); !repeated.empty())
+    throw RepeatedEpisodes(repeated);
   if (!(std::isfinite(dt_) && dt_ > 0))
     throw std::runtime_error(fmt::format("{}: attribute 'dt': expected a finite Δ > 0 [s], found {}",
                                          first_path, dt_));

@@ -478,8 +478,7 @@ namespace {
 Handle OpenModelFile(const std::string& path) {
   QuietHdf5();
   if (path.empty()) throw std::invalid_argument("LSTM model path is empty");
-  if (access(path.c_str(), R_OK) != 0)
-    Fail(path, "file", std::string("cannot read: ") + std::strerror(errno));
+  RequireInputFile(path);
   const htri_t is_hdf5 = H5Fis_hdf5(path.c_str());
   if (is_hdf5 <= 0) {
     H5Eclear2(H5E_DEFAULT);

@@ -4,6 +4,7 @@
 // with the same message: usage errors ValueError, file and I/O failures OSError, anything
 // else RuntimeError (Translate below).
 #include <algorithm>
+#include <cerrno>
 #include <cmath>
 #include <cstring>
 #include <limits>
@@ -18,6 +19,7 @@
 #include <pybind11/stl.h>
 
 #include "calibration/conformal.h"
+#include "common/atomic_file.h"
 #include "engine/calibration_reduce.h"
 #include "engine/episode_set_reader.h"
 #include "predictors/lstm_model.h"
@@ -48,6 +50,12 @@ void Translate(std::exception_ptr p) {
     PyErr_SetString(PyExc_ValueError, e.what());
   } catch (const endocp::cli::UsageError& e) {
     PyErr_SetString(PyExc_ValueError, e.what());
+  } catch (const endocp::InputFileError& e) {
+    PyErr_SetString(e.error == ENOENT   ? PyExc_FileNotFoundError
+                    : e.error == EISDIR ? PyExc_IsADirectoryError
+                    : e.error == EACCES ? PyExc_PermissionError
+                                        : PyExc_OSError,
+                    e.what());
   } catch (const std::invalid_argument& e) {
     PyErr_SetString(PyExc_ValueError, e.what());
   } catch (const std::out_of_range& e) {

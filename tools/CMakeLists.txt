@@ -43,6 +43,7 @@ add_library(endocp_cli STATIC
   endocp/shared_options.cpp
   endocp/summary_json.cpp
   endocp/validators.cpp
+  endocp/usage_errors.cpp
   endocp/paper_tables.cpp
   endocp/reproduce.cpp
   endocp/seed_tables.cpp

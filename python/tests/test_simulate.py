@@ -97,7 +97,7 @@ def test_print_config_prints_the_programs_text_and_returns_none(capfd, tmp_path)
     ({"q_agent": ["5=0.1"]}, ValueError),                # no agent 5
     ({"episode_range": "8:2"}, ValueError),              # a malformed range
     ({"predictor": "lstm"}, ValueError),                 # no --model
-    ({"predictor": "lstm", "model": "missing.h5"}, OSError),  # the model file cannot be read
+    ({"predictor": "lstm", "model": "missing.h5"}, ValueError),  # no such model file
     ({"out": "no/such/dir/x.h5"}, ValueError),           # an unwritable output
 ])
 def test_bad_input_raises_with_the_programs_message(options, error, tmp_path, monkeypatch):

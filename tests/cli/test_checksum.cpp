@@ -403,12 +403,16 @@ TEST_F(Checksum, NoChecksumFilesVerifyAndSaySo) {
 TEST_F(Checksum, VerifyExitCodes) {
   const std::string clean = Simulate("clean.h5");
   std::ofstream(Path("text.h5")) << "not hdf5\n";
-  const CommandResult mixed = Endocp("verify " + Quote(clean) + " " + Quote(Path("text.h5")) +
-                                     " " + Quote(Path("missing.h5")));
+  const CommandResult mixed = Endocp("verify " + Quote(clean) + " " + Quote(Path("text.h5")));
   EXPECT_EQ(mixed.code, 1) << mixed.output;
   EXPECT_THAT(mixed.output, HasSubstr(clean + ": OK (simulate file"));
   EXPECT_THAT(mixed.output, HasSubstr(Path("text.h5") + ": cannot open as HDF5"));
-  EXPECT_THAT(mixed.output, HasSubstr(Path("missing.h5") + ": cannot open: No such file"));
+  // A file that is not there is a usage error, as in every command, found before any file
+  // is read: not "DAMAGED".
+  const CommandResult missing = Endocp("verify " + Quote(clean) + " " + Quote(Path("missing.h5")));
+  EXPECT_EQ(missing.code, 2) << missing.output;
+  EXPECT_THAT(missing.output, HasSubstr("'" + Path("missing.h5") + "' does not exist"));
+  EXPECT_THAT(missing.output, ::testing::Not(HasSubstr("OK (simulate file")));
   EXPECT_EQ(Endocp("verify").code, 2);
   const CommandResult help = Endocp("verify --help");
   EXPECT_EQ(help.code, 0);

@@ -68,7 +68,7 @@ TEST_F(Cli, BadInputGetsOneClearMessageAndNonZeroExit) {
       {"simulate --q-agent 1=abc" + out, "not a number"},
       {"simulate --config " + Path("missing.toml") + out, "missing.toml"},
       {"simulate --out " + Path("no_such_dir/x.h5"), "no_such_dir"},
-      {"", "subcommand"},
+      {"", "a command is required: simulate, train"},
   };
   for (const Case& c : cases) {
     const CommandResult r = Endocp(c.args);

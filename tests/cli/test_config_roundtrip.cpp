@@ -256,23 +256,25 @@ TEST_F(ConfigRoundTrip, SimulateKeysGiveTheSameOutputFileAsTheirOptions) {
              {"on-collision", "\"continue\""},
              {"episode-range", "\"1:2\""},
              {"out", "\"" + Path("other.h5") + "\""}},
-            {{"predictor", {{"--model", model}}}, {"solver", {{"--max-time", "0.5"}}}}};
+            {{"predictor", {{"--model", model}}},
+             {"model", {{"--predictor", "lstm"}}},
+             {"solver", {{"--max-time", "0.5"}}}}};
   Check(c);
 }
 
 TEST_F(ConfigRoundTrip, TrainKeysGiveTheSameModelFileAsTheirOptions) {
-  ASSERT_NO_FATAL_FAILURE(MakeData(Path("data.h5"), 3));
+  ASSERT_NO_FATAL_FAILURE(MakeData(Path("data.h5"), 3, Path("grouped.h5")));
   ASSERT_NO_FATAL_FAILURE(MakeData(Path("other.h5"), 4));
   Command c{"train",
             {{"--data", Path("data.h5")}, {"--epochs", "1"}, {"--hidden", "4"}, {"--layers", "1"},
              {"--threads", "1"}, {"--no-progress", ""}, {"--out", Path("model.h5")}},
             Result::kOutputFile,
             {{"data", "\"" + Path("other.h5") + "\""},
-             {"group", "[\"/\", \"/\"]"},
+             {"group", "[\"/g\"]"},
              {"episodes", "\"0:6\""},
              {"test-episodes", "\"6:\""},
              {"out", "\"" + Path("other_model.h5") + "\""}},
-            {{"test-episodes", {{"--episodes", "0:6"}}}}};
+            {{"test-episodes", {{"--episodes", "0:6"}}}, {"group", {{"--data", Path("grouped.h5")}}}}};
   Check(c);
 }
 

@@ -21,6 +21,7 @@ namespace {
 
 using namespace endocp::test;  // Endocp, Run, ReadFile, ScratchDirTest
 using ::testing::HasSubstr;
+using ::testing::Not;
 namespace fs = std::filesystem;
 
 // mpirun for R ranks on this 2-core machine: more ranks than cores (--oversubscribe), no
@@ -91,6 +92,15 @@ TEST_F(Mpi, SimulateOnTwoAndThreeRanksGivesTheOneProcessFileByteForByte) {
     EXPECT_THAT(r.output, HasSubstr("\"episodes_simulated\": 45"));
     EXPECT_FALSE(fs::exists(Path(out) + ".parts")) << "the journal was left behind";
   }
+  // Without --threads the header and the JSON give each rank's thread count, not 0 (the
+  // count of a rank with no unit left to simulate was reported).
+  const CommandResult table = OnRanks(2, Sim(4, "default_threads.h5"));
+  ASSERT_EQ(table.code, 0) << table.output;
+  EXPECT_THAT(table.output, Not(HasSubstr(" 0 threads")));
+  EXPECT_THAT(table.output, ::testing::ContainsRegex(", [1-9][0-9]* threads? on each of 2 ranks"));
+  const CommandResult json = OnRanks(2, Sim(4, "default_threads_json.h5") + " --json");
+  ASSERT_EQ(json.code, 0) << json.output;
+  EXPECT_THAT(json.output, ::testing::ContainsRegex("\"threads\": [1-9]"));
 }
 
 TEST_F(Mpi, SimulateWithAciOnTwoRanksGivesTheOneProcessFileByteForByte) {

@@ -247,8 +247,8 @@ TEST_F(Plot, BadInputIsRefusedNamingTheFileOrTheOptionAndLeavesNothing) {
                               Path("other.h5") + "\", \"w\")[\"x\"] = [1]'").code, 0);
   const std::string out = " --out " + Path("out");
   const Case cases[] = {
-      {Path("none.h5") + py + out, 2, "FILE '" + Path("none.h5") + "': No such file"},
-      {Path("") + py + out, 2, "not a regular file"},
+      {Path("none.h5") + py + out, 2, "file: '" + Path("none.h5") + "' does not exist"},
+      {Path("") + py + out, 2, "is a directory, not a file"},
       {Path("text.h5") + py + out, 2, "not an HDF5 file"},
       {Path("other.h5") + py + out, 2, "not an endocp simulate or run file"},
       {sim + " --episodes 3:4" + py + out, 2, "--episodes 3:4 is outside the 3 episodes"},

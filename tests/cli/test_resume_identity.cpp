@@ -204,7 +204,7 @@ TEST_F(ResumeIdentity, SimulateRefusesAnotherModelFileUnderTheSamePath) {
                         {"--checkpoint-episodes", "5"}, {"--threads", "1"},
                         {"--predictor", "lstm"},        {"--model", model},
                         {"--no-progress", ""}};
-  ExpectRefusalsThenResume("simulate", base, {{"--predictor", "cv", "predictor"}},
+  ExpectRefusalsThenResume("simulate", base, {{"--seed", "6", "seed"}},
                            {{"--threads", "2"}});
 }
 

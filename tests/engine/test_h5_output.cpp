@@ -856,7 +856,14 @@ TEST(EpisodeSetReader, RejectsCorruptOffsets) {
 
 TEST(EpisodeSetReader, ReportsMissingFileAndGroup) {
   TempDir dir;
-  EXPECT_THROW(EpisodeSetReader::Open(dir.File("absent.h5")), std::runtime_error);
+  // A missing file is a bad argument (exit 2 from the commands), named as every command
+  // names it.
+  try {
+    EpisodeSetReader::Open(dir.File("absent.h5"));
+    FAIL() << "expected an error";
+  } catch (const std::invalid_argument& err) {
+    EXPECT_EQ(std::string(err.what()), "'" + dir.File("absent.h5") + "' does not exist");
+  }
   const std::string path = dir.File("run.h5");
   WriteFile(path, MakeRecords());
   try {
@@ -865,6 +872,41 @@ TEST(EpisodeSetReader, ReportsMissingFileAndGroup) {
   } catch (const std::runtime_error& err) {
     EXPECT_THAT(err.what(), HasSubstr(path + ": group '/nope': not found"));
   }
+}
+
+// A file whose sets are groups below the root (a run file's layout): reading '/' or a group
+// that is not there names the sets, with a calibration set as the example, instead of the
+// first attribute '/' lacks.
+TEST(EpisodeSetReader, ARootWithoutASetNamesTheSetsBelowIt) {
+  TempDir dir;
+  const std::string path = dir.File("sets.h5");
+  const std::vector<std::string> groups = {"/sets/bcp/tune", "/sets/bcp/test",
+                                           "/sets/icp/iter_1/cal", "/sets/icp/iter_1/test"};
+  {
+    auto out = H5Output::Create(path, SmallChunks());
+    out->WriteProvenance(MakeProvenance());
+    for (const std::string& g : groups) {
+      auto w = out->BeginSet(g, MakeInfo());
+      for (const auto& r : MakeRecords()) w->Append(r);
+      w->Finish();
+    }
+    out->Commit();
+  }
+  for (const std::string& group : {std::string("/"), std::string("/sets/nope")}) {
+    SCOPED_TRACE(group);
+    try {
+      EpisodeSetReader::Open(path, group);
+      FAIL() << "expected an error";
+    } catch (const std::exception& err) {
+      const std::string what = err.what();
+      // In name order, as listed: bcp/test, bcp/tune, icp/iter_1/cal, icp/iter_1/test.
+      EXPECT_THAT(what, HasSubstr("e.g. --group /sets/icp/iter_1/cal (it holds 4: "
+                                  "/sets/bcp/test, /sets/bcp/tune, /sets/icp/iter_1/cal, "
+                                  "/sets/icp/iter_1/test)"));
+      EXPECT_EQ(dynamic_cast<const SetInputError*>(&err) != nullptr, group == "/") << what;
+    }
+  }
+  for (const std::string& g : groups) EXPECT_NO_THROW(EpisodeSetReader::Open(path, g)) << g;
 }
 
 // Memory is bounded by the chunk buffers: many episodes stream through.

@@ -782,12 +782,18 @@ TEST(HostilePaths, ErrorsNameNonUtf8PathsByteForByte) {
   TempDir dir;
   const std::string missing = dir.File("absent-\xff\xfe.h5");
   const std::vector<std::string> parts = {missing};
-  ExpectRefused(RunIsolated([&] { EpisodeSetReader::Open(missing); }), parts);
+  // A file that is not there is a bad argument (InputFileError, exit 2 from the commands),
+  // named byte for byte like every other.
+  const auto expect_missing = [&](const Outcome& o) {
+    EXPECT_EQ(o.kind, Outcome::kInvalidArgument) << Describe(o);
+    EXPECT_EQ(o.message, "'" + missing + "' does not exist") << Describe(o);
+  };
+  expect_missing(RunIsolated([&] { EpisodeSetReader::Open(missing); }));
   ExpectRefused(RunIsolated([&] { ReadRunProvenance(missing); }), parts);
-  ExpectRefused(RunIsolated([&] { Calibrate(missing); }), parts);
-  ExpectRefused(RunIsolated([&] { LoadTrainingData(missing); }), parts);
-  ExpectRefused(RunIsolated([&] { LoadLstmModel(missing); }), parts);
-  ExpectRefused(RunIsolated([&] { LoadLstmModel(missing, "/predictors/bcp"); }), parts);
+  expect_missing(RunIsolated([&] { Calibrate(missing); }));
+  expect_missing(RunIsolated([&] { LoadTrainingData(missing); }));
+  expect_missing(RunIsolated([&] { LoadLstmModel(missing); }));
+  expect_missing(RunIsolated([&] { LoadLstmModel(missing, "/predictors/bcp"); }));
 }
 
 }  // namespace

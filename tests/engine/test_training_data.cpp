@@ -13,6 +13,7 @@
 #include <string>
 #include <vector>
 
+#include "common/atomic_file.h"
 #include "engine/h5_output.h"
 #include "predictors/lstm_trainer.h"
 #include "predictors/trajectory_source.h"
@@ -202,7 +203,7 @@ TEST_F(TrainingData, BadInputsGiveClearErrors) {
   EXPECT_THROW(H5TrajectorySource{s}, std::invalid_argument);
   s = Settings({"/a"});
   s.paths = {TempPath("absent.h5")};
-  EXPECT_THROW(H5TrajectorySource{s}, std::runtime_error);
+  EXPECT_THROW(H5TrajectorySource{s}, InputFileError);  // a bad argument, not a bad file
 }
 
 TEST_F(TrainingData, TrainingFromTheFileEqualsTrainingFromMemory) {

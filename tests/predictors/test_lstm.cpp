@@ -3,6 +3,7 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <cerrno>
 #include <cmath>
 #include <limits>
 #include <cstdint>
@@ -15,6 +16,7 @@
 #include <gtest/gtest.h>
 #include <hdf5.h>
 
+#include "common/atomic_file.h"
 #include "predictors/evaluate.h"
 #include "predictors/lstm_model.h"
 #include "predictors/lstm_predictor.h"
@@ -1028,7 +1030,14 @@ TEST_F(LstmBadModelFile, NonPositiveStd) {
 }
 
 TEST(LstmModelFile, MissingFileAndMissingPathAreClear) {
-  EXPECT_THROW(LoadLstmModel(TempPath("does_not_exist.h5")), std::runtime_error);
+  // A missing file is a bad argument, named as every command names it.
+  try {
+    LoadLstmModel(TempPath("does_not_exist.h5"));
+    ADD_FAILURE() << "expected an error";
+  } catch (const InputFileError& e) {
+    EXPECT_EQ(e.error, ENOENT);
+    EXPECT_EQ(std::string(e.what()), "'" + TempPath("does_not_exist.h5") + "' does not exist");
+  }
   PredictorSettings s;
   s.kind = PredictorKind::kLstm;
   EXPECT_THROW(MakePredictor(s), std::invalid_argument);  // no model_path

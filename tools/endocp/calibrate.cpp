@@ -5,10 +5,12 @@
 #include <fmt/format.h>
 
 #include "engine/calibration_reduce.h"
+#include "engine/episode_set_reader.h"
 #include "tools/endocp/commands.h"
 #include "tools/endocp/config_registry.h"
 #include "tools/endocp/output_mode.h"
 #include "tools/endocp/shared_options.h"
+#include "tools/endocp/validators.h"
 
 namespace endocp::cli {
 namespace {
@@ -56,7 +58,7 @@ std::function<int()> RegisterCalibrate(CLI::App& app) {
            "after one --in) to calibrate on their episodes as one set, in order, e.g. the "
            "shards of a sharded run: the same q as from their merged file")
       ->required()
-      ->check(CLI::ExistingFile);
+      ->check(InputFile());
   reg->Add("group", o.group, "Episode-set group in the file ('/' for simulate output)");
   reg->Add("eps", o.conformal.epsilon, ConformalSettings::kProbabilityBounds,
            "Target misdetection probability epsilon");
@@ -78,7 +80,12 @@ std::function<int()> RegisterCalibrate(CLI::App& app) {
       return 0;
     }
     const CommandOutput console(o.output);
-    const CalibrationResult r = CalibrateFromFiles(o.in, o.group, o.conformal, o.score);
+    CalibrationResult r;
+    try {
+      r = CalibrateFromFiles(o.in, o.group, o.conformal, o.score);
+    } catch (const SetInputError& e) {
+      throw UsageError(std::string("--in: ") + e.what());
+    }
     console.Emit(CalibrationJson(o, r));
     if (!console.tables()) return 0;
     const int n = r.num_agents, h = r.horizon;

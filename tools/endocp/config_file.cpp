@@ -14,6 +14,7 @@
 #include <fmt/format.h>
 #include <toml++/toml.h>
 
+#include "tools/endocp/usage_errors.h"
 #include "tools/endocp/validators.h"
 
 namespace endocp::cli {
@@ -32,35 +33,14 @@ std::string WithoutOptionName(const std::string& what, const std::string& name) 
   return what.rfind(prefix, 0) == 0 ? what.substr(prefix.size()) : what;
 }
 
-size_t EditDistance(const std::string& a, const std::string& b) {
-  std::vector<size_t> row(b.size() + 1);
-  for (size_t j = 0; j <= b.size(); ++j) row[j] = j;
-  for (size_t i = 1; i <= a.size(); ++i) {
-    size_t diagonal = row[0];
-    row[0] = i;
-    for (size_t j = 1; j <= b.size(); ++j) {
-      const size_t above = row[j];
-      row[j] = std::min({row[j] + 1, row[j - 1] + 1, diagonal + (a[i - 1] == b[j - 1] ? 0 : 1)});
-      diagonal = above;
-    }
-  }
-  return row[b.size()];
-}
-
 // "; did you mean K?" for the key of `keys` (a map by name) at most 2 edits from `key`,
 // else "".
 template <class Keys>
 std::string DidYouMean(const std::string& key, const Keys& keys) {
-  std::string hint;
-  size_t best = 3;
-  for (const auto& [candidate, unused] : keys) {
-    const size_t d = EditDistance(key, candidate);
-    if (d < best && d < key.size()) {
-      best = d;
-      hint = fmt::format("; did you mean {}?", candidate);
-    }
-  }
-  return hint;
+  std::vector<std::string> names;
+  for (const auto& [candidate, unused] : keys) names.push_back(candidate);
+  const std::string near = Closest(key, names);
+  return near.empty() ? "" : fmt::format("; did you mean {}?", near);
 }
 
 bool IsList(ConfigType t) { return t == ConfigType::kDoubleList || t == ConfigType::kStringList; }

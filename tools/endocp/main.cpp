@@ -20,6 +20,7 @@
 #include "tools/endocp/config_file.h"
 #include "tools/endocp/console.h"
 #include "tools/endocp/processes.h"
+#include "tools/endocp/usage_errors.h"
 
 namespace endocp::cli {
 std::atomic<bool> g_cancel{false};
@@ -186,7 +187,7 @@ int RunCommand(int argc, char** argv, std::string& command) {
     // --help/--version exit 0; every usage error exits 2, like the checks below. Every
     // rank parses the same line: rank 0 prints.
     if (ranks.rank() != 0) return e.get_exit_code() == 0 ? 0 : 2;
-    return program.app.exit(e) == 0 ? 0 : 2;
+    return endocp::cli::ReportParseError(program.app, e, args);
   } catch (...) {
     return ExitFor(std::current_exception(), ranks, command);
   }

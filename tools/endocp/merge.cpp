@@ -41,7 +41,7 @@ std::function<int()> RegisterMerge(CLI::App& app) {
       "Example: endocp merge shard-*.h5 --out run.h5");
   sub->add_option("shards", opts->shards, "Shard files (any order)")
       ->required()
-      ->check(CLI::ExistingFile);
+      ->check(InputFile());
   sub->add_option("--out", opts->out, "Merged HDF5 file; written to a temporary name, renamed "
                   "when complete")->required();
   sub->add_option("--threads", opts->threads, "Threads that compress; 0 = all cores, at most 4 x the usable cores (the file "

@@ -24,6 +24,7 @@
 #include "tools/endocp/commands.h"
 #include "tools/endocp/output_mode.h"
 #include "tools/endocp/report_tool.h"
+#include "tools/endocp/validators.h"
 
 namespace endocp::cli {
 namespace {
@@ -130,7 +131,8 @@ const char kHelp[] =
 // The options, bound to `o`.
 void Bind(CLI::App* sub, PlotOptions& o) {
   sub->add_option("file", o.file, "HDF5 file written by endocp simulate, merge or reproduce")
-      ->required();
+      ->required()
+      ->check(InputFile());
   sub->add_option("--out", o.out, "Directory for the figures (created if needed); default: "
                   "<FILE without .h5>_plots");
   sub->add_option("--episodes", o.episodes,

@@ -1,4 +1,5 @@
 // endocp simulate: run E episodes of N interacting agents and stream them to HDF5.
+#include <algorithm>
 #include <cmath>
 #include <cstdlib>
 #include <memory>
@@ -88,13 +89,24 @@ std::vector<double> BuildRadii(const SimulateOptions& o, const ConfigRegistry& r
   return q;
 }
 
+// The radii the episodes planned with, in a few words: "q = 0.25 m", "q 0.1 to 0.4 m" or
+// "radii from ACI".
+std::string RadiiText(const EpisodeSettings& es) {
+  if (es.aci.enabled) return "radii from ACI online";
+  if (es.q.empty()) return "q = 0 m";
+  const auto [lo, hi] = std::minmax_element(es.q.begin(), es.q.end());
+  if (*lo == *hi) return fmt::format("q = {:g} m", *lo);
+  return fmt::format("q {:g} to {:g} m", *lo, *hi);
+}
+
 void PrintSummary(const SimulateOptions& o, const BatchResult& r, const std::string& out,
                   const RunProvenance& shard) {
   const AggregateMetrics& m = r.metrics;
   const double eps = r.wall_time_s > 0 ? r.episodes_done / r.wall_time_s : 0.0;
   const double sps = r.wall_time_s > 0 ? m.solves / r.wall_time_s : 0.0;
   const int ranks = Processes().size();
-  fmt::print("\nendocp simulate: {} episodes{}{}, {} agents, solver {}, predictor {}, {} threads{}\n",
+  fmt::print("\nendocp simulate: {} episodes{}{}, {} agents, seed {}, {}, solver {}, predictor {}, "
+             "{} thread{}{}\n",
              m.episodes,
              shard.is_shard() ? fmt::format(" (the shard [{}, {}) of a run of {})", shard.shard_begin,
                                             shard.shard_end, shard.shard_run_episodes)
@@ -102,8 +114,9 @@ void PrintSummary(const SimulateOptions& o, const BatchResult& r, const std::str
              m.episodes != r.episodes_done
                  ? fmt::format(" ({} simulated now, the rest resumed)", r.episodes_done)
                  : "",
-             o.episode.num_agents(), ToString(o.solver.kind), ToString(o.predictor.kind),
-             r.threads, ranks > 1 ? fmt::format(" on each of {} ranks", ranks) : "");
+             o.episode.num_agents(), o.episode.seed, RadiiText(o.episode),
+             ToString(o.solver.kind), ToString(o.predictor.kind), r.threads,
+             r.threads == 1 ? "" : "s", ranks > 1 ? fmt::format(" on each of {} ranks", ranks) : "");
   fmt::print("  {:<28}{:>10.2f} %   ({} of {} episodes)\n", "collision", 100 * m.CollisionRate(),
              m.collisions, m.episodes);
   fmt::print("  {:<28}{:>10.2f} %   ({} of {} agent-episodes)\n", "collision (per agent)",
@@ -202,7 +215,8 @@ void BindRun(ConfigRegistry& reg, SimulateOptions& o) {
                  {PredictorKind::kConstantVelocity, PredictorKind::kLstm},
                  "Trajectory predictor: cv (constant velocity) or lstm (needs --model)");
   reg.Add("model", o.predictor.model_path,
-           "LSTM model file from 'endocp train' (with --predictor lstm)");
+           "LSTM model file from 'endocp train' (with --predictor lstm); read, and a missing "
+          "one refused, before any work");
   reg.Add("q", o.q, "Conformal radii [m]: one value, or H values (step 1..H), used for every "
            "predicted agent");
   reg.Add("q-agent", o.q_agent, "Per-agent radii 'J=R' or 'J=R1,...,RH' overriding --q for "
@@ -278,6 +292,21 @@ void Validate(SimulateOptions& o, const ConfigRegistry& reg) {
   reg.Validate(o.batch);
   o.h5.checksum = !o.no_checksum;
   reg.Validate(o.h5);
+}
+
+// Options that the others make pointless are refused, not dropped without a word (after
+// --print-config, which prints any configuration it is given).
+void RefuseIgnoredOptions(const SimulateOptions& o, const ConfigRegistry& reg) {
+  const EpisodeSettings& es = o.episode;
+  if (!o.predictor.model_path.empty() && o.predictor.kind != PredictorKind::kLstm)
+    reg.Refuse(&o.predictor.model_path,
+               fmt::format("is read only by --predictor lstm, and the predictor is {}: add "
+                           "--predictor lstm, or leave --model out",
+                           ToString(o.predictor.kind)));
+  if (es.aci.enabled &&
+      (!o.q_agent.empty() || std::any_of(o.q.begin(), o.q.end(), [](double v) { return v != 0; })))
+    reg.Refuse(&o.q, "is not used with --aci, which sets the radii online from the errors "
+                     "it sees: leave --q and --q-agent out");
 }
 
 // The model, loaded once (every worker shares the weights): no model given is exit 2; a
@@ -366,6 +395,7 @@ int Run(SimulateOptions& o, const ConfigRegistry& reg) {
     fmt::print("{}", reg.ToToml("simulate", false));
     return 0;
   }
+  RefuseIgnoredOptions(o, reg);
   const bool lstm = o.predictor.kind == PredictorKind::kLstm;
   CheckOutputPath("--out", o.out,
                   lstm && !o.predictor.model_path.empty()

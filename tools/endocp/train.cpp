@@ -7,6 +7,8 @@
 #include <fmt/format.h>
 
 #include "engine/journal.h"
+#include "common/atomic_file.h"
+#include "engine/episode_set_reader.h"
 #include "engine/training_data.h"
 #include "predictors/evaluate.h"
 #include "predictors/lstm_model.h"
@@ -125,6 +127,21 @@ struct TrainData {
   std::unique_ptr<H5TrajectorySource> test;  // null without --test-episodes
 };
 
+// One of them, its errors named for the option at fault: --data for a file that is missing,
+// of the wrong kind or repeated, `range_option` for a range the data does not hold.
+std::unique_ptr<H5TrajectorySource> OpenSource(const TrainingDataSettings& settings,
+                                               const char* range_option) {
+  try {
+    return std::make_unique<H5TrajectorySource>(settings);
+  } catch (const SetInputError& e) {
+    throw UsageError(std::string("--data: ") + e.what());
+  } catch (const InputFileError& e) {
+    throw UsageError(std::string("--data: ") + e.what());
+  } catch (const std::invalid_argument& e) {
+    throw UsageError(std::string(range_option) + ": " + e.what());
+  }
+}
+
 TrainData OpenData(TrainOptions& o) {
   TrainingDataSettings& data = o.data;
   data.cache_bytes = o.cache_mb << 20;
@@ -138,17 +155,9 @@ TrainData OpenData(TrainOptions& o) {
     if (!disjoint)
       throw UsageError(fmt::format("--test-episodes '{}' overlaps --episodes '{}'",
                                    o.test_episodes, o.episodes.empty() ? "(all)" : o.episodes));
-    try {
-      d.test = std::make_unique<H5TrajectorySource>(test);
-    } catch (const std::invalid_argument& e) {
-      throw UsageError(std::string("--test-episodes: ") + e.what());
-    }
+    d.test = OpenSource(test, "--test-episodes");
   }
-  try {
-    d.train = std::make_unique<H5TrajectorySource>(data);
-  } catch (const std::invalid_argument& e) {
-    throw UsageError(std::string("--episodes: ") + e.what());
-  }
+  d.train = OpenSource(data, "--episodes");
   int max_others = 0;
   for (int64_t i = 0; i < d.train->size(); ++i)
     max_others = std::max(max_others, d.train->num_agents(i) - 1);

@@ -69,8 +69,11 @@ CLI::Validator IntegerOf() {
         if (begin == end || error != std::errc() || stop != end || value > kMax) {
           // A number with a fraction (1.5, 2e-1) is not rounded: say that a whole number
           // was expected, without a range it may well be inside.
+          // Text that is no number at all ("ten") gets no range either: the option's own
+          // bounds, not the type's, are what the user needs, and --help shows them.
           double number = 0;
-          if (ParseNumber(text, number) && std::isfinite(number) && number != std::trunc(number))
+          if (!ParseNumber(text, number) ||
+              (std::isfinite(number) && number != std::trunc(number)))
             return fmt::format("expected an integer, got {}", text);
           return fmt::format("expected {}, got {}", expected, text);
         }
@@ -83,6 +86,10 @@ CLI::Validator IntegerOf() {
 template CLI::Validator IntegerOf<int>();
 template CLI::Validator IntegerOf<int64_t>();
 template CLI::Validator IntegerOf<uint64_t>();
+
+CLI::Validator InputFile() {
+  return CLI::Validator([](std::string& path) { return InputFileProblem(path); }, "FILE");
+}
 
 CLI::Validator Within(const Bounds& bounds) {
   return NumberCheck(bounds.Describe(), bounds.Expected(),

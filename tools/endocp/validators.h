@@ -30,6 +30,10 @@ CLI::Validator FiniteNumber();
 template <class T>
 CLI::Validator IntegerOf();
 
+// An input file that exists and can be read (InputFileProblem's message otherwise), in
+// place of CLI::ExistingFile: every command's input options say one thing, and exit 2.
+CLI::Validator InputFile();
+
 // A value inside `bounds`; --help shows the bounds.
 CLI::Validator Within(const Bounds& bounds);
 

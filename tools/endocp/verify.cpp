@@ -10,6 +10,7 @@
 
 #include "engine/file_check.h"
 #include "tools/endocp/commands.h"
+#include "tools/endocp/validators.h"
 
 namespace endocp::cli {
 namespace {
@@ -39,10 +40,14 @@ std::function<int()> RegisterVerify(CLI::App& app) {
           "Kinds recognised: {}.\n"
           "Prints 'FILE: OK (kind, n datasets, checksummed yes/no)' for a clean file, else one\n"
           "line per problem naming the file and the dataset. Exit status: 0 if every file is\n"
-          "clean, 1 if any is damaged or unreadable, 2 for a usage error.\n"
+          "clean, 1 if any is damaged or unreadable, 2 for a usage error (a file that does not\n"
+          "exist is one: nothing is read then).\n"
           "Example: endocp verify run.h5 lstm.h5 run.h5.parts/*.h5",
           fmt::join(CheckedFileKinds(), ", ")));
-  sub->add_option("files", opts->files, "Files to check (any number)")->required();
+  sub->add_option("files", opts->files, "Files to check (any number); a missing one is a usage "
+                  "error (exit 2), before any file is read")
+      ->required()
+      ->check(InputFile());
   sub->add_flag("--quiet", opts->quiet,
                 "Print nothing for a clean file, and each problem on stderr: the exit status "
                 "tells");

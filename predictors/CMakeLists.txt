@@ -6,6 +6,7 @@ add_library(endocp_predictors
   trajectory_source.cpp
   evaluate.cpp
   lstm_model.cpp
+  lstm_kernels.cpp
   lstm_predictor.cpp
   lstm_sequence_graph.cpp
   lstm_trainer.cpp

@@ -78,7 +78,7 @@ UBSAN_OPTIONS="halt_on_error=1:abort_on_error=1:print_stacktrace=1" \
 # The test programs that start threads (TBB pipelines and parallel_for, std::thread) and,
 # in them, the tests that use more than one thread or go through the TBB batch runner.
 tsan_targets=()
-for t in test_batch test_fault_injection test_protocol test_training_data test_lstm test_shard_merge \
+for t in test_batch test_fault_injection test_protocol test_training_data test_lstm_training test_shard_merge \
          test_native_solver test_ipopt_solver; do
   if compgen -G "tests/*/$t.cpp" > /dev/null; then tsan_targets+=("$t"); fi
 done

@@ -3,10 +3,11 @@
 // How this is sound: Eigen checks set_is_malloc_allowed(false) only in code compiled with
 // EIGEN_RUNTIME_NO_MALLOC, and only through eigen_assert, which NDEBUG (Release) removes.
 // So this translation unit defines the one, undefines the other, and compiles the
-// inference code itself by including predictors/lstm_predictor.cpp, which holds the
-// LstmPredictor and the cell kernels and nothing else. Its definitions satisfy every
-// reference into that file, so the linker never extracts the library's lstm_predictor.o
-// (a second copy would be a duplicate-symbol error, not a silent bypass). Two controls
+// inference code itself by including predictors/lstm_kernels.cpp (the cell kernels) and
+// predictors/lstm_predictor.cpp (the LstmPredictor), which hold nothing else. Their
+// definitions satisfy every reference into those files, so the linker never extracts the
+// library's lstm_kernels.o or lstm_predictor.o (a second copy would be a duplicate-symbol
+// error, not a silent bypass). Two controls
 // show the checks are live: an Eigen heap allocation under the flag must abort, and the
 // global operator new is replaced here to count every other heap allocation.
 #define EIGEN_RUNTIME_NO_MALLOC
@@ -18,6 +19,7 @@
 #include <new>
 #include <vector>
 
+#include "predictors/lstm_kernels.cpp"    // NOLINT(bugprone-suspicious-include): see above
 #include "predictors/lstm_predictor.cpp"  // NOLINT(bugprone-suspicious-include): see above
 
 #include <gtest/gtest.h>

@@ -13,12 +13,12 @@ void BM_EngineEpisodes(benchmark::State& state) {
   s.q.assign(s.scenario.num_agents * s.mpc.horizon, 0.0);
   BatchSettings b;
   b.threads = static_cast<int>(state.range(0));
-  b.num_episodes = 4;
+  b.end_episode = 4;
   int64_t episodes = 0, solves = 0;
   uint64_t seed = 1;
   for (auto _ : state) {
     s.seed = seed++;  // fresh episodes every iteration
-    const BatchResult r = RunBatch(s, SolverSettings{}, PredictorSettings{}, b, nullptr, {}, nullptr);
+    const BatchResult r = RunBatch({s, SolverSettings{}, PredictorSettings{}, b}, nullptr);
     episodes += r.episodes_done;
     solves += r.metrics.solves;
   }

@@ -35,8 +35,8 @@ struct Episodes {
     episode.q.assign(static_cast<size_t>(episode.num_agents()) * episode.horizon(), 0.0);
     BatchSettings b;
     b.threads = 1;
-    b.num_episodes = 200;
-    RunBatch(episode, SolverSettings{}, PredictorSettings{}, b, &collected, {}, nullptr);
+    b.end_episode = 200;
+    RunBatch({episode, SolverSettings{}, PredictorSettings{}, b}, &collected);
   }
 };
 

@@ -7,16 +7,17 @@
 
 #include <vector>
 
+#include "calibration/conformal.h"
 #include "common/bounds.h"
 
 namespace endocp {
 
 struct AciSettings {
   bool enabled = false;        // the radii come from ACI instead of the fixed q
-  double epsilon = 0.1;        // target miscoverage ε; also the initial α
+  double epsilon = kDefaultEpsilon;  // target miscoverage ε (calibrate's); also the initial α
   double learning_rate = 0.05; // η
   int window = 50;             // recent errors kept per (j, k)
-  double radius_cap = 10.0;    // radius while α ≤ 0 or nothing is observed (quantile +∞) [m]
+  double radius_cap = kDefaultRadiusCap;  // radius while α ≤ 0 or nothing is observed (+∞) [m]
 
   static constexpr Bounds kEpsilonBounds = Bounds::Open(0, 1);
   static constexpr Bounds kLearningRateBounds = Bounds::Above(0);

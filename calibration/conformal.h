@@ -18,8 +18,13 @@ enum class RankRule {
 };
 const char* ToString(RankRule r);  // "pac" | "marginal"
 
+// Defaults that more than one setting takes, each given here once.
+inline constexpr double kDefaultEpsilon = 0.15;    // ε: ConformalSettings, AciSettings
+inline constexpr double kDefaultRadiusCap = 10.0;  // [m] the radius that stands for +∞: the
+                                                   // protocol's q̂ = ∞, ACI's α ≤ 0
+
 struct ConformalSettings {
-  double epsilon = 0.15;  // ε, target misdetection probability, in (0, 1)
+  double epsilon = kDefaultEpsilon;  // ε, target misdetection probability, in (0, 1)
   double delta = 0.01;    // δ, probability that the calibration set is unlucky, in (0, 1)
   RankRule rank = RankRule::kPac;  // the order statistic behind q̂
 

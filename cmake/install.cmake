@@ -66,8 +66,9 @@ install(FILES ${PROJECT_SOURCE_DIR}/tools/report/make_synthetic_run.py
 install(DIRECTORY ${PROJECT_SOURCE_DIR}/configs/ DESTINATION ${CMAKE_INSTALL_DATADIR}/endocp/configs
         FILES_MATCHING PATTERN "*.toml")
 install(FILES ${PROJECT_SOURCE_DIR}/README.md DESTINATION ${CMAKE_INSTALL_DOCDIR})
+# The docs with the figures they show (docs/figures/*.png: reproduction.md's images).
 install(DIRECTORY ${PROJECT_SOURCE_DIR}/docs/ DESTINATION ${CMAKE_INSTALL_DOCDIR}
-        FILES_MATCHING PATTERN "*.md")
+        FILES_MATCHING PATTERN "*.md" PATTERN "*.png")
 
 # Bash completion: the script asks the program for its subcommands and options, so it
 # stays true as they change. bash-completion loads it from this directory of any prefix

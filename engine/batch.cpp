@@ -65,7 +65,7 @@ class WriterThread {
   WriterThread(EpisodeSetWriter* sink, const ProgressCallback& progress,
                const BatchSettings& batch, int queue_capacity, SlotPool& pool)
       : sink_(sink), progress_(progress), first_(batch.first_episode),
-        total_(batch.num_episodes), pool_(pool) {
+        total_(batch.end_episode), pool_(pool) {
     queue_.set_capacity(queue_capacity);
     thread_ = std::thread([this] { Loop(); });
   }
@@ -273,7 +273,7 @@ void RunPipeline(const EpisodeSettings& episode, const SolverSettings& solver,
   int64_t next = batch.first_episode;
   tbb::task_arena arena(threads);
   PipelineMarks marks;
-  const IssueEpisode issue(next, batch.num_episodes, cancel, writer, pool, marks);
+  const IssueEpisode issue(next, batch.end_episode, cancel, writer, pool, marks);
   const RunEpisode run(episode, solver, predictor, workers, marks);
   const bool staged = sink != nullptr && pool.staged();
   const StageChunks stage(sink, marks);
@@ -300,8 +300,8 @@ void RunPipeline(const EpisodeSettings& episode, const SolverSettings& solver,
 
 void CheckBatch(const EpisodeSettings& episode, const BatchSettings& batch) {
   episode.Validate();
-  if (batch.num_episodes < 1) throw std::invalid_argument("episodes must be >= 1");
-  if (batch.first_episode < 0 || batch.first_episode >= batch.num_episodes)
+  if (batch.end_episode < 1) throw std::invalid_argument("episodes must be >= 1");
+  if (batch.first_episode < 0 || batch.first_episode >= batch.end_episode)
     throw std::invalid_argument("first episode must be in [0, episodes)");
   if (batch.threads < 0) throw std::invalid_argument("threads must be >= 0");
 }
@@ -312,10 +312,12 @@ int BatchThreads(int requested) {
   return requested > 0 ? requested : tbb::info::default_concurrency();
 }
 
-BatchResult RunBatch(const EpisodeSettings& episode, const SolverSettings& solver,
-                     const PredictorSettings& predictor, const BatchSettings& batch,
-                     EpisodeSetWriter* writer, const ProgressCallback& progress,
-                     const std::atomic<bool>* cancel) {
+BatchResult RunBatch(const BatchRun& run, EpisodeSetWriter* writer,
+                     const ProgressCallback& progress, const std::atomic<bool>* cancel) {
+  const EpisodeSettings& episode = run.episode;
+  const SolverSettings& solver = run.solver;
+  const PredictorSettings& predictor = run.predictor;
+  const BatchSettings& batch = run.batch;
   CheckBatch(episode, batch);
   const int threads = BatchThreads(batch.threads);
   // 4 per thread: the stages after `run` are in order, so a long episode holds back the
@@ -343,7 +345,7 @@ BatchResult RunBatch(const EpisodeSettings& episode, const SolverSettings& solve
   writer_thread.RethrowError();
   result.metrics = writer_thread.metrics();
   result.episodes_done = writer_thread.written();
-  result.cancelled = batch.first_episode + result.episodes_done < batch.num_episodes;
+  result.cancelled = batch.first_episode + result.episodes_done < batch.end_episode;
   return result;
 }
 

@@ -21,21 +21,23 @@ namespace endocp {
 class EpisodeSetWriter;
 
 struct BatchSettings {
-  int64_t num_episodes = 1000;  // E
-  int64_t first_episode = 0;   // runs episodes first_episode … E − 1 (a resumed run skips the rest)
+  // Runs episodes first_episode … end_episode − 1, each by its index (which seeds it): a
+  // whole run of E episodes is [0, E); a shard or a unit of one is a range of it.
+  int64_t end_episode = 1000;  // one past the last episode run
+  int64_t first_episode = 0;   // the first episode run
   int threads = 0;             // worker threads; 0 = all cores, at most MaxWorkerThreads()
   int live_episodes = 0;       // episodes in flight; 0 = 4 × threads
   int write_queue = 0;         // finished records waiting for the writer; 0 = 2 × threads
 
   // Ranges of the fields above that the command line sets (Validate checks them).
-  static constexpr Bounds kNumEpisodesBounds = Bounds::Above(0);
+  static constexpr Bounds kEndEpisodeBounds = Bounds::Above(0);
   static constexpr Bounds kThreadsBounds = Bounds::AtLeast(0);
 
   // Throws std::invalid_argument naming the field (RunBatch checks the same).
   void Validate() const {
-    RequireIn(num_episodes, kNumEpisodesBounds, "BatchSettings.num_episodes");
-    RequireField(first_episode >= 0 && first_episode < num_episodes, first_episode,
-                 "BatchSettings.first_episode", "must be in [0, num_episodes)");
+    RequireIn(end_episode, kEndEpisodeBounds, "BatchSettings.end_episode");
+    RequireField(first_episode >= 0 && first_episode < end_episode, first_episode,
+                 "BatchSettings.first_episode", "must be in [0, end_episode)");
     RequireIn(threads, kThreadsBounds, "BatchSettings.threads");
     RequireThreadCount(threads, "BatchSettings.threads");
   }
@@ -58,12 +60,21 @@ int BatchThreads(int requested);
 using ProgressCallback = std::function<void(int64_t done, int64_t total,
                                             const AggregateMetrics& so_far)>;
 
-// Runs E episodes. `writer` may be null (metrics only). `cancel` (may be null) stops the
-// issue of new episodes; episodes in flight finish and are written. Exceptions from
-// building workers or from the writer are rethrown here after the pipeline has stopped.
-BatchResult RunBatch(const EpisodeSettings& episode, const SolverSettings& solver,
-                     const PredictorSettings& predictor, const BatchSettings& batch,
-                     EpisodeSetWriter* writer, const ProgressCallback& progress,
-                     const std::atomic<bool>* cancel);
+// What one RunBatch call simulates: the world and its agents' planner and predictor, and
+// which episodes on how many threads.
+struct BatchRun {
+  EpisodeSettings episode;
+  SolverSettings solver;
+  PredictorSettings predictor;
+  BatchSettings batch;
+};
+
+// Runs the episodes [first_episode, end_episode) of `run`. `writer` may be null (metrics
+// only). `cancel` (may be null) stops the issue of new episodes; episodes in flight finish
+// and are written. Exceptions from building workers or from the writer are rethrown here
+// after the pipeline has stopped.
+BatchResult RunBatch(const BatchRun& run, EpisodeSetWriter* writer,
+                     const ProgressCallback& progress = {},
+                     const std::atomic<bool>* cancel = nullptr);
 
 }  // namespace endocp

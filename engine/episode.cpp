@@ -50,9 +50,9 @@ void EpisodeSettings::Validate() const {
   RequireIn(goal_radius, kGoalRadiusBounds, "EpisodeSettings.goal_radius");
   RequireIn(collision_distance, kCollisionDistanceBounds, "EpisodeSettings.collision_distance");
   const size_t want = static_cast<size_t>(num_agents()) * horizon();
-  if (q.size() != want)
-    throw std::invalid_argument("q must hold N*H = " + std::to_string(want) + " radii, got " +
-                                std::to_string(q.size()));
+  if (!q.empty() && q.size() != want)
+    throw std::invalid_argument("q must hold N*H = " + std::to_string(want) + " radii (or none: "
+                                "0 everywhere), got " + std::to_string(q.size()));
   for (double r : q)
     if (!(std::isfinite(r) && r >= 0))
       throw std::invalid_argument("every radius q must be finite and >= 0");
@@ -64,13 +64,23 @@ void EpisodeWorker::AllocateRecord(const EpisodeSettings& s, EpisodeRecord& reco
   record.Allocate(s.num_agents(), s.horizon(), s.max_steps() + 1);
 }
 
+namespace {
+
+// `s` with q sized (N, H) once, so that the per-step copy of the radii reads N × H values.
+EpisodeSettings WithRadii(EpisodeSettings s) {
+  s.q = s.Radii();
+  return s;
+}
+
+}  // namespace
+
 EpisodeWorker::EpisodeWorker(const EpisodeSettings& settings, const SolverSettings& solver,
                              const PredictorSettings& predictor)
     : EpisodeWorker(settings, MakeSolver(solver), MakePredictor(predictor)) {}
 
 EpisodeWorker::EpisodeWorker(const EpisodeSettings& settings, std::unique_ptr<MpcSolver> solver,
                              std::unique_ptr<TrajectoryPredictor> predictor)
-    : settings_(settings),
+    : settings_(WithRadii(settings)),
       problem_(settings.mpc),
       solver_(std::move(solver)),
       predictor_(std::move(predictor)),

@@ -34,7 +34,9 @@ struct EpisodeSettings {
   OnCollision on_collision = OnCollision::kStop;  // end the episode at a collision or run on
   bool others_use_q = false;          // agents 1..N−1 plan with q (true) or with q = 0
   bool ignore_others = false;         // no collision constraints at all (ISCP iteration 0)
-  std::vector<double> q;              // (N, H) radius q_{j,k} per predicted agent j [m]
+  // (N, H) radius q_{j,k} per predicted agent j [m]; empty (the default) = 0 everywhere, no
+  // tightening, whatever N and H are.
+  std::vector<double> q;
   AciSettings aci;                    // enabled: the radii are ACI's online ones, q is unused
   uint64_t seed = 1;                  // run seed
   uint64_t set_id = 0;                // episode-set id (part of every episode's seed)
@@ -47,6 +49,10 @@ struct EpisodeSettings {
 
   int num_agents() const { return scenario.num_agents; }
   int horizon() const { return mpc.horizon; }
+  // q as (N, H): q itself, or N × H zeros when it is empty.
+  std::vector<double> Radii() const {
+    return q.empty() ? std::vector<double>(static_cast<size_t>(num_agents()) * horizon(), 0.0) : q;
+  }
   int max_steps() const;              // ⌊max_time / Δ⌋ decisions per episode
   // Whether agent i tightens its constraints with q.
   bool UsesCp(int i) const { return i == 0 || others_use_q; }
@@ -77,7 +83,7 @@ class EpisodeWorker {
   // The radii of row t into rec.RadiusRow(t): q, or ACI's after observing the errors at t.
   void Radii(int t, EpisodeRecord& rec);
 
-  const EpisodeSettings& settings_;
+  const EpisodeSettings settings_;  // a copy, its q sized (N, H) (EpisodeSettings::Radii)
   MpcProblem problem_;
   std::unique_ptr<MpcSolver> solver_;
   std::unique_ptr<TrajectoryPredictor> predictor_;

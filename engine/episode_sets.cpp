@@ -15,7 +15,7 @@ EpisodeSetInfo MakeSetInfo(const EpisodeSettings& settings, const std::string& d
   info.num_agents = settings.num_agents();
   info.horizon = settings.horizon();
   info.dt = settings.mpc.model.dt;
-  info.q = settings.q;
+  info.q = settings.Radii();
   for (int i = 0; i < settings.num_agents(); ++i) info.uses_cp.push_back(settings.UsesCp(i) ? 1 : 0);
   info.description = description;
   info.aci = settings.aci.enabled;

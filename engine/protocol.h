@@ -85,7 +85,7 @@ struct ProtocolSettings {
   // The paper's γ study: ICP once more for each γ here, as method "icp_gamma_<γ>" (GammaStudyName),
   // with the BCP predictor and row 0 of ICP; empty = no study.
   std::vector<double> gamma_study;
-  double radius_cap = 10.0;       // deployed radii are clipped here when q̂ = ∞ (set too small) [m]
+  double radius_cap = kDefaultRadiusCap;  // deployed radii are clipped here when q̂ = ∞ [m]
   bool run_ncp = true, run_bcp = true, run_icp = true, run_iscp = true;
   bool run_aci = true;            // the online baseline on the test scenarios (beyond the paper)
   // The aci method's η, window and cap; its ε is conformal.epsilon, `enabled` is per set.

@@ -178,14 +178,15 @@ std::shared_ptr<LstmModel> ProtocolUnits::TrainPredictor(const std::string& name
   const std::string stage = fmt::format("train predictor {} ({} episodes)", name, count);
   if (obs_.begin) obs_.begin(stage, ts.epochs);
   const Stopwatch clock;
-  LstmTrainResult r = TrainLstm(
-      source, ts,
-      [&](const LstmEpochReport& e) {
-        if (obs_.progress)
-          obs_.progress(e.epoch, ts.epochs,
-                        fmt::format("val {:.5f} m^2{}", e.validation_loss, e.improved ? " *" : ""));
-      },
-      {}, cancel_, nullptr, {}, &ranks_);
+  LstmTrainHooks hooks;
+  hooks.on_epoch = [&](const LstmEpochReport& e) {
+    if (obs_.progress)
+      obs_.progress(e.epoch, ts.epochs,
+                    fmt::format("val {:.5f} m^2{}", e.validation_loss, e.improved ? " *" : ""));
+  };
+  hooks.cancel = cancel_;
+  hooks.processes = &ranks_;
+  LstmTrainResult r = TrainLstm(source, ts, hooks);
   if (obs_.end) obs_.end();
   if (r.cancelled) throw Cancelled{};
   const double secs = clock.Seconds();

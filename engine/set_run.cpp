@@ -72,7 +72,7 @@ std::vector<Unit> UnitsOf(const SetRunSpec& s, int processes) {
 BatchSettings BatchOf(const SetRunSpec& s, int64_t first, int64_t last) {
   BatchSettings batch;
   batch.first_episode = s.begin + first;
-  batch.num_episodes = s.begin + last;
+  batch.end_episode = s.begin + last;
   batch.threads = s.threads;
   return batch;
 }
@@ -85,7 +85,7 @@ BatchResult RunRange(const SetRunSpec& s, int64_t first, EpisodeSetWriter& write
   const int64_t episodes = s.end - s.begin;
   if (obs.begin) obs.begin(episodes);
   const BatchResult r = RunBatch(
-      s.episode, s.solver, s.predictor, BatchOf(s, first, episodes), &writer,
+      {s.episode, s.solver, s.predictor, BatchOf(s, first, episodes)}, &writer,
       [&](int64_t done, int64_t, const AggregateMetrics& m) {
         if (obs.progress) obs.progress(done - s.begin, episodes, shown != nullptr ? *shown : m);
       },
@@ -152,7 +152,7 @@ BatchResult SimulateUnits(const SetRunSpec& s, const RunJournal& journal,
     CheckpointedSetWriter writer(discard, journal, s.info, chunk, first.first, &totals, namer,
                                  s.unit_storage);
     const BatchResult r = RunBatch(
-        s.episode, s.solver, s.predictor, BatchOf(s, first.first, last.last), &writer,
+        {s.episode, s.solver, s.predictor, BatchOf(s, first.first, last.last)}, &writer,
         [&](int64_t done, int64_t, const AggregateMetrics&) {
           if (obs.progress) obs.progress(done_before + done - s.begin - first.first, total, totals);
         },

@@ -48,6 +48,9 @@ struct SetRunSpec {
   bool remove_units = false;   // rank 0 deletes the units once they are in the output
 
   static constexpr Bounds kUnitEpisodesBounds = Bounds::AtLeast(0);
+  // The unit size a resumable run takes unless told (simulate's --checkpoint-episodes): a
+  // kill loses at most the unit being filled.
+  static constexpr int64_t kDefaultUnitEpisodes = 500;
   SetRunSpec() { unit_storage.deflate_level = 0; }
   void Validate() const;  // throws std::invalid_argument naming the field
 };

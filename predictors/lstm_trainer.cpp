@@ -475,11 +475,8 @@ double LstmTrainer::ValidationLoss() {
 }
 
 LstmTrainResult TrainLstm(TrajectorySource& source, const LstmTrainSettings& settings,
-                          const std::function<void(const LstmEpochReport&)>& on_epoch,
-                          const std::function<void(int64_t, int64_t)>& on_batch,
-                          const std::atomic<bool>* cancel, const LstmTrainCheckpoint* resume_from,
-                          const std::function<void(const LstmTrainCheckpoint&)>& on_checkpoint,
-                          Collective* processes) {
+                          const LstmTrainHooks& hooks) {
+  const auto& [on_epoch, on_batch, cancel, resume_from, on_checkpoint, processes] = hooks;
   const Stopwatch total;
   LstmTrainer trainer(source, settings, processes);
   LstmTrainResult result;

@@ -141,18 +141,22 @@ struct LstmTrainCheckpoint {
   std::vector<LstmEpochReport> epochs;
 };
 
+// How a caller follows and steers a training run; every member may be left empty.
+struct LstmTrainHooks {
+  std::function<void(const LstmEpochReport&)> on_epoch;       // after each epoch
+  std::function<void(int64_t, int64_t)> on_batch;             // as in TrainEpoch
+  const std::atomic<bool>* cancel = nullptr;                  // set: stop after the batch
+  const LstmTrainCheckpoint* resume_from = nullptr;           // continue from this state
+  std::function<void(const LstmTrainCheckpoint&)> on_checkpoint;  // after each epoch
+  Collective* processes = nullptr;                            // data-parallel over these
+};
+
 // The loop: epochs with early stopping on the validation loss (patience), keeping the
-// best weights. `on_epoch` runs after each epoch, `on_batch` as in TrainEpoch. With
-// `resume_from`, training continues from that checkpoint (made with the same data and
-// settings); `on_checkpoint` receives the state after every completed epoch. With
-// `processes`, the training is data-parallel over them (LstmTrainer), every process gets
-// the same result, and each must call TrainLstm alike.
+// best weights. With hooks.resume_from, training continues from that checkpoint (made with
+// the same data and settings); on_checkpoint receives the state after every completed
+// epoch. With hooks.processes, the training is data-parallel over them (LstmTrainer),
+// every process gets the same result, and each must call TrainLstm alike.
 LstmTrainResult TrainLstm(TrajectorySource& source, const LstmTrainSettings& settings,
-                          const std::function<void(const LstmEpochReport&)>& on_epoch = {},
-                          const std::function<void(int64_t, int64_t)>& on_batch = {},
-                          const std::atomic<bool>* cancel = nullptr,
-                          const LstmTrainCheckpoint* resume_from = nullptr,
-                          const std::function<void(const LstmTrainCheckpoint&)>& on_checkpoint = {},
-                          Collective* processes = nullptr);
+                          const LstmTrainHooks& hooks = {});
 
 }  // namespace endocp

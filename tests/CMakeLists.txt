@@ -32,6 +32,9 @@ function(endocp_add_tests folder library)
     target_compile_definitions(${name} PRIVATE
       ENDOCP_BINARY="$<TARGET_FILE:endocp>"
       ENDOCP_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+    if(NOT ENDOCP_SANITIZE STREQUAL "")
+      target_compile_definitions(${name} PRIVATE ENDOCP_TEST_SANITIZED=1)  # tests/test_sizes.h
+    endif()
     set(serial FALSE)
     if(name IN_LIST ENDOCP_SERIAL_TESTS AND ENDOCP_SANITIZE STREQUAL "")
       set(serial TRUE)
@@ -42,7 +45,7 @@ function(endocp_add_tests folder library)
 endfunction()
 
 # Programs whose tests recompute the library's arithmetic and compare bit for bit.
-set(ENDOCP_BIT_EXACT_TESTS test_adaptive_conformal test_aci_episode)
+set(ENDOCP_BIT_EXACT_TESTS test_adaptive_conformal test_aci_episode test_episode)
 
 # Programs whose tests kill processes or measure a whole machine's worth of work: ctest
 # runs each of their tests alone (RUN_SERIAL), so a parallel neighbour cannot skew them.

@@ -24,6 +24,7 @@
 #include <hdf5.h>
 
 #include "tests/scratch.h"
+#include "tests/test_sizes.h"
 
 namespace {
 
@@ -132,10 +133,12 @@ TEST_F(Cli, HelpTeaches) {
 // (every agent using q in the 3-agent case), over several checkpoint units and with
 // injected faults so the failure counts and statuses vary between episodes.
 TEST_F(Cli, ThreadCountDoesNotChangeTheOutputFile) {
+  // Sanitizer builds: 3 units of 20 rather than 4 of 50 (tests/test_sizes.h).
+  const int episodes = endocp::test::Sized(160, 60), unit = endocp::test::Sized(50, 20);
   for (const std::string setup : {"--agents 2 --q 0.1", "--agents 3 --others-use-q --q 0.1"}) {
-    const std::string common = "simulate " + setup +
-                               " --episodes 160 --seed 5 --checkpoint-episodes 50 "
-                               "--fault-solve-fail 0.02 --fault-predictor-nan 0.02 "
+    const std::string common = "simulate " + setup + " --episodes " + std::to_string(episodes) +
+                               " --seed 5 --checkpoint-episodes " + std::to_string(unit) +
+                               " --fault-solve-fail 0.02 --fault-predictor-nan 0.02 "
                                "--no-progress --out ";
     std::string first;
     for (int threads : {1, 2, 3}) {
@@ -145,7 +148,7 @@ TEST_F(Cli, ThreadCountDoesNotChangeTheOutputFile) {
       EXPECT_THAT(r.output, HasSubstr("collision"));
       EXPECT_THAT(r.output, HasSubstr("episodes/s"));
       const std::string bytes = ReadFile(Path(name));
-      ASSERT_GT(bytes.size(), 100000u);
+      ASSERT_GT(bytes.size(), endocp::test::Sized(100000u, 30000u));
       if (threads == 1) {
         first = bytes;
       } else {

@@ -43,11 +43,13 @@ constexpr int kUnit = 10;        // episodes per simulate checkpoint unit
 constexpr int kSetDivisor = 2;   // divides the set sizes of the small protocol
 constexpr int kTrainData = 40;   // episodes of training data
 constexpr int kTrainHidden = 8;  // LSTM width of the train test
+constexpr int kStudySeeds = 2;   // seeds of the multi-seed study (a kill in each after the first)
 #else
 constexpr int kUnit = 50;
 constexpr int kSetDivisor = 1;
 constexpr int kTrainData = 100;
 constexpr int kTrainHidden = 16;
+constexpr int kStudySeeds = 3;
 #endif
 
 // `simulate` with `units` checkpoint units of kUnit episodes each.
@@ -273,11 +275,15 @@ TEST_F(CrashSafety, ReproduceSurvivesKillNineAndResumesToTheSameBytes) {
 // completed seeds' units from their namespaces (s1., s2.) and the final file is the clean
 // run's, byte for byte.
 TEST_F(CrashSafety, MultiSeedReproduceResumesPerSeedToTheSameBytes) {
-  const std::string args = kSmallProtocol + " --seeds 1-3";
+  const std::string args = kSmallProtocol + " --seeds 1-" + std::to_string(kStudySeeds);
   const CommandResult clean = Endocp(args + " --out " + Path("clean.h5"));
   ASSERT_EQ(clean.code, 0) << clean.output;
   const std::string out = Path("killed.h5");
-  for (const char* seed : {"seed 2 (2 of 3)", "seed 3 (3 of 3)"}) {
+  std::set<std::string> want;  // every seed's namespace of units
+  for (int s = 1; s <= kStudySeeds; ++s) want.insert("s" + std::to_string(s));
+  for (int s = 2; s <= kStudySeeds; ++s) {
+    const std::string seed = "seed " + std::to_string(s) + " (" + std::to_string(s) + " of " +
+                             std::to_string(kStudySeeds) + ")";
     Child child(args + " --out " + out + (fs::exists(out + ".parts") ? " --resume" : ""));
     ASSERT_TRUE(child.WaitForOutput(seed)) << child.output();
     ASSERT_TRUE(WaitForUnits(child, out, 1)) << child.output();
@@ -286,7 +292,7 @@ TEST_F(CrashSafety, MultiSeedReproduceResumesPerSeedToTheSameBytes) {
   }
   std::set<std::string> namespaces;
   for (const std::string& unit : Committed(out)) namespaces.insert(unit.substr(0, unit.find('.')));
-  EXPECT_EQ(namespaces, (std::set<std::string>{"s1", "s2", "s3"}));
+  EXPECT_EQ(namespaces, want);
   const CommandResult resumed = Endocp(args + " --out " + out + " --resume");
   ASSERT_EQ(resumed.code, 0) << resumed.output;
   EXPECT_THAT(resumed.output, HasSubstr("units read back from the interrupted run"));

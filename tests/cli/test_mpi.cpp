@@ -16,6 +16,7 @@
 #include <gtest/gtest.h>
 
 #include "tests/scratch.h"
+#include "tests/test_sizes.h"
 
 namespace {
 
@@ -177,14 +178,19 @@ pid_t FindRank(int rank, const std::string& out) {
 }
 
 TEST_F(Mpi, AKilledRankStopsTheRunNamingItAndResumeRedoesNoUnit) {
-  const int episodes = 700;  // 100 units of 7
+  // 100 units of 7 (40 in sanitizer builds, which run several times slower: the run still
+  // cannot finish before the kill lands).
+  const int all_units = endocp::test::Sized(100, 40), episodes = 7 * all_units;
   ASSERT_EQ(Endocp(Sim(episodes, "one.h5") + " --threads 2").code, 0);
   const std::string out = Path("run.h5");
-  // Rank 1 takes units 50…99 (episodes 350…699); kill it once its first unit is committed.
+  // Rank 1 takes the second half of the units (episodes 350…699 of 700); kill it once its
+  // second unit is committed.
+  const std::string second_unit =
+      "run.h5.parts/episodes." + std::to_string(7 * (all_units / 2) + 7) + ".h5";
   std::thread killer([&] {
     const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(300);
     while (std::chrono::steady_clock::now() < deadline) {
-      if (fs::exists(Path("run.h5.parts/episodes.357.h5"))) {
+      if (fs::exists(Path(second_unit))) {
         const pid_t pid = FindRank(1, out);
         if (pid > 0) kill(pid, SIGKILL);
         return;
@@ -199,7 +205,7 @@ TEST_F(Mpi, AKilledRankStopsTheRunNamingItAndResumeRedoesNoUnit) {
   EXPECT_FALSE(fs::exists(out)) << "a killed run left an output file";
   const int units = Units("run.h5");
   ASSERT_GE(units, 2) << killed.output;
-  ASSERT_LT(units, 100);
+  ASSERT_LT(units, all_units);
 
   const CommandResult resumed = OnRanks(2, Sim(episodes, "run.h5") + " --threads 1 --resume --json");
   ASSERT_EQ(resumed.code, 0) << resumed.output;

@@ -174,6 +174,19 @@ TEST_F(Newcomer, OptionsThatWouldBeIgnoredAreRefused) {
   EXPECT_FALSE(fs::exists(Path("s.h5")));
 }
 
+// The old merge refused --quiet, which the README promises on every command, and printed a
+// progress line only --no-progress silenced.
+TEST_F(Newcomer, MergeQuietPrintsNothingAndStillMerges) {
+  const std::string s1 = Simulate("s1.h5", "--episode-range 0:5");
+  const std::string s2 = Simulate("s2.h5", "--episode-range 5:12");
+  const std::string whole = Simulate("whole.h5");
+  const CommandResult r =
+      Endocp("merge --quiet '" + s1 + "' '" + s2 + "' --out '" + Path("merged.h5") + "'");
+  ASSERT_EQ(r.code, 0) << r.output;
+  EXPECT_EQ(r.output, "");
+  EXPECT_TRUE(endocp::test::ReadFile(Path("merged.h5")) == endocp::test::ReadFile(whole));
+}
+
 // The old header named neither the seed nor the radii.
 TEST_F(Newcomer, TheSimulateHeaderShowsTheSeedAndTheRadii) {
   const CommandResult r = Endocp("simulate --episodes 2 --seed 7 --q 0.25 --threads 1 "

@@ -18,12 +18,29 @@ run(${CMAKE_COMMAND} --install ${BUILD_DIR} --prefix ${prefix})
 foreach(f bin/endocp share/endocp/report/endocp_report.py share/endocp/report/endocp_plot.py
           share/endocp/configs/paper-2agent.toml
           share/doc/endocp/README.md share/doc/endocp/file_format.md
+          share/doc/endocp/figures/q_icp_2agent.png
           share/bash-completion/completions/endocp include/endocp/calibration/conformal.h
           ${LIBDIR}/cmake/endocp/endocpConfig.cmake ${LIBDIR}/pkgconfig/endocp.pc)
   if(NOT EXISTS ${prefix}/${f})
     message(FATAL_ERROR "not installed: ${prefix}/${f}")
   endif()
 endforeach()
+# Every image an installed doc shows is installed beside it (reproduction.md's figures).
+file(GLOB installed_docs ${prefix}/share/doc/endocp/*.md)
+set(images 0)
+foreach(doc ${installed_docs})
+  file(READ ${doc} text)
+  string(REGEX MATCHALL "figures/[A-Za-z0-9_.-]+[.]png" links "${text}")
+  foreach(image ${links})
+    math(EXPR images "${images} + 1")
+    if(NOT EXISTS ${prefix}/share/doc/endocp/${image})
+      message(FATAL_ERROR "${doc} shows ${image}, which is not installed")
+    endif()
+  endforeach()
+endforeach()
+if(images EQUAL 0)
+  message(FATAL_ERROR "no installed doc shows a figure: the check above found nothing to check")
+endif()
 file(GLOB_RECURSE static_libs ${prefix}/${LIBDIR}/libendocp_*.a)
 list(LENGTH static_libs n)
 if(NOT n EQUAL 5)

@@ -153,10 +153,10 @@ TEST(AciEpisode, SameBytesWhateverTheThreadCount) {
   std::vector<EpisodeRecord> runs[2];
   for (int threads : {1, 2}) {
     BatchSettings b;
-    b.num_episodes = 6;
+    b.end_episode = 6;
     b.threads = threads;
     test::CollectingWriter out;
-    RunBatch(s, SolverSettings{}, PredictorSettings{}, b, &out, {}, nullptr);
+    RunBatch({s, SolverSettings{}, PredictorSettings{}, b}, &out);
     runs[threads - 1] = std::move(out.records);
   }
   ASSERT_EQ(runs[0].size(), 6u);

@@ -64,15 +64,15 @@ TEST(Batch, OneAndTwoThreadsGiveIdenticalRecordsInIndexOrder) {
   for (int n : {2, 3}) {
     const EpisodeSettings s = Settings(n);
     BatchSettings b;
-    b.num_episodes = n == 2 ? 40 : 20;
+    b.end_episode = n == 2 ? 40 : 20;
     CollectingWriter w1, w2;
     b.threads = 1;
-    const BatchResult r1 = RunBatch(s, SolverSettings{}, PredictorSettings{}, b, &w1, {}, nullptr);
+    const BatchResult r1 = RunBatch({s, SolverSettings{}, PredictorSettings{}, b}, &w1);
     b.threads = 2;
     b.live_episodes = 3;
     b.write_queue = 1;
-    const BatchResult r2 = RunBatch(s, SolverSettings{}, PredictorSettings{}, b, &w2, {}, nullptr);
-    ASSERT_EQ(w1.records.size(), static_cast<size_t>(b.num_episodes));
+    const BatchResult r2 = RunBatch({s, SolverSettings{}, PredictorSettings{}, b}, &w2);
+    ASSERT_EQ(w1.records.size(), static_cast<size_t>(b.end_episode));
     ASSERT_EQ(w2.records.size(), w1.records.size());
     for (size_t e = 0; e < w1.records.size(); ++e) ExpectSameRecords(w1.records[e], w2.records[e]);
     EXPECT_EQ(r1.metrics.collisions, r2.metrics.collisions);
@@ -88,12 +88,12 @@ TEST(Batch, IpoptBackendIsDeterministicAcrossThreadsToo) {
   SolverSettings ipopt;
   ipopt.kind = SolverKind::kIpopt;
   BatchSettings b;
-  b.num_episodes = 3;
+  b.end_episode = 3;
   CollectingWriter w1, w2;
   b.threads = 1;
-  RunBatch(s, ipopt, PredictorSettings{}, b, &w1, {}, nullptr);
+  RunBatch({s, ipopt, PredictorSettings{}, b}, &w1);
   b.threads = 2;
-  RunBatch(s, ipopt, PredictorSettings{}, b, &w2, {}, nullptr);
+  RunBatch({s, ipopt, PredictorSettings{}, b}, &w2);
   ASSERT_EQ(w1.records.size(), 3u);
   ASSERT_EQ(w2.records.size(), 3u);
   for (size_t e = 0; e < 3; ++e) ExpectSameRecords(w1.records[e], w2.records[e]);
@@ -102,10 +102,10 @@ TEST(Batch, IpoptBackendIsDeterministicAcrossThreadsToo) {
 TEST(Batch, MetricsAggregateTheRecords) {
   const EpisodeSettings s = Settings(2);
   BatchSettings b;
-  b.num_episodes = 4;
+  b.end_episode = 4;
   b.threads = 2;
   CollectingWriter w;
-  const BatchResult r = RunBatch(s, SolverSettings{}, PredictorSettings{}, b, &w, {}, nullptr);
+  const BatchResult r = RunBatch({s, SolverSettings{}, PredictorSettings{}, b}, &w);
   int64_t collisions = 0, successes = 0, solves = 0;
   double dev = 0;
   for (const EpisodeRecord& rec : w.records) {
@@ -125,12 +125,11 @@ TEST(Batch, MetricsAggregateTheRecords) {
 TEST(Batch, CancelStopsIssuingEpisodes) {
   const EpisodeSettings s = Settings(2);
   BatchSettings b;
-  b.num_episodes = 1000;
+  b.end_episode = 1000;
   b.threads = 2;
   std::atomic<bool> cancel{false};
   CollectingWriter w;
-  const BatchResult r = RunBatch(
-      s, SolverSettings{}, PredictorSettings{}, b, &w,
+  const BatchResult r = RunBatch({s, SolverSettings{}, PredictorSettings{}, b}, &w,
       [&](int64_t done, int64_t, const AggregateMetrics&) {
         if (done >= 2) cancel = true;
       },
@@ -149,9 +148,9 @@ TEST(Batch, WriterErrorsSurfaceAfterTheRunStops) {
     }
   } w;
   BatchSettings b;
-  b.num_episodes = 50;
+  b.end_episode = 50;
   b.threads = 2;
-  EXPECT_THROW(RunBatch(Settings(2), SolverSettings{}, PredictorSettings{}, b, &w, {}, nullptr),
+  EXPECT_THROW(RunBatch({Settings(2), SolverSettings{}, PredictorSettings{}, b}, &w),
                std::runtime_error);
   EXPECT_EQ(w.records.size(), 1u);
 }

@@ -57,15 +57,14 @@ class CheckpointWriter : public test::ScratchDirTest {
     AggregateMetrics totals;
     Outcome o;
     BatchSettings batch;
-    batch.num_episodes = kEpisodes;
+    batch.end_episode = kEpisodes;
     batch.threads = 2;
     batch.first_episode = ReplayCheckpoints(*journal, info, kEpisodes, *writer, totals, &o.damaged);
     o.replayed = batch.first_episode;
     CheckpointedSetWriter checkpointed(*writer, *journal, info, kChunk, batch.first_episode,
                                        &totals);
     std::atomic<bool> cancel{false};
-    const BatchResult r = RunBatch(
-        es, SolverSettings{}, PredictorSettings{}, batch, &checkpointed,
+    const BatchResult r = RunBatch({es, SolverSettings{}, PredictorSettings{}, batch}, &checkpointed,
         [&](int64_t done, int64_t, const AggregateMetrics&) {
           if (done >= cancel_after) cancel = true;
         },

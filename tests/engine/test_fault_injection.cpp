@@ -52,11 +52,11 @@ struct BatchRun {
 
 BatchRun RunEpisodes(const EpisodeSettings& s, int threads, int64_t episodes = kEpisodes) {
   BatchSettings b;
-  b.num_episodes = episodes;
+  b.end_episode = episodes;
   b.threads = threads;
   CollectingWriter w;
   BatchRun run;
-  run.result = RunBatch(s, SolverSettings{}, PredictorSettings{}, b, &w, {}, nullptr);
+  run.result = RunBatch({s, SolverSettings{}, PredictorSettings{}, b}, &w);
   run.records = std::move(w.records);
   return run;
 }

@@ -50,11 +50,10 @@ class ShardMerge : public test::ScratchDirTest {
     info.first_episode_index = begin;
     std::unique_ptr<EpisodeSetWriter> set = out->BeginSet("/", info);
     BatchSettings batch;
-    batch.num_episodes = end;
+    batch.end_episode = end;
     batch.first_episode = begin;
     batch.threads = threads;
-    RunBatch(settings_, SolverSettings{}, PredictorSettings{}, batch, set.get(), nullptr,
-             nullptr);
+    RunBatch({settings_, SolverSettings{}, PredictorSettings{}, batch}, set.get());
     set->Finish();
     out->Commit();
   }

@@ -31,6 +31,18 @@ namespace {
 
 using namespace lstm_test;
 
+LstmTrainHooks Hooks(std::function<void(const LstmTrainCheckpoint&)> on_checkpoint) {
+  LstmTrainHooks h;
+  h.on_checkpoint = std::move(on_checkpoint);
+  return h;
+}
+
+LstmTrainHooks ResumeFrom(const LstmTrainCheckpoint& state) {
+  LstmTrainHooks h;
+  h.resume_from = &state;
+  return h;
+}
+
 // ---------------------------------------------------------------------------------------
 // Training
 
@@ -82,12 +94,11 @@ TEST(LstmTraining, ACheckpointedRunContinuesBitIdentically) {
   s.patience = 100;
   std::vector<LstmTrainCheckpoint> saved;
   const LstmTrainResult whole =
-      TrainLstm(source, s, {}, {}, nullptr, nullptr,
-                [&](const LstmTrainCheckpoint& c) { saved.push_back(c); });
+      TrainLstm(source, s, Hooks([&](const LstmTrainCheckpoint& c) { saved.push_back(c); }));
   ASSERT_EQ(saved.size(), 5u);
   for (int stop : {1, 3}) {
     // As if killed after epoch `stop`: a fresh process resumes from that checkpoint.
-    const LstmTrainResult rest = TrainLstm(source, s, {}, {}, nullptr, &saved[stop - 1]);
+    const LstmTrainResult rest = TrainLstm(source, s, ResumeFrom(saved[stop - 1]));
     ASSERT_EQ(rest.model->num_params(), whole.model->num_params());
     EXPECT_EQ(0, std::memcmp(rest.model->params().data(), whole.model->params().data(),
                              sizeof(double) * whole.model->num_params()))
@@ -101,7 +112,7 @@ TEST(LstmTraining, ACheckpointedRunContinuesBitIdentically) {
   // A checkpoint of another architecture is refused.
   LstmTrainSettings other = s;
   other.model.hidden = 4;
-  EXPECT_THROW(TrainLstm(source, other, {}, {}, nullptr, &saved[0]), std::invalid_argument);
+  EXPECT_THROW(TrainLstm(source, other, ResumeFrom(saved[0])), std::invalid_argument);
 }
 
 TEST(LstmTraining, SameSeedGivesBitIdenticalWeightsAtOneAndTwoThreads) {

@@ -35,6 +35,7 @@
 #include "solvers/native_core.h"
 #include "solvers/native_solver.h"
 #include "tests/solvers/instances.h"
+#include "tests/test_sizes.h"
 
 // ---------------------------------------------------------------- allocation counters
 
@@ -390,7 +391,7 @@ TEST(NativeSolver, ObstacleInsideMarginAtEveryStepConvergesWithPositiveSlacks) {
 // stay at Ipopt's objective (so native agrees on that minimum), and native's own point must
 // satisfy the KKT conditions (so it is a genuine local solution, not a failure).
 TEST(NativeSolver, RandomInstancesMatchIpopt) {
-  constexpr int kInstances = 1000;
+  constexpr int kInstances = endocp::test::Sized(1000, 250);  // tests/test_sizes.h
   const MpcProblem problem{MpcSettings{}};
   NativeSettings ns;
   ns.warm_start_duals = false;  // every instance is an independent cold solve

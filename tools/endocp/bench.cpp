@@ -216,7 +216,7 @@ std::optional<std::vector<Row>> Measure(BenchOptions& o, const CommandOutput& co
         for (const bool checksum : checksums) {
           BatchSettings b;
           b.threads = t;
-          b.num_episodes = name == "ipopt" ? o.ipopt_episodes : o.episodes;
+          b.end_episode = name == "ipopt" ? o.ipopt_episodes : o.episodes;
           std::unique_ptr<H5Output> out;
           std::unique_ptr<EpisodeSetWriter> writer;
           if (o.write) {
@@ -227,10 +227,10 @@ std::optional<std::vector<Row>> Measure(BenchOptions& o, const CommandOutput& co
           }
           if (console.progress())
             PrintErr("bench: {} at {} thread(s), {} episodes{} ...\n", name, b.threads,
-                     b.num_episodes,
+                     b.end_episode,
                      o.write ? (checksum ? ", writing with checksums" : ", writing without") : "");
           Row row{name, b.threads, checksum,
-                  RunBatch(es, solver, predictor, b, writer.get(), {}, &g_cancel)};
+                  RunBatch({es, solver, predictor, b}, writer.get(), {}, &g_cancel)};
           if (row.result.cancelled) return std::nullopt;
           rows.push_back(std::move(row));
           // `out` is destroyed uncommitted: the scratch file is removed.
@@ -244,8 +244,7 @@ std::optional<std::vector<Row>> Measure(BenchOptions& o, const CommandOutput& co
 
 int Run(BenchOptions& o, const ConfigRegistry& reg) {
   EpisodeSettings& es = o.episode;
-  reg.Validate(es.scenario);  // N first: q is sized by it
-  es.q.assign(static_cast<size_t>(es.num_agents()) * es.horizon(), 0.0);
+  reg.Validate(es.scenario);  // N first, which the rest is checked against
   es.others_use_q = es.num_agents() > 2;
   reg.Validate(es);
   if (o.print_config) {

@@ -21,6 +21,7 @@ struct MergeOptions {
   std::string out;
   int threads = 0;
   bool no_progress = false;
+  bool quiet = false;  // errors only: no progress, no summary
 };
 
 }  // namespace
@@ -48,6 +49,8 @@ std::function<int()> RegisterMerge(CLI::App& app) {
                   "does not depend on it)")
       ->check(Within(Bounds::AtLeast(0)));
   sub->add_flag("--no-progress", opts->no_progress, "Do not print progress");
+  sub->add_flag("--quiet", opts->quiet, "Print nothing but errors (no progress, no summary); "
+                "the exit status tells");
 
   return [opts]() -> int {
     const MergeOptions& o = *opts;
@@ -63,7 +66,7 @@ std::function<int()> RegisterMerge(CLI::App& app) {
     }
     ShardMergeResult result;
     {
-      Progress progress("episodes", plan.episodes, !o.no_progress);
+      Progress progress("episodes", plan.episodes, !o.no_progress && !o.quiet);
       try {
         result = MergeShards(
             plan, o.out, [&](int64_t done, int64_t) { progress.Update(done, ""); }, &g_cancel,
@@ -77,6 +80,7 @@ std::function<int()> RegisterMerge(CLI::App& app) {
       PrintErr("endocp merge: interrupted; nothing written to {}\n", o.out);
       return 130;
     }
+    if (o.quiet) return 0;
     fmt::print("endocp merge: {} episodes from {} shard{} -> {}\n", plan.episodes,
                plan.shards.size(), plan.shards.size() == 1 ? "" : "s", o.out);
     for (const ShardInput& s : plan.shards)

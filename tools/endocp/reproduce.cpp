@@ -357,13 +357,12 @@ void BindFiles(ConfigRegistry& reg, ReproduceOptions& o) {
                "identical to an uninterrupted run", false);
 }
 
-// Every setting checked, in order (N and H first: q is sized by them), and the seeds: one
+// Every setting checked, in order (N and H first, which the rest is checked against), and the seeds: one
 // run with --seed, or the list of --seeds.
 std::vector<uint64_t> Validate(ReproduceOptions& o, const ConfigRegistry& reg, CLI::App* sub) {
   ProtocolSettings& ps = o.protocol;
   reg.Validate(ps.episode.scenario);
   reg.Validate(ps.episode.mpc);
-  ps.episode.q.assign(static_cast<size_t>(ps.episode.num_agents()) * ps.episode.horizon(), 0.0);
   ps.train.horizon = ps.episode.horizon();
   for (const Method& m : kMethods)
     ps.*m.run = std::find(o.methods.begin(), o.methods.end(), m.name) != o.methods.end();

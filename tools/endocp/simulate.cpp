@@ -33,13 +33,13 @@ struct SimulateOptions {
   EpisodeSettings episode;      // all but q, which BuildRadii makes from --q and --q-agent
   SolverSettings solver;
   PredictorSettings predictor;
-  BatchSettings batch;
+  BatchSettings batch;          // end_episode is --episodes, the run's E; threads is --threads
   H5Settings h5;
   std::vector<double> q{0.0};          // --q: 1 or H radii of every predicted agent [m]
   std::vector<std::string> q_agent;    // --q-agent: "J=R" or "J=R1,...,RH" for agent J
   std::string out = "simulate.h5";     // output file
   std::string episode_range;           // --episode-range "A:B": a shard of the run; "" = all
-  int64_t checkpoint_episodes = 500;   // episodes per crash-safe checkpoint
+  int64_t checkpoint_episodes = SetRunSpec::kDefaultUnitEpisodes;  // per crash-safe checkpoint
   bool no_progress = false;
   OutputSettings output;
   bool no_checksum = false;            // h5.checksum = !no_checksum
@@ -206,7 +206,7 @@ namespace {
 // The agents' run: episodes, threads, the predictor and the radii.
 void BindRun(ConfigRegistry& reg, SimulateOptions& o) {
   EpisodeSettings& episode = o.episode;
-  reg.Add("episodes", o.batch.num_episodes, BatchSettings::kNumEpisodesBounds,
+  reg.Add("episodes", o.batch.end_episode, BatchSettings::kEndEpisodeBounds,
            "Number of episodes E to simulate");
   reg.Add("threads", o.batch.threads, BatchSettings::kThreadsBounds,
            "Worker threads; 0 = all cores, at most 4 x the usable cores (results do not depend on it)", false);
@@ -233,7 +233,8 @@ void BindAci(ConfigRegistry& reg, AciSettings& aci) {
                "predicted agent j and step k, alpha += eta (eps - err) after each observed "
                "k-step error, radius = (1 - alpha) quantile of the last --aci-window errors");
   reg.Add("aci-epsilon", aci.epsilon, AciSettings::kEpsilonBounds,
-           "ACI's target miscoverage eps, also its initial alpha");
+           "ACI's target miscoverage eps, also its initial alpha (the default is calibrate's "
+           "--eps default)");
   reg.Add("aci-eta", aci.learning_rate, AciSettings::kLearningRateBounds,
            "ACI's learning rate eta (larger adapts faster and swings more)");
   reg.Add("aci-window", aci.window, AciSettings::kWindowBounds,
@@ -324,7 +325,7 @@ void LoadModel(PredictorSettings& predictor) {
 // The shard --episode-range names: episodes [begin, end) of the run's E, each keeping its
 // global index, and with it its seed. Not a shard without the option.
 RunProvenance ShardOf(const SimulateOptions& o, const ConfigRegistry& reg) {
-  const int64_t run_episodes = o.batch.num_episodes;
+  const int64_t run_episodes = o.batch.end_episode;
   RunProvenance shard;
   if (o.episode_range.empty()) return shard;
   ParseEpisodeRange(o.episode_range, "--episode-range", shard.shard_begin, shard.shard_end);
@@ -405,7 +406,7 @@ int Run(SimulateOptions& o, const ConfigRegistry& reg) {
   LoadModel(o.predictor);
   const RunProvenance shard = ShardOf(o, reg);
   const int64_t begin = shard.is_shard() ? shard.shard_begin : 0;
-  const int64_t end = shard.is_shard() ? shard.shard_end : o.batch.num_episodes;
+  const int64_t end = shard.is_shard() ? shard.shard_end : o.batch.end_episode;
   const std::string config = reg.ToToml("simulate", true);
   // The range is not in the stored config (a merged file must have the whole run's), but a
   // resume must be of the same shard.

@@ -212,12 +212,16 @@ LstmTrainResult Train(const TrainOptions& o, TrajectorySource& source, RunJourna
   };
   const std::string checkpoint_path = journal.UnitPath("checkpoint");
   Collective& ranks = Processes();
-  LstmTrainResult result = TrainLstm(
-      source, s, on_epoch, on_batch, &g_cancel, resume_from.get(),
-      [&](const LstmTrainCheckpoint& c) {
-        if (ranks.rank() == 0) SaveTrainCheckpoint(c, checkpoint_path);
-      },
-      &ranks);
+  LstmTrainHooks hooks;
+  hooks.on_epoch = on_epoch;
+  hooks.on_batch = on_batch;
+  hooks.cancel = &g_cancel;
+  hooks.resume_from = resume_from.get();
+  hooks.on_checkpoint = [&](const LstmTrainCheckpoint& c) {
+    if (ranks.rank() == 0) SaveTrainCheckpoint(c, checkpoint_path);
+  };
+  hooks.processes = &ranks;
+  LstmTrainResult result = TrainLstm(source, s, hooks);
   if (progress) progress->Finish();
   return result;
 }

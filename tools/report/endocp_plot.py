@@ -224,25 +224,6 @@ def read_episode(f: h5py.File, s: EpisodeSet, position: int) -> Episode:
         status=s.status_labels.get(int(s.status[position]), f"status {int(s.status[position])}"))
 
 
-def config_values(f: h5py.File) -> dict:
-    """The keys of the stored configuration (root attribute `config`, TOML), any table."""
-    if "config" not in f.attrs:
-        return {}
-    text = as_text(f.attrs["config"])
-    try:
-        import tomllib
-        tables = tomllib.loads(text)
-        return {k: v for t in tables.values() if isinstance(t, dict) for k, v in t.items()}
-    except Exception:  # no tomllib (Python < 3.11) or a config that is not TOML: read lines
-        out = {}
-        for m in re.finditer(r"^([a-z-]+)\s*=\s*([-+0-9.eE]+)\s*$", text, re.MULTILINE):
-            try:
-                out[m.group(1)] = float(m.group(2))
-            except ValueError:
-                pass
-        return out
-
-
 def default_run_sets(f: h5py.File) -> List[tuple]:
     """(path, label, name) of each method's final test set, in the report's method order."""
     groups = f.get("/methods")
@@ -322,7 +303,7 @@ def load(path: str, args) -> PlotFile:
     """Read and check everything the figures need before any figure is drawn."""
     with open_file(path) as f:
         kind = file_kind(f, path)
-        cfg = config_values(f)
+        cfg = report.config_values(f)
         if kind == "simulate file":
             chosen = [("/", "simulate", "")]
             if args.set:
@@ -367,7 +348,7 @@ def load(path: str, args) -> PlotFile:
             path=path, kind=kind,
             d_safe=float(d_safe) if isinstance(d_safe, (int, float)) else None,
             collision_distance=float(cfg.get("collision-distance", 1.0)),
-            goal_radius=float(cfg.get("goal-radius", report.GOAL_RADIUS_M)),
+            goal_radius=report.goal_radius(cfg),
             epsilon=float(f.attrs["epsilon"]) if kind == "run file" and "epsilon" in f.attrs
             else None,
             sets=sets, chosen=sorted(chosen))
@@ -477,7 +458,7 @@ def figure_trajectories(pf: PlotFile, index: int, steps_opt, warnings) -> Figure
     nrows, ncols = grid(len(sets))
     fig = Figure(figsize=(5.6 * ncols + 3.2, 5.6 * nrows + 0.8), layout="constrained")
     axes = fig.subplots(nrows, ncols, squeeze=False).ravel()
-    xlim, ylim = report.trajectory_limits([s.episodes[index] for s in sets])
+    xlim, ylim = report.trajectory_limits([s.episodes[index] for s in sets], pf.goal_radius)
     colours = agent_colours(sets[0].num_agents)
     shown_steps = set()
     for ax, s in zip(axes, sets):
@@ -662,7 +643,7 @@ def write_animation(pf: PlotFile, index: int, out_dir: str, dpi: int, writer_cls
     axes = fig.subplots(nrows, ncols, squeeze=False).ravel()
     for ax in axes[len(sets):]:
         ax.set_visible(False)
-    xlim, ylim = report.trajectory_limits([s.episodes[index] for s in sets])
+    xlim, ylim = report.trajectory_limits([s.episodes[index] for s in sets], pf.goal_radius)
     colours = agent_colours(sets[0].num_agents)
     rows = max(len(s.episodes[index].xy) for s in sets)
     stride = max(1, -(-rows // MAX_FRAMES))

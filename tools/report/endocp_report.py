@@ -62,6 +62,7 @@ Run with Debian's /usr/bin/python3 (python3-h5py, python3-numpy, python3-matplot
 import argparse
 import dataclasses
 import os
+import re
 import sys
 import tempfile
 from typing import Dict, List, Optional
@@ -83,7 +84,6 @@ ITERATIVE_METHODS = ("icp", "iscp")
 Q_FIGURE_METHODS = ("bcp", "icp", "iscp")
 METHOD_LABELS = {"ncp": "NCP", "bcp": "BCP", "icp": "ICP", "iscp": "ISCP",
                  "aci": "ACI\u2020"}  # the dagger: not in the paper
-GOAL_RADIUS_M = 0.3
 STATUS_COLLISION = 1
 DEFAULT_STATUS_LABELS = {0: "all_at_goal", 1: "collision", 2: "timeout", 3: "non_finite_state"}
 METRIC_NAMES = ("collision", "success", "misdetection", "misdetection_step", "ego_deviation",
@@ -187,6 +187,33 @@ class Run:
     methods: Dict[str, Method]  # in METHOD_ORDER
     study: List[Method] = dataclasses.field(default_factory=list)  # the gamma study's runs
     cases: Dict[str, int] = dataclasses.field(default_factory=dict)  # Fig. 2 case -> episode
+    goal_radius: Optional[float] = None  # [m], from the stored configuration
+
+
+def config_values(f: h5py.File) -> dict:
+    """The keys of the stored configuration (root attribute `config`, TOML), any table."""
+    if "config" not in f.attrs:
+        return {}
+    text = as_text(f.attrs["config"])
+    try:
+        import tomllib
+        tables = tomllib.loads(text)
+        return {k: v for t in tables.values() if isinstance(t, dict) for k, v in t.items()}
+    except Exception:  # no tomllib (Python < 3.11) or a config that is not TOML: read lines
+        out = {}
+        for m in re.finditer(r"^([a-z-]+)\s*=\s*([-+0-9.eE]+)\s*$", text, re.MULTILINE):
+            try:
+                out[m.group(1)] = float(m.group(2))
+            except ValueError:
+                pass
+        return out
+
+
+def goal_radius(cfg: dict) -> Optional[float]:
+    """The run's goal region [m] from its stored configuration (the engine's setting, one
+    home: docs/simulation.md), or None for a file without one (nothing is drawn then)."""
+    value = cfg.get("goal-radius")
+    return float(value) if isinstance(value, (int, float)) else None
 
 
 def open_run(path: str) -> h5py.File:
@@ -286,7 +313,8 @@ def ego_deviation_max(xy: np.ndarray, start: np.ndarray, goal: np.ndarray) -> fl
     return float(np.abs(rel[:, 0] * d[1] - rel[:, 1] * d[0]).max() / length)
 
 
-def find_cases(f: h5py.File, set_path: str, num_agents: int) -> Dict[str, int]:
+def find_cases(f: h5py.File, set_path: str, num_agents: int,
+               region_m: Optional[float]) -> Dict[str, int]:
     """The Fig. 2 cases among the test set's episodes (module docstring): case -> episode."""
     offsets = require_dataset(f, f"{set_path}/episode_offset", (None,))
     state = f[f"{set_path}/state"]
@@ -303,7 +331,7 @@ def find_cases(f: h5py.File, set_path: str, num_agents: int) -> Dict[str, int]:
         if dev > best["deviation"][0]:
             best["deviation"] = (dev, e)
         miss = float(np.hypot(*(finite[-1] - goal[e, 0])))
-        if not collided[e].any() and miss > GOAL_RADIUS_M and miss > best["deadlock"][0]:
+        if not collided[e].any() and miss > (region_m or 0.0) and miss > best["deadlock"][0]:
             best["deadlock"] = (miss, e)
     return {case: e for case, (_, e) in best.items() if e >= 0}
 
@@ -334,7 +362,7 @@ def load_run(path: str, episodes: List[int]) -> Run:
         if "bcp" in present:
             final = int(require_attr(f["/methods/bcp"], "final_iteration"))
             bcp_test = as_text(require_dataset(f, "/methods/bcp/test_set")[final])
-            cases = find_cases(f, bcp_test, num_agents)
+            cases = find_cases(f, bcp_test, num_agents, goal_radius(config_values(f)))
         wanted = sorted(set(episodes) | set(cases.values()))
         return Run(
             path=path,
@@ -348,6 +376,7 @@ def load_run(path: str, episodes: List[int]) -> Run:
             methods={m: read_method(f, m, (num_agents, horizon), wanted) for m in present},
             study=[read_method(f, m, (num_agents, horizon), []) for m in study],
             cases=cases,
+            goal_radius=goal_radius(config_values(f)),
         )
 
 
@@ -627,14 +656,14 @@ def figure_misdetection_steps(run: Run, method: Method) -> Figure:
     return fig
 
 
-def trajectory_limits(episodes: List[Episode]):
+def trajectory_limits(episodes: List[Episode], goal: Optional[float]):
     """Common square x/y limits around every path, start, goal and goal region."""
     pts = [np.concatenate([ep.xy.reshape(-1, 2), ep.start, ep.goal]) for ep in episodes]
     pts = np.concatenate(pts)
     pts = pts[np.isfinite(pts).all(axis=1)]
     if pts.size == 0:
         return (-1.0, 1.0), (-1.0, 1.0)
-    lo, hi = pts.min(axis=0) - GOAL_RADIUS_M - 0.4, pts.max(axis=0) + GOAL_RADIUS_M + 0.4
+    lo, hi = pts.min(axis=0) - (goal or 0.0) - 0.4, pts.max(axis=0) + (goal or 0.0) + 0.4
     centre, half = (lo + hi) / 2.0, max(hi - lo) / 2.0
     return (centre[0] - half, centre[0] + half), (centre[1] - half, centre[1] + half)
 
@@ -645,7 +674,7 @@ def figure_trajectories(run: Run, e: int, methods: List[Method], what: str = "")
     nrows = -(-len(methods) // ncols)
     fig = Figure(figsize=(4.4 * ncols + 2.4, 4.4 * nrows + 0.6), layout="constrained")
     axes = fig.subplots(nrows, ncols, squeeze=False).ravel()
-    xlim, ylim = trajectory_limits([m.episodes[e] for m in methods])
+    xlim, ylim = trajectory_limits([m.episodes[e] for m in methods], run.goal_radius)
     agent_colours = [matplotlib.colormaps["tab10"](i % 10) for i in range(run.num_agents)]
     for ax, m in zip(axes, methods):
         ep = m.episodes[e]
@@ -654,8 +683,9 @@ def figure_trajectories(run: Run, e: int, methods: List[Method], what: str = "")
             ax.plot(ep.xy[:, i, 0], ep.xy[:, i, 1], color=c, linewidth=2.0)
             ax.plot(*ep.start[i], marker="o", markersize=8, color=c, markeredgecolor="black")
             ax.plot(*ep.goal[i], marker="*", markersize=12, color=c, markeredgecolor="black")
-            ax.add_patch(Circle(tuple(ep.goal[i]), GOAL_RADIUS_M, fill=False, edgecolor=c,
-                                linestyle="--", linewidth=1.2))
+            if run.goal_radius is not None:
+                ax.add_patch(Circle(tuple(ep.goal[i]), run.goal_radius, fill=False, edgecolor=c,
+                                    linestyle="--", linewidth=1.2))
             last = ep.xy[np.isfinite(ep.xy[:, i]).all(axis=1), i]
             if len(last):
                 ax.plot(*last[-1], marker="s", markersize=6, color=c, markeredgecolor="black")
@@ -678,7 +708,8 @@ def figure_trajectories(run: Run, e: int, methods: List[Method], what: str = "")
         ax.set_ylabel("y [m]")
         ax.grid(True, alpha=0.3)
     handles = trajectory_legend(agent_colours, run.num_agents,
-                                f"goal (dashed: {GOAL_RADIUS_M} m region)")
+                                "goal" if run.goal_radius is None
+                                else f"goal (dashed: {run.goal_radius:g} m region)")
     axes[ncols - 1].legend(handles=handles, loc="upper left", bbox_to_anchor=(1.04, 1.0),
                            fontsize=8, borderaxespad=0.0)
     for ax in axes[len(methods):]:

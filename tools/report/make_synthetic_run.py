@@ -464,11 +464,12 @@ def write_run(path, num_agents, seed=SEED):
     with h5py.File(tmp, "w") as f:
         config = (f'# synthetic run written by make_synthetic_run.py\nseed = {seed}\n'
                   f'[experiment]\nsetup = "paper-{num_agents}agent"\nhorizon = {HORIZON}\n'
-                  f'epsilon = {EPSILON}\ndelta = {DELTA}\nphi = {PHI}\n')
+                  f'epsilon = {EPSILON}\ndelta = {DELTA}\nphi = {PHI}\n'
+                  f'goal-radius = {GOAL_RADIUS_M}\n')
         root_attrs = {
             "format": fixed_string("endocp-run"), "format_version": np.int32(3),
             "version": fixed_string("0.0.0-synthetic"), "git_commit": fixed_string("synthetic"),
-            "config_text": fixed_string(config),
+            "config": fixed_string(config),  # the attribute endocp writes the config to
             "library_versions": fixed_string("synthetic (h5py=%s, numpy=%s)"
                                              % (h5py.__version__, np.__version__)),
             "seed": np.uint64(seed), "num_agents": np.int32(num_agents),

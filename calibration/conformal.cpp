@@ -62,6 +62,22 @@ ConformalRankChoice ChooseRank(int64_t k, const ConformalSettings& s) {
   return s.rank == RankRule::kMarginal ? MarginalRank(k, s.epsilon) : DatasetConditionalRank(k, s);
 }
 
+int64_t SmallestCalibrationSet(const ConformalSettings& s) {
+  s.Validate();
+  // too_small() holds below the answer and not from it on (v grows with K).
+  int64_t hi = 1;
+  while (ChooseRank(hi, s).too_small()) {
+    if (hi > (int64_t{1} << 40)) throw std::invalid_argument("calibration: no K up to 2^40 works");
+    hi *= 2;
+  }
+  int64_t lo = hi / 2;  // too small (or 0)
+  while (hi - lo > 1) {
+    const int64_t mid = lo + (hi - lo) / 2;
+    (ChooseRank(mid, s).too_small() ? lo : hi) = mid;
+  }
+  return hi;
+}
+
 double DatasetConditionalQuantile(std::vector<double>& scores, const ConformalSettings& s) {
   return OrderStatistic(scores, DatasetConditionalRank(static_cast<int64_t>(scores.size()), s).p);
 }

@@ -54,6 +54,12 @@ ConformalRankChoice MarginalRank(int64_t k, double epsilon);
 // The rank settings.rank selects: DatasetConditionalRank or MarginalRank.
 ConformalRankChoice ChooseRank(int64_t k, const ConformalSettings& settings);
 
+// The smallest K whose rank is not too small for `settings` (finite q): for the
+// dataset-conditional rank v = 1 needs Beta⁻¹_{K,1}(δ) = δ^{1/K} ≥ 1 − ε and v ≤ (K+1)ε, so
+// K = max(⌈ln δ / ln(1 − ε)⌉, ⌈1/ε − 1⌉); for the marginal rank K = ⌈1/ε − 1⌉. Found by bisection over ChooseRank,
+// so it is exactly the K at which `calibrate` stops reporting q = ∞.
+int64_t SmallestCalibrationSet(const ConformalSettings& settings);
+
 // U_(p) of `scores` (reordered) for the rank above; +∞ when too_small().
 double DatasetConditionalQuantile(std::vector<double>& scores, const ConformalSettings& settings);
 

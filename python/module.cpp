@@ -430,6 +430,7 @@ py::dict Calibrate(const DoubleArray& scores, double eps, double delta, const st
   d["p"] = r.rank.p;
   d["eps_effective"] = r.rank.epsilon_effective;
   d["too_small"] = r.rank.too_small();
+  d["smallest_k"] = SmallestCalibrationSet(settings);
   d["q"] = q;
   d["in"] = py::list();
   d["group"] = py::none();

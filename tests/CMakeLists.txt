@@ -91,6 +91,7 @@ endforeach()
 find_package(nlohmann_json 3.11 REQUIRED)
 target_link_libraries(test_json_output PRIVATE nlohmann_json::nlohmann_json hdf5::hdf5)
 target_link_libraries(test_plot PRIVATE nlohmann_json::nlohmann_json)
+target_link_libraries(test_newcomer PRIVATE nlohmann_json::nlohmann_json)
 
 # The corruption sweep (tests/corruption/corruption_sweep.cpp): every metadata byte of a
 # small file flipped in turn, through verify and a reader. The suite runs it on a sample of

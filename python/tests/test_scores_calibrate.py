@@ -130,8 +130,8 @@ def test_calibrate_equals_the_programs_json(cv_file):
     doc = json.loads(out)
     r = endocp.calibrate(endocp.scores(cv_file), 0.3, 0.2)
     assert set(r) == set(doc)
-    for key in ("K", "v", "p", "eps_effective", "too_small", "agents", "horizon", "eps",
-                "delta", "rank", "score"):
+    for key in ("K", "v", "p", "eps_effective", "too_small", "smallest_k", "agents", "horizon",
+                "eps", "delta", "rank", "score"):
         assert r[key] == doc[key], key
     want = np.array([[np.inf if x is None else x for x in row] for row in doc["q"]])
     assert np.array_equal(r["q"], want)

@@ -65,6 +65,44 @@ TEST(MarginalRank, IsTheSmallestIntegerAboveTheQuantileByCounting) {
   EXPECT_THROW(ChooseRank(10, {1.5, 0.1, RankRule::kMarginal}), std::invalid_argument);
 }
 
+// Against the closed forms: v = 1 needs δ^{1/K} ≥ 1 − ε (the Beta(K, 1) quantile), i.e.
+// K ≥ ln δ / ln(1 − ε), and v ≤ (K + 1)ε, i.e. K ≥ 1/ε − 1 (all the marginal rank needs).
+// And against the ranks themselves: K − 1 is too small, K is not.
+TEST(SmallestCalibrationSet, IsTheClosedFormAndTheFirstKThatWorks) {
+  ConformalSettings s;
+  EXPECT_EQ(SmallestCalibrationSet(s), 29);  // ε = 0.15, δ = 0.01: ln 0.01 / ln 0.85 = 28.3
+  for (double eps : {0.01, 0.05, 0.1, 0.15, 0.3, 0.5, 0.9}) {
+    for (double delta : {1e-6, 1e-3, 0.01, 0.05, 0.2, 0.5}) {
+      s.epsilon = eps;
+      s.delta = delta;
+      s.rank = RankRule::kPac;
+      const double beta = std::log(delta) / std::log1p(-eps), count = 1.0 / eps - 1.0;
+      const int64_t k = SmallestCalibrationSet(s);
+      // Away from integer bounds the closed form decides; at one, the ranks below do.
+      const auto off_integer = [](double x) { return std::abs(x - std::round(x)) > 1e-9; };
+      if (off_integer(beta) && off_integer(count)) {
+        EXPECT_EQ(k, std::max(static_cast<int64_t>(std::ceil(beta)),
+                              static_cast<int64_t>(std::ceil(count))))
+            << eps << " " << delta;
+      }
+      EXPECT_FALSE(DatasetConditionalRank(k, s).too_small()) << eps << " " << delta;
+      if (k > 1) {
+        EXPECT_TRUE(DatasetConditionalRank(k - 1, s).too_small()) << eps << " " << delta;
+      }
+      s.rank = RankRule::kMarginal;
+      const int64_t m = SmallestCalibrationSet(s);
+      EXPECT_FALSE(MarginalRank(m, eps).too_small()) << eps;
+      if (m > 1) {
+        EXPECT_TRUE(MarginalRank(m - 1, eps).too_small()) << eps;
+      }
+      const double marginal = 1.0 / eps - 1.0;
+      if (std::abs(marginal - std::round(marginal)) > 1e-9) {
+        EXPECT_EQ(m, std::max<int64_t>(1, static_cast<int64_t>(std::ceil(marginal)))) << eps;
+      }
+    }
+  }
+}
+
 TEST(MarginalRank, NeverMoreConservativeThanThePacRank) {
   for (int64_t k : {20, 100, 250, 1000}) {
     for (double eps : {0.1, 0.15, 0.3}) {

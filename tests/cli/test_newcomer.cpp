@@ -5,12 +5,14 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <cstdlib>
 #include <filesystem>
 #include <string>
 #include <vector>
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
 
 #include "tests/scratch.h"
 
@@ -159,6 +161,22 @@ TEST_F(Newcomer, AModelFileGivenAsDataIsNamedForWhatItIs) {
   }
 }
 
+// The old behaviour: a 2-agent model (one neighbour) ran under --agents 3 without a note.
+TEST_F(Newcomer, AModelThatSeesFewerAgentsThanTheRunHasIsNoted) {
+  const std::string data = Simulate("a.h5");
+  const std::string model = Path("model.h5");
+  ASSERT_EQ(Endocp("train --data '" + data + "' --epochs 1 --hidden 4 --layers 1 --quiet --out '" +
+                   model + "'").code, 0);
+  const std::string common = " --episodes 1 --no-progress --predictor lstm --model '" + model + "'";
+  const CommandResult three = Endocp("simulate --agents 3" + common + " --out '" + Path("3.h5") + "'");
+  ASSERT_EQ(three.code, 0) << three.output;
+  EXPECT_THAT(three.output, HasSubstr("note: the model (--model) sees the nearest 1 of each "
+                                      "agent's 2 other agents (it was trained with neighbours = 1)"));
+  const CommandResult two = Endocp("simulate --agents 2" + common + " --out '" + Path("2.h5") + "'");
+  ASSERT_EQ(two.code, 0) << two.output;
+  EXPECT_THAT(two.output, Not(HasSubstr("note: the model")));
+}
+
 // The old behaviour: --model with the default cv predictor, and --q with --aci, were
 // dropped without a word.
 TEST_F(Newcomer, OptionsThatWouldBeIgnoredAreRefused) {
@@ -187,6 +205,51 @@ TEST_F(Newcomer, MergeQuietPrintsNothingAndStillMerges) {
   EXPECT_TRUE(endocp::test::ReadFile(Path("merged.h5")) == endocp::test::ReadFile(whole));
 }
 
+// The old summary printed radii without units, no line to paste into simulate, and for a
+// set too small no K that would do (29 episodes for ε = 0.15, δ = 0.01).
+TEST_F(Newcomer, CalibrateSaysTheUnitsHowToUseTheRadiiAndTheSmallestSetThatWorks) {
+  const std::string data = Simulate("a.h5");  // 12 episodes
+  const CommandResult small = Endocp("calibrate --in '" + data + "'");
+  ASSERT_EQ(small.code, 0) << small.output;
+  EXPECT_THAT(small.output, HasSubstr("every q is infinite; the smallest K with finite radii "
+                                      "is 29"));
+  EXPECT_THAT(small.output, Not(HasSubstr("as simulate options")));
+  const CommandResult json = Endocp("calibrate --json --in '" + data + "'");
+  EXPECT_THAT(json.output, HasSubstr("\"smallest_k\": 29"));
+  // ε = 0.3, δ = 0.2: K ≥ ln 0.2 / ln 0.7 = 4.5, so 12 episodes give finite radii.
+  const CommandResult ok = Endocp("calibrate --eps 0.3 --delta 0.2 --in '" + data + "'");
+  ASSERT_EQ(ok.code, 0) << ok.output;
+  EXPECT_THAT(ok.output, HasSubstr("q[agent 0] [m] ="));
+  const size_t at = ok.output.find("as simulate options: ");
+  ASSERT_NE(at, std::string::npos) << ok.output;
+  const std::string options = ok.output.substr(at + 21, ok.output.find('\n', at) - at - 21);
+  // The pasted radii are the calibrated ones, bit for bit (the shortest text that reads
+  // back to each double), and simulate takes them.
+  const CommandResult radii = Endocp("calibrate --eps 0.3 --delta 0.2 --json --in '" + data + "'");
+  ASSERT_EQ(radii.code, 0) << radii.output;
+  const nlohmann::json q = nlohmann::json::parse(radii.output)["q"];
+  std::vector<double> pasted;
+  for (size_t i = 0; i < options.size();) {
+    const size_t eq = options.find('=', i);
+    if (eq == std::string::npos) break;
+    size_t p = eq + 1;
+    while (p < options.size() && options[p] != ' ') {
+      char* end = nullptr;
+      pasted.push_back(std::strtod(options.c_str() + p, &end));
+      p = static_cast<size_t>(end - options.c_str());
+      if (p < options.size() && options[p] == ',') ++p;
+    }
+    i = p;
+  }
+  std::vector<double> want;
+  for (const auto& row : q)
+    for (const auto& v : row) want.push_back(v.get<double>());
+  EXPECT_EQ(pasted, want) << options;
+  const CommandResult sim = Endocp("simulate --episodes 1 --no-progress --quiet --out '" +
+                                   Path("with_q.h5") + "' " + options);
+  EXPECT_EQ(sim.code, 0) << sim.output << "\n" << options;
+}
+
 // The old header named neither the seed nor the radii.
 TEST_F(Newcomer, TheSimulateHeaderShowsTheSeedAndTheRadii) {
   const CommandResult r = Endocp("simulate --episodes 2 --seed 7 --q 0.25 --threads 1 "
@@ -194,6 +257,8 @@ TEST_F(Newcomer, TheSimulateHeaderShowsTheSeedAndTheRadii) {
   ASSERT_EQ(r.code, 0) << r.output;
   EXPECT_THAT(r.output, HasSubstr("2 episodes, 2 agents, seed 7, q = 0.25 m, solver native"));
   EXPECT_THAT(r.output, HasSubstr(", 1 thread\n"));
+  EXPECT_THAT(r.output, HasSubstr("(not_solved: rows without a solve, such as each episode's "
+                                  "last row"));
 }
 
 }  // namespace

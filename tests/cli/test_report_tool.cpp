@@ -71,6 +71,33 @@ TEST_F(ReportTool, TheFlagComesFirstThenTheEnvironmentThenPath) {
   EXPECT_EQ(FindPython("", "python3", (Path("b") + ":" + Path("c")).c_str()).path, env);
 }
 
+// A python3 on PATH without h5py (a pyenv shim, say) once made reproduce and plot skip the
+// figures although Debian's interpreter had every module: the fallback is used then, and
+// says why; an explicit choice is kept even when it lacks modules.
+TEST_F(ReportTool, WithoutAChoiceAPythonThatLacksTheModulesGivesWayToTheFallback) {
+  using endocp::cli::FindReportPython;
+  const std::string shim = FakePython("shim", "shim", "h5py");
+  const std::string system = FakePython("system", "system");
+  const std::string path = Path("shim");
+  PythonChoice c = FindReportPython("", nullptr, path.c_str(), system);
+  EXPECT_EQ(c.path, system);
+  EXPECT_TRUE(c.fallback);
+  EXPECT_THAT(c.source, HasSubstr("python3 on PATH (" + shim + ") cannot import h5py"));
+  c = FindReportPython("", nullptr, Path("empty").c_str(), system);
+  EXPECT_EQ(c.path, system);
+  EXPECT_THAT(c.source, HasSubstr("there is no python3 on PATH"));
+  // A python3 on PATH with every module, and any explicit choice, are kept.
+  const std::string good = FakePython("good", "good");
+  EXPECT_EQ(FindReportPython("", nullptr, Path("good").c_str(), system).path, good);
+  c = FindReportPython(shim, nullptr, path.c_str(), system);
+  EXPECT_EQ(c.path, shim);
+  EXPECT_FALSE(c.fallback);
+  EXPECT_EQ(FindReportPython("", shim.c_str(), path.c_str(), system).path, shim);
+  // A fallback that lacks the modules too is no better: the PATH choice stands.
+  const std::string bare = FakePython("bare", "bare", "numpy");
+  EXPECT_EQ(FindReportPython("", nullptr, path.c_str(), bare).path, shim);
+}
+
 TEST_F(ReportTool, AnInterpreterThatIsNotThereIsNamedWithItsSource) {
   const std::string path = Path("empty");
   PythonChoice c = FindPython(Path("nope/python"), nullptr, path.c_str());

@@ -37,6 +37,7 @@ nlohmann::ordered_json CalibrationJson(const CalibrateOptions& o, const Calibrat
   }
   return {{"K", r.rank.k}, {"v", r.rank.v}, {"p", r.rank.p},
           {"eps_effective", r.rank.epsilon_effective}, {"too_small", r.rank.too_small()},
+          {"smallest_k", SmallestCalibrationSet(o.conformal)},
           {"q", std::move(q)}, {"in", o.in}, {"group", o.group}, {"agents", r.num_agents},
           {"horizon", r.horizon}, {"eps", o.conformal.epsilon}, {"delta", o.conformal.delta},
           {"rank", ToString(o.conformal.rank)}, {"score", ToString(o.score)}};
@@ -97,12 +98,23 @@ std::function<int()> RegisterCalibrate(CLI::App& app) {
     fmt::print("  K = {}, v = {}, p = {}, effective eps' = {:.4f}\n", r.rank.k, r.rank.v,
                r.rank.p, r.rank.epsilon_effective);
     if (r.rank.too_small())
-      fmt::print("  the calibration set is too small for (eps, delta): every q is infinite\n");
+      fmt::print("  the calibration set is too small for (eps, delta): every q is infinite; "
+                 "the smallest K with finite radii is {}\n",
+                 SmallestCalibrationSet(o.conformal));
+    std::string paste;  // every agent's row as simulate's --q-agent, exact (shortest repr)
+    bool finite = true;
     for (int j = 0; j < n; ++j) {
-      std::string row;
-      for (int k = 0; k < h; ++k) row += fmt::format(" {:7.4f}", r.q[j * h + k]);
-      fmt::print("  q[agent {}] ={}\n", j, row);
+      std::string row, values;
+      for (int k = 0; k < h; ++k) {
+        const double v = r.q[j * h + k];
+        row += fmt::format(" {:7.4f}", v);
+        values += fmt::format("{}{}", k ? "," : "", v);
+        finite = finite && std::isfinite(v);
+      }
+      fmt::print("  q[agent {}] [m] ={}\n", j, row);
+      paste += fmt::format(" --q-agent {}={}", j, values);
     }
+    if (finite) fmt::print("  as simulate options:{}\n", paste);
     return 0;
   };
 }

@@ -173,12 +173,13 @@ int Run(const PlotOptions& o) {
   ParseEpisodeRange(o.episodes, "--episodes", first, end);
   CheckSteps(o.steps);
   CheckFile(o.file);
-  const PythonChoice python = FindPython(o.python, std::getenv("ENDOCP_PYTHON"),
-                                         std::getenv("PATH"));
+  const PythonChoice python = FindReportPython(o.python, std::getenv("ENDOCP_PYTHON"),
+                                               std::getenv("PATH"));
   if (python.path.empty()) {
     if (python.source == "--python") throw UsageError(python.error);
     throw std::runtime_error(python.error);
   }
+  if (python.fallback) PrintErr("endocp plot: note: drawing with {}\n", python.source);
   const std::string script = FindDataFile("report/endocp_plot.py");
   if (script.empty())
     throw std::runtime_error("the plot tool (share/endocp/report/endocp_plot.py beside this "

@@ -87,6 +87,24 @@ std::string MissingReportModule(const std::string& python) {
   return {};
 }
 
+PythonChoice FindReportPython(const std::string& flag, const char* env, const char* path,
+                              const std::string& fallback) {
+  PythonChoice c = FindPython(flag, env, path);
+  if (c.source != "PATH") return c;  // --python or ENDOCP_PYTHON: the user's choice
+  const std::string missing = c.path.empty() ? "" : MissingReportModule(c.path);
+  if (!c.path.empty() && missing.empty()) return c;
+  if (fallback.empty() || fallback == c.path || !IsExecutableFile(fallback) ||
+      !MissingReportModule(fallback).empty())
+    return c;
+  PythonChoice f;
+  f.path = fallback;
+  f.fallback = true;
+  f.source = c.path.empty() ? fmt::format("{}, as there is no python3 on PATH", fallback)
+                            : fmt::format("{}, as python3 on PATH ({}) cannot import {}",
+                                          fallback, c.path, missing);
+  return f;
+}
+
 int RunProgram(const std::vector<std::string>& args, bool quiet) {
   std::vector<std::string> copy = args;
   std::vector<char*> argv;

@@ -20,11 +20,20 @@ struct PythonChoice {
   std::string path;    // executable to run
   std::string source;  // "--python", "ENDOCP_PYTHON" or "PATH"
   std::string error;   // set when path is empty
+  bool fallback = false;  // FindReportPython chose its fallback (source says why)
 };
 PythonChoice FindPython(const std::string& flag, const char* env, const char* path);
 
 // The first of h5py, numpy, matplotlib that `python` cannot import; empty when all import.
 std::string MissingReportModule(const std::string& python);
+
+// The interpreter that runs the report tool: FindPython's choice, except that when nothing
+// was chosen explicitly (no --python, no ENDOCP_PYTHON) and python3 on `path` is missing or
+// cannot import the modules (a pyenv or virtualenv shim, say), `fallback` — the interpreter
+// scripts/install-deps.sh equips, Debian's /usr/bin/python3 — is used if it can; `source`
+// then says why. An explicit choice is never second-guessed.
+PythonChoice FindReportPython(const std::string& flag, const char* env, const char* path,
+                              const std::string& fallback = "/usr/bin/python3");
 
 // Runs `argv` (argv[0] an executable path) and returns its exit status, -1 when it could
 // not start or did not exit normally. `quiet` sends its stdout and stderr to /dev/null.

@@ -223,8 +223,8 @@ void RunReport(const std::string& run, const std::string& dir, const std::string
                "this binary) is missing\n");
     return;
   }
-  const PythonChoice python = FindPython(python_flag, std::getenv("ENDOCP_PYTHON"),
-                                         std::getenv("PATH"));
+  const PythonChoice python = FindReportPython(python_flag, std::getenv("ENDOCP_PYTHON"),
+                                               std::getenv("PATH"));
   const std::string manual =
       fmt::format("{} {} {} --out {}", python.path.empty() ? "python3" : python.path, script, run, dir);
   if (python.path.empty()) {
@@ -238,6 +238,7 @@ void RunReport(const std::string& run, const std::string& dir, const std::string
                python.path, python.source, missing, missing, manual);
     return;
   }
+  if (python.fallback) PrintErr("endocp reproduce: note: drawing with {}\n", python.source);
   fmt::print("\nfigures: {}\n", dir);
   std::fflush(stdout);
   if (RunProgram({python.path, script, run, "--out", dir, "--quiet"}) != 0)

@@ -14,6 +14,7 @@
 #include "engine/journal.h"
 #include "engine/h5_output.h"
 #include "engine/set_run.h"
+#include "predictors/lstm_model.h"
 #include "tools/endocp/commands.h"
 #include "tools/endocp/console.h"
 #include "tools/endocp/config_registry.h"
@@ -145,6 +146,8 @@ void PrintSummary(const SimulateOptions& o, const BatchResult& r, const std::str
     ss += fmt::format("{}{} {}", s ? ", " : "", ToString(static_cast<SolveStatus>(s)),
                       m.solve_status_count[s]);
   fmt::print("  {:<28}{}\n", "solve status", ss);
+  fmt::print("  {:<28}(not_solved: rows without a solve, such as each episode's last row, which "
+             "holds no decision: N per episode)\n", "");
   std::string st;
   for (int s = 0; s < kNumEpisodeStatus; ++s)
     st += fmt::format("{}{} {}", s ? ", " : "", ToString(static_cast<EpisodeStatus>(s)),
@@ -322,6 +325,19 @@ void LoadModel(PredictorSettings& predictor) {
   }
 }
 
+// A model trained with fewer neighbours than this run's other agents sees only the nearest
+// of them: said once, on stderr, so that a 2-agent model under --agents 3 is not a surprise.
+void NoteModelReach(const SimulateOptions& o, const CommandOutput& console) {
+  const std::shared_ptr<const LstmModel>& model = o.predictor.lstm_model;
+  const int others = o.episode.num_agents() - 1;
+  if (!model || model->config().neighbours >= others || !console.tables() ||
+      Processes().rank() != 0)
+    return;
+  PrintErr("endocp simulate: note: the model (--model) sees the nearest {} of each agent's {} "
+           "other agents (it was trained with neighbours = {})\n",
+           model->config().neighbours, others, model->config().neighbours);
+}
+
 // The shard --episode-range names: episodes [begin, end) of the run's E, each keeping its
 // global index, and with it its seed. Not a shard without the option.
 RunProvenance ShardOf(const SimulateOptions& o, const ConfigRegistry& reg) {
@@ -404,6 +420,7 @@ int Run(SimulateOptions& o, const ConfigRegistry& reg) {
                       : std::vector<std::string>{});
   const CommandOutput console(o.output);
   LoadModel(o.predictor);
+  NoteModelReach(o, console);
   const RunProvenance shard = ShardOf(o, reg);
   const int64_t begin = shard.is_shard() ? shard.shard_begin : 0;
   const int64_t end = shard.is_shard() ? shard.shard_end : o.batch.end_episode;

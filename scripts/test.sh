@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The test suite, as CI runs it (.ci/run: scripts/install-deps.sh && scripts/test.sh).
 #
-#   scripts/test.sh          all three stages (about 50 min on a shared 2-core machine)
+#   scripts/test.sh          all three stages (about 40 min on a quiet 2-core machine)
 #   scripts/test.sh --fast   stage 1 only: the Release build and the whole suite
 #
 # 1. Release (build/): build everything, run the whole suite.

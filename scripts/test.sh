@@ -5,7 +5,8 @@
 #   scripts/test.sh --fast   stage 1 only: the Release build and the whole suite
 #
 # 1. Release (build/): build everything, run the whole suite.
-# 2. ASan + UBSan (build-asan/): the whole suite again; any report fails its test.
+# 2. ASan + UBSan (build-asan/): the whole suite again but two matplotlib-bound tests, the
+#    slowest at smaller sizes (tests/test_sizes.h); any report fails its test.
 # 3. TSan (build-tsan/): only the programs whose tests run threads, and only those tests.
 #    Debian's libtbb is not instrumented; tests/tsan.supp says what is suppressed and why.
 #
@@ -19,7 +20,7 @@ fast=0
 for arg in "$@"; do
   case "$arg" in
     --fast) fast=1 ;;
-    -h | --help) sed -n '2,13p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    -h | --help) sed -n '2,16p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
     *) echo "scripts/test.sh: unknown option '$arg' (try --help)" >&2; exit 2 ;;
   esac
 done

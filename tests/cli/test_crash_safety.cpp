@@ -44,12 +44,14 @@ constexpr int kSetDivisor = 2;   // divides the set sizes of the small protocol
 constexpr int kTrainData = 40;   // episodes of training data
 constexpr int kTrainHidden = 8;  // LSTM width of the train test
 constexpr int kStudySeeds = 2;   // seeds of the multi-seed study (a kill in each after the first)
+constexpr char kIpoptEpisodeTime[] = "2.5";  // [s] of the second-Ctrl-C test's Ipopt episodes
 #else
 constexpr int kUnit = 50;
 constexpr int kSetDivisor = 1;
 constexpr int kTrainData = 100;
 constexpr int kTrainHidden = 16;
 constexpr int kStudySeeds = 3;
+constexpr char kIpoptEpisodeTime[] = "5";
 #endif
 
 // `simulate` with `units` checkpoint units of kUnit episodes each.
@@ -369,8 +371,10 @@ TEST_F(CrashSafety, CtrlCStopsCleanlyAndResumeGivesTheSameBytes) {
 // ends with the bytes of a clean run. A resume that changes --no-checksum is refused like
 // any changed option.
 TEST_F(CrashSafety, ADamagedUnitIsReportedAndSimulatedAgainOnResume) {
-  const std::string args =
-      "simulate --episodes 600 --seed 14 --checkpoint-episodes 50 --threads 2 --no-progress";
+  const int episodes = 12 * kUnit;  // 12 units (600 episodes; 120 in sanitizer builds)
+  const std::string args = "simulate --episodes " + std::to_string(episodes) +
+                           " --seed 14 --checkpoint-episodes " + std::to_string(kUnit) +
+                           " --threads 2 --no-progress";
   const CommandResult clean = Endocp(args + " --out " + Path("clean.h5"));
   ASSERT_EQ(clean.code, 0) << clean.output;
   const std::string out = Path("int.h5");
@@ -393,7 +397,8 @@ TEST_F(CrashSafety, ADamagedUnitIsReportedAndSimulatedAgainOnResume) {
   ASSERT_EQ(damaged.code, 0) << damaged.output;
   EXPECT_THAT(damaged.output, HasSubstr(unit + ": dataset '/state': checksum mismatch"));
   EXPECT_THAT(damaged.output, HasSubstr("simulated again"));
-  EXPECT_THAT(damaged.output, HasSubstr("resuming: 0 of 600 episodes"));
+  EXPECT_THAT(damaged.output,
+              HasSubstr("resuming: 0 of " + std::to_string(episodes) + " episodes"));
   EXPECT_TRUE(ReadFile(Path("clean.h5")) == ReadFile(out));
   ExpectNoTemporaryFiles();
 }
@@ -402,11 +407,12 @@ TEST_F(CrashSafety, ADamagedUnitIsReportedAndSimulatedAgainOnResume) {
 // after the first Ctrl-C is still waiting for them when the second arrives: the second
 // must end the process at once, without the clean stop's message, and the journal must
 // still resume to the same bytes. (At the default 30 s an episode takes 3-7 s and this
-// test over a minute; one thread keeps the Ipopt lock from being handed over.)
+// test over a minute; one thread keeps the Ipopt lock from being handed over.) Sanitizer
+// builds, several times slower, run episodes of 2.5 s, which take longer still.
 TEST_F(CrashSafety, SecondCtrlCExitsAtOnceAndTheRunStillResumes) {
-  const std::string args =
-      "simulate --solver ipopt --episodes 4 --max-time 5 --seed 13 --checkpoint-episodes 1 "
-      "--threads 1 --no-progress";
+  const std::string args = std::string("simulate --solver ipopt --episodes 4 --max-time ") +
+                           kIpoptEpisodeTime +
+                           " --seed 13 --checkpoint-episodes 1 --threads 1 --no-progress";
   const CommandResult clean = Endocp(args + " --out " + Path("clean.h5"));
   ASSERT_EQ(clean.code, 0) << clean.output;
   {

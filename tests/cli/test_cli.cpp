@@ -329,7 +329,9 @@ TEST_F(Cli, SeedStudyIntervalsAndPerSeedGroupsMatchIndependentReferences) {
       std::string("/usr/bin/python3 ") + ENDOCP_SOURCE_DIR + "/tests/cli/seed_study_check.py ";
   const CommandResult intervals = endocp::test::Run(check + "intervals " + multi);
   EXPECT_EQ(intervals.code, 0) << intervals.output;
-  if (PythonHasReportModules()) {  // the report tool draws the multi-seed figures
+  // The report tool draws the multi-seed figures (Python and matplotlib: Release only, as
+  // the sanitizers instrument none of it).
+  if (!endocp::test::kSanitized && PythonHasReportModules()) {
     const CommandResult fig = endocp::test::Run(std::string("/usr/bin/python3 ") +
                                                 ENDOCP_SOURCE_DIR + "/tools/report/endocp_report.py " +
                                                 multi + " --quiet --out " + Path("seedfig"));
@@ -337,8 +339,11 @@ TEST_F(Cli, SeedStudyIntervalsAndPerSeedGroupsMatchIndependentReferences) {
     for (const char* png : {"seeds_headline.png", "seeds_stop_iteration.png"})
       EXPECT_GT(std::filesystem::file_size(Path("seedfig/") + png), 1000u) << png;
   }
-  for (const char* seed : {"3", "4"}) {
-    const std::string single = Path(std::string("seed") + seed + ".h5");
+  // Each seed's group against its own run: both in Release, the last one in sanitizer builds.
+  const std::vector<std::string> singles =
+      endocp::test::kSanitized ? std::vector<std::string>{"4"} : std::vector<std::string>{"3", "4"};
+  for (const std::string& seed : singles) {
+    const std::string single = Path("seed" + seed + ".h5");
     const CommandResult one = Endocp(std::string(kTinyProtocol) + " --no-report --seed " + seed +
                                      " --out " + single);
     ASSERT_EQ(one.code, 0) << one.output;

@@ -25,7 +25,8 @@ struct CalibrateOptions {
 };
 
 // The --json document (docs/json.md): the rank, the radii (infinite as null) and the inputs.
-nlohmann::ordered_json CalibrationJson(const CalibrateOptions& o, const CalibrationResult& r) {
+nlohmann::ordered_json CalibrationJson(const CalibrateOptions& o, const CalibrationResult& r,
+                                       int64_t smallest_k) {
   nlohmann::ordered_json q = nlohmann::ordered_json::array();
   for (int j = 0; j < r.num_agents; ++j) {
     nlohmann::ordered_json row = nlohmann::ordered_json::array();
@@ -37,7 +38,7 @@ nlohmann::ordered_json CalibrationJson(const CalibrateOptions& o, const Calibrat
   }
   return {{"K", r.rank.k}, {"v", r.rank.v}, {"p", r.rank.p},
           {"eps_effective", r.rank.epsilon_effective}, {"too_small", r.rank.too_small()},
-          {"smallest_k", SmallestCalibrationSet(o.conformal)},
+          {"smallest_k", smallest_k},
           {"q", std::move(q)}, {"in", o.in}, {"group", o.group}, {"agents", r.num_agents},
           {"horizon", r.horizon}, {"eps", o.conformal.epsilon}, {"delta", o.conformal.delta},
           {"rank", ToString(o.conformal.rank)}, {"score", ToString(o.score)}};
@@ -87,7 +88,8 @@ std::function<int()> RegisterCalibrate(CLI::App& app) {
     } catch (const SetInputError& e) {
       throw UsageError(std::string("--in: ") + e.what());
     }
-    console.Emit(CalibrationJson(o, r));
+    const int64_t smallest_k = SmallestCalibrationSet(o.conformal);
+    console.Emit(CalibrationJson(o, r, smallest_k));
     if (!console.tables()) return 0;
     const int n = r.num_agents, h = r.horizon;
     fmt::print("endocp calibrate: {} ({} episodes, {} agents, H = {}), eps = {}, delta = {}, "
@@ -100,7 +102,7 @@ std::function<int()> RegisterCalibrate(CLI::App& app) {
     if (r.rank.too_small())
       fmt::print("  the calibration set is too small for (eps, delta): every q is infinite; "
                  "the smallest K with finite radii is {}\n",
-                 SmallestCalibrationSet(o.conformal));
+                 smallest_k);
     std::string paste;  // every agent's row as simulate's --q-agent, exact (shortest repr)
     bool finite = true;
     for (int j = 0; j < n; ++j) {

@@ -184,7 +184,7 @@ int Run(const PlotOptions& o) {
   if (script.empty())
     throw std::runtime_error("the plot tool (share/endocp/report/endocp_plot.py beside this "
                              "binary) is missing");
-  const std::string missing = MissingReportModule(python.path);
+  const std::string& missing = python.missing;
   if (!missing.empty())
     throw std::runtime_error(fmt::format(
         "{} (from {}) cannot import {} (apt-get install python3-{}, or choose another Python "

@@ -90,9 +90,10 @@ std::string MissingReportModule(const std::string& python) {
 PythonChoice FindReportPython(const std::string& flag, const char* env, const char* path,
                               const std::string& fallback) {
   PythonChoice c = FindPython(flag, env, path);
-  if (c.source != "PATH") return c;  // --python or ENDOCP_PYTHON: the user's choice
-  const std::string missing = c.path.empty() ? "" : MissingReportModule(c.path);
-  if (!c.path.empty() && missing.empty()) return c;
+  if (!c.path.empty()) c.missing = MissingReportModule(c.path);
+  // --python or ENDOCP_PYTHON is the user's choice; python3 on PATH that has every module
+  // needs no other.
+  if (c.source != "PATH" || (!c.path.empty() && c.missing.empty())) return c;
   if (fallback.empty() || fallback == c.path || !IsExecutableFile(fallback) ||
       !MissingReportModule(fallback).empty())
     return c;
@@ -101,7 +102,7 @@ PythonChoice FindReportPython(const std::string& flag, const char* env, const ch
   f.fallback = true;
   f.source = c.path.empty() ? fmt::format("{}, as there is no python3 on PATH", fallback)
                             : fmt::format("{}, as python3 on PATH ({}) cannot import {}",
-                                          fallback, c.path, missing);
+                                          fallback, c.path, c.missing);
   return f;
 }
 

@@ -21,6 +21,8 @@ struct PythonChoice {
   std::string source;  // "--python", "ENDOCP_PYTHON" or "PATH"
   std::string error;   // set when path is empty
   bool fallback = false;  // FindReportPython chose its fallback (source says why)
+  // FindReportPython: the first report module `path` cannot import, "" when it has all.
+  std::string missing;
 };
 PythonChoice FindPython(const std::string& flag, const char* env, const char* path);
 

@@ -231,7 +231,7 @@ void RunReport(const std::string& run, const std::string& dir, const std::string
     fmt::print("\nfigures: skipped: {}; to draw them later run: {}\n", python.error, manual);
     return;
   }
-  const std::string missing = MissingReportModule(python.path);
+  const std::string& missing = python.missing;
   if (!missing.empty()) {
     fmt::print("\nfigures: skipped: {} (from {}) cannot import {} (apt-get install python3-{}, or "
                "choose another Python with --python or ENDOCP_PYTHON); to draw them later run: {}\n",

@@ -6,9 +6,9 @@
 
 #include <fmt/format.h>
 
-#include "engine/journal.h"
 #include "common/atomic_file.h"
 #include "engine/episode_set_reader.h"
+#include "engine/journal.h"
 #include "engine/training_data.h"
 #include "predictors/evaluate.h"
 #include "predictors/lstm_model.h"
@@ -133,12 +133,10 @@ std::unique_ptr<H5TrajectorySource> OpenSource(const TrainingDataSettings& setti
                                                const char* range_option) {
   try {
     return std::make_unique<H5TrajectorySource>(settings);
-  } catch (const SetInputError& e) {
-    throw UsageError(std::string("--data: ") + e.what());
-  } catch (const InputFileError& e) {
-    throw UsageError(std::string("--data: ") + e.what());
   } catch (const std::invalid_argument& e) {
-    throw UsageError(std::string(range_option) + ": " + e.what());
+    const bool file = dynamic_cast<const SetInputError*>(&e) != nullptr ||
+                      dynamic_cast<const InputFileError*>(&e) != nullptr;
+    throw UsageError(std::string(file ? "--data" : range_option) + ": " + e.what());
   }
 }
 
